@@ -1,0 +1,25 @@
+"""Sphinx configuration: builds offline (no intersphinx, no remote themes)."""
+
+import sklearn_predmodels
+
+project = "sklearn_predmodels"
+author = "sklearn_predmodels developers"
+release = version = sklearn_predmodels.__version__
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",
+    "numpydoc",
+    "myst_parser",
+]
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+exclude_patterns = ["_build", "_benchmarks"]
+autosummary_generate = True
+autodoc_default_options = {"members": True, "inherited-members": False}
+numpydoc_show_class_members = False
+numpydoc_validation_checks = set()
+myst_enable_extensions = ["dollarmath", "amsmath"]
+html_theme = "alabaster"
+suppress_warnings = ["myst.header"]

@@ -1,0 +1,266 @@
+"""Whitening of feature vectors by the SVD of their sample covariance (seed eq. (2.1))."""
+
+from numbers import Integral, Real
+
+import numpy as np
+from sklearn.base import (
+    BaseEstimator,
+    ClassNamePrefixFeaturesOutMixin,
+    TransformerMixin,
+    _fit_context,
+)
+from sklearn.utils import check_array
+from sklearn.utils._param_validation import Interval, RealNotInt
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+
+def whitening_basis(X, *, rtol=None):
+    """Mean, principal directions and variances of the sample covariance of ``X``.
+
+    The sample covariance ``Sigma_y = Xc^T Xc / (n - 1)`` (seed section 2.2) is never
+    formed: the thin SVD ``Xc = V D W^T`` of the centred data gives its
+    eigen-decomposition ``Sigma_y = W diag(D^2 / (n - 1)) W^T`` with fewer operations
+    and twice the precision. Directions whose variance is at most
+    ``rtol * max(variance)`` are null (constant columns, duplicated columns, and the
+    ``m - n + 1`` directions that ``n`` samples cannot span) and are dropped.
+
+    Parameters
+    ----------
+    X : ndarray of shape (n_samples, n_features)
+        Data, at least 2 samples.
+    rtol : float or None, default=None
+        Relative variance threshold; None means ``max(n_samples, n_features) * eps``
+        of ``X``'s dtype, the rule of :func:`numpy.linalg.matrix_rank`.
+
+    Returns
+    -------
+    mean : ndarray of shape (n_features,)
+    components : ndarray of shape (rank, n_features)
+        Orthonormal rows ``U^T``, by decreasing variance, each with its largest
+        absolute entry positive (a deterministic sign).
+    variances : ndarray of shape (rank,)
+        The non-null eigenvalues ``S`` of the sample covariance.
+    total_variance : float
+        Trace of the sample covariance.
+    """
+    n_samples, n_features = X.shape
+    mean = X.mean(axis=0)
+    centred = X - mean
+    _, singular_values, components = np.linalg.svd(centred, full_matrices=False)
+    variances = singular_values**2 / (n_samples - 1)
+    total_variance = float(np.sum(centred**2) / (n_samples - 1))
+    if rtol is None:
+        rtol = max(n_samples, n_features) * np.finfo(X.dtype).eps
+    top = variances[0] if variances.size else 0.0
+    rank = int(np.sum(variances > rtol * top)) if top > 0 else 0
+    components, variances = components[:rank], variances[:rank]
+    largest = np.argmax(np.abs(components), axis=1)
+    signs = np.sign(components[np.arange(rank), largest])
+    return mean, components * signs[:, None], variances, total_variance
+
+
+def select_n_components(n_components, variances, total_variance):
+    """Number of whitened directions kept for an ``n_components`` setting.
+
+    ``None`` keeps every non-null direction; an int is an exact count (at most the
+    rank); a float in (0, 1) keeps the fewest leading directions whose variance
+    makes up at least that fraction of the total.
+    """
+    rank = variances.size
+    if n_components is None:
+        return rank
+    if isinstance(n_components, Integral):
+        if n_components > rank:
+            raise ValueError(
+                f"n_components={n_components} exceeds the rank {rank} of the centred "
+                "data: only directions with non-zero variance can be whitened. Use "
+                "n_components=None to keep all of them."
+            )
+        return int(n_components)
+    ratio = np.cumsum(variances) / total_variance
+    return int(min(np.searchsorted(ratio, n_components - 1e-12) + 1, rank))
+
+
+class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstimator):
+    """Whiten feature vectors with the SVD of their sample covariance.
+
+    Maps each feature vector ``y`` to ``z = S^{-1/2} U^T (y - mu_y)`` (seed eq.
+    (2.1)), where ``Sigma_y = U S U^T`` is the sample covariance of the learning
+    set. The whitened features are uncorrelated with unit variance on the
+    learning set, so the per-feature Gaussian processes of chapter 2 can be
+    fitted independently.
+
+    Parameters
+    ----------
+    n_components : int, float or None, default=None
+        Number of whitened directions to keep. ``None`` keeps every direction
+        with non-zero variance (the rank of the centred data, at most
+        ``min(n_samples - 1, n_features)``); an int keeps that many leading
+        directions; a float in (0, 1) keeps the fewest leading directions that
+        explain at least that fraction of the total variance.
+    rtol : float or None, default=None
+        Directions whose variance is at most ``rtol`` times the largest are null
+        and are never whitened (their ``S^{-1/2}`` would be infinite). None means
+        ``max(n_samples, n_features) * eps``.
+
+    Attributes
+    ----------
+    mean_ : ndarray of shape (n_features_in_,)
+        The mean ``mu_y`` of the learning set.
+    components_ : ndarray of shape (n_components_, n_features_in_)
+        Principal directions ``U^T`` by decreasing variance; the largest
+        absolute entry of each row is positive.
+    explained_variance_ : ndarray of shape (n_components_,)
+        The kept eigenvalues ``S`` of the sample covariance.
+    explained_variance_ratio_ : ndarray of shape (n_components_,)
+        ``explained_variance_`` over the total variance.
+    n_components_ : int
+        Number of whitened directions kept.
+    rank_ : int
+        Number of non-null directions of the learning set.
+    n_features_in_ : int
+        Number of features seen during :term:`fit`.
+    feature_names_in_ : ndarray of shape (n_features_in_,)
+        Names of features seen during :term:`fit`, when X has string column names.
+
+    See Also
+    --------
+    sklearn.decomposition.PCA : ``PCA(whiten=True)`` computes the same map on
+        full-rank data, up to the sign of each component.
+    GPFieldLocalizer : fits one GP per whitened feature.
+
+    Notes
+    -----
+    **Null directions.** With ``n`` images and ``m`` features, ``n < m`` is the
+    normal case (100 images, 128 features); the sample covariance then has rank
+    at most ``n - 1``. A constant column has zero variance and a duplicated
+    column adds a zero-variance direction (the difference of the copies); both
+    lie in the null space, which is dropped by the ``rtol`` rule above. A
+    constant column therefore gets weight 0 in every component, and duplicated
+    columns share their weight equally. Data whose columns are all constant has
+    nothing to whiten and raises a ``ValueError``.
+
+    The covariance is never formed: the thin SVD of the centred data gives ``U``
+    and ``S`` directly, in ``O(n m min(n, m))`` operations.
+
+    References
+    ----------
+    .. [1] Seed dissertation, chapter 2, section 2.2, eq. (2.1).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels import WhiteningSVD
+    >>> rng = np.random.default_rng(0)
+    >>> Y = rng.normal(size=(100, 3)) @ np.array([[2.0, 0, 0], [1, 1, 0], [0, 0, 0.1]])
+    >>> Z = WhiteningSVD().fit_transform(Y)
+    >>> np.allclose(np.cov(Z, rowvar=False), np.eye(3))
+    True
+    """
+
+    _parameter_constraints: dict = {
+        "n_components": [
+            Interval(Integral, 1, None, closed="left"),
+            Interval(RealNotInt, 0, 1, closed="neither"),
+            None,
+        ],
+        "rtol": [Interval(Real, 0, 1, closed="left"), None],
+    }
+
+    def __init__(self, n_components=None, *, rtol=None):
+        self.n_components = n_components
+        self.rtol = rtol
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(self, X, y=None):
+        """Learn the mean and whitening directions of ``X``.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Feature vectors ``y^{[i]}``, one row per image.
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        self : WhiteningSVD
+            The fitted transformer.
+        """
+        X = validate_data(self, X, dtype=[np.float64, np.float32])
+        if X.shape[0] < 2:
+            raise ValueError(
+                f"WhiteningSVD needs at least 2 samples to estimate a covariance; "
+                f"got n_samples={X.shape[0]}."
+            )
+        mean, components, variances, total = whitening_basis(X, rtol=self.rtol)
+        if variances.size == 0:
+            raise ValueError(
+                "Every feature of X is constant: there is no direction to whiten."
+            )
+        k = select_n_components(self.n_components, variances, total)
+        self.mean_ = mean
+        self.rank_ = variances.size
+        self.components_ = components[:k]
+        self.explained_variance_ = variances[:k]
+        self.explained_variance_ratio_ = variances[:k] / total
+        self.n_components_ = k
+        return self
+
+    @property
+    def _n_features_out(self):
+        return self.n_components_
+
+    def transform(self, X):
+        """Whiten ``X`` with eq. (2.1).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features_in_)
+            Feature vectors.
+
+        Returns
+        -------
+        Z : ndarray of shape (n_samples, n_components_)
+            ``S^{-1/2} U^T (x - mu_y)`` for each row ``x``; same dtype as ``X``
+            for float32 and float64 input.
+        """
+        check_is_fitted(self)
+        X = validate_data(self, X, dtype=[np.float64, np.float32], reset=False)
+        scale = np.sqrt(self.explained_variance_).astype(X.dtype, copy=False)
+        return ((X - self.mean_) @ self.components_.T.astype(X.dtype)) / scale
+
+    def inverse_transform(self, X):
+        """Map whitened vectors back to feature space: ``mu_y + U S^{1/2} z``.
+
+        Exact for vectors in the span of the kept directions (for the learning
+        set itself when ``n_components_ == rank_``).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_components_)
+            Whitened vectors.
+
+        Returns
+        -------
+        Y : ndarray of shape (n_samples, n_features_in_)
+            Feature vectors.
+        """
+        check_is_fitted(self)
+        X = self._validate_whitened(X)
+        scale = np.sqrt(self.explained_variance_).astype(X.dtype, copy=False)
+        return (X * scale) @ self.components_.astype(X.dtype) + self.mean_
+
+    def _validate_whitened(self, X):
+        X = check_array(X, dtype=[np.float64, np.float32])
+        if X.shape[1] != self.n_components_:
+            raise ValueError(
+                f"X has {X.shape[1]} columns, but inverse_transform expects "
+                f"n_components_={self.n_components_} whitened features."
+            )
+        return X
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.transformer_tags.preserves_dtype = ["float64", "float32"]
+        return tags

@@ -1,0 +1,8 @@
+"""Probabilistic collocation (polynomial chaos) surrogates (seed section 5.3)."""
+
+from .._lazy import attach
+
+__getattr__, __dir__, __all__ = attach(
+    __name__,
+    submod_attrs={"_pcm": ["PCMSurrogate"]},
+)

@@ -1,0 +1,8 @@
+"""Utilities: estimator discovery and shared validation helpers."""
+
+from .._lazy import attach
+
+__getattr__, __dir__, __all__ = attach(
+    __name__,
+    submod_attrs={"_discovery": ["all_estimators"]},
+)
