@@ -33,7 +33,13 @@ def render():
     for name in sorted(subpackages, key=list(TITLES).index):
         module = __import__(f"sklearn_predmodels.{name}", fromlist=["__all__"])
         title = f"``sklearn_predmodels.{name}``: {TITLES[name]}"
-        lines += [title, "-" * len(title), "", f".. currentmodule:: sklearn_predmodels.{name}", ""]
+        lines += [
+            title,
+            "-" * len(title),
+            "",
+            f".. currentmodule:: sklearn_predmodels.{name}",
+            "",
+        ]
         lines += [".. autosummary::", "   :toctree: generated/", ""]
         lines += [f"   {public}" for public in module.__all__] + [""]
     return "\n".join(lines)

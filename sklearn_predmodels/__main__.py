@@ -36,7 +36,9 @@ def main(argv=None):
         known = {module.lstrip("_") for module, _ in CHAPTERS}
         unknown = wanted - known
         if unknown:
-            parser.error(f"unknown chapters {sorted(unknown)}; choose from {sorted(known)}")
+            parser.error(
+                f"unknown chapters {sorted(unknown)}; choose from {sorted(known)}"
+            )
         selected = [(m, t) for m, t in CHAPTERS if m.lstrip("_") in wanted]
 
     failures = []

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sklearn.decomposition import PCA
 from sklearn.utils.estimator_checks import check_estimator
 
@@ -110,7 +112,7 @@ def test_sign_convention_is_deterministic(correlated):
     components = WhiteningSVD().fit(correlated).components_
     largest = components[np.arange(6), np.argmax(np.abs(components), axis=1)]
     assert np.all(largest > 0)
-    _, again, _, _ = whitening_basis(correlated[::-1])
+    _, again, _, _, _ = whitening_basis(correlated[::-1])
     np.testing.assert_allclose(again, components, atol=1e-10)
 
 
@@ -125,3 +127,25 @@ def test_feature_names_out(correlated):
 
 def test_check_estimator_without_expected_failures():
     check_estimator(WhiteningSVD())
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n_samples=st.integers(3, 40),
+    n_features=st.integers(1, 30),
+    seed=st.integers(0, 2**16),
+)
+def test_property_whitened_training_data_is_white(n_samples, n_features, seed):
+    """Any shape, full rank or not: the kept directions are white on the learning set."""
+    rng = np.random.default_rng(seed)
+    rank = min(n_samples - 1, n_features, int(rng.integers(1, n_features + 1)))
+    Y = rng.normal(size=(n_samples, rank)) @ rng.normal(size=(rank, n_features))
+    model = WhiteningSVD().fit(Y)
+    assert model.rank_ <= rank
+    Z = model.transform(Y)
+    np.testing.assert_allclose(model.fit_transform(Y), Z, atol=1e-8)
+    np.testing.assert_allclose(
+        np.cov(Z, rowvar=False).reshape(model.rank_, model.rank_),
+        np.eye(model.rank_),
+        atol=1e-6,
+    )

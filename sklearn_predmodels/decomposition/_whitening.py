@@ -42,11 +42,13 @@ def whitening_basis(X, *, rtol=None):
         The non-null eigenvalues ``S`` of the sample covariance.
     total_variance : float
         Trace of the sample covariance.
+    scores : ndarray of shape (n_samples, rank)
+        The whitened learning set ``Xc U S^{-1/2}``, read off the SVD for free.
     """
     n_samples, n_features = X.shape
     mean = X.mean(axis=0)
     centred = X - mean
-    _, singular_values, components = np.linalg.svd(centred, full_matrices=False)
+    left, singular_values, components = np.linalg.svd(centred, full_matrices=False)
     variances = singular_values**2 / (n_samples - 1)
     total_variance = float(np.sum(centred**2) / (n_samples - 1))
     if rtol is None:
@@ -56,7 +58,8 @@ def whitening_basis(X, *, rtol=None):
     components, variances = components[:rank], variances[:rank]
     largest = np.argmax(np.abs(components), axis=1)
     signs = np.sign(components[np.arange(rank), largest])
-    return mean, components * signs[:, None], variances, total_variance
+    scores = left[:, :rank] * (signs * np.sqrt(n_samples - 1)).astype(X.dtype)
+    return mean, components * signs[:, None], variances, total_variance, scores
 
 
 def select_n_components(n_components, variances, total_variance):
@@ -171,7 +174,6 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
         self.n_components = n_components
         self.rtol = rtol
 
-    @_fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y=None):
         """Learn the mean and whitening directions of ``X``.
 
@@ -187,13 +189,35 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
         self : WhiteningSVD
             The fitted transformer.
         """
+        self._fit(X)
+        return self
+
+    def fit_transform(self, X, y=None):
+        """Fit to ``X`` and return it whitened, read off the SVD without a product.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Feature vectors.
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        Z : ndarray of shape (n_samples, n_components_)
+            The whitened learning set: identity sample covariance.
+        """
+        return self._fit(X)
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def _fit(self, X):
         X = validate_data(self, X, dtype=[np.float64, np.float32])
         if X.shape[0] < 2:
             raise ValueError(
                 f"WhiteningSVD needs at least 2 samples to estimate a covariance; "
                 f"got n_samples={X.shape[0]}."
             )
-        mean, components, variances, total = whitening_basis(X, rtol=self.rtol)
+        mean, components, variances, total, scores = whitening_basis(X, rtol=self.rtol)
         if variances.size == 0:
             raise ValueError(
                 "Every feature of X is constant: there is no direction to whiten."
@@ -205,7 +229,7 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
         self.explained_variance_ = variances[:k]
         self.explained_variance_ratio_ = variances[:k] / total
         self.n_components_ = k
-        return self
+        return scores[:, :k]
 
     @property
     def _n_features_out(self):

@@ -5,7 +5,11 @@ from .._lazy import attach
 __getattr__, __dir__, __all__ = attach(
     __name__,
     submod_attrs={
-        "_localization": ["localization_rmse", "max_position_error", "compression_ratio"],
+        "_localization": [
+            "localization_rmse",
+            "max_position_error",
+            "compression_ratio",
+        ],
         "_surface": ["hausdorff_distance", "directed_hausdorff_distance"],
         "_diameter": ["maximum_diameter_curve"],
     },

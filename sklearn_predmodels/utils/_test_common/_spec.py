@@ -1,7 +1,8 @@
 """The :class:`EstimatorSpec` record and the default test data."""
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
