@@ -17,7 +17,23 @@ extensions = [
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "_benchmarks"]
 autosummary_generate = True
-autodoc_default_options = {"members": True, "inherited-members": False}
+autodoc_default_options = {
+    "members": True,
+    "inherited-members": False,
+    # sklearn's generated metadata-routing setters document sklearn, not us
+    "exclude-members": ",".join(
+        f"set_{method}_request"
+        for method in (
+            "fit",
+            "partial_fit",
+            "predict",
+            "score",
+            "transform",
+            "inverse_transform",
+            "split",
+        )
+    ),
+}
 numpydoc_show_class_members = False
 numpydoc_validation_checks = set()
 myst_enable_extensions = ["dollarmath", "amsmath"]
