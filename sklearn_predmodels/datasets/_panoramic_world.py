@@ -1,0 +1,491 @@
+"""Simulated omnidirectional-camera data sets (seed secs. 2.4, 3.5; eq. (3.9))."""
+
+import math
+from numbers import Integral, Real
+
+import numpy as np
+from sklearn.utils import Bunch, check_random_state
+
+from ..feature_extraction._unwrap import _wrap_maps
+from ._world_render import build_world, render_panorama
+
+_DESCR = """Simulated panoramic world (sklearn_predmodels.datasets.make_panoramic_world)
+
+Donut images of a 360-degree mirror camera in a 2.5-D room: four textured
+walls, textured box obstacles, floor and ceiling, ray-cast per azimuth and
+elevation and mapped onto the mirror's ring. Positions are in metres in the
+surveillance area [0, Lx] x [0, Ly]; the walls stand `margin` metres outside it.
+"""
+
+
+def _check_positive(value, name, allow_zero=False):
+    if (
+        not isinstance(value, Real)
+        or isinstance(value, bool)
+        or not math.isfinite(value)
+    ):
+        raise TypeError(f"{name} must be a finite real number, got {value!r}")
+    if value < 0 or (value == 0 and not allow_zero):
+        raise ValueError(
+            f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value}"
+        )
+    return float(value)
+
+
+def _grid_positions(room_size, grid_shape, n_positions):
+    lx, ly = room_size
+    if grid_shape is None:
+        if n_positions is None:
+            grid_shape = (23, 9)  # seed Case 1: 207 sites on a 7 x 2.7 m lattice
+        else:
+            nx = max(1, int(round(math.sqrt(n_positions * lx / ly))))
+            ny = max(1, int(math.ceil(n_positions / nx)))
+            grid_shape = (nx, ny)
+    try:
+        nx, ny = (int(g) for g in grid_shape)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(
+            f"grid_shape must be a pair of ints, got {grid_shape!r}"
+        ) from exc
+    if nx < 1 or ny < 1:
+        raise ValueError(f"grid_shape must be positive, got {grid_shape!r}")
+    xs = np.linspace(0.0, lx, nx) if nx > 1 else np.array([lx / 2])
+    ys = np.linspace(0.0, ly, ny) if ny > 1 else np.array([ly / 2])
+    # serpentine (boustrophedon) order, as a person carrying the camera walks it
+    pts = []
+    for i, x in enumerate(xs):
+        col = ys if i % 2 == 0 else ys[::-1]
+        pts.extend((x, y) for y in col)
+    pts = np.array(pts)
+    if n_positions is not None:
+        if n_positions > len(pts):
+            raise ValueError(
+                f"n_positions={n_positions} exceeds the {len(pts)} sites of "
+                f"grid_shape={grid_shape}"
+            )
+        pts = pts[:n_positions]
+    return pts, (nx, ny)
+
+
+def simulate_route(
+    rng,
+    room_size,
+    n_steps,
+    dt,
+    motion_model="unicycle",
+    *,
+    speed,
+    wheelbase,
+    motion_noise=(0.0, 0.0, 0.0),
+    max_turn_rate=1.0,
+    max_steering=0.6,
+):
+    """Drive the kinematics of seed eq. (3.9) through random waypoints.
+
+    Returns ``states (n, 3)`` = ``(x, y, psi)`` and ``controls (n, 3)`` =
+    ``(u, eta, dt)``: ``states[i + 1] = f(states[i], u_i, eta_i) + omega_i``
+    with ``f`` the bicycle model ``psi += dt u tan(eta) / L`` or the unicycle
+    ``psi += dt eta``, and ``omega_i ~ N(0, diag(motion_noise)^2)``. The
+    driver steers the true state towards waypoints drawn uniformly inside the
+    area (inset by 10 %).
+    """
+    lx, ly = room_size
+    inset = 0.1 * np.array([lx, ly])
+    lo, hi = inset, np.array([lx, ly]) - inset
+    state = np.array([*rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)])
+    waypoint = rng.uniform(lo, hi)
+    states = np.empty((n_steps, 3))
+    controls = np.empty((n_steps, 3))
+    sigma = np.asarray(motion_noise, dtype=float)
+    reach = max(2.0 * speed * dt, 0.05 * min(lx, ly))
+    for i in range(n_steps):
+        states[i] = state
+        vec = waypoint - state[:2]
+        if np.hypot(*vec) < reach:
+            waypoint = rng.uniform(lo, hi)
+            vec = waypoint - state[:2]
+        err = math.atan2(vec[1], vec[0]) - state[2]
+        err = (err + np.pi) % (2 * np.pi) - np.pi
+        u = speed * (0.6 + 0.4 * math.cos(err))
+        if motion_model == "unicycle":
+            eta = float(
+                np.clip(2.0 * err / max(dt, 1e-9) * 0.5, -max_turn_rate, max_turn_rate)
+            )
+            dpsi = dt * eta
+        else:
+            eta = float(np.clip(1.5 * err, -max_steering, max_steering))
+            dpsi = dt * u * math.tan(eta) / wheelbase
+        controls[i] = (u, eta, dt)
+        state = state + np.array(
+            [dt * u * math.cos(state[2]), dt * u * math.sin(state[2]), dpsi]
+        )
+        state = state + sigma * rng.standard_normal(3)
+        # the walls are `margin` away; the driver never leaves the area by much
+        state[:2] = np.clip(state[:2], -0.25, np.array([lx, ly]) + 0.25)
+        state[2] = (state[2] + np.pi) % (2 * np.pi) - np.pi
+    return states, controls
+
+
+def make_panoramic_world(
+    layout="grid",
+    *,
+    n_positions=None,
+    grid_shape=None,
+    room_size=(7.0, 2.7),
+    image_size=480,
+    motion_model="unicycle",
+    n_steps=200,
+    dt=0.5,
+    speed=None,
+    wheelbase=None,
+    motion_noise=(0.02, 0.02, 0.02),
+    sensor_noise=2.0,
+    illumination_change=0.0,
+    occluders=0,
+    yaw=None,
+    position_noise=0.0,
+    textures=None,
+    n_obstacles=8,
+    margin=1.5,
+    camera_height=1.0,
+    ceiling_height=2.5,
+    elevation_range=(-50.0, 40.0),
+    render_shape=None,
+    random_state=None,
+):
+    """Render what a 360-degree mirror camera sees in a simulated room.
+
+    The library's embedded data set for chapters 2 and 3 of the seed: a 2.5-D
+    world (a rectangular room of textured walls, textured box obstacles,
+    floor and ceiling) is ray-cast per azimuth column and elevation row into a
+    panorama, which is mapped onto the donut of an omnidirectional image
+    (:func:`~sklearn_predmodels.feature_extraction.wrap_panorama`'s geometry),
+    so that unwrapping is exercised. Nearby positions look alike and distant
+    ones differ, because the world is fixed and only the camera moves.
+
+    Parameters
+    ----------
+    layout : {"grid", "route"}, default="grid"
+        ``"grid"``: a regular lattice over the area, like the seed's indoor
+        Case 1 (207 sites on 7 x 2.7 m); ``"route"``: a trajectory of
+        ``n_steps`` driven by the kinematics of seed eq. (3.9), like the
+        outdoor Case 2 and the experiments of chapter 3.
+    n_positions : int or None, default=None
+        Grid only: number of sites (a lattice with the area's aspect, visited
+        in serpentine order, truncated to ``n_positions``). Ignored by
+        ``"route"`` (use ``n_steps``).
+    grid_shape : (int, int) or None, default=None
+        Grid only: ``(nx, ny)`` sites; ``(23, 9)`` = 207 sites by default
+        (spacing 0.318 x 0.338 m, about the seed's 1 ft).
+    room_size : (float, float), default=(7.0, 2.7)
+        ``(Lx, Ly)`` of the surveillance area in metres; positions lie in
+        ``[0, Lx] x [0, Ly]`` and the walls ``margin`` metres outside.
+    image_size : int, default=480
+        Side of the square donut images.
+    motion_model : {"unicycle", "bicycle"}, default="unicycle"
+        Route only: the two-wheel robot (``eta`` is the turn rate) or the
+        front-wheel-driven car (``eta`` the steering angle, wheelbase ``L``)
+        of seed eq. (3.9).
+    n_steps : int, default=200
+        Route only: number of images along the route.
+    dt : float, default=0.5
+        Route only: sampling period in seconds.
+    speed : float or None, default=None
+        Route only: nominal speed in m/s; None gives ``0.3 * max(1,
+        min(room_size) / 2.7)`` clipped to 5 m/s.
+    wheelbase : float or None, default=None
+        Bicycle only: ``L`` in metres; None gives ``min(0.1 * min(room_size),
+        2.83)`` (2.83 m is the Victoria Park car).
+    motion_noise : float or (float, float, float), default=(0.02, 0.02, 0.02)
+        Route only: standard deviations of the process noise ``omega_i`` on
+        ``(x, y, psi)`` per step (m, m, rad), so that dead reckoning from the
+        recorded controls drifts as in chapter 3.
+    sensor_noise : float, default=2.0
+        Standard deviation of additive Gaussian pixel noise (grey levels).
+    illumination_change : float, default=0.0
+        Per image: a global gain ``1 + c U(-1, 1)`` and a directional light
+        ``1 + c/2 cos(azimuth - a)`` with a random ``a``.
+    occluders : int, default=0
+        Number of moving occluders (people: 0.4 x 0.4 x 1.7 m boxes of a
+        uniform grey) that walk about the area, at least 0.6 m from the camera.
+    yaw : {"fixed", "random", "heading"}, float or None, default=None
+        Camera yaw: ``"fixed"`` (0), ``"random"`` (uniform per image),
+        ``"heading"`` (the vehicle's heading, route only) or a constant in
+        radians. None: ``"fixed"`` for grid, ``"heading"`` for route.
+    position_noise : float, default=0.0
+        Standard deviation (m) of the noise added to ``recorded_positions``
+        (the seed's noisy case uses 0.3048 m).
+    textures : list of array-like or None, default=None
+        Images (2-D or 3-D, uint8 on 0-255 or float on [0, 1]) stretched onto
+        the walls and box faces in turn; None: procedural textures.
+    n_obstacles : int, default=8
+        Box obstacles placed against the walls.
+    margin : float, default=1.5
+        Distance from the surveillance area to the walls (m).
+    camera_height, ceiling_height : float, default=1.0, 2.5
+        In metres.
+    elevation_range : (float, float), default=(-50.0, 40.0)
+        Elevations (degrees) at the inner and the outer radius.
+    render_shape : (int, int) or None, default=None
+        Internal panorama ``(rows, columns)``; None: ``(ring width / 1.4,
+        4 * rows)``.
+    random_state : int, RandomState instance or None, default=None
+        Seeds the world, the route and every noise.
+
+    Returns
+    -------
+    data : Bunch
+        ``images`` (n, image_size, image_size) uint8 donuts; ``positions``
+        (n, 2) true positions [m]; ``recorded_positions`` (n, 2), noisy when
+        ``position_noise > 0``; ``headings`` (n,) vehicle heading (grid: the
+        camera yaw) [rad]; ``camera_yaws`` (n,) [rad]; ``controls`` (n, 3)
+        ``(u, eta, dt)`` (grid: zeros and ``dt``); ``times`` (n,) [s];
+        ``center`` ``(cx, cy)``, ``inner_radius``, ``outer_radius`` [px];
+        ``elevation_range`` [rad]; ``wheelbase`` (bicycle, else None);
+        ``layout``, ``motion_model``, ``room_size``, ``grid_shape`` (grid),
+        ``world`` (the floor plan: ``bounds`` and the boxes) and ``DESCR``.
+
+    See Also
+    --------
+    sklearn_predmodels.feature_extraction.PanoramaFeatures : features of these images.
+    sklearn_predmodels.feature_extraction.unwrap_panorama : donut -> panorama.
+
+    Notes
+    -----
+    The mirror is modelled as a linear map from elevation to radius (an
+    equiangular mirror): the inner radius ``0.1 image_size`` sees
+    ``elevation_range[0]`` (the floor), the outer radius ``0.47 image_size``
+    ``elevation_range[1]``, and the azimuth is the polar angle about the
+    image centre. For a route the recorded controls reproduce the positions
+    exactly through eq. (3.9) when ``motion_noise=0``.
+
+    References
+    ----------
+    Seed sec. 2.4.1 (Case 1: 207 sites on a 7 x 2.7 m lattice; Case 2: a
+    driven route), sec. 2.4 "Effect of localization noise" (0.3048 m),
+    sec. 3.4 eq. (3.9) (bicycle and unicycle kinematics), sec. 3.5.1
+    (recorded controls ``{u_i, eta_i, Delta_i}``).
+
+    Examples
+    --------
+    >>> from sklearn_predmodels.datasets import make_panoramic_world
+    >>> world = make_panoramic_world(grid_shape=(3, 2), image_size=120, random_state=0)
+    >>> world.images.shape, world.positions.shape
+    ((6, 120, 120), (6, 2))
+    >>> route = make_panoramic_world("route", n_steps=5, image_size=96, random_state=0)
+    >>> route.controls.shape
+    (5, 3)
+    """
+    if layout not in ("grid", "route"):
+        raise ValueError(f"layout must be 'grid' or 'route', got {layout!r}")
+    if motion_model not in ("unicycle", "bicycle"):
+        raise ValueError(
+            f"motion_model must be 'unicycle' or 'bicycle', got {motion_model!r}"
+        )
+    try:
+        lx, ly = (float(v) for v in room_size)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(
+            f"room_size must be a pair of floats, got {room_size!r}"
+        ) from exc
+    if not (lx > 0 and ly > 0):
+        raise ValueError(f"room_size must be positive, got {room_size!r}")
+    if not isinstance(image_size, Integral) or isinstance(image_size, bool):
+        raise TypeError(f"image_size must be an int, got {image_size!r}")
+    if image_size < 16:
+        raise ValueError(f"image_size must be >= 16, got {image_size}")
+    for name, value in (("occluders", occluders), ("n_obstacles", n_obstacles)):
+        if not isinstance(value, Integral) or isinstance(value, bool):
+            raise TypeError(f"{name} must be an int, got {value!r}")
+        if value < 0:
+            raise ValueError(f"{name} must be >= 0, got {value}")
+    sensor_noise = _check_positive(sensor_noise, "sensor_noise", allow_zero=True)
+    illumination_change = _check_positive(
+        illumination_change, "illumination_change", allow_zero=True
+    )
+    position_noise = _check_positive(position_noise, "position_noise", allow_zero=True)
+    margin = _check_positive(margin, "margin")
+    camera_height = _check_positive(camera_height, "camera_height")
+    ceiling_height = _check_positive(ceiling_height, "ceiling_height")
+    if camera_height >= ceiling_height:
+        raise ValueError("camera_height must be below ceiling_height")
+    e_lo, e_hi = (float(v) for v in elevation_range)
+    if not (-90 < e_lo < e_hi < 90):
+        raise ValueError(
+            f"elevation_range must satisfy -90 < low < high < 90, got {elevation_range}"
+        )
+    if yaw is None:
+        yaw = "fixed" if layout == "grid" else "heading"
+    if isinstance(yaw, str):
+        if yaw not in ("fixed", "random", "heading"):
+            raise ValueError(
+                f"yaw must be 'fixed', 'random', 'heading' or a number, got {yaw!r}"
+            )
+        if yaw == "heading" and layout == "grid":
+            raise ValueError("yaw='heading' needs layout='route'")
+    elif not isinstance(yaw, Real) or not math.isfinite(yaw):
+        raise TypeError(f"yaw must be a string or a finite number, got {yaw!r}")
+    if textures is not None and len(textures) == 0:
+        raise ValueError("textures must be None or a non-empty list of images")
+
+    rng = check_random_state(random_state)
+    gen = np.random.default_rng(rng.randint(0, 2**31 - 1))
+    world = build_world(
+        gen,
+        (lx, ly),
+        margin=margin,
+        n_obstacles=int(n_obstacles),
+        ceiling_height=ceiling_height,
+        camera_height=camera_height,
+        textures=textures,
+    )
+
+    grid_used = None
+    wheelbase_used = None
+    if layout == "grid":
+        positions, grid_used = _grid_positions((lx, ly), grid_shape, n_positions)
+        n = len(positions)
+        headings = np.zeros(n)
+        dt_ = _check_positive(dt, "dt")
+        controls = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, dt_)])
+        times = dt_ * np.arange(n)
+    else:
+        if not isinstance(n_steps, Integral) or n_steps < 1:
+            raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
+        dt_ = _check_positive(dt, "dt")
+        if speed is None:
+            speed = min(0.3 * max(1.0, min(lx, ly) / 2.7), 5.0)
+        speed = _check_positive(speed, "speed")
+        if motion_model == "bicycle":
+            wheelbase_used = (
+                min(0.1 * min(lx, ly), 2.83) if wheelbase is None else wheelbase
+            )
+            wheelbase_used = _check_positive(wheelbase_used, "wheelbase")
+        noise = np.broadcast_to(np.asarray(motion_noise, dtype=float), (3,))
+        if np.any(noise < 0) or not np.all(np.isfinite(noise)):
+            raise ValueError(
+                f"motion_noise must be finite and >= 0, got {motion_noise!r}"
+            )
+        states, controls = simulate_route(
+            gen,
+            (lx, ly),
+            int(n_steps),
+            dt_,
+            motion_model,
+            speed=speed,
+            wheelbase=wheelbase_used,
+            motion_noise=noise,
+        )
+        positions, headings = states[:, :2], states[:, 2]
+        n = len(positions)
+        times = dt_ * np.arange(n)
+
+    if isinstance(yaw, str):
+        if yaw == "fixed":
+            cam_yaw = np.zeros(n)
+        elif yaw == "random":
+            cam_yaw = gen.uniform(0.0, 2 * np.pi, n)
+        else:
+            cam_yaw = headings.copy()
+    else:
+        cam_yaw = np.full(n, float(yaw))
+    if layout == "grid":
+        headings = cam_yaw.copy()
+
+    # camera geometry
+    size = int(image_size)
+    center = ((size - 1) / 2.0, (size - 1) / 2.0)
+    inner, outer = 0.1 * size, 0.47 * size
+    if render_shape is None:
+        rows = max(8, int(round((outer - inner) / 1.4)))
+        render_shape = (rows, 4 * rows)
+    r_rows, r_cols = (int(v) for v in render_shape)
+    map_x, map_y, mask = _wrap_maps(*center, inner, outer, r_rows, r_cols, size, size)
+    map_x = map_x + 1.0
+    elev = (np.deg2rad(e_lo), np.deg2rad(e_hi))
+
+    import cv2
+
+    # a bank of pixel noise, read at a random offset per image (in [0, 1] units)
+    noise_bank = gen.standard_normal((2 * size, 2 * size)).astype(np.float32)
+    noise_bank *= np.float32(sensor_noise / 255.0)
+    ring255 = (mask * 255.0).astype(np.float32)
+    occ_pos = gen.uniform([-0.3, -0.3], [lx + 0.3, ly + 0.3], size=(int(occluders), 2))
+    images = np.empty((n, size, size), np.uint8)
+    azimuths = 2 * np.pi * np.arange(r_cols) / r_cols
+    for i in range(n):
+        extra = None
+        if occluders:
+            occ_pos += gen.normal(0.0, 0.3, occ_pos.shape)
+            occ_pos = np.clip(occ_pos, [-0.5, -0.5], [lx + 0.5, ly + 0.5])
+            near = np.hypot(*(occ_pos - positions[i]).T) < 0.6
+            while near.any():
+                occ_pos[near] = gen.uniform(
+                    [-0.3, -0.3], [lx + 0.3, ly + 0.3], size=(int(near.sum()), 2)
+                )
+                near = np.hypot(*(occ_pos - positions[i]).T) < 0.6
+            k = len(occ_pos)
+            extra = (
+                occ_pos.copy(),
+                np.full((k, 2), 0.2),
+                np.zeros(k),
+                np.full(k, 1.7),
+                np.full(k, 0.25),
+            )
+        columns = None
+        if illumination_change > 0:
+            gain = 1.0 + illumination_change * gen.uniform(-1.0, 1.0)
+            phase = gen.uniform(0.0, 2 * np.pi)
+            columns = gain * (
+                1.0 + 0.5 * illumination_change * np.cos(cam_yaw[i] + azimuths - phase)
+            )
+        pano = render_panorama(
+            world,
+            positions[i],
+            cam_yaw[i],
+            (r_rows, r_cols),
+            elev,
+            extra_boxes=extra,
+            shade_columns=columns,
+        )
+        pano = np.concatenate([pano[:, -1:], pano, pano[:, :2]], axis=1)
+        donut = cv2.remap(
+            pano, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        if sensor_noise > 0:
+            oy, ox = gen.integers(0, size, 2)
+            donut += noise_bank[oy : oy + size, ox : ox + size]
+        np.multiply(donut, ring255, out=donut)
+        np.clip(donut, 0.0, 255.0, out=donut)
+        images[i] = donut
+    recorded = positions + (
+        gen.normal(0.0, position_noise, positions.shape) if position_noise > 0 else 0.0
+    )
+    return Bunch(
+        images=images,
+        positions=positions,
+        recorded_positions=recorded,
+        headings=headings,
+        camera_yaws=cam_yaw,
+        controls=controls,
+        times=times,
+        center=center,
+        inner_radius=inner,
+        outer_radius=outer,
+        elevation_range=elev,
+        wheelbase=wheelbase_used,
+        layout=layout,
+        motion_model=motion_model if layout == "route" else None,
+        room_size=(lx, ly),
+        grid_shape=grid_used,
+        world={
+            "bounds": world.bounds,
+            "box_center": world.box_center,
+            "box_half_size": world.box_half,
+            "box_angle": world.box_angle,
+            "box_height": world.box_height,
+            "camera_height": world.camera_height,
+            "ceiling_height": world.ceiling_height,
+        },
+        DESCR=_DESCR,
+    )

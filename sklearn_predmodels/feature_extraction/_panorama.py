@@ -1,0 +1,579 @@
+"""Global appearance features of panoramic images (seed secs. 2.1 and 3.1)."""
+
+import math
+from numbers import Integral, Real
+
+import cv2
+import numpy as np
+from joblib import Parallel, delayed
+from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
+from sklearn.utils import check_random_state
+from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils.validation import (
+    _check_feature_names_in,
+    check_is_fitted,
+    validate_data,
+)
+
+from ._steerable_pyramid import _analysis
+from ._unwrap import _check_geometry, _check_shape2, _unwrap_maps
+
+FEATURE_FAMILIES = ("fft", "hist", "sp", "bow")
+_THIRDS = ("top", "mid", "bot")
+_LUMA = np.array([0.299, 0.587, 0.114])
+
+
+# --------------------------------------------------------------------------- #
+# Pure functions on batches of grey panoramas (n, H, W) float64 in [0, 1]      #
+# --------------------------------------------------------------------------- #
+
+
+def _resize_batch(grey, shape):
+    """Resize each image to ``shape`` (area averaging when shrinking)."""
+    h, w = shape
+    n, gh, gw = grey.shape
+    if (gh, gw) == (h, w):
+        return grey
+    interp = cv2.INTER_AREA if (h <= gh and w <= gw) else cv2.INTER_LINEAR
+    out = np.empty((n, h, w), dtype=np.float64)
+    for i in range(n):
+        out[i] = cv2.resize(grey[i], (w, h), interpolation=interp)
+    return out
+
+
+def fft_features(grey, fft_size=128, n_fft=64):
+    """FFT magnitudes ``|F(1,0)|..|F(n_fft,0)|, |F(0,1)|..|F(0,n_fft)|`` (seed 2.1).
+
+    Each image is resized to ``fft_size x fft_size``; the axis components of
+    its 2-D DFT are the 1-D DFTs of the row sums (``F(rho, 0)``) and of the
+    column sums (``F(0, l)``), so no 2-D transform is needed. Magnitudes are
+    divided by ``fft_size**2`` (``F(0, 0)`` would be the mean grey level). A
+    circular shift of the columns (a yaw rotation) leaves every magnitude
+    unchanged.
+    """
+    small = _resize_batch(grey, (fft_size, fft_size))
+    rows = np.fft.fft(small.sum(axis=2), axis=1)[:, 1 : n_fft + 1]
+    cols = np.fft.fft(small.sum(axis=1), axis=1)[:, 1 : n_fft + 1]
+    return np.hstack([np.abs(rows), np.abs(cols)]) / float(fft_size * fft_size)
+
+
+def hist_features(grey, n_bins=156):
+    """Normalised grey-level histogram over ``[0, 1]`` in ``n_bins`` equal bins.
+
+    Values outside ``[0, 1]`` fall in the end bins. Each row sums to 1.
+    """
+    n = grey.shape[0]
+    out = np.empty((n, n_bins))
+    buf = np.empty(grey.shape[1:], np.float64)
+    for i in range(n):  # one image at a time stays in cache
+        np.multiply(grey[i], n_bins, out=buf)
+        np.clip(buf, 0, n_bins - 1, out=buf)
+        out[i] = np.bincount(buf.astype(np.intp).ravel(), minlength=n_bins)
+    return out / float(buf.size)
+
+
+def sp_features(grey, sp_shape=(64, 256), n_scales=4, n_orientations=6, chunk=2):
+    """Steerable-pyramid features: mean |response| over row thirds (seed 2.1).
+
+    Each image is resized to ``sp_shape`` and decomposed by
+    :func:`steerable_pyramid` into ``n_scales x n_orientations`` subbands;
+    each subband gives the mean absolute response over its top, middle and
+    bottom thirds (``np.array_split`` of its rows), ordered scale, orientation,
+    third.
+    """
+    small = _resize_batch(grey, sp_shape)
+    n = small.shape[0]
+    out = np.empty((n, n_scales, n_orientations, 3))
+    for start in range(0, n, chunk):
+        part = small[start : start + chunk]
+        pyr = _analysis(part, n_scales, n_orientations, with_highpass=False)
+        for s, band in enumerate(pyr["bands"]):
+            mag = np.abs(band).mean(axis=-1)  # (m, K, rows)
+            for t, block in enumerate(np.array_split(mag, 3, axis=-1)):
+                out[start : start + chunk, s, :, t] = block.mean(axis=-1)
+    return out.reshape(n, -1)
+
+
+def _make_detector(descriptor):
+    if descriptor == "orb":
+        return cv2.ORB_create(nfeatures=500, edgeThreshold=15, patchSize=15)
+    return cv2.SIFT_create(nfeatures=500)
+
+
+def _descriptors(grey, descriptor):
+    """Local descriptors per image, as float arrays (ORB bits unpacked to 0/1)."""
+    detector = _make_detector(descriptor)
+    result = []
+    for image in grey:
+        img8 = np.clip(np.round(image * 255.0), 0, 255).astype(np.uint8)
+        _, desc = detector.detectAndCompute(img8, None)
+        if desc is None:
+            dim = 256 if descriptor == "orb" else 128
+            result.append(np.zeros((0, dim)))
+        elif descriptor == "orb":
+            result.append(np.unpackbits(desc, axis=1).astype(np.float64))
+        else:
+            result.append(desc.astype(np.float64))
+    return result
+
+
+def bow_features(grey, codebook, descriptor="orb"):
+    """Normalised histogram of visual words (nearest codeword per descriptor).
+
+    An image without any descriptor gets an all-zero row.
+    """
+    k = codebook.shape[0]
+    c2 = np.sum(codebook**2, axis=1)
+    out = np.zeros((grey.shape[0], k))
+    for i, desc in enumerate(_descriptors(grey, descriptor)):
+        if desc.shape[0] == 0:
+            continue
+        d2 = c2[None, :] - 2.0 * desc @ codebook.T
+        words = np.argmin(d2, axis=1)
+        out[i] = np.bincount(words, minlength=k) / desc.shape[0]
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# The estimator                                                                #
+# --------------------------------------------------------------------------- #
+
+
+def _validate_features(features):
+    if isinstance(features, str):
+        features = (features,)
+    features = tuple(features)
+    if not features:
+        raise ValueError("features must name at least one feature family")
+    bad = [f for f in features if f not in FEATURE_FAMILIES]
+    if bad:
+        raise ValueError(
+            f"unknown feature families {bad}; choose from {list(FEATURE_FAMILIES)}"
+        )
+    if len(set(features)) != len(features):
+        raise ValueError(f"features has duplicates: {features}")
+    return features
+
+
+class PanoramaFeatures(TransformerMixin, BaseEstimator):
+    """Unwrap omnidirectional images and extract global appearance features.
+
+    The image front end of the seed's chapters 2 and 3: an optional inverse
+    polar unwrapping of the donut image (seed Fig. 2.1 (a) -> (b)), grey
+    scale, then any subset of four feature families, concatenated in the
+    order given by ``features``:
+
+    * ``"fft"`` (seed 2.1, "FFT (128)"): the grey panorama resized to
+      ``fft_size x fft_size``; magnitudes of the first ``n_fft`` DFT
+      components on each axis ``|F(1,0)|..|F(n_fft,0)|, |F(0,1)|..|F(0,n_fft)|``
+      (``2 n_fft`` features, invariant to yaw);
+    * ``"hist"`` ("Histogram (156)"): the normalised grey-level histogram in
+      ``n_bins`` bins;
+    * ``"sp"`` ("SP (72)"): a steerable pyramid of ``sp_scales x
+      sp_orientations`` subbands, each summarised by its mean absolute
+      response over the top, middle and bottom thirds;
+    * ``"bow"`` (seed Table 2.3): a bag of visual words: ORB or SIFT
+      descriptors, a k-means codebook of ``n_words`` learned in ``fit``, the
+      normalised word histogram of each image.
+
+    Parameters
+    ----------
+    features : tuple of {"fft", "hist", "sp", "bow"}, default=("fft", "hist", "sp")
+        Feature families, in output order.
+    image_shape : tuple of int or None, default=None
+        ``(H, W)`` or ``(H, W, C)`` to reshape 2-D input rows into images.
+        None with 2-D input takes each row as a ``1 x n_features`` image.
+        Ignored for 3-D ``(n, H, W)`` and 4-D ``(n, H, W, C)`` input.
+    center : (float, float) or None, default=None
+        Mirror centre ``(cx, cy)`` in pixels. None: the images are panoramas
+        already; otherwise they are unwrapped with
+        :func:`~sklearn_predmodels.feature_extraction.unwrap_panorama`.
+    inner_radius, outer_radius : float or None, default=None
+        Ring radii in pixels, required with ``center``.
+    panorama_shape : (int, int), default=(128, 512)
+        Size of the unwrapped panorama (used only with ``center``).
+    fft_size : int, default=128
+        Side of the square image the FFT is taken of.
+    n_fft : int, default=64
+        FFT components per axis; must be below ``fft_size``.
+    n_bins : int, default=156
+        Histogram bins.
+    sp_scales : int, default=4
+        Steerable-pyramid scales.
+    sp_orientations : int, default=6
+        Steerable-pyramid orientations.
+    sp_shape : (int, int), default=(64, 256)
+        Size the grey panorama is resized to before the pyramid; every scale
+        must keep at least 3 rows.
+    descriptor : {"orb", "sift"}, default="orb"
+        Local descriptor of the ``"bow"`` family (SURF, which the seed used,
+        is patented and not in OpenCV's free build).
+    n_words : int, default=50
+        Size of the visual-word codebook.
+    n_jobs : int or None, default=None
+        Parallel jobs over chunks of images (joblib threads).
+    batch_size : int, default=256
+        Images per chunk: bounds the memory of a transform.
+    random_state : int, RandomState instance or None, default=None
+        Seeds the k-means codebook of ``"bow"`` (the only randomness).
+
+    Attributes
+    ----------
+    n_features_in_ : int
+        ``X.shape[1]`` seen in ``fit``.
+    feature_names_in_ : ndarray of shape (n_features_in_,)
+        Column names of a DataFrame ``X`` (2-D input only).
+    image_shape_ : tuple of int
+        Shape of one input image.
+    codebook_ : ndarray of shape (n_words, descriptor_dim)
+        Visual words (only with ``"bow"``).
+    n_features_out_ : int
+        Number of output features.
+
+    See Also
+    --------
+    sklearn_predmodels.feature_extraction.unwrap_panorama : the unwrapping.
+    sklearn_predmodels.feature_extraction.steerable_pyramid : the pyramid.
+    sklearn_predmodels.datasets.make_panoramic_world : simulated donut images.
+
+    Notes
+    -----
+    Input scale: integer images are taken on the 0-255 scale, float images on
+    ``[0, 1]``; colour is converted to grey by ``0.299 R + 0.587 G + 0.114 B``
+    (RGB order). The FFT magnitudes are divided by ``fft_size**2`` so that they
+    do not depend on the size; the seed reports raw magnitudes, which differ
+    by that constant. The FFT on each axis is computed from the 1-D transform
+    of the row (column) sums, which equals the 2-D DFT's axis.
+
+    The ``"sp"`` and ``"fft"`` families resize the panorama to a fixed size,
+    so any image (even a ``1 x d`` row) gives the same number of features.
+    Feature names (1-based counts): ``fft_row_1`` .. ``fft_row_{n_fft}``
+    (``|F(rho, 0)|``), ``fft_col_1`` .. (``|F(0, l)|``), ``hist_1`` ..
+    ``hist_{n_bins}``, ``sp_s{scale}_o{orientation}_{top|mid|bot}``,
+    ``bow_1`` .. ``bow_{n_words}``.
+
+    References
+    ----------
+    Seed sec. 2.1 (FFT, histogram, steerable pyramid and SURF features; the
+    FFT equation) and sec. 3.1 (unwrapping, concatenated feature types).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.feature_extraction import PanoramaFeatures
+    >>> rng = np.random.default_rng(0)
+    >>> panoramas = rng.random((5, 64, 256))
+    >>> pf = PanoramaFeatures().fit(panoramas)
+    >>> pf.transform(panoramas).shape
+    (5, 356)
+    >>> pf.get_feature_names_out()[[0, 128, 284]].tolist()
+    ['fft_row_1', 'hist_1', 'sp_s1_o1_top']
+    """
+
+    _parameter_constraints: dict = {
+        "features": [tuple, list, str],
+        "image_shape": [None, tuple, list],
+        "center": [None, tuple, list, np.ndarray],
+        "inner_radius": [None, Interval(Real, 0, None, closed="left")],
+        "outer_radius": [None, Interval(Real, 0, None, closed="neither")],
+        "panorama_shape": [tuple, list],
+        "fft_size": [Interval(Integral, 2, None, closed="left")],
+        "n_fft": [Interval(Integral, 1, None, closed="left")],
+        "n_bins": [Interval(Integral, 1, None, closed="left")],
+        "sp_scales": [Interval(Integral, 1, None, closed="left")],
+        "sp_orientations": [Interval(Integral, 1, None, closed="left")],
+        "sp_shape": [tuple, list],
+        "descriptor": [StrOptions({"orb", "sift"})],
+        "n_words": [Interval(Integral, 1, None, closed="left")],
+        "n_jobs": [None, Integral],
+        "batch_size": [Interval(Integral, 1, None, closed="left")],
+        "random_state": ["random_state"],
+    }
+
+    def __init__(
+        self,
+        features=("fft", "hist", "sp"),
+        *,
+        image_shape=None,
+        center=None,
+        inner_radius=None,
+        outer_radius=None,
+        panorama_shape=(128, 512),
+        fft_size=128,
+        n_fft=64,
+        n_bins=156,
+        sp_scales=4,
+        sp_orientations=6,
+        sp_shape=(64, 256),
+        descriptor="orb",
+        n_words=50,
+        n_jobs=None,
+        batch_size=256,
+        random_state=None,
+    ):
+        self.features = features
+        self.image_shape = image_shape
+        self.center = center
+        self.inner_radius = inner_radius
+        self.outer_radius = outer_radius
+        self.panorama_shape = panorama_shape
+        self.fft_size = fft_size
+        self.n_fft = n_fft
+        self.n_bins = n_bins
+        self.sp_scales = sp_scales
+        self.sp_orientations = sp_orientations
+        self.sp_shape = sp_shape
+        self.descriptor = descriptor
+        self.n_words = n_words
+        self.n_jobs = n_jobs
+        self.batch_size = batch_size
+        self.random_state = random_state
+
+    # -- validation ---------------------------------------------------------- #
+
+    def _check_settings(self):
+        features = _validate_features(self.features)
+        if self.n_fft >= self.fft_size:
+            raise ValueError(
+                f"n_fft={self.n_fft} must be smaller than fft_size={self.fft_size}"
+            )
+        sp_h, sp_w = _check_shape2(self.sp_shape, "sp_shape")
+        if "sp" in features:
+            min_side = 3 * 2 ** (self.sp_scales - 1)
+            if sp_h < min_side or sp_w < 2 ** (self.sp_scales - 1):
+                raise ValueError(
+                    f"sp_shape={tuple(self.sp_shape)} is too small for "
+                    f"sp_scales={self.sp_scales}: need at least {min_side} rows "
+                    "so every scale has 3 rows"
+                )
+        geometry = None
+        if self.center is not None:
+            if self.inner_radius is None or self.outer_radius is None:
+                raise ValueError("center needs both inner_radius and outer_radius")
+            geometry = _check_geometry(
+                self.center, self.inner_radius, self.outer_radius
+            )
+            _check_shape2(self.panorama_shape, "panorama_shape")
+        elif self.inner_radius is not None or self.outer_radius is not None:
+            raise ValueError("inner_radius/outer_radius need center")
+        return features, geometry
+
+    def _images(self, X, shape):
+        """Reshape validated ``X`` into images ``(n, H, W[, C])``."""
+        if X.ndim == 2:
+            if shape is None:
+                return X[:, None, :]
+            return X.reshape((X.shape[0],) + shape)
+        return X
+
+    def _image_shape(self, X):
+        if X.ndim > 2:
+            if X.ndim > 4 or (X.ndim == 4 and X.shape[-1] not in (1, 3, 4)):
+                raise ValueError(
+                    f"images must be (n, H, W) or (n, H, W, 3); got shape {X.shape}"
+                )
+            return tuple(X.shape[1:])
+        if self.image_shape is None:
+            return None
+        shape = tuple(int(s) for s in self.image_shape)
+        if len(shape) not in (2, 3) or min(shape) < 1:
+            raise ValueError(f"image_shape must be (H, W) or (H, W, C), got {shape}")
+        if len(shape) == 3 and shape[-1] not in (1, 3, 4):
+            raise ValueError(f"image_shape channels must be 1, 3 or 4, got {shape}")
+        if math.prod(shape) != X.shape[1]:
+            raise ValueError(
+                f"image_shape {shape} has {math.prod(shape)} pixels but X has "
+                f"{X.shape[1]} features"
+            )
+        return shape
+
+    # -- computation --------------------------------------------------------- #
+
+    def _grey_panoramas(self, images, geometry, scale):
+        """Grey float64 panoramas in [0, 1] of one chunk."""
+        n = images.shape[0]
+        if geometry is None:
+            grey = images.astype(np.float64)
+            if grey.ndim == 4:
+                c = min(grey.shape[-1], 3)
+                grey = grey[..., :c] @ (_LUMA[:c] / _LUMA[:c].sum())
+            return grey * scale
+        ph, pw = (int(s) for s in self.panorama_shape)
+        map_x, map_y = _unwrap_maps(*geometry, ph, pw)
+        out = np.empty((n, ph, pw), dtype=np.float64)
+        native = images.dtype == np.uint8 and images.ndim == 3
+        for i in range(n):
+            # uint8 grey donuts are remapped as they are (like unwrap_panorama)
+            img = images[i] if native else images[i].astype(np.float32)
+            if img.ndim == 3:
+                c = min(img.shape[-1], 3)
+                img = img[..., :c] @ (_LUMA[:c] / _LUMA[:c].sum()).astype(np.float32)
+            out[i] = cv2.remap(
+                np.ascontiguousarray(img),
+                map_x,
+                map_y,
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+            )
+        return out * scale
+
+    def _chunk_features(self, images, features, geometry, scale):
+        # a few images at a time keep the temporaries in cache
+        return np.vstack(
+            [
+                self._mini_batch_features(images[s : s + 4], features, geometry, scale)
+                for s in range(0, images.shape[0], 4)
+            ]
+        )
+
+    def _mini_batch_features(self, images, features, geometry, scale):
+        grey = self._grey_panoramas(images, geometry, scale)
+        parts = []
+        for family in features:
+            if family == "fft":
+                parts.append(fft_features(grey, self.fft_size, self.n_fft))
+            elif family == "hist":
+                parts.append(hist_features(grey, self.n_bins))
+            elif family == "sp":
+                parts.append(
+                    sp_features(
+                        grey,
+                        tuple(int(s) for s in self.sp_shape),
+                        self.sp_scales,
+                        self.sp_orientations,
+                    )
+                )
+            else:
+                parts.append(bow_features(grey, self.codebook_, self.descriptor))
+        return np.hstack(parts)
+
+    def _run(self, images, features, geometry, scale, func):
+        n = images.shape[0]
+        starts = range(0, n, self.batch_size)
+        chunks = [images[s : s + self.batch_size] for s in starts]
+        if self.n_jobs in (None, 1) or len(chunks) == 1:
+            return [func(c, features, geometry, scale) for c in chunks]
+        return Parallel(n_jobs=self.n_jobs, prefer="threads")(
+            delayed(func)(c, features, geometry, scale) for c in chunks
+        )
+
+    @staticmethod
+    def _scale(X):
+        return 1.0 / 255.0 if np.issubdtype(X.dtype, np.integer) else 1.0
+
+    # -- public API ---------------------------------------------------------- #
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(self, X, y=None):
+        """Check the input and, with ``"bow"``, learn the visual-word codebook.
+
+        Parameters
+        ----------
+        X : array-like of shape (n, H, W), (n, H, W, C) or (n, n_features)
+            Images (see ``image_shape``).
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        self : PanoramaFeatures
+        """
+        features, geometry = self._check_settings()
+        X = validate_data(self, X, allow_nd=True, dtype="numeric")
+        self.image_shape_ = self._image_shape(X)
+        images = self._images(X, self.image_shape_)
+        if self.image_shape_ is None:
+            self.image_shape_ = images.shape[1:]
+        scale = self._scale(X)
+        if "bow" in features:
+            rng = check_random_state(self.random_state)
+            descs = []
+            for grey in self._run(
+                images,
+                (),
+                geometry,
+                scale,
+                lambda c, f, g, s: self._grey_panoramas(c, g, s),
+            ):
+                descs.extend(_descriptors(grey, self.descriptor))
+            pool = np.vstack(descs)
+            if pool.shape[0] < self.n_words:
+                raise ValueError(
+                    f"only {pool.shape[0]} local descriptors were found in X, fewer "
+                    f"than n_words={self.n_words}; use larger images or fewer words"
+                )
+            if pool.shape[0] > 10000:
+                pool = pool[np.sort(rng.choice(pool.shape[0], 10000, replace=False))]
+            from sklearn.cluster import KMeans
+
+            km = KMeans(self.n_words, n_init=1, random_state=rng)
+            km.fit(pool.astype(np.float32))
+            self.codebook_ = km.cluster_centers_.astype(np.float64)
+        self.n_features_out_ = len(self._names(features))
+        return self
+
+    def transform(self, X):
+        """Feature vectors of the images.
+
+        Parameters
+        ----------
+        X : array-like of shape (n, H, W), (n, H, W, C) or (n, n_features)
+            Images of the shape seen in ``fit``.
+
+        Returns
+        -------
+        features : ndarray of shape (n, n_features_out_)
+        """
+        check_is_fitted(self)
+        features, geometry = self._check_settings()
+        X = validate_data(self, X, allow_nd=True, dtype="numeric", reset=False)
+        shape = self._image_shape(X)
+        images = self._images(X, shape)
+        if images.shape[1:] != tuple(self.image_shape_):
+            raise ValueError(
+                f"images of shape {images.shape[1:]} but fit saw {self.image_shape_}"
+            )
+        parts = self._run(
+            images, features, geometry, self._scale(X), self._chunk_features
+        )
+        return np.vstack(parts)
+
+    def _names(self, features):
+        names = []
+        for family in features:
+            if family == "fft":
+                names += [f"fft_row_{k}" for k in range(1, self.n_fft + 1)]
+                names += [f"fft_col_{k}" for k in range(1, self.n_fft + 1)]
+            elif family == "hist":
+                names += [f"hist_{k}" for k in range(1, self.n_bins + 1)]
+            elif family == "sp":
+                names += [
+                    f"sp_s{s}_o{o}_{t}"
+                    for s in range(1, self.sp_scales + 1)
+                    for o in range(1, self.sp_orientations + 1)
+                    for t in _THIRDS
+                ]
+            else:
+                names += [f"bow_{k}" for k in range(1, self.n_words + 1)]
+        return names
+
+    def get_feature_names_out(self, input_features=None):
+        """Names of the output features (``fft_row_1``, ``hist_17``, ...).
+
+        Parameters
+        ----------
+        input_features : array-like of str or None, default=None
+            Only checked against ``feature_names_in_``.
+
+        Returns
+        -------
+        feature_names_out : ndarray of str objects
+        """
+        check_is_fitted(self, "n_features_out_")
+        _check_feature_names_in(self, input_features, generate_names=False)
+        return np.asarray(self._names(_validate_features(self.features)), dtype=object)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.input_tags.three_d_array = True
+        return tags

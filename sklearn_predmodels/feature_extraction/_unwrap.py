@@ -1,0 +1,406 @@
+"""Donut (omnidirectional) image <-> panorama by inverse polar mapping (seed 2.1).
+
+Conventions shared by every function here and by
+:func:`sklearn_predmodels.datasets.make_panoramic_world`:
+
+* ``center = (cx, cy)`` is in pixel coordinates, ``cx`` the column and ``cy``
+  the row of the mirror's axis in the donut image (OpenCV order);
+* panorama row 0 is the outer radius and the last row the inner radius (for a
+  camera looking up into a mirror the outer ring is the top of the scene);
+* panorama column ``j`` looks along the azimuth ``theta_j = 2 pi j / W``
+  measured from the image's +x axis towards +y (counter-clockwise on screen is
+  clockwise in the world: a yaw rotation of the camera is a circular shift of
+  the panorama's columns).
+"""
+
+import math
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+_INTERPOLATIONS = {
+    "nearest": cv2.INTER_NEAREST,
+    "linear": cv2.INTER_LINEAR,
+    "cubic": cv2.INTER_CUBIC,
+}
+
+
+def _check_geometry(center, inner_radius, outer_radius):
+    try:
+        cx, cy = (float(c) for c in center)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"center must be a pair (cx, cy), got {center!r}") from exc
+    inner, outer = float(inner_radius), float(outer_radius)
+    if not (np.isfinite([cx, cy, inner, outer]).all()):
+        raise ValueError("center and radii must be finite")
+    if inner < 0 or outer <= inner:
+        raise ValueError(
+            f"need 0 <= inner_radius < outer_radius, got inner_radius={inner}, "
+            f"outer_radius={outer}"
+        )
+    return cx, cy, inner, outer
+
+
+def _check_shape2(shape, name):
+    try:
+        h, w = (int(s) for s in shape)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a pair of ints, got {shape!r}") from exc
+    if h < 1 or w < 1:
+        raise ValueError(f"{name} must be positive, got {shape!r}")
+    return h, w
+
+
+@lru_cache(maxsize=16)
+def _unwrap_maps(cx, cy, inner, outer, height, width):
+    """``(map_x, map_y)`` float32 of shape ``(height, width)``: panorama -> donut."""
+    # radius sampled at row centres, outer radius at row 0
+    if height == 1:
+        radius = np.array([(inner + outer) / 2.0])
+    else:
+        radius = outer - (outer - inner) * np.arange(height) / (height - 1)
+    theta = 2.0 * np.pi * np.arange(width) / width
+    map_x = cx + radius[:, None] * np.cos(theta)[None, :]
+    map_y = cy + radius[:, None] * np.sin(theta)[None, :]
+    map_x, map_y = map_x.astype(np.float32), map_y.astype(np.float32)
+    map_x.flags.writeable = False
+    map_y.flags.writeable = False
+    return map_x, map_y
+
+
+@lru_cache(maxsize=16)
+def _wrap_maps(cx, cy, inner, outer, pano_h, pano_w, img_h, img_w):
+    """Maps donut pixel -> panorama coordinates, and the ring mask."""
+    yy, xx = np.mgrid[0:img_h, 0:img_w].astype(np.float64)
+    dx, dy = xx - cx, yy - cy
+    radius = np.hypot(dx, dy)
+    theta = np.mod(np.arctan2(dy, dx), 2.0 * np.pi)
+    col = theta * pano_w / (2.0 * np.pi)  # in [0, pano_w]; column pano_w wraps
+    if pano_h == 1:
+        row = np.zeros_like(radius)
+    else:
+        row = (outer - radius) * (pano_h - 1) / (outer - inner)
+    mask = (radius >= inner) & (radius <= outer)
+    row = np.clip(row, 0, pano_h - 1)
+    maps = (col.astype(np.float32), row.astype(np.float32))
+    for m in maps:
+        m.flags.writeable = False
+    mask.flags.writeable = False
+    return maps[0], maps[1], mask
+
+
+def _as_image_batch(images, name="images"):
+    """Return ``(batch, single)``: a ``(n, H, W[, C])`` array and whether one was given."""
+    arr = np.asarray(images)
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.number) or arr.dtype == bool
+    ):
+        raise TypeError(f"{name} must be a numeric array, got dtype {arr.dtype}")
+    if arr.ndim == 2:
+        return arr[None], True
+    if arr.ndim == 3:
+        if arr.shape[-1] in (3, 4):
+            return arr[None], True
+        return arr, False
+    if arr.ndim == 4:
+        return arr, False
+    raise ValueError(
+        f"{name} must be (H, W), (H, W, 3), (n, H, W) or (n, H, W, 3); "
+        f"got shape {arr.shape}"
+    )
+
+
+def _cv_ready(image):
+    """OpenCV's remap needs float32/float64/uint8/uint16/int16 contiguous arrays."""
+    if image.dtype in (np.uint8, np.uint16, np.int16, np.float32, np.float64):
+        return np.ascontiguousarray(image)
+    return np.ascontiguousarray(image, dtype=np.float64)
+
+
+def unwrap_panorama(
+    images,
+    center,
+    inner_radius,
+    outer_radius,
+    panorama_shape=(128, 512),
+    *,
+    interpolation="linear",
+):
+    """Unwrap donut-shaped omnidirectional images into panoramas (seed sec. 2.1).
+
+    The inverse polar mapping of the seed's Fig. 2.1 (a) -> (b): panorama pixel
+    ``(i, j)`` takes the donut's value at radius
+    ``r_i = outer - (outer - inner) i / (H - 1)`` and azimuth
+    ``theta_j = 2 pi j / W`` about ``center`` (bilinear by default, OpenCV
+    ``remap``; the maps are computed once per geometry and cached).
+
+    Parameters
+    ----------
+    images : array-like of shape (H, W), (H, W, C), (n, H, W) or (n, H, W, C)
+        One image or a batch (``C`` is 3 or 4; a 3-D array whose last axis is
+        3 or 4 is taken as one colour image).
+    center : (float, float)
+        Mirror axis ``(cx, cy)`` in pixels (column, row).
+    inner_radius, outer_radius : float
+        Radii of the ring in pixels.
+    panorama_shape : (int, int), default=(128, 512)
+        ``(rows, columns)`` of the panorama.
+    interpolation : {"linear", "nearest", "cubic"}, default="linear"
+        OpenCV interpolation.
+
+    Returns
+    -------
+    panoramas : ndarray of shape (n, rows, columns[, C]) or (rows, columns[, C])
+        Same dtype as ``images``; pixels that fall outside the image are 0.
+
+    See Also
+    --------
+    wrap_panorama : the forward (panorama -> donut) mapping.
+    estimate_mirror_geometry : estimate ``center`` and the radii.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.feature_extraction import unwrap_panorama
+    >>> donut = np.zeros((100, 100), dtype=np.uint8)
+    >>> unwrap_panorama(donut, (49.5, 49.5), 10, 45, (16, 64)).shape
+    (16, 64)
+    """
+    cx, cy, inner, outer = _check_geometry(center, inner_radius, outer_radius)
+    height, width = _check_shape2(panorama_shape, "panorama_shape")
+    if interpolation not in _INTERPOLATIONS:
+        raise ValueError(
+            f"interpolation must be one of {sorted(_INTERPOLATIONS)}, "
+            f"got {interpolation!r}"
+        )
+    batch, single = _as_image_batch(images)
+    map_x, map_y = _unwrap_maps(cx, cy, inner, outer, height, width)
+    flag = _INTERPOLATIONS[interpolation]
+    dtype = batch.dtype
+    out = []
+    for image in batch:
+        src = _cv_ready(image)
+        if src.ndim == 3 and src.shape[-1] > 4:
+            raise ValueError(f"too many channels: {src.shape[-1]}")
+        res = cv2.remap(src, map_x, map_y, flag, borderMode=cv2.BORDER_CONSTANT)
+        out.append(res)
+    result = np.stack(out).astype(dtype, copy=False)
+    return result[0] if single else result
+
+
+def wrap_panorama(
+    panoramas,
+    center,
+    inner_radius,
+    outer_radius,
+    image_shape,
+    *,
+    fill=0,
+    interpolation="linear",
+    return_mask=False,
+):
+    """Map panoramas back onto the donut of an omnidirectional image.
+
+    The forward model of :func:`unwrap_panorama`: donut pixel ``(x, y)`` at
+    radius ``r`` and azimuth ``theta`` takes the panorama's value at row
+    ``(outer - r) (H - 1) / (outer - inner)`` and column ``theta W / (2 pi)``,
+    interpolated circularly across the 0/360 degree seam. Pixels outside the
+    ring get ``fill``.
+
+    Parameters
+    ----------
+    panoramas : array-like of shape (H, W), (H, W, C), (n, H, W) or (n, H, W, C)
+        One panorama or a batch.
+    center : (float, float)
+        Mirror axis ``(cx, cy)`` in pixels.
+    inner_radius, outer_radius : float
+        Ring radii in pixels.
+    image_shape : (int, int)
+        ``(rows, columns)`` of the donut image.
+    fill : float, default=0
+        Value outside the ring.
+    interpolation : {"linear", "nearest", "cubic"}, default="linear"
+        OpenCV interpolation.
+    return_mask : bool, default=False
+        Also return the boolean ring mask of shape ``image_shape``.
+
+    Returns
+    -------
+    images : ndarray of shape (n, rows, columns[, C]) or (rows, columns[, C])
+        Same dtype as ``panoramas``.
+    mask : ndarray of shape image_shape
+        Only when ``return_mask``: True inside the ring.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.feature_extraction import wrap_panorama
+    >>> pano = np.full((16, 64), 200, dtype=np.uint8)
+    >>> donut = wrap_panorama(pano, (49.5, 49.5), 10, 45, (100, 100))
+    >>> int(donut[50, 80]), int(donut[50, 50]), int(donut[0, 0])
+    (200, 0, 0)
+    """
+    cx, cy, inner, outer = _check_geometry(center, inner_radius, outer_radius)
+    img_h, img_w = _check_shape2(image_shape, "image_shape")
+    if interpolation not in _INTERPOLATIONS:
+        raise ValueError(
+            f"interpolation must be one of {sorted(_INTERPOLATIONS)}, "
+            f"got {interpolation!r}"
+        )
+    batch, single = _as_image_batch(panoramas, "panoramas")
+    pano_h, pano_w = batch.shape[1:3]
+    map_x, map_y, mask = _wrap_maps(cx, cy, inner, outer, pano_h, pano_w, img_h, img_w)
+    flag = _INTERPOLATIONS[interpolation]
+    dtype = batch.dtype
+    out = []
+    for pano in batch:
+        src = _cv_ready(pano)
+        # one wrapped column on each side makes the 0/360 seam continuous
+        src = np.concatenate([src[:, -1:], src, src[:, :2]], axis=1)
+        res = cv2.remap(src, map_x + 1.0, map_y, flag, borderMode=cv2.BORDER_REPLICATE)
+        res = np.array(res, dtype=dtype)
+        res[~mask] = fill
+        out.append(res)
+    result = np.stack(out)
+    result = result[0] if single else result
+    return (result, mask.copy()) if return_mask else result
+
+
+def _grey_mean(images):
+    batch, _ = _as_image_batch(images)
+    batch = batch.astype(np.float64)
+    if batch.ndim == 4:
+        batch = batch[..., :3] @ np.array([0.299, 0.587, 0.114])[: batch.shape[-1]]
+    return batch.mean(axis=0)
+
+
+def _radial_profile(image, cx, cy, max_radius):
+    """Mean over azimuth of ``image`` at integer radii 0..max_radius (valid pixels)."""
+    n_r = int(math.ceil(max_radius)) + 1
+    n_theta = max(64, int(2 * np.pi * max_radius))
+    radius = np.arange(n_r, dtype=np.float64)
+    theta = 2 * np.pi * np.arange(n_theta) / n_theta
+    xs = cx + radius[:, None] * np.cos(theta)
+    ys = cy + radius[:, None] * np.sin(theta)
+    h, w = image.shape
+    valid = (xs >= 0) & (xs <= w - 1) & (ys >= 0) & (ys <= h - 1)
+    vals = cv2.remap(
+        np.ascontiguousarray(image, dtype=np.float32),
+        xs.astype(np.float32),
+        ys.astype(np.float32),
+        cv2.INTER_LINEAR,
+    ).astype(np.float64)
+    count = valid.sum(axis=1)
+    prof = np.where(
+        count > 0, (vals * valid).sum(axis=1) / np.maximum(count, 1), np.nan
+    )
+    return prof, count
+
+
+def estimate_mirror_geometry(images, center=None, *, smooth=3.0):
+    """Estimate the centre and the inner and outer radii of the mirror's ring.
+
+    Works on the mean grey image of the batch (moving content averages out):
+
+    1. centre (when not given): Otsu threshold of the mean image, the largest
+       bright connected region, its holes filled; the centre of its minimum
+       enclosing circle;
+    2. radii: the azimuthal mean profile ``m(r)`` over the pixels inside the
+       image, smoothed by a Gaussian of ``smooth`` pixels; the outer radius is
+       the steepest fall ``min dm/dr`` (bright mirror to dark housing), the
+       inner radius the steepest rise ``max dm/dr`` inside it (dark camera
+       hole to the bright ring).
+
+    Parameters
+    ----------
+    images : array-like of shape (H, W), (H, W, 3), (n, H, W) or (n, H, W, 3)
+        One donut image or several from the same camera.
+    center : (float, float) or None, default=None
+        Known centre ``(cx, cy)`` (e.g. from a calibration); estimated if None.
+    smooth : float, default=3.0
+        Gaussian smoothing (pixels) of the radial profile.
+
+    Returns
+    -------
+    center : (float, float)
+        ``(cx, cy)`` in pixels.
+    inner_radius, outer_radius : float
+        In pixels.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.feature_extraction import (
+    ...     estimate_mirror_geometry, wrap_panorama)
+    >>> rng = np.random.default_rng(0)
+    >>> pano = rng.integers(100, 255, size=(40, 200)).astype(np.uint8)
+    >>> donut = wrap_panorama(pano, (100.0, 90.0), 25, 80, (180, 200))
+    >>> (cx, cy), r0, r1 = estimate_mirror_geometry(donut)
+    >>> bool(abs(cx - 100) < 2 and abs(cy - 90) < 2)
+    True
+    >>> bool(abs(r0 - 25) < 3 and abs(r1 - 80) < 3)
+    True
+    """
+    mean = _grey_mean(images)
+    h, w = mean.shape
+    if center is None:
+        lo, hi = mean.min(), mean.max()
+        if hi <= lo:
+            raise ValueError("the images are constant: no ring to find")
+        scaled = np.round(255 * (mean - lo) / (hi - lo)).astype(np.uint8)
+        _, binary = cv2.threshold(scaled, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not contours:
+            raise ValueError("no bright ring found in the images")
+        largest = max(contours, key=cv2.contourArea)
+        (cx, cy), _ = cv2.minEnclosingCircle(largest)
+        cx, cy = float(cx), float(cy)
+    else:
+        cx, cy = (float(c) for c in center)
+    corners = np.array([[0, 0], [0, h - 1], [w - 1, 0], [w - 1, h - 1]], float)
+    max_radius = float(np.max(np.hypot(corners[:, 0] - cx, corners[:, 1] - cy)))
+    prof, count = _radial_profile(mean, cx, cy, max_radius)
+    # ignore radii seen by too few pixels (the corners)
+    keep = count >= 0.25 * count.max()
+    last = int(np.nonzero(keep)[0].max())
+    prof = prof[: last + 1]
+    prof = np.where(np.isnan(prof), np.nanmean(prof), prof)
+    if smooth > 0:
+        half = int(3 * smooth) + 1
+        kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / smooth) ** 2)
+        kernel /= kernel.sum()
+        padded = np.pad(prof, half, mode="edge")
+        prof = np.convolve(padded, kernel, mode="same")[half:-half]
+    grad = np.gradient(prof)
+    outer = int(np.argmin(grad))
+    if outer < 2:
+        raise ValueError("could not find the ring's outer edge")
+    inner = int(np.argmax(grad[: max(outer - 1, 1)]))
+    return (cx, cy), float(inner), float(outer)
+
+
+def read_ocam_calib(path):
+    """Read an OCamCalib ``calib_results.txt`` (Scaramuzza's toolbox).
+
+    Returns a dict with ``pol`` (direct polynomial, ascending), ``invpol``,
+    ``center`` as ``(cx, cy)`` in the *calibrated* image, ``affine`` (c, d, e),
+    ``image_shape`` (height, width), ``roi_radii`` (max, min) and ``crop``
+    (left, right) when present.
+    """
+    with open(path) as fh:
+        lines = [ln.strip() for ln in fh if ln.strip()]
+    values = [ln for ln in lines if not ln.startswith("#")]
+    nums = [np.array(v.split(), dtype=float) for v in values]
+    out = {
+        "pol": nums[0][1 : 1 + int(nums[0][0])],
+        "invpol": nums[1][1 : 1 + int(nums[1][0])],
+        "center": (float(nums[2][1]), float(nums[2][0])),
+        "affine": tuple(float(v) for v in nums[3]),
+        "image_shape": (int(nums[4][0]), int(nums[4][1])),
+    }
+    if len(nums) > 5:
+        out["roi_radii"] = (float(nums[5][0]), float(nums[5][1]))
+    if len(nums) > 6:
+        out["crop"] = (int(nums[6][0]), int(nums[6][1]))
+    return out
