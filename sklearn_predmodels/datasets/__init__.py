@@ -8,7 +8,12 @@ __getattr__, __dir__, __all__ = attach(
         "_panoramic_world": ["make_panoramic_world"],
         "_localization_loaders": ["load_victoria_park", "load_tuc_labyrinth"],
         "_aaa_scans": ["make_aaa_scans", "make_aaa_cohort"],
-        "_mdc_growth": ["simulate_mdc_growth", "translate_mdc", "merge_second_peak"],
+        "_mdc_growth": [
+            "simulate_mdc_growth",
+            "translate_mdc",
+            "merge_second_peak",
+            "elastin_damage",
+        ],
         "_mdc_windows": ["make_mdc_windows"],
         "_aaa_loaders": ["load_aneurysm_screening", "load_vmtk_aorta"],
     },

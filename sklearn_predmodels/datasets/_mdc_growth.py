@@ -1,0 +1,432 @@
+"""Maximum-diameter curves (MDCs) from a growth-and-remodeling simulator (seed 5.1.2, 5.3.4)."""
+
+import warnings
+
+import numpy as np
+
+from ._gr_model import G_COLLAGEN, advance, coupled_equilibrium
+
+__all__ = [
+    "elastin_damage",
+    "simulate_mdc_growth",
+    "translate_mdc",
+    "merge_second_peak",
+]
+
+# a site whose elastin damage is below this never leaves homeostasis by more than
+# ~1e-13 cm: it is not integrated (the diameter stays exactly healthy)
+_DAMAGE_FLOOR = 1e-13
+# diameters beyond this multiple of the healthy one (10 cm by default) are far past
+# rupture sizes: a warning says the model is outside its range
+_RUPTURE_RATIO = 5.0
+
+
+def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
+    """Elastin damage profile along the centerline (seed eq. (5.1)).
+
+    ``d(s) = k_d exp(-|s - mu_d|**alpha / (2 sigma_d**alpha))``; for ``alpha = 2``
+    this is (5.1) exactly, and for other ``alpha`` ``sigma_d`` stays a width (in
+    the units of ``s``) instead of carrying the units ``s**(alpha/2)`` it has in
+    the literal (5.1).
+
+    Parameters
+    ----------
+    s : array-like
+        Positions along the centerline (cm).
+    k_d, sigma_d, mu_d : float or array-like
+        Peak damage in [0, 1], width (cm) and centre (cm); broadcast against ``s``.
+    alpha : float, default=2
+        Shape exponent (the seed uses 2 or 4).
+
+    Returns
+    -------
+    d : ndarray
+        Damage in [0, k_d].
+    """
+    s = np.asarray(s, dtype=float)
+    return k_d * np.exp(-0.5 * (np.abs(s - mu_d) / sigma_d) ** alpha)
+
+
+def _check_parameters(parameters, centerline_length):
+    P = np.asarray(parameters, dtype=float)
+    single = P.ndim == 1
+    if single:
+        P = P[None, :]
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(
+            "parameters must have shape (n_sets, 3) with rows (k_d, sigma_d, mu_d); "
+            f"got shape {np.shape(parameters)}."
+        )
+    if P.shape[0] == 0:
+        raise ValueError("parameters holds no parameter set.")
+    if not np.all(np.isfinite(P)):
+        raise ValueError("parameters must be finite.")
+    k_d, sigma_d, mu_d = P.T
+    if np.any((k_d < 0) | (k_d > 1)):
+        raise ValueError(
+            f"k_d (column 0) must lie in [0, 1]; got {k_d[(k_d < 0) | (k_d > 1)]}."
+        )
+    if np.any(sigma_d <= 0):
+        raise ValueError("sigma_d (column 1) must be positive (a width in cm).")
+    if np.any((mu_d < 0) | (mu_d > centerline_length)):
+        raise ValueError(
+            f"mu_d (column 2) must lie on the centerline, in [0, {centerline_length}] cm."
+        )
+    return P, single
+
+
+def simulate_mdc_growth(
+    parameters,
+    times,
+    *,
+    n_sites=221,
+    alpha=2,
+    centerline_length=22.0,
+    healthy_diameter=2.0,
+    damage_time=5.0,
+    turnover_time=0.2,
+    k_sigma=0.1,
+    axial_force=0.5,
+    axial_coupling=True,
+    dt=0.25,
+    verbose=0,
+):
+    """Simulate maximum-diameter curves of growing aneurysms (seed section 5.1.2).
+
+    A simplified growth-and-remodeling (G&R) model stands in for the seed's finite-
+    element code [27] (not public): each of ``n_sites`` sites along the centerline
+    is an axisymmetric membrane under blood pressure, made of elastin, smooth
+    muscle and collagen. Elastin is lost by the damage function (5.1) and never
+    replaced; collagen turns over with stress-mediated production (the
+    homogenised constrained-mixture rate model of Cyron and Humphrey 2014), so the
+    wall dilates where elastin is lost. All parameter sets and sites advance
+    together in vectorised arrays.
+
+    Parameters
+    ----------
+    parameters : array-like of shape (n_sets, 3) or (3,)
+        Rows ``(k_d, sigma_d, mu_d)`` of (5.1): peak elastin damage ``k_d`` in
+        [0, 1] (the seed's range is [0, 1); 0 means healthy), the width
+        ``sigma_d`` > 0 of the damaged region in cm (about 0.5-4 cm gives
+        aneurysm-like curves) and its centre ``mu_d`` in cm along the centerline,
+        in ``[0, centerline_length]``.
+    times : array-like of shape (n_times,)
+        Times in years since the onset of the damage (>= 0, any order).
+    n_sites : int, default=221
+        Number of sites, evenly spaced over the centerline (221 as in the seed).
+    alpha : float, default=2
+        Exponent of (5.1) (the seed uses 2 or 4); see :func:`elastin_damage`.
+    centerline_length : float, default=22.0
+        Centerline length in cm (0.1 cm between the 221 default sites).
+    healthy_diameter : float, default=2.0
+        Homeostatic diameter in cm.
+    damage_time : float, default=5.0
+        Time constant (years) of elastin loss: the elastin mass at site ``s`` is
+        ``1 - d(s) (1 - exp(-t / damage_time))``.
+    turnover_time : float, default=0.2
+        Half-life-like collagen turnover time ``T`` in years (about 70 days).
+    k_sigma : float, default=0.1
+        Stress-mediated production gain (1/year). A small ``k_sigma *
+        turnover_time`` (0.02 by default) gives the sustained, accelerating
+        dilation of an aneurysm (about 2 -> 2.4 cm at 5 years and 4.1 cm at 10
+        years for ``k_d = 0.9``, ``sigma_d = 2`` cm); values above about 0.1
+        stabilise the wall at a small dilation (Cyron and Humphrey's
+        mechanobiological stability).
+    axial_force : float, default=0.5
+        Axial tethering force of the aorta over ``2 pi P r_h**2`` (0.5 makes the
+        homeostatic axial tension about equal to the circumferential one).
+        Together with the pressure thrust it sets the meridional tension that
+        resists a bulge's curvature.
+    axial_coupling : bool, default=True
+        Include the meridional curvature in the membrane equilibrium, coupling
+        neighbouring sites (a narrow bulge is then supported by the axial
+        tension and grows less than a wide one). False treats every site as an
+        independent cylinder (faster; the peak diameter then depends on ``k_d``
+        only).
+    dt : float, default=0.25
+        Largest time step in years of the fourth-order Runge-Kutta integrator
+        (the default is within about 1e-4, relative, of the converged 10-year
+        diameters; the production rate's switch-off at zero makes the
+        convergence slower than fourth order).
+    verbose : int, default=0
+        Print progress when positive.
+
+    Returns
+    -------
+    diameters : ndarray of shape (n_sets, n_times, n_sites)
+        Maximum diameters in cm (``(n_times, n_sites)`` for a single parameter
+        set of shape (3,)).
+
+    See Also
+    --------
+    translate_mdc, merge_second_peak : the augmentations of seed section 5.3.4.
+    sklearn_predmodels.surrogate.PCMSurrogate : a fast surrogate of this simulator.
+
+    Notes
+    -----
+    With ``x = r / r_h`` and ``load(x) = sum_k phi_k (A_k / A_k0)(sigma_k /
+    sigma_kh)`` (the circumferential tension over ``P r_h``, times ``x``), the
+    quasi-static normal equilibrium of the axisymmetric membrane,
+    ``T_theta cos(phi) / r + T_s kappa_s = P`` with the meridional tension from the
+    axial force balance ``2 pi r cos(phi) T_s = P pi r**2 + F``, reads
+    ``load(x) = x**2 q + x (x**2 / 2 + f) x'' / q``, ``q = sqrt(1 + x'**2)``
+    (``s`` in units of ``r_h``, ``f`` = ``axial_force``), solved on the sites by
+    central differences with zero slope at both ends; without the coupling it is
+    Laplace's law of a cylinder, ``load(x) = x**2``. The load shares are
+    ``phi = (0.35, 0.15, 0.50)`` for elastin
+    (neo-Hookean, prestretch 1.25), smooth muscle (passive neo-Hookean plus a
+    Rachev-Hayashi active tone, constant mass) and collagen (exponential fibres,
+    deposition stretch 1.07). Collagen mass follows
+    ``dmu/dt = mu (k_p - 1/T)`` with ``k_p = max(1/T + k_sigma (sigma_c /
+    sigma_h - 1), 0)``, and its natural configuration is remodelled at the rate
+    ``k_p`` toward the deposition stretch. Each step advances the collagen state
+    (in logarithms) by classical RK4, solving the equilibrium for the radius at
+    every stage (a differential-algebraic system) by damped Newton, with one
+    tridiagonal (banded LAPACK) solve per iteration for all parameter sets at once.
+
+    Simplifications (documented choices): a membrane (no bending stiffness);
+    collagen turnover and elastin loss act locally at each site; pressure, axial
+    force and material constants are fixed; no thrombus; small strains of the
+    meridian are not tracked (sites stay at their centerline position). Without
+    damage the homeostatic state is an exact equilibrium and the diameter stays
+    at ``healthy_diameter``. The curves are symmetric about ``mu_d``, where the
+    peak sits. Strong, wide damage over long times grows without bound (an
+    aneurysm that would have ruptured); a ``RuntimeWarning`` flags parameter sets
+    whose diameter passes 5 times the healthy one.
+
+    References
+    ----------
+    Seed dissertation, section 5.1.2 and eq. (5.1). Cyron, C. J. and Humphrey,
+    J. D. (2014), Vascular homeostasis and the concept of mechanobiological
+    stability, Int. J. Eng. Sci. 85. Cyron, C. J., Wilson, J. S. and Humphrey,
+    J. D. (2016), Homogenized constrained mixture models for anisotropic volumetric
+    growth and remodeling, J. R. Soc. Interface 13.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.datasets import simulate_mdc_growth
+    >>> params = np.array([[0.0, 2.0, 11.0], [0.8, 2.0, 11.0]])
+    >>> D = simulate_mdc_growth(params, [0.0, 5.0, 10.0])
+    >>> D.shape
+    (2, 3, 221)
+    >>> float(D[0].max()), bool(D[1, 2].max() > D[1, 1].max() > 2.0)
+    (2.0, True)
+    >>> int(D[1, 2].argmax())  # the peak sits at mu_d = 11 cm, site 110
+    110
+    """
+    for name, value in [
+        ("centerline_length", centerline_length),
+        ("healthy_diameter", healthy_diameter),
+        ("damage_time", damage_time),
+        ("turnover_time", turnover_time),
+        ("dt", dt),
+        ("alpha", alpha),
+    ]:
+        if not (np.isscalar(value) and np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number; got {value!r}.")
+    for name, value in [("k_sigma", k_sigma), ("axial_force", axial_force)]:
+        if not (np.isscalar(value) and np.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a non-negative number; got {value!r}.")
+    if not isinstance(axial_coupling, (bool, np.bool_)):
+        raise TypeError(f"axial_coupling must be a bool; got {axial_coupling!r}.")
+    if (
+        isinstance(n_sites, bool)
+        or not isinstance(n_sites, (int, np.integer))
+        or n_sites < 2
+    ):
+        raise ValueError(f"n_sites must be an integer >= 2; got {n_sites!r}.")
+    P, single = _check_parameters(parameters, centerline_length)
+    t_out = np.asarray(times, dtype=float)
+    if t_out.ndim != 1 or t_out.size == 0:
+        raise ValueError("times must be a non-empty 1-D array of years.")
+    if not np.all(np.isfinite(t_out)) or np.any(t_out < 0):
+        raise ValueError("times must be finite and non-negative (years since onset).")
+
+    s = np.linspace(0.0, centerline_length, n_sites)
+    damage = elastin_damage(s[None, :], P[:, :1], P[:, 1:2], P[:, 2:3], alpha)
+    n_sets = P.shape[0]
+    if axial_coupling:
+        # every site of a damaged set takes part (the curvature couples them);
+        # undamaged sets stay exactly homeostatic
+        rows = np.flatnonzero(damage.max(axis=1) > _DAMAGE_FLOOR)
+        active = np.zeros_like(damage, dtype=bool)
+        active[rows] = True
+        d = damage[rows]
+        ds = (s[1] - s[0]) / (0.5 * healthy_diameter)
+
+        def solve(x0, elastin, mu, rho_c):
+            return coupled_equilibrium(x0, elastin, mu, rho_c, ds, axial_force)
+
+    else:
+        active = damage > _DAMAGE_FLOOR
+        d = damage[active]
+        solve = None
+
+    unique_t, inverse = np.unique(t_out, return_inverse=True)
+    x_at = np.ones((unique_t.size, n_sets, n_sites))
+    x = np.ones_like(d)
+    log_mu = np.zeros_like(d)
+    log_rho = np.full_like(d, -np.log(G_COLLAGEN))
+
+    def elastin_at(time):
+        return 1.0 - d * (1.0 - np.exp(-time / damage_time))
+
+    t = 0.0
+    n_total = max(int(np.ceil(unique_t[-1] / dt)), 1)
+    n_done = 0
+    for k, t_next in enumerate(unique_t):
+        while t < t_next - 1e-12 and d.size:
+            h = min(dt, t_next - t)
+            x, log_mu, log_rho = advance(
+                x,
+                log_mu,
+                log_rho,
+                t,
+                h,
+                elastin_at,
+                turnover_time=turnover_time,
+                k_sigma=k_sigma,
+                solve=solve,
+            )
+            t = t_next if h == t_next - t else t + h
+            n_done += 1
+            if verbose and n_done % max(n_total // 10, 1) == 0:
+                print(
+                    f"[simulate_mdc_growth] t = {t:.2f} / {unique_t[-1]:.2f} years, "
+                    f"max diameter {healthy_diameter * x.max():.3f} cm"
+                )
+        x_at[k][active] = x.ravel()
+    n_huge = int(np.sum(x_at.max(axis=(0, 2)) > _RUPTURE_RATIO))
+    if n_huge:
+        warnings.warn(
+            f"simulate_mdc_growth: {n_huge} of {n_sets} parameter sets dilate beyond "
+            f"{_RUPTURE_RATIO:g}x the healthy diameter, far past rupture sizes; the "
+            "membrane model is outside its range there (lower k_d or the time span).",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    diameters = healthy_diameter * np.transpose(x_at[inverse], (1, 0, 2))
+    return diameters[0] if single else diameters
+
+
+def translate_mdc(curves, shift, *, offset=0.0):
+    """Translate maximum-diameter curves along the centerline (seed section 5.3.4).
+
+    The augmentation of seed Figure 5.3 (dashed red line): real curves that were
+    truncated in pre-processing do not start at the healthy diameter, which a
+    curve shifted along the centerline reproduces. Sites are moved by ``shift``
+    (linear interpolation for fractional shifts); sites uncovered at an end take
+    that end's value.
+
+    Parameters
+    ----------
+    curves : array-like of shape (..., n_sites)
+        One or many curves (the last axis runs along the centerline).
+    shift : float or array-like broadcastable to ``curves.shape[:-1]``
+        Translation in sites; positive moves the curve toward higher site indices
+        (a negative shift truncates its start).
+    offset : float or array-like, default=0.0
+        Added to the diameters afterwards (cm); broadcast like ``shift``.
+
+    Returns
+    -------
+    translated : ndarray of shape (..., n_sites)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.datasets import translate_mdc
+    >>> translate_mdc(np.array([2.0, 2.0, 3.0, 4.0, 3.0]), -1)
+    array([2., 3., 4., 3., 3.])
+    """
+    C = np.asarray(curves, dtype=float)
+    if C.ndim == 0 or C.shape[-1] < 2:
+        raise ValueError("curves must have at least 2 sites on their last axis.")
+    shift = np.asarray(shift, dtype=float)
+    if not np.all(np.isfinite(shift)):
+        raise ValueError("shift must be finite.")
+    n = C.shape[-1]
+    src = np.arange(n) - shift[..., None]
+    src = np.clip(src, 0.0, n - 1.0)
+    lo = np.minimum(np.floor(src).astype(np.int64), n - 2)
+    frac = src - lo
+    shape = np.broadcast_shapes(C.shape, lo.shape)
+    C = np.broadcast_to(C, shape)
+    lo = np.broadcast_to(lo, shape)
+    frac = np.broadcast_to(frac, shape)
+    left = np.take_along_axis(C, lo, axis=-1)
+    right = np.take_along_axis(C, lo + 1, axis=-1)
+    return left + frac * (right - left) + np.asarray(offset, dtype=float)[..., None]
+
+
+def merge_second_peak(first, second, *, split=None, blend=10, shift=0.0):
+    """Merge two maximum-diameter curves into one with two enlargements (seed 5.3.4).
+
+    The single damage function (5.1) gives one local enlargement; some patients
+    show a second one. As in seed Figure 5.3 (dotted black line), the merged
+    curve follows ``first`` on the first part of the centerline (so the two
+    overlap there) and ``second`` (optionally translated by ``shift`` sites) on
+    the rest, with a raised-cosine cross-fade of ``blend`` sites around the
+    switch-over site ``split`` so the curve stays continuous.
+
+    Parameters
+    ----------
+    first, second : array-like of shape (..., n_sites)
+        Curves, broadcast against each other.
+    split : int or None, default=None
+        Site where ``second`` takes over. None picks, for each curve, the site
+        between the two curves' peaks where they are closest (where they cross),
+        so neither enlargement is cut; the middle site when the peaks coincide.
+    blend : int, default=10
+        Width of the cross-fade in sites (0 for a hard splice).
+    shift : float, default=0.0
+        Translation of ``second`` along the centerline first (see
+        :func:`translate_mdc`), e.g. to move its peak into the second half.
+
+    Returns
+    -------
+    merged : ndarray of shape (..., n_sites)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.datasets import merge_second_peak
+    >>> a = np.array([2.0, 4.0, 2.0, 2.0, 2.0, 2.0])
+    >>> b = np.array([2.0, 2.0, 2.0, 2.0, 3.0, 2.0])
+    >>> merge_second_peak(a, b, blend=0, split=3)
+    array([2., 4., 2., 2., 3., 2.])
+    """
+    A = np.asarray(first, dtype=float)
+    B = np.asarray(second, dtype=float)
+    if A.ndim == 0 or B.ndim == 0 or A.shape[-1] != B.shape[-1]:
+        raise ValueError(
+            "first and second must be curves with the same number of sites on their "
+            f"last axis; got shapes {A.shape} and {B.shape}."
+        )
+    n = A.shape[-1]
+    if shift:
+        B = translate_mdc(B, shift)
+    A, B = np.broadcast_arrays(A, B)
+    if not (isinstance(blend, (int, np.integer)) and blend >= 0):
+        raise ValueError(f"blend must be a non-negative integer; got {blend!r}.")
+    k = np.arange(n)
+    if split is None:
+        ia, ib = A.argmax(axis=-1)[..., None], B.argmax(axis=-1)[..., None]
+        between = (k >= np.minimum(ia, ib)) & (k <= np.maximum(ia, ib))
+        gap = np.where(between, np.abs(A - B), np.inf)
+        cut = np.where(ia[..., 0] == ib[..., 0], n // 2, gap.argmin(axis=-1))
+        split_at = cut[..., None].astype(float)
+    else:
+        if not (isinstance(split, (int, np.integer)) and 0 <= split <= n):
+            raise ValueError(
+                f"split must be an integer site index in [0, {n}]; got {split!r}."
+            )
+        split_at = float(split)
+    centre = k + 0.5
+    if blend == 0:
+        weight = (centre > split_at).astype(float)
+    else:
+        u = np.clip((centre - split_at) / blend + 0.5, 0.0, 1.0)
+        weight = 0.5 - 0.5 * np.cos(np.pi * u)
+    return (1.0 - weight) * A + weight * B
