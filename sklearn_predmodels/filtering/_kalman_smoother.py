@@ -1,0 +1,699 @@
+"""KalmanSmoother: vehicle-kinematics filtering of noisy positions (seed ch. 3.4-3.5)."""
+
+from numbers import Integral, Real
+
+import numpy as np
+from scipy.optimize import least_squares, minimize
+from sklearn.base import BaseEstimator, RegressorMixin, _fit_context, clone
+from sklearn.model_selection import KFold, cross_val_predict
+from sklearn.utils import check_random_state
+from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from ._ekf import rts_smooth, vehicle_ekf_filter
+from ._motion_models import MOTION_MODELS, dead_reckoning
+from ._particle_filter import particle_filter
+
+__all__ = ["KalmanSmoother"]
+
+CONTROL_NAMES = ("u", "eta", "dt")
+_DEFAULT_HEADING_STD = 0.1  # rad, prior std of the initial heading
+
+
+# --------------------------------------------------------------------------- #
+# Pure helpers                                                                #
+# --------------------------------------------------------------------------- #
+
+
+def process_covariances(controls, process_noise):
+    """``Q_i = dt_i diag(q_p^2, q_p^2, q_psi^2)``: white noise of density ``q``.
+
+    Parameters
+    ----------
+    controls : ndarray of shape (n, 3)
+    process_noise : array-like of shape (2,)
+        ``(q_p, q_psi)`` in units per square-root second.
+
+    Returns
+    -------
+    Q : ndarray of shape (n, 3, 3)
+    """
+    q_p, q_h = np.asarray(process_noise, dtype=float)
+    dt = np.asarray(controls, dtype=float)[:, 2]
+    Q = np.zeros((len(dt), 3, 3))
+    Q[:, 0, 0] = Q[:, 1, 1] = dt * q_p**2
+    Q[:, 2, 2] = dt * q_h**2
+    return Q
+
+
+def _default_P0(sigma_e):
+    return np.diag([sigma_e**2, sigma_e**2, _DEFAULT_HEADING_STD**2])
+
+
+def _measure_states(states, beacons):
+    """Noise-free observations of ``states`` (..., 3): positions or ranges."""
+    if beacons is None:
+        return states[..., :2]
+    d = states[..., None, :2] - beacons
+    return np.sqrt(np.sum(d * d, axis=-1))
+
+
+def initial_pose(observations, controls, model, wheelbase, beacons, scale):
+    """Initial pose fitted to the first observations by the open-loop track.
+
+    The dead-reckoning track from pose ``(p, psi)`` is ``p + R(psi) d_i``, with
+    ``d_i`` the track from the origin at heading 0. ``(p, psi)`` minimise the
+    squared observation residuals over the first rows, up to the row where at
+    least ten rows were observed and the track has covered ``10 * scale``
+    (``scale`` is the observation noise): enough motion to fix the heading,
+    little enough drift not to bias it.
+
+    Returns
+    -------
+    x0 : ndarray of shape (3,)
+    """
+    finite = np.isfinite(observations)
+    observed = finite.any(axis=1)
+    if not observed.any():
+        raise ValueError(
+            "initial_state=None needs observations to place the start; give "
+            "initial_state for a sequence with no observations."
+        )
+    track = dead_reckoning(np.zeros(3), controls, model, wheelbase)
+    path = np.concatenate(
+        [[0.0], np.cumsum(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1))]
+    )
+    n_obs = np.cumsum(observed)
+    ok = np.flatnonzero((n_obs >= 10) & (path >= 10.0 * scale))
+    end = ok[0] + 1 if len(ok) else len(observations)
+    rows = np.flatnonzero(observed[:end])
+    d, z, mask = track[rows], observations[rows], finite[rows]
+
+    def residual(theta):
+        c, s = np.cos(theta[2]), np.sin(theta[2])
+        states = np.empty_like(d)
+        states[:, 0] = theta[0] + c * d[:, 0] - s * d[:, 1]
+        states[:, 1] = theta[1] + s * d[:, 0] + c * d[:, 1]
+        states[:, 2] = theta[2] + d[:, 2]
+        return (_measure_states(states, beacons) - np.where(mask, z, 0.0))[mask]
+
+    if beacons is None:
+        p_start = z[0]
+        p_start = np.where(np.isfinite(p_start), p_start, np.nanmean(z, axis=0))
+    else:
+        p_start = beacons.mean(axis=0)
+    best = None
+    for psi in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+        fit = least_squares(residual, np.r_[p_start, psi])
+        if best is None or fit.cost < best.cost:
+            best = fit
+    x0 = best.x.copy()
+    x0[2] = (x0[2] + np.pi) % (2 * np.pi) - np.pi
+    return x0
+
+
+# --------------------------------------------------------------------------- #
+# Estimator                                                                   #
+# --------------------------------------------------------------------------- #
+
+
+class KalmanSmoother(RegressorMixin, BaseEstimator):
+    """Filter or smooth noisy positions with unicycle or bicycle kinematics.
+
+    Post-processes a time-ordered sequence of noisy position observations (or
+    ranges to known beacons) with the vehicle's control inputs, as the seed does
+    with the group lasso positions (seed 3.4): the extended Kalman filter
+    (3.11)-(3.15), the EKF followed by extended Rauch-Tung-Striebel smoothing,
+    a particle filter, or open-loop dead reckoning.
+
+    Rows are time steps. ``X`` holds ``[obs_x, obs_y, u, eta, dt]`` (positions),
+    ``[r_1, ..., r_B, u, eta, dt]`` (``beacons`` given) or, with ``estimator``,
+    ``[features..., u, eta, dt]``. The controls of row ``i`` drive the state
+    from row ``i - 1`` to row ``i``; ``dt`` is the time since the previous row.
+    A NaN observation (any NaN feature in composed mode) is missing: that row is
+    only predicted (seed 3.5.1). A DataFrame whose columns are named ``u``,
+    ``eta`` and ``dt`` may hold them in any position.
+
+    Parameters
+    ----------
+    estimator : regressor or None, default=None
+        A localizer from features to positions (e.g.
+        :class:`~sklearn_predmodels.linear_model.GroupLassoLocalizer`), fitted on
+        the rows that have features; its predictions are the observations
+        ("Group LASSO + EKF").
+    method : {"rts", "ekf", "pf", "open_loop"}, default="rts"
+        Smoother, filter, particle filter, or dead reckoning.
+    motion_model : {"unicycle", "bicycle"}, default="unicycle"
+        ``eta`` is the turn rate (unicycle) or the front-wheel angle
+        (bicycle, seed eq. (3.9)).
+    wheelbase : float, default=1.0
+        ``L`` of the bicycle model (metres).
+    beacons : array-like of shape (n_beacons, 2) or None, default=None
+        Known beacon positions: the observations are ranges to them.
+    observation_noise : float or None, default=None
+        ``sigma_e`` of (3.13) (per axis, or per range). None estimates it in
+        ``fit`` from ``y`` as the RMS observation error (the seed's rule; in
+        composed mode from out-of-fold predictions of ``estimator``), or, when
+        ``fit`` gets no ``y``, by maximising the EKF likelihood.
+    process_noise : array-like of shape (2,) or None, default=None
+        ``(q_p, q_psi)``: ``Sigma_omega = dt diag(q_p^2, q_p^2, q_psi^2)``.
+        None estimates them in ``fit`` by maximum likelihood: of the true
+        track ``y`` through the controls when ``y`` is given, otherwise of the
+        observations.
+    initial_state : array-like of shape (3,) or None, default=None
+        ``(x, y, psi)`` at row 0 of the sequences given to ``predict`` (and to
+        ``fit`` without ``y``; with ``y`` the training start is fitted to the
+        true track). None fits it to the first observations of each sequence
+        (see Notes).
+    initial_covariance : array-like of shape (3, 3) or (3,), or None, default=None
+        Prior covariance at row 0 (a diagonal if 1-D). None uses
+        ``diag(sigma_e^2, sigma_e^2, 0.1^2)`` (ranges: the squared range noise).
+    n_particles : int, default=800
+        Particles of ``method="pf"`` (the seed's 800).
+    n_runs : int, default=1
+        Independent particle-filter runs; ``predict`` averages them and
+        ``predict_runs`` returns each (seed Table 3.1, "(mu, sigma)").
+    random_state : int, RandomState instance or None, default=None
+        Seeds the particle filter and the composed-mode folds.
+    verbose : int, default=0
+        Report the estimated noises and likelihood.
+
+    Attributes
+    ----------
+    estimator_ : regressor
+        Fitted localizer (composed mode only).
+    observation_noise_ : float
+    process_noise_ : ndarray of shape (2,)
+    log_likelihood_ : float
+        EKF log-likelihood of the training observations.
+    n_features_in_ : int
+    feature_names_in_ : ndarray of str
+        Defined when X has string column names.
+
+    See Also
+    --------
+    sklearn_predmodels.linear_model.GroupLassoLocalizer : The seed's localizer.
+    sklearn_predmodels.filtering.kalman_smooth_diagonal : Linear-Gaussian
+        smoother for independent sites (chapter 4).
+
+    Notes
+    -----
+    ``Sigma_omega`` of (3.9) is scaled with ``dt`` (a white-noise density), so
+    sequences with varying sampling periods, or missing rows, share one
+    ``process_noise``. The EKF updates with ``P = P^- - K S K^T``, which equals
+    (3.14). The extended RTS smoother reuses the forward Jacobians. The
+    particle filter is a bootstrap filter with systematic resampling at every
+    observed row; rows without observations keep uniform weights (seed 3.5.1).
+
+    Noise estimation. ``sigma_e`` follows the seed (the RMS error of the
+    observations against ``y``). The seed leaves ``Sigma_omega`` open; here it
+    is a maximum-likelihood estimate, by Nelder-Mead on the EKF innovation
+    likelihood. With ``y`` the likelihood is that of the true track (the
+    motion noise is a property of the vehicle and its controls); scoring the
+    observations instead would read the time-correlated errors of an
+    appearance-based localizer (nearby images look alike) as motion. Without
+    ``y`` the observations are all there is.
+
+    With ``initial_state=None`` the start pose is the rigid placement of the
+    open-loop track that best fits the first observations (their number and
+    the distance covered scale with ``sigma_e``); open loop uses the same
+    start. Give ``initial_state`` when the start is known.
+
+    References
+    ----------
+    Seed dissertation, chapter 3, eqs. (3.9)-(3.15), section 3.5, Table 3.1,
+    Figures 3.3, 3.5, 3.8, 3.10. H. Rauch, F. Tung, C. Striebel, "Maximum
+    likelihood estimates of linear dynamic systems", AIAA J., 1965.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.filtering import KalmanSmoother
+    >>> rng = np.random.default_rng(0)
+    >>> n = 200
+    >>> controls = np.c_[np.full(n, 1.0), np.full(n, 0.1), np.full(n, 0.5)]
+    >>> psi = 0.05 * np.arange(n)
+    >>> truth = np.c_[np.cumsum(0.5 * np.cos(psi)), np.cumsum(0.5 * np.sin(psi))]
+    >>> obs = truth + 0.5 * rng.normal(size=truth.shape)
+    >>> X = np.c_[obs, controls]
+    >>> model = KalmanSmoother(process_noise=(0.05, 0.01)).fit(X, truth)
+    >>> rmse = lambda p: np.sqrt(np.mean(np.sum((p - truth) ** 2, axis=1)))
+    >>> bool(rmse(model.predict(X)) < rmse(obs))
+    True
+    """
+
+    _parameter_constraints: dict = {
+        "estimator": [HasMethods(["fit", "predict"]), None],
+        "method": [StrOptions({"rts", "ekf", "pf", "open_loop"})],
+        "motion_model": [StrOptions(set(MOTION_MODELS))],
+        "wheelbase": [Interval(Real, 0, None, closed="neither")],
+        "beacons": ["array-like", None],
+        "observation_noise": [Interval(Real, 0, None, closed="neither"), None],
+        "process_noise": ["array-like", None],
+        "initial_state": ["array-like", None],
+        "initial_covariance": ["array-like", None],
+        "n_particles": [Interval(Integral, 1, None, closed="left")],
+        "n_runs": [Interval(Integral, 1, None, closed="left")],
+        "random_state": ["random_state"],
+        "verbose": ["verbose"],
+    }
+
+    def __init__(
+        self,
+        estimator=None,
+        *,
+        method="rts",
+        motion_model="unicycle",
+        wheelbase=1.0,
+        beacons=None,
+        observation_noise=None,
+        process_noise=None,
+        initial_state=None,
+        initial_covariance=None,
+        n_particles=800,
+        n_runs=1,
+        random_state=None,
+        verbose=0,
+    ):
+        self.estimator = estimator
+        self.method = method
+        self.motion_model = motion_model
+        self.wheelbase = wheelbase
+        self.beacons = beacons
+        self.observation_noise = observation_noise
+        self.process_noise = process_noise
+        self.initial_state = initial_state
+        self.initial_covariance = initial_covariance
+        self.n_particles = n_particles
+        self.n_runs = n_runs
+        self.random_state = random_state
+        self.verbose = verbose
+
+    # ---------------------------------------------------------------- input
+    def _beacons(self):
+        if self.beacons is None:
+            return None
+        beacons = np.asarray(self.beacons, dtype=float)
+        if beacons.ndim != 2 or beacons.shape[1] != 2 or len(beacons) == 0:
+            raise ValueError(
+                f"beacons must have shape (n_beacons, 2); got {beacons.shape}."
+            )
+        if not np.all(np.isfinite(beacons)):
+            raise ValueError("beacons must be finite.")
+        return beacons
+
+    def _split(self, X):
+        """Observation part and controls of validated ``X``."""
+        names = getattr(self, "feature_names_in_", None)
+        if names is not None and set(CONTROL_NAMES) <= set(names):
+            names = list(names)
+            ctrl_idx = [names.index(c) for c in CONTROL_NAMES]
+        else:
+            ctrl_idx = [X.shape[1] - 3, X.shape[1] - 2, X.shape[1] - 1]
+        rest = [j for j in range(X.shape[1]) if j not in ctrl_idx]
+        Z, C = X[:, rest], X[:, ctrl_idx]
+        if not np.all(np.isfinite(C)):
+            raise ValueError("the control columns (u, eta, dt) must be finite.")
+        if np.any(C[:, 2] < 0):
+            raise ValueError("the time steps dt (last control column) must be >= 0.")
+        return Z, C
+
+    def _check_width(self, n_obs_cols):
+        beacons = self._beacons()
+        if self.estimator is not None:
+            if n_obs_cols < 1:
+                raise ValueError(
+                    "composed mode needs X = [features..., u, eta, dt] with at "
+                    f"least one feature; got {n_obs_cols + 3} columns."
+                )
+            if beacons is not None:
+                raise ValueError("beacons cannot be combined with estimator.")
+            return
+        expected = 2 if beacons is None else len(beacons)
+        if n_obs_cols != expected:
+            layout = (
+                "[obs_x, obs_y, u, eta, dt]"
+                if beacons is None
+                else f"[r_1, ..., r_{expected}, u, eta, dt]"
+            )
+            raise ValueError(
+                f"X must have {expected + 3} columns {layout}; got {n_obs_cols + 3}."
+            )
+
+    def _observations(self, Z):
+        """Observation matrix (NaN where missing) from the observation columns."""
+        if self.estimator is None:
+            return Z
+        obs = np.full((len(Z), 2), np.nan)
+        rows = np.isfinite(Z).all(axis=1)
+        if rows.any():
+            obs[rows] = np.asarray(self.estimator_.predict(Z[rows])).reshape(-1, 2)
+        return obs
+
+    @staticmethod
+    def _check_y(y, n):
+        y = np.asarray(y, dtype=float)
+        if y.ndim != 2 or y.shape != (n, 2):
+            raise ValueError(
+                "y must hold the true planar positions, shape (n_samples, 2); "
+                f"got shape {y.shape}."
+            )
+        return y
+
+    # ------------------------------------------------------------- the model
+    def _given_prior(self):
+        """Validated ``initial_state`` and ``initial_covariance`` (None when not given)."""
+        x0 = P0 = None
+        if self.initial_state is not None:
+            x0 = np.asarray(self.initial_state, dtype=float).reshape(-1)
+            if x0.shape != (3,) or not np.all(np.isfinite(x0)):
+                raise ValueError("initial_state must be 3 finite numbers (x, y, psi).")
+        if self.initial_covariance is not None:
+            P0 = np.asarray(self.initial_covariance, dtype=float)
+            if P0.shape == (3,):
+                P0 = np.diag(P0)
+            if P0.shape != (3, 3) or not np.all(np.isfinite(P0)):
+                raise ValueError("initial_covariance must have shape (3,) or (3, 3).")
+            if np.any(np.linalg.eigvalsh(0.5 * (P0 + P0.T)) <= 0):
+                raise ValueError("initial_covariance must be positive definite.")
+        return x0, P0
+
+    def _prior(self, obs, C, sigma_e, positions=False):
+        """Prior at row 0; ``positions=True``: fitted to the position track ``obs``."""
+        x0, P0 = self._given_prior()
+        if x0 is None or positions:
+            beacons = None if positions else self._beacons()
+            x0 = initial_pose(
+                obs, C, self.motion_model, self.wheelbase, beacons, sigma_e
+            )
+        if P0 is None:
+            P0 = _default_P0(sigma_e)
+        return x0, P0
+
+    def _run_ekf(self, obs, C, sigma_e, q, prior=None, positions=False):
+        beacons = None if positions else self._beacons()
+        x0, P0 = self._prior(obs, C, sigma_e, positions) if prior is None else prior
+        Q = process_covariances(C, q)
+        R = sigma_e**2 * np.eye(obs.shape[1])
+        return vehicle_ekf_filter(
+            x0, P0, C, self.motion_model, self.wheelbase, obs, Q, R, beacons
+        )
+
+    def _process_noise(self, noise):
+        q = np.asarray(noise, dtype=float).reshape(-1)
+        if q.shape != (2,) or not np.all(np.isfinite(q)) or np.any(q < 0):
+            raise ValueError(
+                "process_noise must be two non-negative numbers (q_position, "
+                f"q_heading); got {noise!r}."
+            )
+        return q
+
+    def _max_likelihood(self, obs, C, sigma_e, q, positions=False):
+        """Nelder-Mead on the EKF log-likelihood over the unknown log-noises.
+
+        ``positions=True`` scores position observations whatever ``beacons``
+        (used for the true track ``y``).
+        """
+        fit_sigma, fit_q = sigma_e is None, q is None
+        if fit_sigma:
+            # provisional scale: successive differences of the observations
+            diffs = np.diff(obs, axis=0)
+            diffs = diffs[np.isfinite(diffs)]
+            scale = float(np.sqrt(np.median(diffs**2) / 2.0)) if diffs.size else 1.0
+            scale = max(scale, 1e-6)
+        else:
+            scale = sigma_e
+        x0, P0 = self._prior(obs, C, scale, positions)
+        n = len(C)
+        dt_mean = max(float(np.mean(C[1:, 2])) if n > 1 else 1.0, 1e-12)
+        start = []
+        if fit_q:
+            start += [np.log(0.3 * scale / np.sqrt(dt_mean)), np.log(0.05)]
+        if fit_sigma:
+            start += [np.log(scale)]
+        start = np.array(start)
+
+        def unpack(theta):
+            theta = np.clip(theta, -15.0, 8.0)
+            q_ = np.exp(theta[:2]) if fit_q else q
+            s_ = float(np.exp(theta[-1])) if fit_sigma else sigma_e
+            return s_, q_
+
+        def nll(theta):
+            s_, q_ = unpack(theta)
+            P0_ = P0 if self.initial_covariance is not None else _default_P0(s_)
+            try:
+                ll = self._run_ekf(obs, C, s_, q_, (x0, P0_), positions)[
+                    "log_likelihood"
+                ]
+            except ValueError:
+                return np.inf
+            return -ll if np.isfinite(ll) else np.inf
+
+        simplex = [start] + [start + 2.0 * e for e in np.eye(len(start))]
+        res = minimize(
+            nll,
+            start,
+            method="Nelder-Mead",
+            options={
+                "initial_simplex": simplex,
+                "xatol": 0.05,
+                "fatol": 1e-3,
+                "maxiter": 60 * len(start),
+            },
+        )
+        if self.verbose:
+            print(
+                f"[KalmanSmoother] maximum likelihood: {res.nit} iterations, "
+                f"{res.nfev} EKF passes"
+            )
+        return unpack(res.x)
+
+    @_fit_context(prefer_skip_nested_validation=False)
+    def fit(self, X, y=None):
+        """Fit the localizer (composed mode) and the noise levels.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_columns)
+            One time-ordered sequence (see the class docstring for the layout).
+        y : array-like of shape (n_samples, 2) or None, default=None
+            True positions. Needed to fit ``estimator``; without it the
+            unknown noises are maximum-likelihood estimates from the
+            observations alone.
+
+        Returns
+        -------
+        self : KalmanSmoother
+        """
+        if y is None:
+            X = validate_data(
+                self,
+                X,
+                ensure_all_finite="allow-nan",
+                dtype=float,
+                ensure_min_features=4,
+            )
+        else:
+            X, y = validate_data(
+                self,
+                X,
+                y,
+                ensure_all_finite="allow-nan",
+                dtype=float,
+                ensure_min_features=4,
+                multi_output=True,
+                y_numeric=True,
+            )
+        Z, C = self._split(X)
+        self._check_width(Z.shape[1])
+        self._given_prior()  # validates initial_state and initial_covariance
+        rng = check_random_state(self.random_state)
+        beacons = self._beacons()
+        n = len(X)
+        if y is not None:
+            y = self._check_y(y, n)
+            if not np.all(np.isfinite(y)):
+                raise ValueError("y must be finite.")
+
+        if self.estimator is not None:
+            if y is None:
+                raise ValueError("composed mode (estimator given) needs y to fit it.")
+            rows = np.isfinite(Z).all(axis=1)
+            if rows.sum() < 2:
+                raise ValueError("composed mode needs at least 2 rows with features.")
+            self.estimator_ = clone(self.estimator).fit(Z[rows], y[rows])
+            if self.observation_noise is None:
+                n_folds = min(5, int(rows.sum()))
+                oof = cross_val_predict(
+                    clone(self.estimator),
+                    Z[rows],
+                    y[rows],
+                    cv=KFold(n_folds, shuffle=True, random_state=rng.randint(2**31)),
+                )
+                sigma_oof = float(np.sqrt(np.mean((oof - y[rows]) ** 2)))
+        obs = self._observations(Z)
+
+        sigma_e = None
+        if self.observation_noise is not None:
+            sigma_e = float(self.observation_noise)
+        elif self.estimator is None and y is not None:
+            resid = obs - _measure_states(np.c_[y, np.zeros(n)], beacons)
+            if not np.isfinite(resid).any():
+                raise ValueError("no observations to estimate observation_noise from.")
+            sigma_e = max(float(np.sqrt(np.nanmean(resid**2))), 1e-9)
+        elif self.estimator is not None:
+            sigma_e = max(sigma_oof, 1e-9)
+
+        q = (
+            None
+            if self.process_noise is None
+            else self._process_noise(self.process_noise)
+        )
+        if q is None and y is not None:
+            # the vehicle's motion noise from its true track: EKF likelihood of
+            # y (whose own small noise level is fitted alongside, a nuisance)
+            _, q = self._max_likelihood(y, C, None, None, positions=True)
+        if q is None or sigma_e is None:
+            if not np.isfinite(obs).any():
+                raise ValueError(
+                    "observation_noise and process_noise default to maximum-likelihood "
+                    "estimates from the observations; there are none. Give them."
+                )
+            sigma_e, q = self._max_likelihood(obs, C, sigma_e, q)
+
+        self.observation_noise_ = sigma_e
+        self.process_noise_ = q
+        # with y the training start is read off the true track
+        train_prior = None if y is None else self._prior(y, C, sigma_e, positions=True)
+        self.log_likelihood_ = float(
+            self._run_ekf(obs, C, sigma_e, q, train_prior)["log_likelihood"]
+        )
+        self._pf_seed = int(rng.randint(2**31 - 1))
+        if self.verbose:
+            print(
+                f"[KalmanSmoother] sigma_e={sigma_e:.4g} q_position={q[0]:.4g} "
+                f"q_heading={q[1]:.4g} log-likelihood={self.log_likelihood_:.4f}"
+            )
+        return self
+
+    # ------------------------------------------------------------ prediction
+    def _prepare(self, X):
+        check_is_fitted(self)
+        X = validate_data(
+            self, X, reset=False, ensure_all_finite="allow-nan", dtype=float
+        )
+        Z, C = self._split(X)
+        self._check_width(Z.shape[1])
+        return self._observations(Z), C
+
+    def _run_pf(self, obs, C, snapshot_steps=()):
+        x0, P0 = self._prior(obs, C, self.observation_noise_)
+        m = obs.shape[1]
+        return particle_filter(
+            x0,
+            P0,
+            C,
+            obs,
+            process_covariances(C, self.process_noise_),
+            self.observation_noise_**2 * np.eye(m),
+            model=self.motion_model,
+            wheelbase=self.wheelbase,
+            beacons=self._beacons(),
+            n_particles=self.n_particles,
+            n_runs=self.n_runs,
+            rng=np.random.default_rng(self._pf_seed),
+            snapshot_steps=snapshot_steps,
+        )
+
+    def predict_states(self, X):
+        """States and covariances ``P_i`` of every row (seed Figure 3.3).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_columns)
+
+        Returns
+        -------
+        states : ndarray of shape (n_samples, 3)
+            ``(x, y, psi)``: filtered (ekf), smoothed (rts), particle means
+            averaged over runs (pf) or dead reckoning (open_loop).
+        covariances : ndarray of shape (n_samples, 3, 3)
+            Their covariances (open loop: propagated by (3.11) without updates;
+            pf: the spread of the run means, zero for one run).
+        """
+        obs, C = self._prepare(X)
+        if self.method == "pf":
+            est, _ = self._run_pf(obs, C)
+            dev = est - est.mean(axis=0)
+            cov = np.einsum("rni,rnj->nij", dev, dev) / max(len(est) - 1, 1)
+            return est.mean(axis=0), cov
+        if self.method == "open_loop":
+            prior = self._prior(obs, C, self.observation_noise_)
+            result = self._run_ekf(
+                np.full_like(obs, np.nan),
+                C,
+                self.observation_noise_,
+                self.process_noise_,
+                prior,
+            )
+            return result["x_filt"], result["P_filt"]
+        result = self._run_ekf(obs, C, self.observation_noise_, self.process_noise_)
+        if self.method == "ekf":
+            return result["x_filt"], result["P_filt"]
+        return rts_smooth(result)
+
+    def predict_runs(self, X):
+        """Positions of each Monte Carlo run (one run for deterministic methods).
+
+        Returns
+        -------
+        positions : ndarray of shape (n_runs, n_samples, 2)
+        """
+        obs, C = self._prepare(X)
+        if self.method == "pf":
+            return self._run_pf(obs, C)[0][..., :2]
+        return self.predict(X)[None]
+
+    def predict_particles(self, X, steps):
+        """Run 0's particles and weights at the given rows (seed Figure 3.10).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_columns)
+        steps : iterable of int
+
+        Returns
+        -------
+        snapshots : dict of int to (particles (n_particles, 3), weights (n_particles,))
+        """
+        obs, C = self._prepare(X)
+        steps = [int(s) for s in steps]
+        if any(s < 0 or s >= len(obs) for s in steps):
+            raise ValueError(f"steps must lie in [0, {len(obs)}); got {steps}.")
+        return self._run_pf(obs, C, snapshot_steps=steps)[1]
+
+    def predict(self, X):
+        """Filtered, smoothed, particle or open-loop positions of every row.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_columns)
+
+        Returns
+        -------
+        positions : ndarray of shape (n_samples, 2)
+        """
+        if self.method == "open_loop":
+            obs, C = self._prepare(X)
+            x0, _ = self._prior(obs, C, self.observation_noise_)
+            return dead_reckoning(x0, C, self.motion_model, self.wheelbase)[:, :2]
+        return self.predict_states(X)[0][:, :2]
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.input_tags.allow_nan = True
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = False
+        tags.target_tags.required = False
+        return tags

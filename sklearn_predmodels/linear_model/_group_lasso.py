@@ -1,0 +1,437 @@
+"""Group (multi-task) lasso localization from visual features (seed ch. 3.2-3.3)."""
+
+from numbers import Integral, Real
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.linear_model import MultiTaskLasso, enet_path
+from sklearn.model_selection import ShuffleSplit, check_cv
+from sklearn.utils import check_random_state
+from sklearn.utils._param_validation import Interval
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+__all__ = ["GroupLassoLocalizer"]
+
+
+# --------------------------------------------------------------------------- #
+# Pure functions                                                              #
+# --------------------------------------------------------------------------- #
+
+
+def _standardize(A, mean=None, scale=None):
+    """Centre and scale the columns of ``A``; constant columns keep scale 1."""
+    if mean is None:
+        mean = A.mean(axis=0)
+        scale = A.std(axis=0)
+        scale = np.where(
+            scale > 10 * np.finfo(float).eps * (1 + np.abs(mean)), scale, 1.0
+        )
+    return (A - mean) / scale, mean, scale
+
+
+def alpha_max(X, Y):
+    """Smallest penalty at which every row of B in (3.6) is zero.
+
+    ``alpha_max = max_j ||X_j^T Y||_2 / n`` for centred ``X`` and ``Y`` (the KKT
+    condition of (3.6) at B = 0).
+
+    Parameters
+    ----------
+    X : ndarray of shape (n_samples, n_features)
+        Centred inputs.
+    Y : ndarray of shape (n_samples, n_targets)
+        Centred targets.
+
+    Returns
+    -------
+    float
+    """
+    return float(np.max(np.linalg.norm(X.T @ Y, axis=1)) / X.shape[0])
+
+
+def group_lasso_path(X, Y, alphas, *, max_iter=1000, tol=1e-4, return_n_iter=False):
+    """Coefficients of (3.6) along a decreasing penalty path, warm-started.
+
+    A thin wrapper of :func:`sklearn.linear_model.enet_path` with ``l1_ratio=1``
+    and a 2-D target, which is scikit-learn's multi-task (l1/l2) coordinate
+    descent: the objective ``(1/(2n)) ||Y - XB||_F^2 + alpha sum_j ||B_[j,:]||_2``.
+
+    Parameters
+    ----------
+    X : ndarray of shape (n_samples, n_features)
+        Standardised inputs.
+    Y : ndarray of shape (n_samples, n_targets)
+        Standardised targets.
+    alphas : ndarray of shape (n_alphas,)
+        Penalties, decreasing.
+    max_iter, tol : int, float
+        Coordinate-descent settings.
+
+    return_n_iter : bool, default=False
+        Also return the iterations of each penalty.
+
+    Returns
+    -------
+    coefs : ndarray of shape (n_alphas, n_targets, n_features)
+    n_iters : ndarray of shape (n_alphas,)
+        Only with ``return_n_iter=True``.
+    """
+    _, coefs, _, n_iters = enet_path(
+        np.asfortranarray(X),
+        np.asfortranarray(Y),
+        l1_ratio=1.0,
+        alphas=np.asarray(alphas, dtype=float),
+        max_iter=max_iter,
+        tol=tol,
+        precompute=False,  # the multi-task solver does not use a Gram matrix
+        check_input=True,
+        copy_X=False,  # X is our own standardised copy
+        return_n_iter=True,
+    )
+    coefs = np.moveaxis(coefs, -1, 0)
+    return (coefs, np.asarray(n_iters)) if return_n_iter else coefs
+
+
+def _position_rmse(Y_true, Y_pred):
+    """Root mean squared Euclidean error, as in the seed's RMSE (2.15)."""
+    return np.sqrt(np.mean(np.sum((Y_true - Y_pred) ** 2, axis=-1), axis=-1))
+
+
+# --------------------------------------------------------------------------- #
+# Estimator                                                                   #
+# --------------------------------------------------------------------------- #
+
+
+class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
+    """Group lasso localization: l1/l2-penalised linear map from features to positions.
+
+    Fits seed eq. (3.6) on standardised inputs and targets, with scikit-learn's
+    multi-task coordinate descent (:class:`~sklearn.linear_model.MultiTaskLasso`
+    and its path function :func:`~sklearn.linear_model.enet_path`). The penalty
+    couples the ``k`` coordinates of each feature's coefficient row, so a
+    feature is kept or dropped for both coordinates together (seed 3.3).
+    With ``alpha=None`` the penalty is chosen on held-out data by the position
+    RMSE along a warm-started path, as in seed 3.2 (Figure 3.1).
+
+    Parameters
+    ----------
+    alpha : float or None, default=None
+        Penalty ``lambda`` of (3.6) on the standardised problem. ``None``
+        chooses it on validation data.
+    alphas : int or array-like of float, default=100
+        The path: a number of penalties on a log grid from ``alpha_max`` down to
+        ``eps * alpha_max``, or the penalties themselves. Used when
+        ``alpha=None`` (and to record ``coef_path_``).
+    eps : float, default=1e-3
+        Length of the automatic grid.
+    validation_fraction : float, default=0.25
+        Fraction of the rows held out (at random, seeded by ``random_state``)
+        when ``cv`` is None and no explicit validation set is given.
+    cv : int, cross-validation generator or iterable, default=None
+        Splitter for choosing ``alpha``; validation RMSEs are averaged over its
+        splits. Use a time-ordered splitter for sequences.
+    refit : bool, default=True
+        Refit on all rows given to ``fit`` at the chosen ``alpha``. ``False``
+        keeps the training-part fit, the seed's procedure (train on the training
+        set, choose on the validation set).
+    threshold : float, default=1e-3
+        A feature is selected when its standardised coefficient row norm
+        exceeds this (the seed's footnote 3).
+    max_iter : int, default=1000
+        Coordinate-descent iterations.
+    tol : float, default=1e-4
+        Coordinate-descent tolerance.
+    random_state : int, RandomState instance or None, default=None
+        Seeds the validation split.
+    verbose : int, default=0
+        Print the chosen penalty and the validation RMSE.
+
+    Attributes
+    ----------
+    coef_ : ndarray of shape (n_targets, n_features)
+        Coefficients in original units (``y = X coef_.T + intercept_``).
+    intercept_ : ndarray of shape (n_targets,)
+    alpha_ : float
+        The penalty used.
+    alphas_ : ndarray of shape (n_alphas,)
+        The penalty path (empty-free: the fixed ``alpha`` alone when given).
+    coef_path_ : ndarray of shape (n_alphas, n_targets, n_features)
+        Standardised coefficients along ``alphas_`` fitted on the training
+        part of the (first) split (seed Figure 3.4); with a fixed ``alpha``,
+        the final coefficients alone.
+    validation_rmse_path_ : ndarray of shape (n_alphas,) or None
+        Mean validation position RMSE along ``alphas_`` (seed Figure 3.1(b));
+        None when ``alpha`` is fixed.
+    validation_rmse_ : float or None
+        Validation RMSE at ``alpha_``.
+    support_ : ndarray of bool of shape (n_features,)
+        Selected features.
+    n_selected_ : int
+    coef_std_ : ndarray of shape (n_targets, n_features)
+        Coefficients on the standardised scale (the B of (3.6)).
+    n_iter_ : int
+        Coordinate-descent iterations of the final fit.
+    x_mean_, x_scale_, y_mean_, y_scale_ : ndarray
+        Standardisation of the final fit.
+    n_features_in_ : int
+    feature_names_in_ : ndarray of str
+        Defined when X has string column names.
+
+    See Also
+    --------
+    sklearn.linear_model.MultiTaskLasso : The solver used.
+    sklearn.linear_model.MultiTaskLassoCV : Chooses alpha by K-fold mean squared error.
+    sklearn_predmodels.filtering.KalmanSmoother : Filters its predictions
+        with vehicle kinematics ("Group LASSO + EKF").
+
+    Notes
+    -----
+    The seed solves (3.6) as the SOCP (3.7)-(3.8); coordinate descent solves the
+    same convex problem. Inputs and targets are standardised with the training
+    statistics (seed 3.2), so ``alpha`` and ``threshold`` are on that scale.
+    The validation criterion is the position RMSE in original units, the root
+    mean of squared Euclidean errors.
+
+    References
+    ----------
+    Seed dissertation, chapter 3, eqs. (3.3)-(3.6), Figures 3.1, 3.4, Table 3.1.
+    G. Obozinski, B. Taskar, M. Jordan, "Joint covariate selection and joint
+    subspace selection for multiple classification problems", 2010.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.linear_model import GroupLassoLocalizer
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.normal(size=(200, 10))
+    >>> Y = X[:, :3] @ rng.normal(size=(3, 2)) + 0.1 * rng.normal(size=(200, 2))
+    >>> model = GroupLassoLocalizer(alphas=30, random_state=0).fit(X, Y)
+    >>> model.support_[:3].all(), model.predict(X).shape
+    (np.True_, (200, 2))
+    """
+
+    _parameter_constraints: dict = {
+        "alpha": [Interval(Real, 0, None, closed="left"), None],
+        "alphas": [Interval(Integral, 1, None, closed="left"), "array-like"],
+        "eps": [Interval(Real, 0, 1, closed="neither")],
+        "validation_fraction": [Interval(Real, 0, 1, closed="neither")],
+        "cv": ["cv_object"],
+        "refit": ["boolean"],
+        "threshold": [Interval(Real, 0, None, closed="left")],
+        "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "tol": [Interval(Real, 0, None, closed="neither")],
+        "random_state": ["random_state"],
+        "verbose": ["verbose"],
+    }
+
+    def __init__(
+        self,
+        alpha=None,
+        *,
+        alphas=100,
+        eps=1e-3,
+        validation_fraction=0.25,
+        cv=None,
+        refit=True,
+        threshold=1e-3,
+        max_iter=1000,
+        tol=1e-4,
+        random_state=None,
+        verbose=0,
+    ):
+        self.alpha = alpha
+        self.alphas = alphas
+        self.eps = eps
+        self.validation_fraction = validation_fraction
+        self.cv = cv
+        self.refit = refit
+        self.threshold = threshold
+        self.max_iter = max_iter
+        self.tol = tol
+        self.random_state = random_state
+        self.verbose = verbose
+
+    def _alpha_grid(self, Xs, Ys):
+        if isinstance(self.alphas, Integral):
+            amax = max(alpha_max(Xs, Ys), np.finfo(float).tiny)
+            return np.geomspace(amax, amax * self.eps, int(self.alphas))
+        alphas = np.asarray(self.alphas, dtype=float).ravel()
+        if alphas.size == 0 or not np.all(np.isfinite(alphas)) or np.any(alphas < 0):
+            raise ValueError("alphas must be non-negative finite penalties.")
+        return np.sort(alphas)[::-1]
+
+    def _solve(self, Xs, Ys, alpha, coef_init=None):
+        """MultiTaskLasso on standardised data: (coef (n_targets, n_features), n_iter).
+
+        ``coef_init`` (the path's solution at ``alpha``) warm-starts it.
+        """
+        if alpha == 0:
+            return np.linalg.lstsq(Xs, Ys, rcond=None)[0].T, 1
+        model = MultiTaskLasso(
+            alpha=alpha,
+            fit_intercept=False,
+            max_iter=self.max_iter,
+            tol=self.tol,
+            warm_start=coef_init is not None,
+        )
+        if coef_init is not None:
+            model.coef_ = np.array(coef_init, order="F")
+        model.fit(Xs, Ys)
+        return model.coef_, int(model.n_iter_)
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(self, X, y, *, X_val=None, y_val=None):
+        """Fit (3.6), choosing ``alpha`` on validation data when it is None.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Features.
+        y : array-like of shape (n_samples,) or (n_samples, n_targets)
+            Positions.
+        X_val, y_val : array-like, default=None
+            An explicit validation set (overrides ``cv`` and
+            ``validation_fraction``).
+
+        Returns
+        -------
+        self : GroupLassoLocalizer
+        """
+        X, y = validate_data(self, X, y, multi_output=True, y_numeric=True)
+        X = X.astype(float, copy=False)
+        Y = np.asarray(y, dtype=float)
+        self._y_1d = Y.ndim == 1
+        Y = Y.reshape(len(Y), -1)
+        if (X_val is None) != (y_val is None):
+            raise ValueError("Give both X_val and y_val, or neither.")
+
+        Xs_all, x_mean, x_scale = _standardize(X)
+        Ys_all, y_mean, y_scale = _standardize(Y)
+
+        if self.alpha is not None:
+            alphas = np.array([float(self.alpha)])
+            rmse_path = None
+        else:
+            alphas = self._alpha_grid(Xs_all, Ys_all)
+            if X_val is not None:
+                X_val = validate_data(self, X_val, reset=False).astype(float)
+                Y_val = np.asarray(y_val, dtype=float).reshape(len(X_val), -1)
+                if Y_val.shape[1] != Y.shape[1]:
+                    raise ValueError(
+                        f"y_val has {Y_val.shape[1]} targets; y has {Y.shape[1]}."
+                    )
+                splits = [(None, None)]
+            else:
+                if len(X) < 3:
+                    raise ValueError(
+                        "alpha=None needs at least 3 samples to hold out a "
+                        f"validation set; got n_samples={len(X)}."
+                    )
+                if self.cv is None:
+                    splitter = ShuffleSplit(
+                        n_splits=1,
+                        test_size=self.validation_fraction,
+                        random_state=check_random_state(self.random_state),
+                    )
+                else:
+                    splitter = check_cv(self.cv)
+                splits = list(splitter.split(X, Y))
+            rmse = np.zeros((len(splits), len(alphas)))
+            for s, (train, val) in enumerate(splits):
+                if train is None:
+                    X_tr, Y_tr, X_va, Y_va = X, Y, X_val, Y_val
+                else:
+                    X_tr, Y_tr, X_va, Y_va = X[train], Y[train], X[val], Y[val]
+                Xs, xm, xs = _standardize(X_tr)
+                Ys, ym, ys = _standardize(Y_tr)
+                coefs, n_iters = group_lasso_path(
+                    Xs,
+                    Ys,
+                    alphas,
+                    max_iter=self.max_iter,
+                    tol=self.tol,
+                    return_n_iter=True,
+                )
+                # predictions of every alpha at once: (n_alphas, n_val, n_targets)
+                n_a, n_t, n_f = coefs.shape
+                pred = ((X_va - xm) / xs) @ coefs.reshape(n_a * n_t, n_f).T
+                pred = np.moveaxis(pred.reshape(-1, n_a, n_t), 1, 0) * ys + ym
+                rmse[s] = _position_rmse(Y_va, pred)
+                if s == 0:
+                    first = (coefs, xm, xs, ym, ys, n_iters)
+            rmse_path = rmse.mean(axis=0)
+            best = int(np.argmin(rmse_path))
+            if self.verbose:
+                print(
+                    f"[GroupLassoLocalizer] alpha={alphas[best]:.4g} "
+                    f"validation RMSE={rmse_path[best]:.4g} "
+                    f"over {len(alphas)} penalties, {len(splits)} split(s)"
+                )
+
+        if self.alpha is None and not self.refit:
+            coefs, x_mean, x_scale, y_mean, y_scale, n_iters = first
+            coef_std = coefs[best]
+            n_iter = max(int(n_iters[best]), 1)
+            self.coef_path_ = coefs
+            self.alpha_ = float(alphas[best])
+        else:
+            self.alpha_ = float(alphas[0] if self.alpha is not None else alphas[best])
+            coef_std, n_iter = self._solve(
+                Xs_all,
+                Ys_all,
+                self.alpha_,
+                None if self.alpha is not None else first[0][best],
+            )
+            # the path of the (first) training part: no second path on all rows
+            self.coef_path_ = first[0] if self.alpha is None else coef_std[None]
+
+        self.alphas_ = alphas
+        self.validation_rmse_path_ = rmse_path
+        self.validation_rmse_ = None if rmse_path is None else float(rmse_path[best])
+        self.coef_std_ = coef_std
+        self.n_iter_ = n_iter
+        self.x_mean_, self.x_scale_ = x_mean, x_scale
+        self.y_mean_, self.y_scale_ = y_mean, y_scale
+        # back to original units: y = (x - mx)/sx @ B^T * sy + my
+        self.coef_ = coef_std * y_scale[:, None] / x_scale[None, :]
+        self.intercept_ = y_mean - self.coef_ @ x_mean
+        row_norm = np.linalg.norm(coef_std, axis=0)
+        self.support_ = row_norm > self.threshold
+        self.n_selected_ = int(self.support_.sum())
+        return self
+
+    def predict(self, X):
+        """Positions predicted by (3.4), in original units.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+
+        Returns
+        -------
+        y_pred : ndarray of shape (n_samples,) or (n_samples, n_targets)
+        """
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False)
+        pred = X @ self.coef_.T + self.intercept_
+        return pred[:, 0] if self._y_1d else pred
+
+    def get_support(self, indices=False):
+        """Mask (or indices) of the selected features.
+
+        Parameters
+        ----------
+        indices : bool, default=False
+            Return integer indices instead of a mask.
+
+        Returns
+        -------
+        support : ndarray
+        """
+        check_is_fitted(self)
+        return np.flatnonzero(self.support_) if indices else self.support_.copy()
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        return tags
