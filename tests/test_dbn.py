@@ -1,0 +1,190 @@
+"""DBNRegressor: pre-training, fine-tuning, two-stage training, determinism."""
+
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("skorch")
+
+import torch  # noqa: E402
+from sklearn.metrics import r2_score  # noqa: E402
+
+from sklearn_predmodels.neural_network import DBNRegressor as _DBNRegressor  # noqa: E402
+from sklearn_predmodels.neural_network._rbm import reconstruction_error  # noqa: E402
+
+SITES = np.linspace(0.0, 1.0, 15)
+
+
+def DBNRegressor(*args, **kwargs):
+    """One torch thread: tiny networks on a shared machine run far faster so."""
+    return _DBNRegressor(*args, n_threads=1, **kwargs)
+
+
+def _smooth_multioutput(n, seed):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1.0, 1.0, size=(n, 5))
+    Y = np.sin(np.pi * (X[:, :1] + SITES)) * (1 + 0.4 * X[:, 1:2]) + X[:, 2:3] * SITES
+    return X, Y
+
+
+FAST = dict(hidden_layer_sizes=(32, 16), max_epochs=150, learning_rate=0.01)
+
+
+def test_fine_tuned_dbn_fits_a_smooth_multioutput_problem():
+    X, Y = _smooth_multioutput(300, 0)
+    X_test, Y_test = _smooth_multioutput(200, 1)
+    dbn = DBNRegressor(
+        **FAST, pretrain_epochs=3, pretrain_learning_rate=0.01, random_state=0
+    ).fit(X, Y)
+    assert r2_score(Y_test, dbn.predict(X_test)) >= 0.9
+    assert dbn.n_outputs_ == 15 and dbn.n_epochs_ == 150
+    assert len(dbn.loss_curve_) == 150 and dbn.loss_curve_[-1] < dbn.loss_curve_[0]
+    assert [W.shape for W, _, _ in dbn.rbm_layers_] == [(5, 32), (32, 16)]
+    # the sigmoid output layer cannot leave the training range of the targets
+    pred = dbn.predict(3 * X_test)
+    assert np.all(pred >= Y.min(0) - 1e-9) and np.all(pred <= Y.max(0) + 1e-9)
+
+
+def test_pretraining_lowers_the_first_rbm_reconstruction_error():
+    _, X = _smooth_multioutput(400, 0)  # 15 correlated columns of smooth curves
+    dbn = DBNRegressor(
+        (24,),
+        pretrain_epochs=10,
+        pretrain_batch_size=20,
+        pretrain_learning_rate=0.01,
+        random_state=0,
+    )
+    dbn.pretrain_rbms(X)
+    W, b, c = dbn.rbm_layers_[0]
+    Xs = dbn._standardise(X)
+    assert dbn.pretrain_errors_[0][-1] < 0.8 * reconstruction_error(
+        Xs, 1e-3 * W, b, np.zeros_like(c)
+    )
+    assert not hasattr(dbn, "net_")
+    with pytest.raises(Exception, match="not fitted"):
+        dbn.predict(X)
+
+
+def test_unfolded_network_starts_from_the_pretrained_rbms():
+    X, Y = _smooth_multioutput(120, 0)
+    dbn = DBNRegressor((12, 6), pretrain_epochs=2, random_state=0).pretrain_rbms(X)
+    layers = [W.copy() for W, _, _ in dbn.rbm_layers_]
+    dbn.set_params(warm_start=True, max_epochs=1, learning_rate=1e-12)
+    dbn.fit(X, Y)
+    linear = [m for m in dbn.net_.module_ if isinstance(m, torch.nn.Linear)]
+    assert len(linear) == 3
+    for W, lin in zip(layers, linear[:2]):
+        np.testing.assert_allclose(lin.weight.detach().numpy().T, W, atol=1e-6)
+    assert linear[2].weight.shape == (15, 6)
+
+
+def test_two_stage_training_with_warm_start_and_partial_fit():
+    X_art, Y_art = _smooth_multioutput(200, 0)
+    X_real, Y_real = _smooth_multioutput(10, 5)
+    dbn = DBNRegressor(**{**FAST, "max_epochs": 20}, random_state=0).fit(X_art, Y_art)
+    first_layer = dbn.rbm_layers_[0][0].copy()
+    before = dbn.predict(X_real)
+    dbn.set_params(warm_start=True, max_epochs=30).fit(X_real, Y_real)
+    assert dbn.n_epochs_ == 50 and len(dbn.loss_curve_) == 50
+    # the RBMs were not pre-trained again and the fit moved towards the real data
+    np.testing.assert_array_equal(dbn.rbm_layers_[0][0], first_layer)
+    after = dbn.predict(X_real)
+    assert np.mean((after - Y_real) ** 2) < np.mean((before - Y_real) ** 2)
+    dbn.partial_fit(X_real, Y_real)
+    assert dbn.n_epochs_ == 51
+    with pytest.raises(ValueError, match="outputs"):
+        dbn.fit(X_real, Y_real[:, :3])
+    with pytest.raises(ValueError, match="features"):
+        dbn.fit(X_real[:, :3], Y_real)
+
+    fresh = DBNRegressor((8,), random_state=0)
+    fresh.partial_fit(X_real, Y_real)
+    assert fresh.n_epochs_ == 1
+
+
+def test_random_state_gives_identical_fits_and_leaves_torch_rng_alone():
+    X, Y = _smooth_multioutput(60, 0)
+    params = dict(hidden_layer_sizes=(10,), max_epochs=15, dropout=0.1)
+    torch.manual_seed(123)
+    state = torch.get_rng_state()
+    a = DBNRegressor(**params, random_state=3).fit(X, Y).predict(X)
+    assert torch.equal(torch.get_rng_state(), state)
+    b = DBNRegressor(**params, random_state=3).fit(X, Y).predict(X)
+    c = DBNRegressor(**params, random_state=4).fit(X, Y).predict(X)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+def test_plain_network_baseline_and_dropout_layers():
+    X, Y = _smooth_multioutput(100, 0)
+    plain = DBNRegressor((10, 5), pretrain=False, max_epochs=5, random_state=0).fit(
+        X, Y
+    )
+    assert plain.rbm_layers_ is None and plain.pretrain_errors_ == []
+    drop = DBNRegressor((10, 5), dropout=0.1, max_epochs=5, random_state=0).fit(X, Y)
+    dropouts = [m for m in drop.net_.module_ if isinstance(m, torch.nn.Dropout)]
+    assert len(dropouts) == 3 and all(m.p == 0.1 for m in dropouts)
+    # dropout is off at prediction time: repeated predictions agree
+    np.testing.assert_array_equal(drop.predict(X), drop.predict(X))
+
+
+def test_single_output_pickle_and_input_not_modified():
+    X, Y = _smooth_multioutput(80, 0)
+    y = Y[:, 3].copy()
+    X_copy, y_copy = X.copy(), y.copy()
+    dbn = DBNRegressor((10,), max_epochs=20, random_state=0).fit(X, y)
+    np.testing.assert_array_equal(X, X_copy)
+    np.testing.assert_array_equal(y, y_copy)
+    pred = dbn.predict(X)
+    assert pred.shape == (80,) and pred.dtype == np.float64
+    restored = pickle.loads(pickle.dumps(dbn))
+    np.testing.assert_array_equal(restored.predict(X), pred)
+
+
+def test_bad_parameters_are_rejected():
+    X, Y = _smooth_multioutput(20, 0)
+    with pytest.raises(ValueError, match="hidden_layer_sizes"):
+        DBNRegressor((0, 3), max_epochs=1).fit(X, Y)
+    with pytest.raises(ValueError, match="hidden_layer_sizes"):
+        DBNRegressor((2.5,), max_epochs=1).fit(X, Y)
+    with pytest.raises(ValueError, match="dropout"):
+        DBNRegressor(dropout=1.0).fit(X, Y)
+    dbn = DBNRegressor((4,), random_state=0).pretrain_rbms(X)
+    with pytest.raises(ValueError, match="hidden_layer_sizes changed"):
+        dbn.set_params(warm_start=True, hidden_layer_sizes=(5,)).fit(X, Y)
+
+
+def test_verbose_reports_progress(capsys):
+    X, Y = _smooth_multioutput(40, 0)
+    DBNRegressor((6,), max_epochs=2, verbose=1, random_state=0).fit(X, Y)
+    out = capsys.readouterr().out
+    assert "RBM-1 (gaussian, 5x6)" in out and "reconstruction error" in out
+    assert "fine-tuned 2 epochs" in out
+
+
+def test_package_imports_without_torch_and_error_names_the_extra():
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('torch', 'skorch'):\n"
+        "            raise ImportError(f'No module named {name!r} (blocked)')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import sklearn_predmodels\n"
+        "from sklearn_predmodels.neural_network import DBNRegressor\n"
+        "est = DBNRegressor()\n"
+        "try:\n"
+        "    est.fit([[0.0], [1.0]], [0.0, 1.0])\n"
+        "except ImportError as exc:\n"
+        "    print('IMPORT-ERROR:', exc)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert "IMPORT-ERROR:" in result.stdout
+    assert "pip install sklearn_predmodels[deep]" in result.stdout
