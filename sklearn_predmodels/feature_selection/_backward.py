@@ -1,0 +1,442 @@
+"""Backward sequential feature elimination for localization (seed section 2.3)."""
+
+from numbers import Integral
+
+import numpy as np
+from joblib import Parallel, delayed
+from sklearn.base import BaseEstimator, MetaEstimatorMixin, _fit_context, clone
+from sklearn.feature_selection import SelectorMixin
+from sklearn.model_selection import ShuffleSplit, check_cv
+from sklearn.utils import check_random_state, get_tags
+from sklearn.utils._param_validation import HasMethods, Interval, RealNotInt, StrOptions
+from sklearn.utils.metaestimators import available_if
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from ..metrics._localization import localization_rmse
+
+# scratch memory for one block of candidate log-likelihood maps
+_BLOCK_BYTES = 64 * 2**20
+# largest cache of per-feature log-likelihood terms kept for the no-refit path
+_TERM_CACHE_BYTES = 768 * 2**20
+
+
+def _as_2d(y):
+    y = np.asarray(y, dtype=float)
+    return y[:, None] if y.ndim == 1 else y
+
+
+def median_rmse(y_val):
+    """``RMSE(emptyset)``: the error of the coordinate-wise median position (seed section 2.3)."""
+    y_val = _as_2d(y_val)
+    return localization_rmse(
+        y_val, np.broadcast_to(np.median(y_val, axis=0), y_val.shape)
+    )
+
+
+def _subset_rmse(estimator, folds, features):
+    """Mean validation RMSE (2.12) over the folds of a refit on ``features``."""
+    scores = []
+    for X_tr, y_tr, X_va, y_va in folds:
+        model = clone(estimator).fit(X_tr[:, features], y_tr)
+        scores.append(
+            localization_rmse(_as_2d(y_va), _as_2d(model.predict(X_va[:, features])))
+        )
+    return float(np.mean(scores))
+
+
+def _supports_no_refit(estimator):
+    return (
+        hasattr(estimator, "_feature_log_likelihood_terms")
+        and not getattr(estimator, "refine", True)
+        and getattr(estimator, "feature_subset", None) is None
+    )
+
+
+class _SeparableFold:
+    """Cached per-feature log-likelihood maps of one fold (the no-refit path)."""
+
+    def __init__(self, model, X_val, y_val):
+        self.model = model
+        self.X_val = X_val
+        self.y_val = _as_2d(y_val)
+        self.grid = model.grid_
+        m = X_val.shape[1]
+        n_q, n_grid = X_val.shape[0], self.grid.shape[0]
+        self.cached = None
+        if m * n_q * n_grid * 8 <= _TERM_CACHE_BYTES:
+            self.cached = model._feature_log_likelihood_terms(X_val, np.arange(m))
+
+    def terms(self, features):
+        if self.cached is not None:
+            return self.cached[features]
+        return self.model._feature_log_likelihood_terms(self.X_val, features)
+
+    def total(self, features):
+        out = np.zeros((self.X_val.shape[0], self.grid.shape[0]))
+        step = max(1, _BLOCK_BYTES // max(out.nbytes, 1))
+        for start in range(0, features.size, step):
+            out += self.terms(features[start : start + step]).sum(axis=0)
+        return out
+
+    def rmse(self, ll):
+        """RMSE (2.12) of the grid maximisers of ``ll`` (..., n_q, n_grid)."""
+        pos = self.grid[np.argmax(ll, axis=-1)]  # (..., n_q, d)
+        return np.sqrt(np.mean(np.sum((pos - self.y_val) ** 2, axis=-1), axis=-1))
+
+    def removal_rmse(self, ll_current, candidates):
+        """RMSE of ``Omega - rho`` for every candidate ``rho`` (seed eq. (2.13))."""
+        out = np.empty(candidates.size)
+        step = max(1, _BLOCK_BYTES // max(ll_current.nbytes, 1))
+        for start in range(0, candidates.size, step):
+            block = candidates[start : start + step]
+            out[start : start + step] = self.rmse(ll_current[None] - self.terms(block))
+        return out
+
+
+class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
+    """Backward sequential elimination of features by validation RMSE (seed section 2.3).
+
+    Starting from all features, each step removes the feature whose removal
+    gives the lowest validation RMSE (2.12) of the wrapped localizer's predicted
+    positions (2.13); the subset with the lowest RMSE along the path is kept
+    (2.14), or the subset of the requested size.
+
+    Parameters
+    ----------
+    estimator : estimator with ``fit`` and ``predict``, default=None
+        The localizer, predicting positions from features. None means a
+        :class:`~sklearn_predmodels.gaussian_process.GPFieldLocalizer` with
+        default settings.
+    n_features_to_select : int, float or None, default=None
+        None keeps the subset of minimal validation RMSE over the whole path
+        (2.14); an int keeps that many features; a float in (0, 1] that fraction
+        (at least one). With an int or float the elimination stops there.
+    validation_fraction : float, default=0.25
+        Share of the samples held out (at random, by ``random_state``) to score
+        the subsets, when neither ``cv`` nor ``X_val``/``y_val`` are given.
+    cv : int, cross-validation generator, iterable or None, default=None
+        Splitter; the RMSE of a subset is the mean over its folds. Overrides
+        ``validation_fraction``.
+    no_refit : "auto" or bool, default="auto"
+        Use the no-refit path when the estimator's localization log-likelihood
+        is a sum of independent per-feature terms (a
+        :class:`~sklearn_predmodels.gaussian_process.GPFieldLocalizer` with
+        ``refine=False`` and no ``feature_subset``): the estimator is fitted
+        once per fold and removing a feature subtracts its cached term. "auto"
+        uses it when supported; True requires it; False always refits.
+    n_jobs : int or None, default=None
+        Parallel refits over candidate features (refit path only).
+    random_state : int, RandomState instance or None, default=None
+        Draws the ``validation_fraction`` split.
+    verbose : int, default=0
+        Print one line per elimination step.
+
+    Attributes
+    ----------
+    support_ : ndarray of shape (n_features_in_,) of bool
+        The selected subset ``Omega_opt``.
+    ranking_ : ndarray of shape (n_features_in_,)
+        1 for selected features; otherwise the reverse order of elimination
+        (2 was removed last).
+    n_features_ : int
+        Number of selected features.
+    rmse_path_ : ndarray of shape (n_features_in_ + 1,)
+        ``rmse_path_[k]`` is the validation RMSE of the path's subset of size
+        ``k`` (``rmse_path_[0]`` the median position's, ``RMSE(emptyset)``); NaN
+        for sizes the elimination did not reach.
+    elimination_order_ : ndarray of int
+        Features in the order they were removed.
+    used_no_refit_ : bool
+        Whether the no-refit path was used.
+    estimator_ : estimator
+        The estimator fitted on the selected columns of ``X`` (for the no-refit
+        path with an explicit validation set: the fitted model restricted to the
+        selected features, which is what a refit gives up to the optimiser's
+        tolerance, the per-feature fits being independent).
+    n_features_in_ : int
+    feature_names_in_ : ndarray of shape (n_features_in_,)
+        Defined only when ``X`` has string column names.
+
+    See Also
+    --------
+    sklearn.feature_selection.SequentialFeatureSelector : the generic path with
+        ``direction="backward"``, without the RMSE path or the no-refit shortcut.
+
+    Notes
+    -----
+    The refit path costs ``sum_{k} k`` fits (``m (m + 1) / 2`` for the full path);
+    the no-refit path costs one fit per fold and ``O(m^2 n_val n_grid)`` array
+    operations. Both choose the lowest RMSE, ties going to the lowest feature
+    index, as scikit-learn does; so they select the same features (for a
+    GPFieldLocalizer with ``n_restarts=0``: random restarts are drawn per fit,
+    so refits on subsets see other starts).
+    For ``n_features_to_select=None`` ties along the path go to the smaller
+    subset. The refit path with ``cv`` and RMSE scoring equals
+    ``SequentialFeatureSelector(direction="backward",
+    scoring=make_scorer(localization_rmse, greater_is_better=False))``.
+
+    References
+    ----------
+    Seed dissertation, chapter 2, eqs. (2.12)-(2.14), Algorithm 1 step 5.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.feature_selection import BackwardElimination
+    >>> from sklearn_predmodels.gaussian_process import GPFieldLocalizer
+    >>> rng = np.random.default_rng(0)
+    >>> S = rng.uniform(0, 3, size=(120, 2))
+    >>> informative = np.column_stack([np.cos(S[:, 0]), np.cos(S[:, 1])])
+    >>> Z = np.column_stack([informative, rng.normal(size=(120, 2))])
+    >>> selector = BackwardElimination(GPFieldLocalizer(grid_resolution=21), random_state=0)
+    >>> selector.fit(Z, S).support_
+    array([ True,  True, False, False])
+    """
+
+    _parameter_constraints: dict = {
+        "estimator": [HasMethods(["fit", "predict"]), None],
+        "n_features_to_select": [
+            None,
+            Interval(RealNotInt, 0, 1, closed="right"),
+            Interval(Integral, 1, None, closed="left"),
+        ],
+        "validation_fraction": [Interval(RealNotInt, 0, 1, closed="neither")],
+        "cv": ["cv_object", None],
+        "no_refit": ["boolean", StrOptions({"auto"})],
+        "n_jobs": [None, Integral],
+        "random_state": ["random_state"],
+        "verbose": ["verbose"],
+    }
+
+    def __init__(
+        self,
+        estimator=None,
+        *,
+        n_features_to_select=None,
+        validation_fraction=0.25,
+        cv=None,
+        no_refit="auto",
+        n_jobs=None,
+        random_state=None,
+        verbose=0,
+    ):
+        self.estimator = estimator
+        self.n_features_to_select = n_features_to_select
+        self.validation_fraction = validation_fraction
+        self.cv = cv
+        self.no_refit = no_refit
+        self.n_jobs = n_jobs
+        self.random_state = random_state
+        self.verbose = verbose
+
+    def _base_estimator(self):
+        if self.estimator is None:
+            from ..gaussian_process import GPFieldLocalizer
+
+            return GPFieldLocalizer()
+        return self.estimator
+
+    def _splits(self, X, y, X_val, y_val):
+        """List of (X_train, y_train, X_val, y_val) folds."""
+        if X_val is not None:
+            return [(X, y, X_val, y_val)], True
+        if self.cv is not None:
+            cv = check_cv(self.cv, y, classifier=False)
+            splits = list(cv.split(X, y))
+        else:
+            rng = check_random_state(self.random_state)
+            splitter = ShuffleSplit(
+                n_splits=1, test_size=self.validation_fraction, random_state=rng
+            )
+            splits = list(splitter.split(X))
+        folds = []
+        for train, val in splits:
+            if len(train) < 2 or len(val) < 1:
+                raise ValueError(
+                    "each split needs at least 2 training and 1 validation sample; "
+                    f"got {len(train)} and {len(val)}."
+                )
+            folds.append((X[train], y[train], X[val], y[val]))
+        return folds, False
+
+    @_fit_context(
+        # the wrapped estimator is validated when it is fitted
+        prefer_skip_nested_validation=False
+    )
+    def fit(self, X, y, X_val=None, y_val=None):
+        """Run the backward elimination path and fit ``estimator_`` on the selection.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Features.
+        y : array-like of shape (n_samples, d) or (n_samples,)
+            Positions.
+        X_val, y_val : array-like, default=None
+            An explicit validation set (the seed's 25 % "backward sequential
+            elimination" subset); then ``X, y`` is the learning set and
+            ``estimator_`` is fitted on it.
+
+        Returns
+        -------
+        self : object
+        """
+        tags = self.__sklearn_tags__()
+        X, y = validate_data(
+            self,
+            X,
+            y,
+            multi_output=True,
+            y_numeric=True,
+            ensure_all_finite=not tags.input_tags.allow_nan,
+        )
+        if (X_val is None) != (y_val is None):
+            raise ValueError("give both X_val and y_val, or neither.")
+        if X_val is not None:
+            X_val = validate_data(self, X_val, reset=False)
+            y_val = np.asarray(y_val, dtype=float)
+            if y_val.shape[0] != X_val.shape[0] or y_val.shape[1:] != np.shape(y)[1:]:
+                raise ValueError(
+                    f"y_val must have shape {(X_val.shape[0], *np.shape(y)[1:])}; got {y_val.shape}."
+                )
+        m = X.shape[1]
+        if self.n_features_to_select is None:
+            stop = 1
+        elif isinstance(self.n_features_to_select, Integral):
+            if self.n_features_to_select > m:
+                raise ValueError(
+                    f"n_features_to_select={self.n_features_to_select} exceeds the "
+                    f"{m} features of X."
+                )
+            stop = self.n_features_to_select
+        else:
+            stop = max(1, int(m * self.n_features_to_select))
+        estimator = self._base_estimator()
+        folds, explicit = self._splits(X, y, X_val, y_val)
+        use_no_refit = self.no_refit in ("auto", True) and _supports_no_refit(estimator)
+        if self.no_refit is True and not use_no_refit:
+            raise ValueError(
+                "no_refit=True needs an estimator whose log-likelihood is a sum of "
+                "per-feature terms (GPFieldLocalizer with refine=False and "
+                "feature_subset=None)."
+            )
+        path = np.full(m + 1, np.nan)
+        path[0] = float(np.mean([median_rmse(f[3]) for f in folds]))
+        current = np.arange(m)
+        order = []
+        if use_no_refit:
+            models = [clone(estimator).fit(Xt, yt) for Xt, yt, _, _ in folds]
+            cache = [
+                _SeparableFold(mod, Xv, yv)
+                for mod, (_, _, Xv, yv) in zip(models, folds)
+            ]
+            ll = [c.total(current) for c in cache]
+            path[m] = float(np.mean([c.rmse(ll_f) for c, ll_f in zip(cache, ll)]))
+        else:
+            path[m] = _subset_rmse(estimator, folds, current)
+        if self.verbose:
+            print(f"[BackwardElimination] {m} features: validation RMSE {path[m]:.6g}")
+        while current.size > stop:
+            if use_no_refit:
+                scores = np.mean(
+                    [c.removal_rmse(ll_f, current) for c, ll_f in zip(cache, ll)],
+                    axis=0,
+                )
+            else:
+                scores = np.array(
+                    Parallel(n_jobs=self.n_jobs)(
+                        delayed(_subset_rmse)(estimator, folds, np.delete(current, i))
+                        for i in range(current.size)
+                    )
+                )
+            best = int(np.argmin(scores))
+            removed = int(current[best])
+            current = np.delete(current, best)
+            order.append(removed)
+            path[current.size] = float(scores[best])
+            if use_no_refit and current.size:
+                # fresh sums (no drift from repeated subtraction)
+                ll = [c.total(current) for c in cache]
+            if self.verbose:
+                print(
+                    f"[BackwardElimination] {current.size} features: removed {removed}, "
+                    f"validation RMSE {scores[best]:.6g}"
+                )
+        if self.n_features_to_select is None:
+            sizes = np.arange(1, m + 1)
+            n_keep = int(sizes[np.argmin(path[1:])])  # first minimum: smallest subset
+        else:
+            n_keep = stop
+        removed_before = order[: m - n_keep]
+        support = np.ones(m, dtype=bool)
+        support[removed_before] = False
+        ranking = np.ones(m, dtype=int)
+        for rank, feature in enumerate(reversed(order), start=2):
+            ranking[feature] = rank
+        ranking[support] = 1
+        self.support_ = support
+        self.ranking_ = ranking
+        self.n_features_ = int(support.sum())
+        self.rmse_path_ = path
+        self.elimination_order_ = np.asarray(order, dtype=int)
+        self.used_no_refit_ = bool(use_no_refit)
+        selected = np.flatnonzero(support)
+        if use_no_refit and explicit:
+            self.estimator_ = models[0]._select_features(selected)
+        else:
+            self.estimator_ = clone(estimator).fit(X[:, selected], y)
+        return self
+
+    def _get_support_mask(self):
+        check_is_fitted(self)
+        return self.support_
+
+    def _estimator_has(attr):
+        def check(self):
+            if hasattr(self, "estimator_"):
+                return hasattr(self.estimator_, attr)
+            return hasattr(self._base_estimator(), attr)
+
+        return check
+
+    @available_if(_estimator_has("predict"))
+    def predict(self, X):
+        """Predict positions with ``estimator_`` on the selected features.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features_in_)
+
+        Returns
+        -------
+        y_pred : ndarray
+        """
+        check_is_fitted(self)
+        return self.estimator_.predict(self.transform(X))
+
+    @available_if(_estimator_has("score"))
+    def score(self, X, y):
+        """``estimator_.score`` on the selected features.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features_in_)
+        y : array-like of shape (n_samples, d) or (n_samples,)
+
+        Returns
+        -------
+        score : float
+        """
+        check_is_fitted(self)
+        return self.estimator_.score(self.transform(X), y)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        inner = get_tags(self._base_estimator())
+        tags.input_tags.allow_nan = inner.input_tags.allow_nan
+        tags.input_tags.sparse = False
+        tags.target_tags.required = True
+        tags.target_tags.multi_output = inner.target_tags.multi_output
+        tags.estimator_type = inner.estimator_type
+        tags.regressor_tags = inner.regressor_tags
+        return tags

@@ -1,0 +1,610 @@
+"""Per-feature Gaussian-process maps over position and maximum-likelihood localization.
+
+Seed chapter 2, sections 2.2-2.3, Algorithms 1 and 2.
+"""
+
+import warnings
+from numbers import Integral, Real
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from ._se_ard import (
+    LOG_2PI,
+    batched_minimize,
+    factorize_se_ard,
+    field_log_likelihood,
+    fit_se_ard,
+    se_ard_log_marginal_likelihood,
+    se_ard_predict,
+)
+
+_JITTER = 1e-10  # scikit-learn's default ``alpha`` of GaussianProcessRegressor
+
+
+def _bounds_or_auto(value, name):
+    if isinstance(value, str):
+        return None
+    value = np.asarray(value, dtype=float)
+    if (
+        value.shape != (2,)
+        or not np.all(np.isfinite(value))
+        or not 0 < value[0] <= value[1]
+    ):
+        raise ValueError(
+            f"{name} must be 'auto' or a pair (low, high) with 0 < low <= high; got {value!r}."
+        )
+    return value
+
+
+def _as_subset(feature_subset, n_features):
+    """Indices ``Omega`` from None, a boolean mask or integer indices."""
+    if feature_subset is None:
+        return np.arange(n_features)
+    subset = np.asarray(feature_subset)
+    if subset.dtype == bool:
+        if subset.shape != (n_features,):
+            raise ValueError(
+                f"feature_subset as a boolean mask needs {n_features} entries; got shape {subset.shape}."
+            )
+        subset = np.flatnonzero(subset)
+    else:
+        if subset.ndim != 1 or not np.issubdtype(subset.dtype, np.integer):
+            raise TypeError(
+                "feature_subset must be None, a boolean mask or a 1-D array of integer indices."
+            )
+        if subset.size and (subset.min() < -n_features or subset.max() >= n_features):
+            raise ValueError(
+                f"feature_subset has indices out of range for {n_features} features."
+            )
+        subset = np.unique(np.mod(subset, n_features))
+    if subset.size == 0:
+        raise ValueError(
+            "feature_subset selects no feature; at least one is needed to localize."
+        )
+    return subset
+
+
+class GPFieldLocalizer(RegressorMixin, BaseEstimator):
+    """Localize from features by per-feature Gaussian-process maps (seed ch. 2).
+
+    Each of the ``m`` features (typically whitened by
+    :class:`~sklearn_predmodels.decomposition.WhiteningSVD`, seed eq. (2.1)) is an
+    independent scalar GP over position with the squared exponential ARD
+    covariance (2.2) plus white noise (2.3). ``fit(Z, S)`` learns the
+    hyperparameters ``(sigma_f, sigma_eps, l_1, ..., l_d)`` of every feature by
+    type-II maximum likelihood (2.4)-(2.5) and precomputes the predictive mean and
+    variance maps (2.6) on a grid of candidate positions (Algorithm 1).
+    ``predict(Z_new)`` returns the maximum-likelihood position (2.9)-(2.11) of each
+    query (Algorithm 2), optionally refined off the grid.
+
+    Parameters
+    ----------
+    grid_resolution : int or array-like of int, default=50
+        Candidate positions per dimension of the regular grid over the bounding
+        box of the training positions (ignored when ``grid`` is given).
+    grid : array-like of shape (n_grid, d) or None, default=None
+        Explicit candidate positions ``S`` of (2.9).
+    refine : bool, default=False
+        Refine each grid maximiser by a bounded continuous maximisation of (2.11)
+        (analytic gradients) inside the bounding box of the candidates.
+    feature_subset : array-like of int or bool, or None, default=None
+        The subset ``Omega`` of features used by ``predict``, ``score``,
+        ``predict_log_likelihood`` and ``bic``. It is read at prediction time, so
+        ``set_params(feature_subset=...)`` on a fitted model needs no refit.
+        None uses every feature.
+    signal_std_bounds : "auto" or (float, float), default="auto"
+        Bounds on ``sigma_f``; "auto" is ``(1e-3, 1e2)`` times the feature's
+        standard deviation.
+    noise_std_bounds : "auto" or (float, float), default="auto"
+        Bounds on ``sigma_eps``; "auto" is ``(1e-3, 1e1)`` times the feature's
+        standard deviation.
+    length_scale_bounds : "auto" or (float, float), default="auto"
+        Bounds on every ``l_l``; "auto" is ``(1e-2, 1e2)`` times the extent of the
+        training positions along that dimension.
+    n_restarts : int, default=0
+        Extra starting points per feature, drawn log-uniformly within the bounds;
+        the best optimum per feature is kept.
+    max_iter : int, default=100
+        Newton iterations per start.
+    tol : float, default=1e-6
+        Stop when the infinity norm of the projected gradient of the log marginal
+        likelihood with respect to the log hyperparameters is below ``tol``.
+    random_state : int, RandomState instance or None, default=None
+        Draws the restarts.
+    verbose : int, default=0
+        Progress messages (1: per fit stage; 2: per batched evaluation).
+
+    Attributes
+    ----------
+    hyperparameters_ : ndarray of shape (n_features_in_, d + 2)
+        ``(sigma_f, sigma_eps, l_1, ..., l_d)`` of every feature.
+    log_marginal_likelihood_ : ndarray of shape (n_features_in_,)
+        The maximised (2.4) of every feature.
+    n_iter_ : ndarray of shape (n_features_in_,)
+        Newton iterations of the retained start.
+    grid_ : ndarray of shape (n_grid, d)
+        Candidate positions.
+    mean_map_ : ndarray of shape (n_features_in_, n_grid)
+        Predictive means ``mu_rho(s)`` (2.6) on ``grid_``.
+    variance_map_ : ndarray of shape (n_features_in_, n_grid)
+        Latent predictive variances ``sigma_rho^2(s)`` (2.6) on ``grid_``; the
+        likelihood (2.10) uses ``sigma_eps^2 + sigma_rho^2(s)``.
+    positions_ : ndarray of shape (n_samples, d)
+        Training positions.
+    X_train_ : ndarray of shape (n_samples, n_features_in_)
+        Training features.
+    alpha_ : ndarray of shape (n_features_in_, n_samples)
+        ``R_rho^{-1} z_rho``.
+    L_ : ndarray of shape (n_features_in_, n_samples, n_samples)
+        Cholesky factors of ``R_rho``.
+    n_features_in_ : int
+    feature_names_in_ : ndarray of shape (n_features_in_,)
+        Defined only when ``Z`` has string column names.
+
+    See Also
+    --------
+    sklearn.gaussian_process.GaussianProcessRegressor : one GP, one shared kernel.
+    sklearn_predmodels.feature_selection.BackwardElimination : selects ``Omega``
+        by (2.12)-(2.14), reusing the maps of this model without refitting.
+
+    Notes
+    -----
+    *Fitting.* All features are fitted together: the covariance matrices are
+    stacked, factorised by LAPACK, and a projected Newton method with the exact
+    Hessian of (2.4) (absolute-eigenvalue modification, Armijo line search,
+    active bounds) runs every feature's optimisation in lockstep, each with its
+    own step and stopping test. The hyperparameters of a feature therefore do
+    not depend on which other features are fitted with it (without restarts; up
+    to rounding, which the optimiser's tolerance bounds).
+
+    *Localization.* With ``v = sigma_eps^2 + sigma^2(s)``, (2.10) summed over
+    ``Omega`` (2.11) expands into ``(z**2) @ (1/v) - 2 z @ (mu/v) + const``: scoring
+    a batch of queries on the grid is two matrix products. The seed states (2.8)
+    as a MAP estimate with uniform priors, i.e. a maximum-likelihood estimate; the
+    search region is the candidate grid (the seed's surveillance region).
+
+    *BIC.* ``bic(Z, S) = -2 sum_{rho in Omega} L_theta_rho + |Omega| (d + 2) log n``,
+    the marginal likelihood (2.4) of ``(Z, S)`` under the fitted hyperparameters
+    with the usual penalty; the seed reports it for all and for selected features
+    (Tables 2.1-2.2) without giving the formula, this is the standard one.
+
+    References
+    ----------
+    Seed dissertation, chapter 2: eqs. (2.2)-(2.11), Algorithms 1 and 2.
+    Rasmussen & Williams, *Gaussian Processes for Machine Learning*, 2006, ch. 5.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.gaussian_process import GPFieldLocalizer
+    >>> rng = np.random.default_rng(0)
+    >>> S = rng.uniform(0, 3, size=(80, 2))
+    >>> Z = np.column_stack([np.cos(S[:, 0]), np.cos(S[:, 1]), np.sin(S.sum(1))])
+    >>> model = GPFieldLocalizer(grid_resolution=41).fit(Z, S)
+    >>> model.hyperparameters_.shape
+    (3, 4)
+    >>> S_hat = model.predict(Z[:5])
+    >>> bool(np.all(np.linalg.norm(S_hat - S[:5], axis=1) < 0.2))
+    True
+    """
+
+    _parameter_constraints: dict = {
+        "grid_resolution": [Interval(Integral, 2, None, closed="left"), "array-like"],
+        "grid": ["array-like", None],
+        "refine": ["boolean"],
+        "feature_subset": ["array-like", None],
+        "signal_std_bounds": [StrOptions({"auto"}), "array-like"],
+        "noise_std_bounds": [StrOptions({"auto"}), "array-like"],
+        "length_scale_bounds": [StrOptions({"auto"}), "array-like"],
+        "n_restarts": [Interval(Integral, 0, None, closed="left")],
+        "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "tol": [Interval(Real, 0, None, closed="left")],
+        "random_state": ["random_state"],
+        "verbose": ["verbose"],
+    }
+
+    def __init__(
+        self,
+        *,
+        grid_resolution=50,
+        grid=None,
+        refine=False,
+        feature_subset=None,
+        signal_std_bounds="auto",
+        noise_std_bounds="auto",
+        length_scale_bounds="auto",
+        n_restarts=0,
+        max_iter=100,
+        tol=1e-6,
+        random_state=None,
+        verbose=0,
+    ):
+        self.grid_resolution = grid_resolution
+        self.grid = grid
+        self.refine = refine
+        self.feature_subset = feature_subset
+        self.signal_std_bounds = signal_std_bounds
+        self.noise_std_bounds = noise_std_bounds
+        self.length_scale_bounds = length_scale_bounds
+        self.n_restarts = n_restarts
+        self.max_iter = max_iter
+        self.tol = tol
+        self.random_state = random_state
+        self.verbose = verbose
+
+    # ------------------------------------------------------------------ fit
+    def _log_bounds(self, Z, S):
+        """Bounds ``(m, d + 2)`` on the log hyperparameters."""
+        m = Z.shape[1]
+        d = S.shape[1]
+        std = Z.std(axis=0)
+        std = np.where(std > 0, std, 1.0)
+        extent = np.ptp(S, axis=0)
+        extent = np.where(extent > 0, extent, 1.0)
+        lower = np.empty((m, d + 2))
+        upper = np.empty((m, d + 2))
+        for col, param, default, scale in (
+            (0, self.signal_std_bounds, (1e-3, 1e2), std),
+            (1, self.noise_std_bounds, (1e-3, 1e1), std),
+        ):
+            given = _bounds_or_auto(
+                param, ("signal_std_bounds", "noise_std_bounds")[col]
+            )
+            lo, hi = (
+                (default[0] * scale, default[1] * scale) if given is None else given
+            )
+            lower[:, col], upper[:, col] = np.log(lo), np.log(hi)
+        given = _bounds_or_auto(self.length_scale_bounds, "length_scale_bounds")
+        lo, hi = (1e-2 * extent, 1e2 * extent) if given is None else given
+        lower[:, 2:] = np.log(lo)
+        upper[:, 2:] = np.log(hi)
+        return lower, upper
+
+    def _make_grid(self, S):
+        d = S.shape[1]
+        if self.grid is not None:
+            grid = np.asarray(self.grid, dtype=float)
+            if grid.ndim == 1 and d == 1:
+                grid = grid[:, None]
+            if grid.ndim != 2 or grid.shape[1] != d or grid.shape[0] < 1:
+                raise ValueError(
+                    f"grid must have shape (n_grid, {d}) to match the positions; got {grid.shape}."
+                )
+            if not np.all(np.isfinite(grid)):
+                raise ValueError("grid contains NaN or infinity.")
+            return grid.copy(), None
+        res = np.asarray(self.grid_resolution)
+        if res.ndim == 0:
+            res = np.full(d, int(res))
+        if (
+            res.shape != (d,)
+            or not np.issubdtype(res.dtype, np.integer)
+            or np.any(res < 2)
+        ):
+            raise ValueError(
+                f"grid_resolution must be an int >= 2 or {d} ints >= 2 (one per position dimension); got {self.grid_resolution!r}."
+            )
+        axes = [
+            np.linspace(lo, hi, r)
+            for lo, hi, r in zip(S.min(axis=0), S.max(axis=0), res)
+        ]
+        mesh = np.meshgrid(*axes, indexing="ij")
+        return np.column_stack([a.ravel() for a in mesh]), axes
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(self, X, y):
+        """Learn one GP map per feature (seed Algorithm 1, steps 3-4).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            Features ``Z`` (whitened by seed eq. (2.1) or not).
+        y : array-like of shape (n_samples, d) or (n_samples,)
+            Known positions ``S``.
+
+        Returns
+        -------
+        self : object
+        """
+        Z, S = validate_data(
+            self, X, y, multi_output=True, y_numeric=True, dtype=np.float64
+        )
+        S = np.asarray(S, dtype=float)
+        self._y_1d = S.ndim == 1
+        if S.ndim == 1:
+            S = S[:, None]
+        n, m = Z.shape
+        if n < 2:
+            raise ValueError(
+                f"GPFieldLocalizer needs at least 2 samples; got n_samples={n}."
+            )
+        d = S.shape[1]
+        rng = check_random_state(self.random_state)
+        lower, upper = self._log_bounds(Z, S)
+        std = np.where(Z.std(axis=0) > 0, Z.std(axis=0), 1.0)
+        extent = np.where(np.ptp(S, axis=0) > 0, np.ptp(S, axis=0), 1.0)
+        start = np.empty((m, d + 2))
+        start[:, 0] = np.log(0.8 * std)
+        start[:, 1] = np.log(0.4 * std)
+        start[:, 2:] = np.log(0.25 * extent)
+        starts = [np.clip(start, lower, upper)]
+        for _ in range(self.n_restarts):
+            starts.append(rng.uniform(lower, upper))
+        if self.verbose:
+            print(
+                f"[GPFieldLocalizer] fitting {m} GPs on {n} positions ({len(starts)} start(s) each)"
+            )
+        theta, lml, n_iter, converged = fit_se_ard(
+            S,
+            Z,
+            np.stack(starts),
+            lower,
+            upper,
+            jitter=_JITTER,
+            max_iter=self.max_iter,
+            gtol=self.tol,
+            verbose=self.verbose,
+        )
+        if not np.all(np.isfinite(lml)):
+            raise ValueError(
+                "the covariance of some features is not positive definite at every start; "
+                "raise the lower bound of noise_std_bounds."
+            )
+        if not np.all(converged):
+            warnings.warn(
+                f"{int(np.sum(~converged))} of {m} GP fits did not reach tol={self.tol} in "
+                f"max_iter={self.max_iter} iterations.",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        self.hyperparameters_ = np.exp(theta)
+        self.log_marginal_likelihood_ = lml
+        self.n_iter_ = n_iter
+        self.positions_ = S.copy()
+        self.X_train_ = Z.copy()
+        self.L_, self.alpha_, _ = factorize_se_ard(theta, S, Z, jitter=_JITTER)
+        self.grid_, axes = self._make_grid(S)
+        if self.verbose:
+            print(
+                f"[GPFieldLocalizer] predictive maps on {self.grid_.shape[0]} candidate positions"
+            )
+        # the regular grid is a Cartesian product: factorised kernel evaluation
+        self.mean_map_, self.variance_map_ = se_ard_predict(
+            theta, S, self.L_, self.alpha_, None if axes else self.grid_, axes=axes
+        )
+        return self
+
+    # ------------------------------------------------------------ helpers
+    def _subset(self):
+        return _as_subset(self.feature_subset, self.n_features_in_)
+
+    def _total_variance(self, subset):
+        noise = self.hyperparameters_[subset, 1] ** 2 + _JITTER
+        return self.variance_map_[subset] + noise[:, None]
+
+    def log_marginal_likelihood(self, theta=None, eval_gradient=False):
+        """Log marginal likelihood (2.4) of every feature's training data.
+
+        Parameters
+        ----------
+        theta : array-like of shape (n_features_in_, d + 2) or None, default=None
+            ``log(sigma_f, sigma_eps, l_1, ..., l_d)`` per feature; None uses the
+            fitted values and returns ``log_marginal_likelihood_``.
+        eval_gradient : bool, default=False
+            Also return the gradient with respect to ``theta``.
+
+        Returns
+        -------
+        lml : ndarray of shape (n_features_in_,)
+        grad : ndarray of shape (n_features_in_, d + 2), optional
+        """
+        check_is_fitted(self)
+        if theta is None:
+            if not eval_gradient:
+                return self.log_marginal_likelihood_.copy()
+            theta = np.log(self.hyperparameters_)
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != self.hyperparameters_.shape:
+            raise ValueError(
+                f"theta must have shape {self.hyperparameters_.shape}; got {theta.shape}."
+            )
+        Z = self.X_train_
+        return se_ard_log_marginal_likelihood(
+            theta, self.positions_, Z, jitter=_JITTER, eval_gradient=eval_gradient
+        )
+
+    def predict_field(self, S):
+        """Predictive mean and latent variance (2.6) of every feature at positions.
+
+        Parameters
+        ----------
+        S : array-like of shape (n_positions, d) or (n_positions,) when d = 1
+
+        Returns
+        -------
+        mean : ndarray of shape (n_positions, n_features_in_)
+        var : ndarray of shape (n_positions, n_features_in_)
+            ``sigma_f^2 - C^T R^-1 C``, without the observation noise.
+        """
+        check_is_fitted(self)
+        S = self._check_positions(S)
+        mean, var = se_ard_predict(
+            np.log(self.hyperparameters_), self.positions_, self.L_, self.alpha_, S
+        )
+        return mean.T, var.T
+
+    def _check_positions(self, S):
+        S = np.asarray(S, dtype=float)
+        d = self.positions_.shape[1]
+        if S.ndim == 1 and d == 1:
+            S = S[:, None]
+        if S.ndim != 2 or S.shape[1] != d:
+            raise ValueError(f"positions must have shape (n, {d}); got {S.shape}.")
+        if not np.all(np.isfinite(S)):
+            raise ValueError("positions contain NaN or infinity.")
+        return S
+
+    def predict_log_likelihood(self, X):
+        """The summed log-likelihood (2.11) of each query over the candidate grid.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_queries, n_features_in_)
+
+        Returns
+        -------
+        ll : ndarray of shape (n_queries, n_grid)
+            ``sum_{rho in Omega} L_rho(s)`` (seed eqs. (2.10)-(2.11)) at each row of
+            ``grid_``.
+        """
+        check_is_fitted(self)
+        Z = validate_data(self, X, reset=False, dtype=np.float64)
+        subset = self._subset()
+        return field_log_likelihood(
+            Z[:, subset], self.mean_map_[subset], self._total_variance(subset)
+        )
+
+    def predict(self, X):
+        """Maximum-likelihood positions (2.9)-(2.11) of the queries (Algorithm 2).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_queries, n_features_in_)
+
+        Returns
+        -------
+        S_hat : ndarray of shape (n_queries, d) or (n_queries,) when fitted on 1-D y
+        """
+        check_is_fitted(self)
+        Z = validate_data(self, X, reset=False, dtype=np.float64)
+        subset = self._subset()
+        mean, var = self.mean_map_[subset], self._total_variance(subset)
+        n_grid = self.grid_.shape[0]
+        best = np.empty(Z.shape[0], dtype=int)
+        rows = max(1, int(2**24 // max(n_grid, 1)))
+        for start in range(0, Z.shape[0], rows):
+            block = Z[start : start + rows, subset]
+            best[start : start + rows] = np.argmax(
+                field_log_likelihood(block, mean, var), axis=1
+            )
+        S_hat = self.grid_[best].copy()
+        if self.refine and Z.shape[0]:
+            S_hat = self._refine(Z[:, subset], subset, S_hat)
+        return S_hat[:, 0] if self._y_1d else S_hat
+
+    def _refine(self, Zs, subset, S0):
+        """Continuous maximisation of (2.11) from the best grid cells."""
+        theta = np.log(self.hyperparameters_[subset])
+        L, alpha = self.L_[subset], self.alpha_[subset]
+        noise = self.hyperparameters_[subset, 1] ** 2 + _JITTER
+        lo = np.broadcast_to(self.grid_.min(axis=0), S0.shape)
+        hi = np.broadcast_to(self.grid_.max(axis=0), S0.shape)
+
+        def fun(s, index, need_hessian):
+            mean, var, dmean, dvar = se_ard_predict(
+                theta, self.positions_, L, alpha, s, return_grad=True
+            )
+            v = var + noise[:, None]  # (k, q)
+            r = Zs[index].T - mean
+            f = 0.5 * np.sum(r**2 / v + np.log(v) + LOG_2PI, axis=0)
+            # df/ds = sum_rho [ -r/v dmean + 0.5 (1/v - r^2/v^2) dvar ]
+            coef_m = -r / v
+            coef_v = 0.5 * (1.0 / v - r**2 / v**2)
+            g = np.einsum("kq,kqd->qd", coef_m, dmean) + np.einsum(
+                "kq,kqd->qd", coef_v, dvar
+            )
+            return f, g, None
+
+        scale = np.maximum(np.ptp(self.grid_, axis=0), 1e-12)
+
+        def scaled(u, index, need_hessian):
+            f, g, _ = fun(u * scale, index, need_hessian)
+            return f, g * scale, None
+
+        u, _, _, _ = batched_minimize(
+            scaled,
+            S0 / scale,
+            lo / scale,
+            hi / scale,
+            hessian=False,
+            max_iter=50,
+            gtol=1e-6,
+            max_step=0.1,
+        )
+        return u * scale
+
+    def bic(self, X, y):
+        """Bayesian information criterion of the features ``Omega`` on ``(X, y)``.
+
+        ``-2 sum_{rho in Omega} L_theta_rho + |Omega| (d + 2) log n`` with the
+        marginal likelihood (2.4) under the fitted hyperparameters (no refit).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features_in_)
+        y : array-like of shape (n_samples, d) or (n_samples,)
+
+        Returns
+        -------
+        bic : float
+        """
+        check_is_fitted(self)
+        Z = validate_data(self, X, reset=False, dtype=np.float64)
+        S = self._check_positions(y)
+        if S.shape[0] != Z.shape[0]:
+            raise ValueError(
+                f"X and y have different numbers of samples: {Z.shape[0]} and {S.shape[0]}."
+            )
+        subset = self._subset()
+        lml = se_ard_log_marginal_likelihood(
+            np.log(self.hyperparameters_[subset]), S, Z[:, subset], jitter=_JITTER
+        )
+        k = subset.size * self.hyperparameters_.shape[1]
+        return float(-2.0 * np.sum(lml) + k * np.log(Z.shape[0]))
+
+    # --------------------------------------------- no-refit protocol (ch. 2.3)
+    def _feature_log_likelihood_terms(self, Z, features):
+        """Per-feature terms ``L_rho(s)`` (2.10), shape (len(features), n_queries, n_grid)."""
+        mean = self.mean_map_[features]
+        var = self._total_variance(features)
+        r = Z[:, features].T[:, :, None] - mean[:, None, :]
+        return -0.5 * (r**2 / var[:, None, :] + np.log(var)[:, None, :] + LOG_2PI)
+
+    def _select_features(self, features):
+        """A fitted copy that uses only the columns ``features`` (no refit).
+
+        Equal to refitting on ``X[:, features]`` up to the optimiser's
+        tolerance when ``n_restarts=0``: the per-feature fits are independent.
+        """
+        check_is_fitted(self)
+        features = np.asarray(features)
+        new = type(self)(**{**self.get_params(deep=False), "feature_subset": None})
+        for name in (
+            "hyperparameters_",
+            "log_marginal_likelihood_",
+            "n_iter_",
+            "mean_map_",
+            "variance_map_",
+            "alpha_",
+            "L_",
+        ):
+            setattr(new, name, getattr(self, name)[features].copy())
+        new.positions_ = self.positions_.copy()
+        new.X_train_ = self.X_train_[:, features].copy()
+        new.grid_ = self.grid_.copy()
+        new._y_1d = self._y_1d
+        new.n_features_in_ = int(features.size)
+        if hasattr(self, "feature_names_in_"):
+            new.feature_names_in_ = self.feature_names_in_[features]
+        return new
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = True
+        return tags

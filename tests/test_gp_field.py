@@ -1,0 +1,311 @@
+"""GPFieldLocalizer and its batched GP math (seed ch. 2) against scikit-learn's GPR."""
+
+import pickle
+
+import numpy as np
+import pytest
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, WhiteKernel
+from sklearn.gaussian_process.kernels import ConstantKernel as C
+
+from sklearn_predmodels.gaussian_process import GPFieldLocalizer
+from sklearn_predmodels.gaussian_process._se_ard import (
+    batched_minimize,
+    field_log_likelihood,
+    se_ard_log_marginal_likelihood,
+)
+from sklearn_predmodels.metrics import localization_rmse
+from sklearn_predmodels.utils._test_common._localization_gp import make_gp_field_data
+
+
+def _sk_kernel(hyper, bounds=None):
+    sf, se, *ls = hyper
+    if bounds is None:
+        return C(sf**2) * RBF(ls) + WhiteKernel(se**2)
+    (sf_lo, sf_hi), (se_lo, se_hi), (l_lo, l_hi) = bounds
+    return C(sf**2, (sf_lo**2, sf_hi**2)) * RBF(ls, (l_lo, l_hi)) + WhiteKernel(
+        se**2, (se_lo**2, se_hi**2)
+    )
+
+
+def _field_data(seed=0, n=50, noise=0.1):
+    rng = np.random.default_rng(seed)
+    S = rng.uniform(0, 4, size=(n, 2))
+    Z = np.column_stack(
+        [
+            np.sin(S[:, 0]) + 0.5 * S[:, 1],
+            np.cos(0.8 * S[:, 1]) * S[:, 0],
+            np.exp(-((S - 2.0) ** 2).sum(1)),
+        ]
+    )
+    Z += noise * rng.normal(size=Z.shape)
+    return Z, S
+
+
+def test_log_marginal_likelihood_equals_sklearn_at_same_theta():
+    Z, S = _field_data()
+    hyper = np.array(
+        [[1.3, 0.2, 1.1, 2.5], [0.7, 0.05, 0.6, 0.9], [2.0, 0.5, 3.0, 0.4]]
+    )
+    ours, grad = se_ard_log_marginal_likelihood(np.log(hyper), S, Z, eval_gradient=True)
+    for j in range(3):
+        gpr = GaussianProcessRegressor(_sk_kernel(hyper[j]), optimizer=None).fit(
+            S, Z[:, j]
+        )
+        theta = gpr.kernel_.theta  # log(sf^2), log l1, log l2, log se^2
+        lml, sk_grad = gpr.log_marginal_likelihood(theta, eval_gradient=True)
+        assert abs(ours[j] - lml) < 1e-8
+        # chain rule: d/dlog(sf) = 2 d/dlog(sf^2)
+        expected = np.array([2 * sk_grad[0], 2 * sk_grad[3], sk_grad[1], sk_grad[2]])
+        np.testing.assert_allclose(grad[j], expected, rtol=1e-8, atol=1e-8)
+
+
+def test_hessian_matches_finite_differences_of_gradient():
+    Z, S = _field_data(n=30)
+    theta = np.log([[1.3, 0.2, 1.1, 2.5], [0.7, 0.3, 0.6, 0.9], [2.0, 0.5, 3.0, 0.4]])
+    _, _, hess = se_ard_log_marginal_likelihood(theta, S, Z, eval_hessian=True)
+    eps = 1e-5
+    for i in range(4):
+        step = np.zeros(4)
+        step[i] = eps
+        _, g_plus = se_ard_log_marginal_likelihood(
+            theta + step, S, Z, eval_gradient=True
+        )
+        _, g_minus = se_ard_log_marginal_likelihood(
+            theta - step, S, Z, eval_gradient=True
+        )
+        np.testing.assert_allclose(
+            hess[:, :, i], (g_plus - g_minus) / (2 * eps), rtol=1e-5, atol=1e-5
+        )
+
+
+def test_estimator_log_marginal_likelihood_method_and_fitted_value():
+    Z, S = _field_data()
+    model = GPFieldLocalizer(grid_resolution=5).fit(Z, S)
+    theta = np.log(model.hyperparameters_)
+    np.testing.assert_allclose(
+        model.log_marginal_likelihood(theta), model.log_marginal_likelihood_, atol=1e-10
+    )
+    _, grad = model.log_marginal_likelihood(eval_gradient=True)
+    assert grad.shape == (3, 4)
+    with pytest.raises(ValueError, match="theta must have shape"):
+        model.log_marginal_likelihood(np.zeros((2, 4)))
+
+
+def test_predictive_mean_and_variance_equal_sklearn():
+    Z, S = _field_data()
+    model = GPFieldLocalizer(grid_resolution=7).fit(Z, S)
+    rng = np.random.default_rng(1)
+    S_new = rng.uniform(-0.5, 4.5, size=(40, 2))
+    mean, var = model.predict_field(S_new)
+    for j in range(Z.shape[1]):
+        sf, se, l1, l2 = model.hyperparameters_[j]
+        # latent field: noise enters as alpha on the training diagonal only
+        gpr = GaussianProcessRegressor(
+            C(sf**2) * RBF([l1, l2]), alpha=se**2 + 1e-10, optimizer=None
+        ).fit(S, Z[:, j])
+        mu, std = gpr.predict(S_new, return_std=True)
+        np.testing.assert_allclose(mean[:, j], mu, rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(var[:, j], std**2, rtol=1e-8, atol=1e-8)
+        # with the WhiteKernel, sklearn's variance includes the noise (used in (2.10))
+        gpr_noisy = GaussianProcessRegressor(
+            _sk_kernel(model.hyperparameters_[j]), optimizer=None
+        ).fit(S, Z[:, j])
+        _, std_noisy = gpr_noisy.predict(S_new, return_std=True)
+        np.testing.assert_allclose(
+            var[:, j] + se**2, std_noisy**2, rtol=1e-8, atol=1e-8
+        )
+    # the precomputed maps are the same predictions on the grid
+    mean_g, var_g = model.predict_field(model.grid_)
+    np.testing.assert_allclose(model.mean_map_, mean_g.T, atol=1e-12)
+    np.testing.assert_allclose(model.variance_map_, var_g.T, atol=1e-12)
+
+
+def test_fitted_lml_at_least_sklearn_fit_with_same_start_and_bounds():
+    Z, S = _field_data(seed=3, n=60)
+    bounds = ((1e-2, 1e2), (1e-3, 1e1), (1e-2, 1e2))
+    model = GPFieldLocalizer(
+        signal_std_bounds=bounds[0],
+        noise_std_bounds=bounds[1],
+        length_scale_bounds=bounds[2],
+        grid_resolution=5,
+    ).fit(Z, S)
+    std = Z.std(axis=0)
+    extent = np.ptp(S, axis=0)
+    for j in range(Z.shape[1]):
+        start = [0.8 * std[j], 0.4 * std[j], *(0.25 * extent)]
+        gpr = GaussianProcessRegressor(_sk_kernel(start, bounds)).fit(S, Z[:, j])
+        assert (
+            model.log_marginal_likelihood_[j]
+            >= gpr.log_marginal_likelihood_value_ - 1e-6
+        )
+        # and the optimum is a true one: hyperparameters agree where identifiable
+        sk = np.exp(gpr.kernel_.theta)
+        np.testing.assert_allclose(model.hyperparameters_[j, 0] ** 2, sk[0], rtol=1e-3)
+
+
+def test_restarts_never_lower_the_likelihood_and_are_reproducible():
+    Z, S = _field_data(seed=4)
+    base = GPFieldLocalizer(grid_resolution=5).fit(Z, S)
+    more = GPFieldLocalizer(grid_resolution=5, n_restarts=3, random_state=0).fit(Z, S)
+    again = GPFieldLocalizer(grid_resolution=5, n_restarts=3, random_state=0).fit(Z, S)
+    assert np.all(more.log_marginal_likelihood_ >= base.log_marginal_likelihood_ - 1e-8)
+    np.testing.assert_array_equal(more.hyperparameters_, again.hyperparameters_)
+
+
+def test_per_feature_fits_do_not_depend_on_the_other_features():
+    Z, S = make_gp_field_data(0, n_samples=50)
+    full = GPFieldLocalizer(grid_resolution=9).fit(Z, S)
+    part = GPFieldLocalizer(grid_resolution=9).fit(Z[:, [2, 0]], S)
+    np.testing.assert_allclose(part.hyperparameters_, full.hyperparameters_[[2, 0]])
+    sub = full._select_features(np.array([2, 0]))
+    np.testing.assert_allclose(sub.mean_map_, part.mean_map_, atol=1e-12)
+    Zq = Z[:10, [2, 0]]
+    np.testing.assert_array_equal(sub.predict(Zq), part.predict(Zq))
+
+
+def test_field_log_likelihood_matrix_form_equals_direct_sum():
+    rng = np.random.default_rng(0)
+    Zq = rng.normal(size=(7, 5))
+    mean = rng.normal(size=(5, 11))
+    var = rng.uniform(0.1, 2.0, size=(5, 11))
+    direct = -0.5 * (
+        (Zq.T[:, :, None] - mean[:, None, :]) ** 2 / var[:, None, :]
+        + np.log(var)[:, None, :]
+        + np.log(2 * np.pi)
+    ).sum(axis=0)
+    np.testing.assert_allclose(field_log_likelihood(Zq, mean, var), direct, atol=1e-12)
+
+
+def test_localization_recovers_positions_on_synthetic_fields():
+    Z, S = make_gp_field_data(0, n_samples=150)
+    Z_test, S_test = make_gp_field_data(1, n_samples=60)
+    model = GPFieldLocalizer(grid_resolution=31).fit(Z, S)
+    rmse = localization_rmse(S_test, model.predict(Z_test))
+    # grid spacing 0.1 on a 3 x 3 square, feature noise 0.05
+    assert rmse < 0.25
+    refined = model.set_params(refine=True).predict(Z_test)
+    assert localization_rmse(S_test, refined) < rmse
+    # refinement never lowers (2.11) below the grid maximiser
+    ll_grid = model.predict_log_likelihood(Z_test).max(axis=1)
+    mean, var = model.predict_field(refined)
+    noise = model.hyperparameters_[:, 1] ** 2
+    v = var + noise
+    ll_ref = -0.5 * ((Z_test - mean) ** 2 / v + np.log(v) + np.log(2 * np.pi)).sum(1)
+    assert np.all(ll_ref >= ll_grid - 1e-6)
+
+
+def test_feature_subset_without_refit_and_predict_log_likelihood():
+    Z, S = make_gp_field_data(0, n_samples=80)
+    model = GPFieldLocalizer(grid_resolution=11).fit(Z, S)
+    ll_all = model.predict_log_likelihood(Z[:5])
+    assert ll_all.shape == (5, 121)
+    model.set_params(feature_subset=[0, 1])
+    ll_01 = model.predict_log_likelihood(Z[:5])
+    model.set_params(feature_subset=[2, 3])
+    ll_23 = model.predict_log_likelihood(Z[:5])
+    np.testing.assert_allclose(ll_01 + ll_23, ll_all, atol=1e-9)
+    mask = np.array([True, True, False, False])
+    np.testing.assert_array_equal(
+        model.set_params(feature_subset=mask).predict(Z[:5]),
+        model.grid_[np.argmax(ll_01, axis=1)],
+    )
+    with pytest.raises(ValueError, match="selects no feature"):
+        model.set_params(feature_subset=np.zeros(4, dtype=bool)).predict(Z[:5])
+    with pytest.raises(ValueError, match="out of range"):
+        model.set_params(feature_subset=[7]).predict(Z[:5])
+    with pytest.raises(TypeError, match="feature_subset"):
+        model.set_params(feature_subset=[0.5]).predict(Z[:5])
+
+
+def test_bic_definition():
+    Z, S = make_gp_field_data(0, n_samples=40)
+    model = GPFieldLocalizer(grid_resolution=5).fit(Z, S)
+    expected = -2 * model.log_marginal_likelihood_.sum() + 4 * 4 * np.log(40)
+    assert model.bic(Z, S) == pytest.approx(expected, rel=1e-10)
+    model.set_params(feature_subset=[1])
+    expected_1 = -2 * model.log_marginal_likelihood_[1] + 4 * np.log(40)
+    assert model.bic(Z, S) == pytest.approx(expected_1, rel=1e-10)
+
+
+def test_one_dimensional_positions_and_explicit_grid():
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, 3, 60)
+    Z = np.column_stack([np.cos(s), s**2]) + 0.01 * rng.normal(size=(60, 2))
+    model = GPFieldLocalizer(grid=np.linspace(0, 3, 301)).fit(Z, s)
+    assert model.hyperparameters_.shape == (2, 3)
+    pred = model.predict(Z)
+    assert pred.shape == (60,)
+    assert np.sqrt(np.mean((pred - s) ** 2)) < 0.05
+    # three-dimensional positions
+    S3 = rng.uniform(0, 1, size=(40, 3))
+    Z3 = np.column_stack([S3, S3.sum(1)])
+    model3 = GPFieldLocalizer(grid_resolution=4).fit(Z3, S3)
+    assert model3.grid_.shape == (64, 3)
+    assert model3.predict(Z3[:3]).shape == (3, 3)
+
+
+def test_bad_input_messages():
+    Z, S = make_gp_field_data(0, n_samples=20)
+    with pytest.raises(ValueError, match="n_samples=1"):
+        GPFieldLocalizer().fit(Z[:1], S[:1])
+    with pytest.raises(ValueError, match="grid must have shape"):
+        GPFieldLocalizer(grid=np.zeros((5, 3))).fit(Z, S)
+    with pytest.raises(ValueError, match="grid_resolution"):
+        GPFieldLocalizer(grid_resolution=[4, 4, 4]).fit(Z, S)
+    with pytest.raises(ValueError, match="length_scale_bounds"):
+        GPFieldLocalizer(length_scale_bounds=(2.0, 1.0)).fit(Z, S)
+    model = GPFieldLocalizer(grid_resolution=5).fit(Z, S)
+    with pytest.raises(ValueError, match="positions must have shape"):
+        model.predict_field(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="features"):
+        model.predict(Z[:, :2])
+
+
+def test_inputs_not_modified_and_pickle_round_trip():
+    Z, S = make_gp_field_data(0, n_samples=30)
+    Z0, S0 = Z.copy(), S.copy()
+    model = GPFieldLocalizer(grid_resolution=6, refine=True).fit(Z, S)
+    np.testing.assert_array_equal(Z, Z0)
+    np.testing.assert_array_equal(S, S0)
+    restored = pickle.loads(pickle.dumps(model))
+    np.testing.assert_array_equal(restored.predict(Z), model.predict(Z))
+
+
+def test_batched_minimize_box_constrained_quadratics():
+    # f_b(x) = 0.5 (x - c_b)^T A_b (x - c_b) with the optimum outside the box for some b
+    rng = np.random.default_rng(0)
+    b, p = 20, 3
+    M = rng.normal(size=(b, p, p))
+    A = M @ M.transpose(0, 2, 1) + p * np.eye(p)
+    c = rng.normal(scale=2.0, size=(b, p))
+    lower, upper = -np.ones((b, p)), np.ones((b, p))
+
+    def fun(x, index, need_hessian):
+        r = x - c[index]
+        g = np.einsum("bij,bj->bi", A[index], r)
+        return 0.5 * np.einsum("bi,bi->b", r, g), g, A[index]
+
+    for hessian in (True, False):
+        x, _, _, conv = batched_minimize(
+            fun,
+            np.zeros((b, p)),
+            lower,
+            upper,
+            hessian=hessian,
+            max_iter=200,
+            gtol=1e-9,
+        )
+        assert np.all(conv)
+        from scipy.optimize import minimize
+
+        for k in range(b):
+            ref = minimize(
+                lambda v, k=k: 0.5 * (v - c[k]) @ A[k] @ (v - c[k]),
+                np.zeros(p),
+                jac=lambda v, k=k: A[k] @ (v - c[k]),
+                bounds=[(-1, 1)] * p,
+                method="L-BFGS-B",
+                options={"gtol": 1e-12, "ftol": 1e-15},
+            )
+            np.testing.assert_allclose(x[k], ref.x, atol=1e-6)
