@@ -6,6 +6,11 @@ __getattr__, __dir__, __all__ = attach(
     __name__,
     submod_attrs={
         "_kalman_smoother": ["KalmanSmoother"],
-        "_linear_gaussian": ["kalman_smooth_diagonal", "em_diagonal"],
+        "_linear_gaussian": [
+            "kalman_smooth_diagonal",
+            "em_diagonal",
+            "kalman_smooth_block",
+            "em_block",
+        ],
     },
 )

@@ -1,0 +1,98 @@
+"""Distances between point clouds and surfaces (seed Appendix B, eq. (6))."""
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["directed_hausdorff_distance", "hausdorff_distance"]
+
+
+def _as_points(P, name):
+    if hasattr(P, "vertices") and not isinstance(P, np.ndarray):  # a trimesh
+        P = P.vertices
+    P = np.asarray(P, dtype=float)
+    if P.ndim != 2 or P.shape[0] == 0 or P.shape[1] == 0:
+        raise ValueError(
+            f"{name} must be a non-empty array of shape (n_points, n_dims); "
+            f"got shape {P.shape}."
+        )
+    if not np.all(np.isfinite(P)):
+        raise ValueError(f"{name} must contain only finite coordinates.")
+    return P
+
+
+def directed_hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
+    """Directed Hausdorff distance ``h(P, O) = max_{p in P} min_{o in O} ||p - o||``.
+
+    Parameters
+    ----------
+    P : array-like of shape (n_points, n_dims) or trimesh.Trimesh
+        Source points (a mesh contributes its vertices).
+    O : array-like of shape (m_points, n_dims) or trimesh.Trimesh
+        Target points.
+
+    Returns
+    -------
+    distance : float
+
+    See Also
+    --------
+    hausdorff_distance : The symmetric distance (6).
+    scipy.spatial.distance.directed_hausdorff : The same value by early-break search.
+
+    Notes
+    -----
+    Exact, by nearest-neighbour queries on a k-d tree of ``O``.
+
+    References
+    ----------
+    Seed dissertation, Appendix B, eq. (6).
+
+    Examples
+    --------
+    >>> from sklearn_predmodels.metrics import directed_hausdorff_distance
+    >>> u = [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)]
+    >>> v = [(2.0, 0.0), (0.0, 2.0), (-2.0, 0.0), (0.0, -4.0)]
+    >>> round(directed_hausdorff_distance(u, v), 6)
+    2.236068
+    """
+    P, O = _as_points(P, "P"), _as_points(O, "O")  # noqa: E741
+    if P.shape[1] != O.shape[1]:
+        raise ValueError(
+            f"P and O must have the same number of dimensions; got {P.shape[1]} "
+            f"and {O.shape[1]}."
+        )
+    dist, _ = cKDTree(O).query(P, k=1)
+    return float(np.max(dist))
+
+
+def hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
+    """Hausdorff distance ``H(P, O) = max(h(P, O), h(O, P))`` (seed Appendix B eq. (6)).
+
+    Parameters
+    ----------
+    P : array-like of shape (n_points, n_dims) or trimesh.Trimesh
+        Predicted points.
+    O : array-like of shape (m_points, n_dims) or trimesh.Trimesh
+        Observed (true) points.
+
+    Returns
+    -------
+    distance : float
+
+    See Also
+    --------
+    directed_hausdorff_distance : The one-sided distance.
+
+    References
+    ----------
+    Seed dissertation, Appendix B, eq. (6); Huttenlocher et al. (1993).
+
+    Examples
+    --------
+    >>> from sklearn_predmodels.metrics import hausdorff_distance
+    >>> u = [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)]
+    >>> v = [(2.0, 0.0), (0.0, 2.0), (-2.0, 0.0), (0.0, -4.0)]
+    >>> hausdorff_distance(u, v)
+    3.0
+    """
+    return max(directed_hausdorff_distance(P, O), directed_hausdorff_distance(O, P))

@@ -1,0 +1,178 @@
+"""DGPISRegressor (seed chapter 4) on a sphere growing at a known rate."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from sklearn_predmodels.gaussian_process import DGPISRegressor
+
+RATE = 0.1  # radius = 1 + RATE * t
+TIMES = (0.0, 1.0, 2.0, 3.0)
+
+
+def _sphere_scans(n=500, seed=0, times=TIMES):
+    rng = np.random.default_rng(seed)
+    rows = []
+    for t in times:
+        u = rng.normal(size=(n, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        rows.append(np.column_stack([(1.0 + RATE * t) * u, np.full(n, t)]))
+    return np.vstack(rows)
+
+
+@pytest.fixture(scope="module")
+def sphere_model():
+    X = _sphere_scans()
+    # (4.10) extrapolates the field linearly: it holds while the surface moves
+    # less than about a length scale, so this smooth object gets wider bounds
+    model = DGPISRegressor(
+        grid_shape=20, max_iter=20, length_scale_bounds=(0.02, 0.25), random_state=0
+    )
+    return X, model.fit(X)
+
+
+def test_growing_sphere_radius_and_growth_rate(sphere_model):
+    X, model = sphere_model
+    # hyperparameters stay inside their (relative) bounds: no runaway variance
+    hp = model.hyperparameters_
+    assert 0.1 <= hp["signal_std"] <= 3.0
+    extent = np.ptp(X[:, :3], axis=0) * 1.2
+    assert np.all(hp["length_scales"] <= 0.25 * extent + 1e-9)
+    # predicted radius one and two time units ahead (true 1.4 and 1.5)
+    for t in (4.0, 5.0):
+        radius = np.linalg.norm(model.predict_point_cloud(t), axis=1)
+        assert abs(np.median(radius) - (1.0 + RATE * t)) < 0.05, (t, np.median(radius))
+    # A(x) ~ -|grad f| * dR/dt: the surface speed from (4.11) recovers the rate
+    v = model.surface_velocity(3.0).reshape(-1, 3)
+    sites = model._sites()
+    r = np.linalg.norm(sites, axis=1)
+    band = (r > 1.2) & (r < 1.5)
+    radial = np.sum(v * sites / r[:, None], axis=1)[band]
+    assert 0.07 < np.median(radial) < 0.14, np.median(radial)
+    # A is negative just outside the surface (the field falls as it approaches)
+    assert np.median(model.growth_rate_.ravel()[band]) < 0
+
+
+def test_em_log_likelihood_never_decreases(sphere_model):
+    _, model = sphere_model
+    ll = np.asarray(model.em_log_likelihood_)
+    assert len(ll) == model.n_iter_ + 1
+    assert np.all(np.diff(ll) >= -1e-9 * np.abs(ll[:-1]))
+
+
+def test_predictive_variance_grows_with_horizon(sphere_model):
+    _, model = sphere_model
+    last = model.scan_times_[-1]
+    variances = [model.predict_field(last + h)[1] for h in (0.0, 1.0, 2.0, 4.0)]
+    for a, b in zip(variances, variances[1:]):
+        assert np.all(b >= a) and np.mean(b) > np.mean(a)
+    # (4.10): Cov grows by Sigma_w * Delta^2
+    np.testing.assert_allclose(
+        variances[2] - variances[0], 4.0 * model.process_var_, rtol=1e-10
+    )
+    # the GP alone is bounded by its prior variance (the seed's argument)
+    _, gp_var = model.predict_gp_field(last + 50.0)
+    assert np.all(gp_var <= model.hyperparameters_["signal_std"] ** 2 + 1e-12)
+    assert np.mean(variances[-1]) > 0
+
+
+def test_predict_interpolates_the_grid_and_std(sphere_model):
+    _, model = sphere_model
+    mean, var = model.predict_field(4.5)
+    g = model.grid_
+    idx = [(3, 4, 5), (10, 10, 10), (0, 19, 7)]
+    Xq = np.array([[g[0][i], g[1][j], g[2][k], 4.5] for i, j, k in idx])
+    mu, sd = model.predict(Xq, return_std=True)
+    np.testing.assert_allclose(mu, [mean[i] for i in idx], atol=1e-12)
+    np.testing.assert_allclose(sd, [np.sqrt(var[i]) for i in idx], atol=1e-12)
+    # at a scan time the field is the smoothed state; between scans it is in between
+    m1, _ = model.predict_field(1.0)
+    m2, _ = model.predict_field(2.0)
+    m15, v15 = model.predict_field(1.5)
+    np.testing.assert_allclose(m15, 0.5 * (m1 + m2), atol=1e-12)
+    assert np.all(v15 >= 0)
+
+
+def test_mesh_is_in_data_units(sphere_model):
+    pytest.importorskip("skimage")
+    _, model = sphere_model
+    mesh = model.predict_mesh(3.0)
+    radius = np.linalg.norm(mesh.vertices, axis=1)
+    assert abs(np.median(radius) - 1.3) < 0.06
+    assert mesh.is_watertight
+
+
+def test_sampled_fields_match_the_predictive_moments(sphere_model):
+    _, model = sphere_model
+    fields = model.sample_fields(5.0, 200, random_state=0)
+    mean, var = model.predict_field(5.0)
+    assert fields.shape == (200,) + mean.shape
+    z = (fields.mean(0) - mean) / np.sqrt(var / 200)
+    assert np.abs(z).mean() < 1.2
+    np.testing.assert_array_equal(fields, model.sample_fields(5.0, 200, random_state=0))
+    surfaces = model.sample_surfaces(5.0, 3, random_state=0)
+    assert len(surfaces) == 3 and all(s.shape[1] == 3 for s in surfaces)
+
+
+def test_pickle_and_reproducibility(sphere_model):
+    X, model = sphere_model
+    restored = pickle.loads(pickle.dumps(model))
+    Xq = X[::97].copy()
+    Xq[:, 3] += 1.5
+    np.testing.assert_array_equal(restored.predict(Xq), model.predict(Xq))
+    small = X[::4]
+    a = DGPISRegressor(grid_shape=8, max_iter=3, random_state=1).fit(small)
+    b = DGPISRegressor(grid_shape=8, max_iter=3, random_state=1).fit(small)
+    np.testing.assert_array_equal(a.growth_rate_, b.growth_rate_)
+    X_copy = small.copy()
+    DGPISRegressor(grid_shape=6, max_iter=2).fit(small)
+    np.testing.assert_array_equal(small, X_copy)
+
+
+def test_block_covariance_recovers_growth():
+    X = _sphere_scans(n=300, seed=1)
+    model = DGPISRegressor(
+        grid_shape=12,
+        covariance="block",
+        block_size=4,
+        max_iter=10,
+        length_scale_bounds=(0.02, 0.25),
+        random_state=0,
+    ).fit(X)
+    ll = np.asarray(model.em_log_likelihood_)
+    assert np.all(np.diff(ll) >= -1e-9 * np.abs(ll[:-1]))
+    radius = np.linalg.norm(model.predict_point_cloud(4.0), axis=1)
+    assert abs(np.median(radius) - 1.4) < 0.1
+    fields = model.sample_fields(4.0, 5, random_state=0)
+    assert np.all(np.isfinite(fields))
+
+
+def test_last_k_scans_and_time_bins():
+    X = _sphere_scans(n=100, times=(0.0, 1.0, 2.0, 3.0, 4.0))
+    model = DGPISRegressor(grid_shape=6, max_iter=2, last_k_scans=3).fit(X)
+    np.testing.assert_array_equal(model.scan_times_, [2.0, 3.0, 4.0])
+    Xc = X.copy()
+    Xc[:, 3] += np.random.default_rng(0).uniform(0, 0.1, len(X))
+    binned = DGPISRegressor(grid_shape=6, max_iter=2, n_time_bins=5).fit(Xc)
+    assert len(binned.scan_times_) == 5
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="1 feature"):
+        DGPISRegressor().fit(np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="grid has"):
+        DGPISRegressor(grid_shape=200).fit(
+            np.random.default_rng(0).normal(size=(20, 4))
+        )
+    with pytest.raises(ValueError, match="length_scale_bounds"):
+        DGPISRegressor(length_scale_bounds=(1.0, 0.1)).fit(_sphere_scans(n=20))
+    with pytest.raises(ValueError, match="grid_shape"):
+        DGPISRegressor(grid_shape=(4, 4)).fit(_sphere_scans(n=20))
+    model2d = DGPISRegressor(grid_shape=6, max_iter=2).fit(
+        _sphere_scans(n=30)[:, [0, 1, 3]]
+    )
+    with pytest.raises(ValueError, match="3 spatial axes"):
+        model2d.predict_mesh(1.0)
+    with pytest.raises(TypeError, match="finite real"):
+        model2d.predict_field("soon")

@@ -1,0 +1,45 @@
+"""Hausdorff distances (seed Appendix B eq. (6)) against scipy's documented example."""
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import directed_hausdorff
+
+from sklearn_predmodels.metrics import directed_hausdorff_distance, hausdorff_distance
+
+U = np.array([(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)])
+V = np.array([(2.0, 0.0), (0.0, 2.0), (-2.0, 0.0), (0.0, -4.0)])
+
+
+def test_scipy_docstring_example():
+    assert directed_hausdorff_distance(U, V) == pytest.approx(
+        2.23606797749979, abs=1e-14
+    )
+    assert directed_hausdorff_distance(V, U) == pytest.approx(3.0, abs=1e-14)
+    assert hausdorff_distance(U, V) == 3.0
+    assert hausdorff_distance(V, U) == 3.0
+
+
+def test_matches_scipy_on_random_3d_clouds():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(300, 3)), rng.normal(size=(200, 3)) + 0.3
+    assert directed_hausdorff_distance(a, b) == pytest.approx(
+        directed_hausdorff(a, b)[0]
+    )
+    expected = max(directed_hausdorff(a, b)[0], directed_hausdorff(b, a)[0])
+    assert hausdorff_distance(a, b) == pytest.approx(expected)
+
+
+def test_accepts_a_mesh():
+    trimesh = pytest.importorskip("trimesh")
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=2.0)
+    assert hausdorff_distance(sphere, sphere.vertices) == 0.0
+    assert hausdorff_distance(sphere, np.zeros((1, 3))) == pytest.approx(2.0)
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="same number of dimensions"):
+        hausdorff_distance(U, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="non-empty"):
+        hausdorff_distance(np.zeros((0, 2)), U)
+    with pytest.raises(ValueError, match="finite"):
+        hausdorff_distance(np.array([[np.nan, 0.0]]), U)
