@@ -66,6 +66,10 @@ def main():
     start = time.perf_counter()
     ours = GPFieldLocalizer(grid_resolution=2).fit(Z, S)
     t_ours = time.perf_counter() - start
+    start = time.perf_counter()
+    ours_2 = GPFieldLocalizer(grid_resolution=2, n_jobs=2).fit(Z, S)
+    t_ours_2 = time.perf_counter() - start
+    same = np.allclose(ours_2.hyperparameters_, ours.hyperparameters_, atol=1e-12)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         start = time.perf_counter()
@@ -73,10 +77,12 @@ def main():
         t_sk = time.perf_counter() - start
     lml = ours.log_marginal_likelihood_
     print(f"fit {m} GPs on {n} positions:")
-    print(f"  ours    {t_ours:8.2f} s  total LML {lml.sum():.6f}")
+    print(f"  ours    {t_ours:8.2f} s  total LML {lml.sum():.6f}  (n_jobs=None)")
+    print(f"  ours    {t_ours_2:8.2f} s  n_jobs=2 (2 threads), same optimum: {same}")
     print(f"  sklearn {t_sk:8.2f} s  total LML {lml_sk.sum():.6f}")
     print(
-        f"  sklearn/ours {t_sk / t_ours:.2f}x; per feature: ours higher by > 1e-6 on "
+        f"  sklearn/ours {t_sk / t_ours:.2f}x (n_jobs=None), {t_sk / t_ours_2:.2f}x "
+        f"(n_jobs=2; target >= 2x); per feature: ours higher by > 1e-6 on "
         f"{int(np.sum(lml > lml_sk + 1e-6))}, lower by > 1e-6 on "
         f"{int(np.sum(lml < lml_sk - 1e-6))} (different local optima)"
     )

@@ -164,6 +164,21 @@ def test_per_feature_fits_do_not_depend_on_the_other_features():
     np.testing.assert_array_equal(sub.predict(Zq), part.predict(Zq))
 
 
+def test_threads_over_feature_groups_give_the_same_fit():
+    """n_jobs splits the independent per-feature problems over threads."""
+    Z, S = make_gp_field_data(0, n_samples=50)
+    one = GPFieldLocalizer(grid_resolution=9).fit(Z, S)
+    two = GPFieldLocalizer(grid_resolution=9, n_jobs=2, n_restarts=1, random_state=0)
+    two.fit(Z, S)
+    ref = GPFieldLocalizer(grid_resolution=9, n_restarts=1, random_state=0).fit(Z, S)
+    np.testing.assert_allclose(two.hyperparameters_, ref.hyperparameters_, atol=1e-12)
+    np.testing.assert_allclose(
+        GPFieldLocalizer(grid_resolution=9, n_jobs=-1).fit(Z, S).hyperparameters_,
+        one.hyperparameters_,
+        atol=1e-12,
+    )
+
+
 def test_field_log_likelihood_matrix_form_equals_direct_sum():
     rng = np.random.default_rng(0)
     Zq = rng.normal(size=(7, 5))

@@ -114,6 +114,9 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
     tol : float, default=1e-6
         Stop when the infinity norm of the projected gradient of the log marginal
         likelihood with respect to the log hyperparameters is below ``tol``.
+    n_jobs : int or None, default=None
+        Threads for the hyperparameter search, each optimising a group of
+        features (None means 1, -1 all cores). The result does not depend on it.
     random_state : int, RandomState instance or None, default=None
         Draws the restarts.
     verbose : int, default=0
@@ -204,6 +207,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         "n_restarts": [Interval(Integral, 0, None, closed="left")],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
+        "n_jobs": [Integral, None],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -221,6 +225,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         n_restarts=0,
         max_iter=100,
         tol=1e-6,
+        n_jobs=None,
         random_state=None,
         verbose=0,
     ):
@@ -234,6 +239,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         self.n_restarts = n_restarts
         self.max_iter = max_iter
         self.tol = tol
+        self.n_jobs = n_jobs
         self.random_state = random_state
         self.verbose = verbose
 
@@ -348,6 +354,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             jitter=_JITTER,
             max_iter=self.max_iter,
             gtol=self.tol,
+            n_jobs=self.n_jobs,
             verbose=self.verbose,
         )
         if not np.all(np.isfinite(lml)):

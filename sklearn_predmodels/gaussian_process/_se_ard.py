@@ -16,7 +16,10 @@ The covariance of the noisy observations is
 (seed eqs. (2.2)-(2.3)); ``jitter`` plays the role of scikit-learn's ``alpha``.
 """
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
+from joblib import effective_n_jobs
 from scipy.linalg import lapack, solve_triangular
 from threadpoolctl import threadpool_limits
 
@@ -389,6 +392,7 @@ def fit_se_ard(
     jitter=1e-10,
     max_iter=100,
     gtol=1e-5,
+    n_jobs=None,
     verbose=0,
 ):
     """Type-II maximum likelihood (2.5) for every feature, from several starts.
@@ -401,6 +405,10 @@ def fit_se_ard(
         ``r`` starting points per feature (log hyperparameters).
     lower, upper : ndarray of shape (m, d + 2)
         Bounds on the log hyperparameters.
+    n_jobs : int or None, default=None
+        Threads, each optimising one contiguous group of features (joblib's
+        convention: None is 1, -1 all cores). The features' problems are
+        independent, so the result does not depend on ``n_jobs``.
 
     Returns
     -------
@@ -412,6 +420,38 @@ def fit_se_ard(
     converged : ndarray of shape (m,) of bool
     """
     theta0 = np.asarray(theta0, dtype=float)
+    m = theta0.shape[1]
+    n_groups = max(1, min(effective_n_jobs(n_jobs), m))
+    groups = np.array_split(np.arange(m), n_groups)
+
+    def fit_group(cols):
+        return _fit_se_ard_group(
+            S,
+            Z[:, cols],
+            theta0[:, cols],
+            lower[cols],
+            upper[cols],
+            jitter=jitter,
+            max_iter=max_iter,
+            gtol=gtol,
+            verbose=verbose,
+        )
+
+    # many small dense problems: BLAS threads only add synchronisation overhead
+    # here (and thrash when the cores are shared), so BLAS runs single-threaded
+    # and the cores are used by optimising groups of features in parallel
+    # threads (NumPy and LAPACK release the GIL)
+    with threadpool_limits(limits=1, user_api="blas"):
+        if n_groups == 1:
+            results = [fit_group(groups[0])]
+        else:
+            with ThreadPoolExecutor(max_workers=n_groups) as pool:
+                results = list(pool.map(fit_group, groups))
+    return tuple(np.concatenate(parts) for parts in zip(*results))
+
+
+def _fit_se_ard_group(S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, verbose):
+    """:func:`fit_se_ard` for one group of features, in the calling thread."""
     r, m, p = theta0.shape
     # the batch is (start, feature) pairs flattened; feature of row i is i % m
     feat = np.tile(np.arange(m), r)
@@ -436,21 +476,18 @@ def fit_se_ard(
             print(f"[GPFieldLocalizer] evaluation {calls[0]}: {index.size} GPs running")
         return f, g, Hs
 
-    # many small dense problems: BLAS threads only add synchronisation overhead
-    # here (and thrash when the cores are shared), so run them single-threaded
-    with threadpool_limits(limits=1, user_api="blas"):
-        x, f, n_iter, conv = batched_minimize(
-            fun,
-            theta0.reshape(r * m, p),
-            lo,
-            hi,
-            hessian=True,
-            max_iter=max_iter,
-            gtol=gtol,
-            # stop crawling along flat ridges (sigma_f vs sigma_eps) once the
-            # relative decrease is negligible; L-BFGS-B's default is 2.2e-9
-            ftol=1e-10,
-        )
+    x, f, n_iter, conv = batched_minimize(
+        fun,
+        theta0.reshape(r * m, p),
+        lo,
+        hi,
+        hessian=True,
+        max_iter=max_iter,
+        gtol=gtol,
+        # stop crawling along flat ridges (sigma_f vs sigma_eps) once the
+        # relative decrease is negligible; L-BFGS-B's default is 2.2e-9
+        ftol=1e-10,
+    )
     f = np.where(np.isfinite(f), f, np.inf).reshape(r, m)
     best = np.argmin(f, axis=0)
     cols = np.arange(m)
