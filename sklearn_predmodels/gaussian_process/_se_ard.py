@@ -24,8 +24,12 @@ from scipy.linalg import lapack, solve_triangular
 from threadpoolctl import threadpool_limits
 
 LOG_2PI = np.log(2.0 * np.pi)
-# bytes of scratch memory one chunk of features may use
-_CHUNK_BYTES = 64 * 2**20
+# bytes of scratch memory one chunk of features may use. Kept well below glibc's
+# largest mmap threshold (32 MiB): larger arrays are mapped afresh at every
+# allocation, and their first-touch page faults cost more than the arithmetic
+# (measured in fresh processes: 128 GP fits on 200 positions, 8.0-8.9 s with 64 MiB
+# chunks, 7.2-7.4 s with 8 MiB).
+_CHUNK_BYTES = 8 * 2**20
 
 
 def _feature_chunks(n_features, per_feature_bytes, max_bytes=_CHUNK_BYTES):
@@ -580,7 +584,7 @@ def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, return_grad=Fal
         dmean = np.empty((m, q, d))
         dvar = np.empty((m, q, d))
     per_feature = 8 * q * n * (3 + (2 * d if return_grad else 0))
-    for sl in _feature_chunks(m, per_feature, max_bytes=4 * _CHUNK_BYTES):
+    for sl in _feature_chunks(m, per_feature, max_bytes=2 * _CHUNK_BYTES):
         th = theta[sl]
         k = th.shape[0]
         sf2 = np.exp(2.0 * th[:, 0])
