@@ -10,22 +10,13 @@ Run: ``python benchmarks/bench_group_lasso.py``
 
 import os
 import platform
-import time
 
 import numpy as np
+from _timing import best_of
 from sklearn.linear_model import MultiTaskLassoCV
 from sklearn.model_selection import ShuffleSplit
 
 from sklearn_predmodels.linear_model import GroupLassoLocalizer
-
-
-def best_of(fn, repeat=3):
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def data(n, p, seed=0):

@@ -15,17 +15,9 @@ import numpy as np
 import pandas as pd
 import statsmodels
 import statsmodels.formula.api as smf
+from _timing import best_of
 
 from sklearn_predmodels import MixedEffectsGrowth
-
-
-def best_of(fn, repeat=5):
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def statsmodels_fit(frame, formula, re_formula, reml):
@@ -77,8 +69,8 @@ def main():
         f"{'model':<26} {'ours [ms]':>10} {'MixedLM [ms]':>13} {'ratio':>7} {'|d logL|':>9}"
     )
     for name, params, formula, re_formula in cases:
-        ours = best_of(lambda p=params: MixedEffectsGrowth(**p).fit(X, y))
-        anchor = best_of(
+        ours, _ = best_of(lambda p=params: MixedEffectsGrowth(**p).fit(X, y), repeat=5)
+        anchor, _ = best_of(
             lambda f=formula, r=re_formula, p=params: statsmodels_fit(
                 frame, f, r, p.get("reml", False)
             ),
@@ -98,7 +90,7 @@ def main():
     n_sites = 221
     Y = y[:, None] * rng.uniform(0.5, 1.5, n_sites) + rng.normal(size=(len(y), n_sites))
     n_loop = 20
-    ours = best_of(lambda: MixedEffectsGrowth().fit(X, Y), repeat=3)
+    ours, _ = best_of(lambda: MixedEffectsGrowth().fit(X, Y), repeat=3)
     start = time.perf_counter()
     for j in range(n_loop):
         site = frame.assign(Weight=Y[:, j])

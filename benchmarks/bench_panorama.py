@@ -15,18 +15,10 @@ import sys
 import time
 
 import numpy as np
+from _timing import best_of
 
 from sklearn_predmodels.datasets import make_panoramic_world
 from sklearn_predmodels.feature_extraction import PanoramaFeatures, steerable_pyramid
-
-
-def best_of(fn, repeat=3):
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def bench_render(n):
@@ -76,8 +68,8 @@ def bench_pyramid():
     )
     for shape in [(64, 256), (128, 512), (256, 256)]:
         image = rng.random(shape)
-        ours = best_of(lambda image=image: steerable_pyramid(image, 4, 6))
-        anchor = best_of(
+        ours, _ = best_of(lambda image=image: steerable_pyramid(image, 4, 6))
+        anchor, _ = best_of(
             lambda image=image: pt.pyramids.SteerablePyramidFreq(
                 image, height=4, order=5
             )

@@ -11,9 +11,9 @@ Run: python benchmarks/bench_pcm.py
 
 import os
 import platform
-import time
 
 import numpy as np
+from _timing import best_of
 from scipy import stats
 
 from sklearn_predmodels.surrogate import PCMSurrogate
@@ -21,15 +21,6 @@ from sklearn_predmodels.surrogate import PCMSurrogate
 N_SITES = 221
 ORDER = 8
 N_PREDICT = 51_200
-
-
-def best_of(fn, *args, repeat=3):
-    times, out = [], None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        out = fn(*args)
-        times.append(time.perf_counter() - start)
-    return min(times), out
 
 
 def curves(X, centred=False):

@@ -5,21 +5,12 @@ Run: python benchmarks/bench_whitening.py
 
 import os
 import platform
-import time
 
 import numpy as np
+from _timing import best_of
 from sklearn.decomposition import PCA
 
 from sklearn_predmodels import WhiteningSVD
-
-
-def best_of(fn, repeat=5):
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def main():
@@ -33,9 +24,9 @@ def main():
     )
     for n, m in [(100, 128), (207, 356), (2000, 356), (10000, 128)]:
         Y = rng.normal(size=(n, m)) @ rng.normal(size=(m, m))
-        ours = best_of(lambda Y=Y: WhiteningSVD().fit_transform(Y))
-        anchor = best_of(
-            lambda Y=Y: PCA(whiten=True, svd_solver="full").fit_transform(Y)
+        ours, _ = best_of(lambda Y=Y: WhiteningSVD().fit_transform(Y), repeat=5)
+        anchor, _ = best_of(
+            lambda Y=Y: PCA(whiten=True, svd_solver="full").fit_transform(Y), repeat=5
         )
         Z = WhiteningSVD().fit_transform(Y)
         k = Z.shape[1]
