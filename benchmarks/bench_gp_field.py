@@ -1,6 +1,6 @@
 """GPFieldLocalizer fit against a loop of sklearn GaussianProcessRegressor fits.
 
-Fits 128 independent GPs (SE-ARD + white noise) on 200 positions, ours batched
+Fits 128 independent GPs (SE-ARD + white noise) on 200 positions, ours in lockstep
 (projected Newton, exact Hessian) and sklearn's one per feature (L-BFGS-B) with the
 same kernel, bounds and starting point; prints both times, the ratio and the total
 log marginal likelihoods. Then times localizing 500 queries on a 100 x 100 grid.

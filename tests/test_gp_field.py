@@ -60,13 +60,11 @@ def test_log_marginal_likelihood_equals_sklearn_at_same_theta():
         np.testing.assert_allclose(grad[j], expected, rtol=1e-8, atol=1e-8)
 
 
-def test_hessian_matches_finite_differences_of_gradient():
-    Z, S = _field_data(n=30)
-    theta = np.log([[1.3, 0.2, 1.1, 2.5], [0.7, 0.3, 0.6, 0.9], [2.0, 0.5, 3.0, 0.4]])
-    _, _, hess = se_ard_log_marginal_likelihood(theta, S, Z, eval_hessian=True)
-    eps = 1e-5
-    for i in range(4):
-        step = np.zeros(4)
+def _assert_hessian_is_gradient_difference(theta, S, Z, hess, eps=1e-5):
+    """Central differences of the analytic gradient equal the analytic Hessian."""
+    p = theta.shape[1]
+    for i in range(p):
+        step = np.zeros(p)
         step[i] = eps
         _, g_plus = se_ard_log_marginal_likelihood(
             theta + step, S, Z, eval_gradient=True
@@ -77,6 +75,13 @@ def test_hessian_matches_finite_differences_of_gradient():
         np.testing.assert_allclose(
             hess[:, :, i], (g_plus - g_minus) / (2 * eps), rtol=1e-5, atol=1e-5
         )
+
+
+def test_hessian_matches_finite_differences_of_gradient():
+    Z, S = _field_data(n=30)
+    theta = np.log([[1.3, 0.2, 1.1, 2.5], [0.7, 0.3, 0.6, 0.9], [2.0, 0.5, 3.0, 0.4]])
+    _, _, hess = se_ard_log_marginal_likelihood(theta, S, Z, eval_hessian=True)
+    _assert_hessian_is_gradient_difference(theta, S, Z, hess)
 
 
 def test_estimator_log_marginal_likelihood_method_and_fitted_value():
@@ -324,3 +329,85 @@ def test_batched_minimize_box_constrained_quadratics():
                 options={"gtol": 1e-12, "ftol": 1e-15},
             )
             np.testing.assert_allclose(x[k], ref.x, atol=1e-6)
+
+
+@pytest.mark.parametrize("d", [1, 3])
+def test_hessian_and_gradient_in_one_and_three_dimensions(d):
+    """The closed-form derivative sums hold for any number of position axes."""
+    rng = np.random.default_rng(d)
+    S = rng.uniform(0, 3, size=(25, d))
+    Z = np.column_stack([np.sin(S.sum(1)), np.cos(S[:, 0])]) + 0.1 * rng.normal(
+        size=(25, 2)
+    )
+    theta = np.column_stack(
+        [[0.2, -0.3], [-1.0, -1.5], rng.normal(scale=0.2, size=(2, d))]
+    )
+    lml, grad, hess = se_ard_log_marginal_likelihood(theta, S, Z, eval_hessian=True)
+    # gradient against sklearn (its theta: log sf^2, log l_1..l_d, log se^2)
+    for j in range(2):
+        sf, se, *ls = np.exp(theta[j])
+        gpr = GaussianProcessRegressor(
+            C(sf**2) * RBF(ls) + WhiteKernel(se**2), optimizer=None
+        ).fit(S, Z[:, j])
+        sk_lml, sk_grad = gpr.log_marginal_likelihood(
+            gpr.kernel_.theta, eval_gradient=True
+        )
+        assert abs(lml[j] - sk_lml) < 1e-8
+        expected = np.r_[2 * sk_grad[0], 2 * sk_grad[-1], sk_grad[1:-1]]
+        np.testing.assert_allclose(grad[j], expected, rtol=1e-8, atol=1e-8)
+    _assert_hessian_is_gradient_difference(theta, S, Z, hess)
+
+
+def test_value_only_line_search_reaches_the_same_optima():
+    """Backtracking on the objective alone (``value``) changes no optimum."""
+    rng = np.random.default_rng(0)
+    b = 12
+    c = rng.uniform(-2, 2, size=(b, 2))
+    # log-cosh valleys: full Newton steps overshoot far from the optimum
+    scale = np.array([1.0, 20.0])
+
+    def f_only(x, index):
+        return np.sum(np.log(np.cosh(scale * (x - c[index]))), axis=1)
+
+    calls = {"value": 0}
+
+    def value(x, index):
+        calls["value"] += 1
+        return f_only(x, index)
+
+    def fun(x, index, need_hessian):
+        u = scale * (x - c[index])
+        g = scale * np.tanh(u)
+        H = np.zeros((index.size, 2, 2))
+        H[:, [0, 1], [0, 1]] = scale**2 / np.cosh(u) ** 2
+        return f_only(x, index), g, H
+
+    x0 = np.full((b, 2), 2.5)
+    lower, upper = np.full((b, 2), -3.0), np.full((b, 2), 3.0)
+    x1, f1, _, conv1 = batched_minimize(fun, x0, lower, upper, gtol=1e-10)
+    x2, f2, _, conv2 = batched_minimize(fun, x0, lower, upper, gtol=1e-10, value=value)
+    assert calls["value"] > 0  # the line search did backtrack
+    assert np.all(conv1) and np.all(conv2)
+    np.testing.assert_allclose(x1, c, atol=1e-8)
+    np.testing.assert_allclose(x2, c, atol=1e-8)
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_maps_in_blocks_and_threads_equal_pointwise_predictions(d, monkeypatch):
+    """Lattice maps (factorised kernel, blocks of positions, threads) = predict_field."""
+    from sklearn_predmodels.gaussian_process import _se_ard
+
+    rng = np.random.default_rng(d)
+    S = rng.uniform(0, 2, size=(30, d))
+    Z = np.column_stack([np.sin(2 * S.sum(1)), S[:, 0] ** 2, np.cos(S[:, -1])])
+    Z += 0.05 * rng.normal(size=Z.shape)
+    res = {1: 40, 2: 9, 3: 5}[d]
+    whole = GPFieldLocalizer(grid_resolution=res).fit(Z, S)
+    # blocks of a few hundred bytes: several blocks per map, on both code paths
+    monkeypatch.setattr(_se_ard, "_CHUNK_BYTES", 8 * 30 * 7)
+    blocked = GPFieldLocalizer(grid_resolution=res, n_jobs=2).fit(Z, S)
+    explicit = GPFieldLocalizer(grid=blocked.grid_).fit(Z, S)
+    mean, var = whole.predict_field(whole.grid_)
+    for model in (whole, blocked, explicit):
+        np.testing.assert_allclose(model.mean_map_, mean.T, atol=1e-11)
+        np.testing.assert_allclose(model.variance_map_, var.T, atol=1e-11)

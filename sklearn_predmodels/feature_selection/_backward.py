@@ -18,6 +18,8 @@ from ..metrics._localization import localization_rmse
 _BLOCK_BYTES = 64 * 2**20
 # largest cache of per-feature log-likelihood terms kept for the no-refit path
 _TERM_CACHE_BYTES = 768 * 2**20
+# the no-refit path's running sum of terms is recomputed every _REFRESH removals
+_REFRESH = 16
 
 
 def _as_2d(y):
@@ -72,11 +74,24 @@ class _SeparableFold:
         return self.model._feature_log_likelihood_terms(self.X_val, features)
 
     def total(self, features):
+        """``sum_rho L_rho`` over ``features``, shape (n_q, n_grid)."""
         out = np.zeros((self.X_val.shape[0], self.grid.shape[0]))
+        if self.cached is not None:
+            for j in features:  # in place: no (k, n_q, n_grid) temporary
+                out += self.cached[j]
+            return out
         step = max(1, _BLOCK_BYTES // max(out.nbytes, 1))
         for start in range(0, features.size, step):
             out += self.terms(features[start : start + step]).sum(axis=0)
         return out
+
+    def drop(self, ll, removed, remaining):
+        """``ll`` without the term of ``removed``: subtracted in place, and summed
+        afresh every ``_REFRESH`` removals so that rounding cannot accumulate."""
+        if self.cached is None or remaining.size % _REFRESH == 0:
+            return self.total(remaining)
+        ll -= self.cached[removed]
+        return ll
 
     def rmse(self, ll):
         """RMSE (2.12) of the grid maximisers of ``ll`` (..., n_q, n_grid)."""
@@ -86,6 +101,13 @@ class _SeparableFold:
     def removal_rmse(self, ll_current, candidates):
         """RMSE of ``Omega - rho`` for every candidate ``rho`` (seed eq. (2.13))."""
         out = np.empty(candidates.size)
+        if self.cached is not None:
+            # one candidate at a time into a reused buffer: the (n_q, n_grid)
+            # map stays in cache, and no large array is allocated per step
+            buffer = np.empty_like(ll_current)
+            for i, j in enumerate(candidates):
+                out[i] = self.rmse(np.subtract(ll_current, self.cached[j], out=buffer))
+            return out
         step = max(1, _BLOCK_BYTES // max(ll_current.nbytes, 1))
         for start in range(0, candidates.size, step):
             block = candidates[start : start + step]
@@ -355,8 +377,7 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
             order.append(removed)
             path[current.size] = float(scores[best])
             if use_no_refit and current.size:
-                # fresh sums (no drift from repeated subtraction)
-                ll = [c.total(current) for c in cache]
+                ll = [c.drop(ll_f, removed, current) for c, ll_f in zip(cache, ll)]
             if self.verbose:
                 print(
                     f"[BackwardElimination] {current.size} features: removed {removed}, "

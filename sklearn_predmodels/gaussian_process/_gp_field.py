@@ -157,11 +157,12 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
     Notes
     -----
-    *Fitting.* All features are fitted together: the covariance matrices are
-    stacked, factorised by LAPACK, and a projected Newton method with the exact
-    Hessian of (2.4) (absolute-eigenvalue modification, Armijo line search,
-    active bounds) runs every feature's optimisation in lockstep, each with its
-    own step and stopping test. The hyperparameters of a feature therefore do
+    *Fitting.* A projected Newton method with the exact Hessian of (2.4)
+    (absolute-eigenvalue modification, Armijo line search, active bounds) runs
+    every feature's optimisation in lockstep, each with its own step and
+    stopping test; an evaluation costs one Cholesky factorisation and inverse
+    plus one ``n x n`` product per length scale, in work arrays reused across
+    the fit. The hyperparameters of a feature therefore do
     not depend on which other features are fitted with it (without restarts; up
     to rounding, which the optimiser's tolerance bounds).
 
@@ -382,7 +383,13 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             )
         # the regular grid is a Cartesian product: factorised kernel evaluation
         self.mean_map_, self.variance_map_ = se_ard_predict(
-            theta, S, self.L_, self.alpha_, None if axes else self.grid_, axes=axes
+            theta,
+            S,
+            self.L_,
+            self.alpha_,
+            None if axes else self.grid_,
+            axes=axes,
+            n_jobs=self.n_jobs,
         )
         return self
 

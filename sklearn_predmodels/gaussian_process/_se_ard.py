@@ -1,10 +1,11 @@
-"""Batched squared-exponential ARD Gaussian processes, one per feature (seed ch. 2).
+"""Squared-exponential ARD Gaussian processes, one per feature (seed ch. 2).
 
 Pure numerical functions on arrays, used by
 :class:`~sklearn_predmodels.gaussian_process.GPFieldLocalizer`. Every function
-works on ``m`` independent scalar GPs at once (one per feature, seed section 2.2):
-the covariance matrices are stacked as ``(m, n, n)`` and processed in chunks of
-features so memory stays bounded.
+works on ``m`` independent scalar GPs (one per feature, seed section 2.2) that
+share the training positions: the distance stacks are computed once, and each
+feature's ``(n, n)`` matrices are formed in work arrays reused from feature to
+feature (see :class:`_SEARDEvaluator`).
 
 Parametrisation. The hyperparameters of feature ``rho`` are
 ``(sigma_f, sigma_eps, l_1, ..., l_d)`` (seed eqs. (2.2)-(2.3)); the optimiser
@@ -24,11 +25,10 @@ from scipy.linalg import lapack, solve_triangular
 from threadpoolctl import threadpool_limits
 
 LOG_2PI = np.log(2.0 * np.pi)
-# bytes of scratch memory one chunk of features may use. Kept well below glibc's
-# largest mmap threshold (32 MiB): larger arrays are mapped afresh at every
-# allocation, and their first-touch page faults cost more than the arithmetic
-# (measured in fresh processes: 128 GP fits on 200 positions, 8.0-8.9 s with 64 MiB
-# chunks, 7.2-7.4 s with 8 MiB).
+# bytes of scratch memory one block of work (features or positions) may use.
+# Kept well below glibc's largest mmap threshold (32 MiB): larger arrays are
+# mapped afresh at every allocation, and their first-touch page faults cost more
+# than the arithmetic on this kind of machine.
 _CHUNK_BYTES = 8 * 2**20
 
 
@@ -48,45 +48,163 @@ def squared_differences(S1, S2):
     return (S1.T[:, :, None] - S2.T[:, None, :]) ** 2
 
 
-def _cholesky_inverse(K):
-    """Cholesky factors, inverses and a success mask of a stack ``(k, n, n)``.
+class _SEARDEvaluator:
+    """Log marginal likelihood of one SE-ARD GP and its derivatives, buffers reused.
 
-    Uses LAPACK ``potrf``/``potri`` matrix by matrix (faster than numpy's
-    batched routines for the sizes met here). Matrices that are not positive
-    definite are flagged in ``ok`` and left as NaN.
+    One evaluator per thread: the distance stacks are computed once for the
+    training positions, and every evaluation writes into the same work arrays,
+    so a fit allocates no ``(n, n)`` array per iteration (fresh large arrays
+    cost page faults that exceed the arithmetic at these sizes). Every
+    ``(n, n)`` quantity is formed once and products with it are BLAS calls:
+
+    - the exponent of the kernel is one matrix-vector product with the stack
+      ``[D_1, ..., D_d, 1]`` of squared differences;
+    - with ``W = (alpha alpha^T - R^-1) o Kf`` (``o`` the elementwise product),
+      the gradient and the second-derivative terms of the Hessian are the sums
+      ``sum(W)``, ``sum(W o D_l)`` and ``sum(W o D_a o D_b)``: one
+      matrix-vector product with the stack ``[1, D_l, D_a o D_b]``;
+    - the only ``O(n^3)`` work besides the Cholesky factorisation and the
+      inverse is ``B_l = R^-1 (Kf o D_l)`` for the Hessian's trace terms
+      ``tr(R^-1 R_i R^-1 R_j)``; the noise and signal-variance entries follow
+      from ``R^-1 Kf = I - sigma_n^2 R^-1`` in closed form.
+
+    Parameters
+    ----------
+    S : ndarray of shape (n, d)
+        Training positions.
+    jitter : float
+        Added to the diagonal, not differentiated.
     """
-    k, n, _ = K.shape
-    L = np.empty_like(K)
-    K_inv = np.empty_like(K)
-    ok = np.ones(k, dtype=bool)
-    lower = np.tril_indices(n, -1)
-    for j in range(k):
-        c, info = lapack.dpotrf(K[j], lower=1, clean=1)
-        if info != 0:
-            ok[j] = False
-            L[j] = np.nan
-            K_inv[j] = np.nan
-            continue
-        L[j] = c
-        inv, info = lapack.dpotri(c, lower=1)
+
+    def __init__(self, S, jitter):
+        S = np.asarray(S, dtype=float)
+        n, d = S.shape
+        self.n, self.d, self.jitter = n, d, float(jitter)
+        D = squared_differences(S, S)  # (d, n, n)
+        self.D = D
+        ones = np.ones((1, n * n))
+        # kernel exponent: [-0.5 / l_1^2, ..., -0.5 / l_d^2, log sigma_f^2] @ D_aug
+        self.D_aug = np.vstack([D.reshape(d, n * n), ones])
+        self.pairs = [(a, b) for a in range(d) for b in range(a, d)]
+        self.Kf = np.empty((n, n))
+        self.R = np.empty((n, n), order="F")  # factorised in place by LAPACK
+        self.coef = np.empty(d + 1)
+        self.D_sums = None  # the derivatives' arrays, allocated on first use
+        self.hessian_ready = False
+
+    def _allocate_derivatives(self, eval_hessian):
+        n, d = self.n, self.d
+        if self.D_sums is None:
+            D = self.D
+            ones = np.ones((1, n * n))
+            self.D_sums = np.vstack(
+                [ones, D.reshape(d, n * n)]
+                + [(D[a] * D[b]).reshape(1, n * n) for a, b in self.pairs]
+            )
+            self.sums = np.empty(self.D_sums.shape[0])
+            self.R_inv = np.empty((n, n))
+            self.W = np.empty((n, n))
+        if eval_hessian and not self.hessian_ready:
+            self.G = np.empty((d, n, n))
+            self.B = np.empty((d, n, n))
+            self.Bt = np.empty((d, n, n))
+            self.hessian_ready = True
+
+    def _factorise(self, theta):
+        """Kernel ``Kf`` and the Cholesky factor of ``R`` (in place); False if not PD."""
+        n, d = self.n, self.d
+        self.coef[:d] = -0.5 * np.exp(-2.0 * theta[2:])
+        self.coef[d] = 2.0 * theta[0]
+        Kf = self.Kf
+        np.dot(self.coef, self.D_aug, out=Kf.reshape(n * n))
+        np.exp(Kf, out=Kf)
+        noise = np.exp(2.0 * theta[1]) + self.jitter
+        R_c = self.R.T  # C-contiguous view of the same memory; Kf is symmetric
+        np.copyto(R_c, Kf)
+        R_c.reshape(n * n)[:: n + 1] += noise
+        L, info = lapack.dpotrf(self.R, lower=1, clean=1, overwrite_a=1)
+        return (L if info == 0 else None), noise
+
+    def value(self, theta, z):
+        """Log marginal likelihood only (Cholesky factorisation and one solve)."""
+        L, _ = self._factorise(theta)
+        if L is None:
+            return -np.inf
+        v, _ = lapack.dtrtrs(L, z, lower=1)
+        logdet = 2.0 * np.log(np.diagonal(L)).sum()
+        return -0.5 * v @ v - 0.5 * logdet - 0.5 * self.n * LOG_2PI
+
+    def __call__(self, theta, z, eval_hessian):
+        """``(lml, grad, hess)`` at ``theta`` (``hess`` None without ``eval_hessian``)."""
+        n, d = self.n, self.d
+        p = d + 2
+        self._allocate_derivatives(eval_hessian)
+        L, noise = self._factorise(theta)
+        if L is None:
+            return -np.inf, np.zeros(p), (np.zeros((p, p)) if eval_hessian else None)
+        logdet = 2.0 * np.log(np.diagonal(L)).sum()
+        inv, info = lapack.dpotri(L, lower=1, overwrite_c=1)
         if info != 0:  # pragma: no cover - potri after a successful potrf
-            ok[j] = False
-            K_inv[j] = np.nan
-            continue
-        inv[lower[1], lower[0]] = inv[lower]
-        K_inv[j] = inv
-    return L, K_inv, ok
-
-
-def _kernel_stack(theta, D, jitter):
-    """Signal covariance ``Kf`` (k, n, n), scaled distances and noise variance."""
-    sf2 = np.exp(2.0 * theta[:, 0])
-    se2 = np.exp(2.0 * theta[:, 1])
-    inv_l2 = np.exp(-2.0 * theta[:, 2:])  # (k, d)
-    # scaled squared differences per dimension: (k, d, n, n)
-    Dl = D[None, :, :, :] * inv_l2[:, :, None, None]
-    Kf = sf2[:, None, None] * np.exp(-0.5 * Dl.sum(axis=1))
-    return Kf, Dl, sf2, se2 + jitter, se2
+            return -np.inf, np.zeros(p), (np.zeros((p, p)) if eval_hessian else None)
+        R_inv = self.R_inv
+        np.add(inv, inv.T, out=R_inv)  # lower triangle + its transpose
+        R_inv.reshape(n * n)[:: n + 1] *= 0.5
+        alpha = R_inv @ z
+        lml = -0.5 * (z @ alpha) - 0.5 * logdet - 0.5 * n * LOG_2PI
+        se2 = np.exp(2.0 * theta[1])
+        inv_l2 = np.exp(-2.0 * theta[2:])
+        Kf, W = self.Kf, self.W
+        np.multiply(alpha[:, None], alpha[None, :], out=W)
+        W -= R_inv
+        W *= Kf
+        np.dot(self.D_sums, W.reshape(n * n), out=self.sums)
+        s_all = self.sums[0]
+        s_lin = self.sums[1 : 1 + d]
+        s_quad = self.sums[1 + d :]
+        aa = alpha @ alpha
+        tr_inv = np.trace(R_inv)
+        grad = np.empty(p)
+        grad[0] = s_all
+        grad[1] = se2 * (aa - tr_inv)
+        grad[2:] = 0.5 * inv_l2 * s_lin
+        if not eval_hessian:
+            return lml, grad, None
+        # 0.5 a^T R_ij a - 0.5 tr(R^-1 R_ij) = 0.5 sum((a a^T - R^-1) o R_ij)
+        H = np.zeros((p, p))
+        H[0, 0] = 2.0 * s_all
+        H[1, 1] = 2.0 * se2 * (aa - tr_inv)
+        H[0, 2:] = H[2:, 0] = inv_l2 * s_lin
+        for k, (a, b) in enumerate(self.pairs):
+            H[2 + a, 2 + b] = H[2 + b, 2 + a] = 0.5 * inv_l2[a] * inv_l2[b] * s_quad[k]
+            if a == b:
+                H[2 + a, 2 + a] -= inv_l2[a] * s_lin[a]
+        # - (R_i a)^T R^-1 (R_j a)
+        G = self.G
+        np.multiply(Kf[None], self.D, out=G)  # Kf o D_l
+        V = np.empty((p, n))
+        V[0] = 2.0 * (Kf @ alpha)
+        V[1] = 2.0 * se2 * alpha
+        V[2:] = inv_l2[:, None] * (G.reshape(d * n, n) @ alpha).reshape(d, n)
+        H -= V @ (R_inv @ V.T)
+        # + 0.5 tr(A_i A_j), A_i = R^-1 R_i: A_0 = 2 (I - noise R^-1),
+        # A_1 = 2 se2 R^-1, A_l = inv_l2_l B_l with B_l = R^-1 (Kf o D_l)
+        B, Bt = self.B, self.Bt
+        np.matmul(R_inv[None], G, out=B)
+        np.copyto(Bt, B.transpose(0, 2, 1))
+        fro = np.vdot(R_inv, R_inv)
+        tr_B = np.trace(B, axis1=1, axis2=2)
+        tr_inv_B = B.reshape(d, n * n) @ R_inv.reshape(n * n)
+        T = np.empty((p, p))
+        T[0, 0] = 4.0 * (n - 2.0 * noise * tr_inv + noise**2 * fro)
+        T[0, 1] = T[1, 0] = 4.0 * se2 * (tr_inv - noise * fro)
+        T[1, 1] = 4.0 * se2**2 * fro
+        T[0, 2:] = T[2:, 0] = 2.0 * inv_l2 * (tr_B - noise * tr_inv_B)
+        T[1, 2:] = T[2:, 1] = 2.0 * se2 * inv_l2 * tr_inv_B
+        T[2:, 2:] = (B.reshape(d, n * n) @ Bt.reshape(d, n * n).T) * np.outer(
+            inv_l2, inv_l2
+        )
+        H += 0.5 * T
+        return lml, grad, 0.5 * (H + H.T)
 
 
 def se_ard_log_marginal_likelihood(
@@ -114,102 +232,32 @@ def se_ard_log_marginal_likelihood(
         ``-z^T R^-1 z / 2 - log det R / 2 - n log(2 pi) / 2`` (seed eq. (2.4));
         ``-inf`` where ``R`` is not positive definite.
     grad : ndarray of shape (m, d + 2), optional
-        ``0.5 tr((alpha alpha^T - R^-1) dR/dtheta_i)``.
+        ``0.5 tr((alpha alpha^T - R^-1) dR/dtheta_i)`` (seed eq. (2.5)).
     hess : ndarray of shape (m, d + 2, d + 2), optional
         Exact second derivatives.
     """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     S = np.asarray(S, dtype=float)
-    Z = np.asarray(Z, dtype=float)
-    n, d = S.shape
+    Zt = np.ascontiguousarray(np.asarray(Z, dtype=float).T)
     m, p = theta.shape
-    D = squared_differences(S, S)
+    evaluator = _SEARDEvaluator(S, jitter)
     lml = np.empty(m)
-    grad = np.zeros((m, p)) if (eval_gradient or eval_hessian) else None
+    derivatives = eval_gradient or eval_hessian
+    grad = np.zeros((m, p)) if derivatives else None
     hess = np.zeros((m, p, p)) if eval_hessian else None
-    per_feature = 8 * n * n * (4 + 2 * d + (3 * p if eval_hessian else 0))
-    for sl in _feature_chunks(m, per_feature):
-        out = _lml_chunk(theta[sl], D, Z[:, sl], jitter, grad is not None, eval_hessian)
-        lml[sl] = out[0]
-        if grad is not None:
-            grad[sl] = out[1]
+    for j in range(m):
+        if not derivatives:
+            lml[j] = evaluator.value(theta[j], Zt[j])
+            continue
+        lml[j], grad[j], H = evaluator(theta[j], Zt[j], eval_hessian)
         if eval_hessian:
-            hess[sl] = out[2]
+            hess[j] = H
     result = (lml,)
-    if eval_gradient or eval_hessian:
+    if derivatives:
         result += (grad,)
     if eval_hessian:
         result += (hess,)
     return result[0] if len(result) == 1 else result
-
-
-def _lml_chunk(theta, D, Z, jitter, eval_gradient, eval_hessian):
-    """:func:`se_ard_log_marginal_likelihood` on one chunk of features."""
-    k, p = theta.shape
-    d = p - 2
-    n = D.shape[1]
-    Kf, Dl, sf2, noise, se2 = _kernel_stack(theta, D, jitter)
-    K = Kf.copy()
-    K[:, np.arange(n), np.arange(n)] += noise[:, None]
-    L, K_inv, ok = _cholesky_inverse(K)
-    z = Z.T  # (k, n)
-    alpha = np.einsum("kij,kj->ki", K_inv, z)
-    logdet = 2.0 * np.log(np.abs(np.diagonal(L, axis1=1, axis2=2))).sum(axis=1)
-    lml = -0.5 * np.einsum("ki,ki->k", z, alpha) - 0.5 * logdet - 0.5 * n * LOG_2PI
-    lml[~ok] = -np.inf
-    if not (eval_gradient or eval_hessian):
-        return (lml,)
-    # derivative matrices dR/dtheta: sigma_f -> 2 Kf, sigma_eps -> 2 se2 I,
-    # l_l -> Kf * Dl (Dl = (s_l - s'_l)^2 / l_l^2)
-    G = Kf[:, None, :, :] * Dl  # (k, d, n, n)
-    Kf_alpha = np.einsum("kij,kj->ki", Kf, alpha)
-    G_alpha = np.einsum("klij,kj->kli", G, alpha)
-    a0 = np.einsum("ki,ki->k", alpha, Kf_alpha)
-    aa = np.einsum("ki,ki->k", alpha, alpha)
-    al = np.einsum("ki,kli->kl", alpha, G_alpha)
-    t0 = np.einsum("kij,kij->k", K_inv, Kf)
-    tr_inv = np.trace(K_inv, axis1=1, axis2=2)
-    tl = np.einsum("kij,klij->kl", K_inv, G)
-    grad = np.empty((k, p))
-    grad[:, 0] = a0 - t0
-    grad[:, 1] = se2 * (aa - tr_inv)
-    grad[:, 2:] = 0.5 * (al - tl)
-    grad[~ok] = 0.0
-    if not eval_hessian:
-        return lml, grad
-    # exact Hessian: 0.5 a^T R_ij a - (R_i a)^T R^-1 (R_j a) - 0.5 tr(R^-1 R_ij)
-    #                + 0.5 tr(R^-1 R_i R^-1 R_j)
-    H = np.zeros((k, p, p))
-    H[:, 0, 0] = 2.0 * a0 - 2.0 * t0
-    H[:, 1, 1] = 2.0 * se2 * aa - 2.0 * se2 * tr_inv
-    H[:, 0, 2:] = al - tl
-    H[:, 2:, 0] = al - tl
-    for a in range(d):
-        for b in range(a, d):
-            Gab = G[:, a] * Dl[:, b]
-            q = 0.5 * np.einsum("ki,kij,kj->k", alpha, Gab, alpha)
-            t = 0.5 * np.einsum("kij,kij->k", K_inv, Gab)
-            if a == b:
-                q = q - al[:, a]
-                t = t - tl[:, a]
-            H[:, 2 + a, 2 + b] = H[:, 2 + b, 2 + a] = q - t
-    V = np.empty((k, p, n))
-    V[:, 0] = 2.0 * Kf_alpha
-    V[:, 1] = 2.0 * se2[:, None] * alpha
-    V[:, 2:] = G_alpha
-    W = np.einsum("kij,kpj->kpi", K_inv, V)
-    H -= np.einsum("kpi,kqi->kpq", V, W)
-    # A_i = R^-1 R_i; tr(A_i A_j) = sum(A_i * A_j^T)
-    A = np.empty((k, p, n, n))
-    eye = np.eye(n)
-    A[:, 0] = 2.0 * (eye - noise[:, None, None] * K_inv)
-    A[:, 1] = 2.0 * se2[:, None, None] * K_inv
-    A[:, 2:] = np.matmul(K_inv[:, None], G)
-    At = np.ascontiguousarray(A.transpose(0, 1, 3, 2)).reshape(k, p, n * n)
-    H += 0.5 * np.matmul(A.reshape(k, p, n * n), At.transpose(0, 2, 1))
-    H = 0.5 * (H + H.transpose(0, 2, 1))
-    H[~ok] = 0.0
-    return lml, grad, H
 
 
 def batched_minimize(
@@ -224,6 +272,7 @@ def batched_minimize(
     ftol=1e-12,
     max_step=2.0,
     max_backtracks=30,
+    value=None,
 ):
     """Minimise ``b`` independent smooth problems with box bounds in lockstep.
 
@@ -252,6 +301,11 @@ def batched_minimize(
     max_step : float, default=2.0
         Largest move of any coordinate in one iteration.
     max_backtracks : int, default=30
+    value : callable or None, default=None
+        ``value(x, index) -> f``, the objective alone. When given, the line
+        search evaluates only ``f`` at the trial points after the first (a
+        full step is usually accepted, so the first trial is evaluated with
+        ``fun``), and calls ``fun`` once at each point accepted that way.
 
     Returns
     -------
@@ -328,25 +382,39 @@ def batched_minimize(
         new_g = g[idx].copy()
         new_H = H[idx].copy()
         accepted = np.zeros(idx.size, dtype=bool)
+        value_only = np.zeros(idx.size, dtype=bool)
         for _bt in range(max_backtracks):
             rows = idx[pending]
             x_try = np.clip(
                 x[rows] + t[pending, None] * step[pending], lower[rows], upper[rows]
             )
-            f_try, g_try, H_try = fun(x_try, rows, hessian)
+            cheap = value is not None and _bt > 0
+            if cheap:
+                f_try = np.asarray(value(x_try, rows), dtype=float)
+            else:
+                f_try, g_try, H_try = fun(x_try, rows, hessian)
             armijo = f[rows] + 1e-4 * np.einsum("bi,bi->b", g[rows], x_try - x[rows])
             ok = np.isfinite(f_try) & (f_try <= armijo)
             acc = pending[ok]
             new_x[acc] = x_try[ok]
             new_f[acc] = f_try[ok]
-            new_g[acc] = g_try[ok]
-            if hessian:
-                new_H[acc] = H_try[ok]
+            if cheap:
+                value_only[acc] = True
+            else:
+                new_g[acc] = g_try[ok]
+                if hessian:
+                    new_H[acc] = H_try[ok]
             accepted[acc] = True
             pending = pending[~ok]
             if pending.size == 0:
                 break
             t[pending] *= 0.5
+        late = np.flatnonzero(value_only)
+        if late.size:  # derivatives at the points accepted on their value alone
+            f_late, g_late, H_late = fun(new_x[late], idx[late], hessian)
+            new_f[late], new_g[late] = f_late, g_late
+            if hessian:
+                new_H[late] = H_late
         # problems whose line search failed are stationary to working precision
         stalled = ~accepted
         if not hessian:
@@ -461,24 +529,28 @@ def _fit_se_ard_group(S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, ver
     feat = np.tile(np.arange(m), r)
     lo = np.tile(lower, (r, 1))
     hi = np.tile(upper, (r, 1))
+    Zt = np.ascontiguousarray(Z.T)
+    evaluator = _SEARDEvaluator(S, jitter)
     calls = [0]
 
     def fun(x, index, need_hessian):
         calls[0] += 1
-        out = se_ard_log_marginal_likelihood(
-            x,
-            S,
-            Z[:, feat[index]],
-            jitter=jitter,
-            eval_hessian=need_hessian,
-            eval_gradient=True,
-        )
-        f = -out[0]
-        g = -out[1]
-        Hs = -out[2] if need_hessian else None
+        f = np.empty(index.size)
+        g = np.empty((index.size, p))
+        Hs = np.empty((index.size, p, p)) if need_hessian else None
+        for i, row in enumerate(index):
+            lml, grad, H = evaluator(x[i], Zt[feat[row]], need_hessian)
+            f[i], g[i] = -lml, -grad
+            if need_hessian:
+                Hs[i] = -H
         if verbose > 1:
             print(f"[GPFieldLocalizer] evaluation {calls[0]}: {index.size} GPs running")
         return f, g, Hs
+
+    def value(x, index):
+        return np.array(
+            [-evaluator.value(x[i], Zt[feat[row]]) for i, row in enumerate(index)]
+        )
 
     x, f, n_iter, conv = batched_minimize(
         fun,
@@ -491,6 +563,7 @@ def _fit_se_ard_group(S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, ver
         # stop crawling along flat ridges (sigma_f vs sigma_eps) once the
         # relative decrease is negligible; L-BFGS-B's default is 2.2e-9
         ftol=1e-10,
+        value=value,
     )
     f = np.where(np.isfinite(f), f, np.inf).reshape(r, m)
     best = np.argmin(f, axis=0)
@@ -508,19 +581,20 @@ def factorize_se_ard(theta, S, Z, *, jitter=1e-10):
     """Cholesky factors ``L`` (m, n, n) of ``R`` and ``alpha = R^-1 z`` (m, n)."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     S = np.asarray(S, dtype=float)
+    Zt = np.ascontiguousarray(np.asarray(Z, dtype=float).T)
     m = theta.shape[0]
     n = S.shape[0]
-    D = squared_differences(S, S)
-    L = np.empty((m, n, n))
-    alpha = np.empty((m, n))
-    ok = np.ones(m, dtype=bool)
-    for sl in _feature_chunks(m, 8 * n * n * (3 + 2 * S.shape[1])):
-        Kf, _, _, noise, _ = _kernel_stack(theta[sl], D, jitter)
-        Kf[:, np.arange(n), np.arange(n)] += noise[:, None]
-        Lc, K_inv, okc = _cholesky_inverse(Kf)
-        L[sl] = Lc
-        alpha[sl] = np.einsum("kij,jk->ki", K_inv, Z[:, sl])
-        ok[sl] = okc
+    evaluator = _SEARDEvaluator(S, jitter)
+    L = np.full((m, n, n), np.nan)
+    alpha = np.full((m, n), np.nan)
+    ok = np.zeros(m, dtype=bool)
+    for j in range(m):
+        factor, _ = evaluator._factorise(theta[j])
+        if factor is None:
+            continue
+        L[j] = factor
+        alpha[j], _ = lapack.dpotrs(factor, Zt[j], lower=1)
+        ok[j] = True
     return L, alpha, ok
 
 
@@ -532,7 +606,93 @@ def _trsm(L, B):
     return out
 
 
-def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, return_grad=False):
+def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
+    """:func:`se_ard_predict` without gradients: feature by feature, buffers reused.
+
+    For each feature and block of positions the cross-covariance ``C^T``
+    (n, q_block) is written into one reused buffer, ``mean = alpha^T C^T`` is a
+    matrix-vector product and ``V = L^-1 C^T`` a matrix product with the
+    explicit ``L^-1`` (BLAS runs it about twice as fast as the triangular
+    solve) into a second buffer. Reusing the buffers matters as much as the
+    arithmetic: fresh arrays of this size pay a page fault per 4 KiB.
+    """
+    m = theta.shape[0]
+    n, d = S.shape
+    if axes is not None:
+        sizes = [a.size for a in axes]
+        q = int(np.prod(sizes))
+        inner = q // sizes[0]  # positions per value of the first axis
+        step = max(1, (_CHUNK_BYTES // (8 * n)) // inner)
+        blocks = [
+            (start * inner, min(start + step, sizes[0]) * inner)
+            for start in range(0, sizes[0], step)
+        ]
+        # per-dimension squared differences, transposed: (n, n_l)
+        D_axes = [(S[:, j, None] - a[None, :]) ** 2 for j, a in enumerate(axes)]
+    else:
+        q = S_new.shape[0]
+        step = max(1, _CHUNK_BYTES // (8 * n))
+        blocks = [(start, min(start + step, q)) for start in range(0, q, step)]
+        D_new = np.moveaxis((S[:, None, :] - S_new[None, :, :]) ** 2, -1, 0)  # (d,n,q)
+    width = max(hi - lo for lo, hi in blocks)
+    mean = np.empty((m, q))
+    var = np.empty((m, q))
+
+    def maps_of(features):
+        Ct_buffer = np.empty(n * width)
+        V_buffer = np.empty(n * width)
+        for j in features:
+            feature_maps(j, Ct_buffer, V_buffer)
+
+    def feature_maps(j, Ct_buffer, V_buffer):
+        sf2 = np.exp(2.0 * theta[j, 0])
+        coef = -0.5 * np.exp(-2.0 * theta[j, 2:])
+        L_inv, _ = lapack.dtrtri(L[j].T, lower=0)  # (L^T)^-1, F-order upper
+        L_inv = L_inv.T  # L^-1, C-order lower
+        if axes is not None:
+            E = [np.exp(c * D_l) for c, D_l in zip(coef, D_axes)]  # (n, n_l)
+            E[0] *= sf2
+        for lo, hi in blocks:
+            Ct = Ct_buffer[: n * (hi - lo)].reshape(n, hi - lo)
+            V = V_buffer[: n * (hi - lo)].reshape(n, hi - lo)
+            if axes is not None:
+                first = E[0][:, lo // inner : hi // inner]
+                if d == 1:
+                    Ct[...] = first
+                else:  # Cartesian product, the last factor broadcast last
+                    rest = E[1]
+                    for El in E[2:]:
+                        rest = (rest[:, :, None] * El[:, None, :]).reshape(n, -1)
+                    np.multiply(
+                        first[:, :, None],
+                        rest[:, None, :],
+                        out=Ct.reshape(n, -1, inner),
+                    )
+            else:
+                np.dot(coef, D_new[:, :, lo:hi].reshape(d, -1), out=Ct.reshape(-1))
+                np.exp(Ct, out=Ct)
+                Ct *= sf2
+            np.dot(alpha[j], Ct, out=mean[j, lo:hi])
+            np.matmul(L_inv, Ct, out=V)
+            var[j, lo:hi] = sf2 - np.einsum("nq,nq->q", V, V)
+
+    # as in fit_se_ard: threads over groups of features, BLAS single-threaded
+    # (many mid-sized products; OpenBLAS threads spinning between calls cost
+    # more than they gain on few cores)
+    groups = np.array_split(np.arange(m), max(1, min(effective_n_jobs(n_jobs), m)))
+    with threadpool_limits(limits=1, user_api="blas"):
+        if len(groups) == 1:
+            maps_of(groups[0])
+        else:
+            with ThreadPoolExecutor(max_workers=len(groups)) as pool:
+                list(pool.map(maps_of, groups))
+    np.maximum(var, 0.0, out=var)
+    return mean, var
+
+
+def se_ard_predict(
+    theta, S, L, alpha, S_new=None, *, axes=None, return_grad=False, n_jobs=None
+):
     """Predictive mean and latent variance (2.6) of every feature at new positions.
 
     Parameters
@@ -552,6 +712,9 @@ def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, return_grad=Fal
     return_grad : bool, default=False
         Also return the derivatives with respect to the position (not with
         ``axes``).
+    n_jobs : int or None, default=None
+        Threads over groups of features (joblib's convention), without
+        ``return_grad``.
 
     Returns
     -------
@@ -566,6 +729,12 @@ def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, return_grad=Fal
     S = np.asarray(S, dtype=float)
     m = theta.shape[0]
     n, d = S.shape
+    if not return_grad:
+        if axes is not None:
+            axes = [np.asarray(a, dtype=float).ravel() for a in axes]
+        else:
+            S_new = np.asarray(S_new, dtype=float)
+        return _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs)
     if axes is not None:
         if return_grad:
             raise ValueError("return_grad is not available with axes.")
