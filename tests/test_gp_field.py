@@ -411,3 +411,20 @@ def test_maps_in_blocks_and_threads_equal_pointwise_predictions(d, monkeypatch):
     for model in (whole, blocked, explicit):
         np.testing.assert_allclose(model.mean_map_, mean.T, atol=1e-11)
         np.testing.assert_allclose(model.variance_map_, var.T, atol=1e-11)
+
+
+def test_tiny_feature_variance_warns_about_the_jitter():
+    Z, S = _field_data(n=30)
+    with pytest.warns(UserWarning, match=r"1 feature\(s\) \(first: column 1\)"):
+        GPFieldLocalizer(grid_resolution=5).fit(Z * [1.0, 1e-6, 1.0], S)
+    # units of the features and of the positions otherwise do not matter
+    ref = GPFieldLocalizer(grid_resolution=6).fit(Z, S)
+    scaled = GPFieldLocalizer(grid_resolution=6).fit(Z * 1e3, S * 1e-3)
+    np.testing.assert_allclose(
+        scaled.hyperparameters_,
+        ref.hyperparameters_ * [1e3, 1e3, 1e-3, 1e-3],
+        rtol=1e-5,
+    )
+    np.testing.assert_allclose(
+        scaled.predict(Z * 1e3), ref.predict(Z) * 1e-3, rtol=1e-9
+    )

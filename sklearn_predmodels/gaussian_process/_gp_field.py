@@ -177,6 +177,14 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
     with the usual penalty; the seed reports it for all and for selected features
     (Tables 2.1-2.2) without giving the formula, this is the standard one.
 
+    *Scale.* The prior mean is zero (seed: ``z_rho ~ N(0, R_rho)``), so features
+    are expected centred, as whitening (2.1) leaves them; centre raw features
+    first (e.g. ``StandardScaler`` in a ``Pipeline``). The bounds and starts
+    scale with each feature's standard deviation and the positions' extent, so
+    units do not matter, except for the fixed diagonal jitter ``1e-10``
+    (scikit-learn's default ``alpha``, kept for equality with it): a feature
+    whose variance is below ``1e-8`` gets a warning.
+
     References
     ----------
     Seed dissertation, chapter 2: eqs. (2.2)-(2.11), Algorithms 1 and 2.
@@ -331,6 +339,17 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
                 f"GPFieldLocalizer needs at least 2 samples; got n_samples={n}."
             )
         d = S.shape[1]
+        variance = Z.var(axis=0)
+        tiny = (variance > 0) & (variance < 100 * _JITTER)
+        if np.any(tiny):
+            warnings.warn(
+                f"{int(tiny.sum())} feature(s) (first: column {int(np.argmax(tiny))}) "
+                f"have variance below {100 * _JITTER:g}, within a factor 100 of the "
+                f"diagonal jitter {_JITTER:g}; their fits are dominated by it. Scale "
+                "the features (e.g. WhiteningSVD or StandardScaler) first.",
+                UserWarning,
+                stacklevel=2,
+            )
         rng = check_random_state(self.random_state)
         lower, upper = self._log_bounds(Z, S)
         std = np.where(Z.std(axis=0) > 0, Z.std(axis=0), 1.0)
