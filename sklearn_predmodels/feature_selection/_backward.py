@@ -155,14 +155,14 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
 
     Attributes
     ----------
-    support_ : ndarray of shape (n_features_in_,) of bool
+    support_ : ndarray of shape (`n_features_in_`,) of bool
         The selected subset ``Omega_opt``.
-    ranking_ : ndarray of shape (n_features_in_,)
+    ranking_ : ndarray of shape (`n_features_in_`,)
         1 for selected features; otherwise the reverse order of elimination
         (2 was removed last).
     n_features_ : int
         Number of selected features.
-    rmse_path_ : ndarray of shape (n_features_in_ + 1,)
+    rmse_path_ : ndarray of shape (`n_features_in_` + 1,)
         ``rmse_path_[k]`` is the validation RMSE of the path's subset of size
         ``k`` (``rmse_path_[0]`` the median position's, ``RMSE(emptyset)``); NaN
         for sizes the elimination did not reach.
@@ -176,7 +176,7 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
         selected features, which is what a refit gives up to the optimiser's
         tolerance, the per-feature fits being independent).
     n_features_in_ : int
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Defined only when ``X`` has string column names.
 
     See Also
@@ -426,7 +426,7 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : array-like of shape (n_samples, n_features_in_)
+        X : array-like of shape (n_samples, `n_features_in_`)
 
         Returns
         -------
@@ -441,7 +441,7 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : array-like of shape (n_samples, n_features_in_)
+        X : array-like of shape (n_samples, `n_features_in_`)
         y : array-like of shape (n_samples, d) or (n_samples,)
 
         Returns

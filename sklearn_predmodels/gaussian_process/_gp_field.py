@@ -124,29 +124,29 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
     Attributes
     ----------
-    hyperparameters_ : ndarray of shape (n_features_in_, d + 2)
+    hyperparameters_ : ndarray of shape (`n_features_in_`, d + 2)
         ``(sigma_f, sigma_eps, l_1, ..., l_d)`` of every feature.
-    log_marginal_likelihood_ : ndarray of shape (n_features_in_,)
+    log_marginal_likelihood_ : ndarray of shape (`n_features_in_`,)
         The maximised (2.4) of every feature.
-    n_iter_ : ndarray of shape (n_features_in_,)
+    n_iter_ : ndarray of shape (`n_features_in_`,)
         Newton iterations of the retained start.
     grid_ : ndarray of shape (n_grid, d)
         Candidate positions.
-    mean_map_ : ndarray of shape (n_features_in_, n_grid)
+    mean_map_ : ndarray of shape (`n_features_in_`, n_grid)
         Predictive means ``mu_rho(s)`` (2.6) on ``grid_``.
-    variance_map_ : ndarray of shape (n_features_in_, n_grid)
+    variance_map_ : ndarray of shape (`n_features_in_`, n_grid)
         Latent predictive variances ``sigma_rho^2(s)`` (2.6) on ``grid_``; the
         likelihood (2.10) uses ``sigma_eps^2 + sigma_rho^2(s)``.
     positions_ : ndarray of shape (n_samples, d)
         Training positions.
-    X_train_ : ndarray of shape (n_samples, n_features_in_)
+    X_train_ : ndarray of shape (n_samples, `n_features_in_`)
         Training features.
-    alpha_ : ndarray of shape (n_features_in_, n_samples)
+    alpha_ : ndarray of shape (`n_features_in_`, n_samples)
         ``R_rho^{-1} z_rho``.
-    L_ : ndarray of shape (n_features_in_, n_samples, n_samples)
+    L_ : ndarray of shape (`n_features_in_`, n_samples, n_samples)
         Cholesky factors of ``R_rho``.
     n_features_in_ : int
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Defined only when ``Z`` has string column names.
 
     See Also
@@ -425,7 +425,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
         Parameters
         ----------
-        theta : array-like of shape (n_features_in_, d + 2) or None, default=None
+        theta : array-like of shape (`n_features_in_`, d + 2) or None, default=None
             ``log(sigma_f, sigma_eps, l_1, ..., l_d)`` per feature; None uses the
             fitted values and returns ``log_marginal_likelihood_``.
         eval_gradient : bool, default=False
@@ -433,8 +433,8 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
         Returns
         -------
-        lml : ndarray of shape (n_features_in_,)
-        grad : ndarray of shape (n_features_in_, d + 2), optional
+        lml : ndarray of shape (`n_features_in_`,)
+        grad : ndarray of shape (`n_features_in_`, d + 2), optional
         """
         check_is_fitted(self)
         if theta is None:
@@ -460,8 +460,8 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
         Returns
         -------
-        mean : ndarray of shape (n_positions, n_features_in_)
-        var : ndarray of shape (n_positions, n_features_in_)
+        mean : ndarray of shape (n_positions, `n_features_in_`)
+        var : ndarray of shape (n_positions, `n_features_in_`)
             ``sigma_f^2 - C^T R^-1 C``, without the observation noise.
         """
         check_is_fitted(self)
@@ -487,7 +487,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : array-like of shape (n_queries, n_features_in_)
+        X : array-like of shape (n_queries, `n_features_in_`)
 
         Returns
         -------
@@ -507,7 +507,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : array-like of shape (n_queries, n_features_in_)
+        X : array-like of shape (n_queries, `n_features_in_`)
 
         Returns
         -------
@@ -579,7 +579,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : array-like of shape (n_samples, n_features_in_)
+        X : array-like of shape (n_samples, `n_features_in_`)
         y : array-like of shape (n_samples, d) or (n_samples,)
 
         Returns
