@@ -103,6 +103,11 @@ def main():
         f"fit + maps on {res}x{res} grid {t_fit:.2f} s; localize 500 queries: "
         f"{min(times):.3f} s (target < 0.5 s)"
     )
+    # continuous refinement (2.11) from the best grid cell: 100 queries
+    model.set_params(refine=True)
+    start = time.perf_counter()
+    model.predict(Zq[:100])
+    print(f"localize 100 queries with refine=True: {time.perf_counter() - start:.2f} s")
 
 
 if __name__ == "__main__":

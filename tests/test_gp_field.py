@@ -13,6 +13,7 @@ from sklearn_predmodels.gaussian_process._se_ard import (
     batched_minimize,
     field_log_likelihood,
     se_ard_log_marginal_likelihood,
+    se_ard_predict,
 )
 from sklearn_predmodels.metrics import localization_rmse
 from sklearn_predmodels.utils._test_common._localization_gp import make_gp_field_data
@@ -428,3 +429,65 @@ def test_tiny_feature_variance_warns_about_the_jitter():
     np.testing.assert_allclose(
         scaled.predict(Z * 1e3), ref.predict(Z) * 1e-3, rtol=1e-9
     )
+
+
+def test_refinement_objective_and_gradient():
+    """-(2.11) at any positions equals the map form, and its gradient the differences."""
+    from sklearn_predmodels.gaussian_process._se_ard import (
+        field_negative_log_likelihood,
+        inverse_covariances,
+    )
+
+    Z, S = _field_data(n=40)
+    model = GPFieldLocalizer(grid_resolution=5).fit(Z, S)
+    theta = np.log(model.hyperparameters_)
+    noise = model.hyperparameters_[:, 1] ** 2 + 1e-10
+    R_inv = inverse_covariances(model.L_)
+    np.testing.assert_allclose(
+        R_inv, np.linalg.inv(model.L_ @ model.L_.transpose(0, 2, 1)), atol=1e-8
+    )
+    rng = np.random.default_rng(2)
+    s = rng.uniform(0, 4, size=(6, 2))
+    Zq = Z[:6] + 0.1
+    f, g = field_negative_log_likelihood(theta, S, R_inv, model.alpha_, noise, Zq, s)
+    mean, var = model.predict_field(s)
+    direct = np.array(
+        [
+            -field_log_likelihood(
+                Zq[i : i + 1], mean[i : i + 1].T, var[i : i + 1].T + noise[:, None]
+            )[0, 0]
+            for i in range(6)
+        ]
+    )
+    # c^T R^-1 c against ||L^-1 c||^2: equal to the conditioning of R
+    np.testing.assert_allclose(f, direct, rtol=1e-8)
+    assert np.array_equal(
+        f,
+        field_negative_log_likelihood(
+            theta, S, R_inv, model.alpha_, noise, Zq, s, eval_gradient=False
+        ),
+    )
+    # the gradient against the one assembled from se_ard_predict's derivatives
+    _, _, dmean, dvar = se_ard_predict(
+        theta, S, model.L_, model.alpha_, s, return_grad=True
+    )
+    v = var.T + noise[:, None]
+    r = Zq.T - mean.T
+    expected = np.einsum("kq,kqd->qd", -r / v, dmean) + np.einsum(
+        "kq,kqd->qd", 0.5 * (1 / v - r**2 / v**2), dvar
+    )
+    np.testing.assert_allclose(g, expected, rtol=1e-6, atol=1e-6)
+    # and against central differences (coarse: the objective is ill-conditioned)
+    eps = 1e-4
+    for axis in range(2):
+        step = np.zeros(2)
+        step[axis] = eps
+        f_plus, _ = field_negative_log_likelihood(
+            theta, S, R_inv, model.alpha_, noise, Zq, s + step
+        )
+        f_minus, _ = field_negative_log_likelihood(
+            theta, S, R_inv, model.alpha_, noise, Zq, s - step
+        )
+        np.testing.assert_allclose(
+            g[:, axis], (f_plus - f_minus) / (2 * eps), rtol=1e-3, atol=1e-3
+        )

@@ -12,18 +12,23 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
+from threadpoolctl import threadpool_limits
 
 from ._se_ard import (
     LOG_2PI,
     batched_minimize,
     factorize_se_ard,
     field_log_likelihood,
+    field_negative_log_likelihood,
     fit_se_ard,
+    inverse_covariances,
     se_ard_log_marginal_likelihood,
     se_ard_predict,
 )
 
 _JITTER = 1e-10  # scikit-learn's default ``alpha`` of GaussianProcessRegressor
+# bytes of one (features, queries, n_samples) temporary in the refinement
+_REFINE_BLOCK_BYTES = 2 * 2**20
 
 
 def _bounds_or_auto(value, name):
@@ -527,37 +532,54 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             )
         S_hat = self.grid_[best].copy()
         if self.refine and Z.shape[0]:
-            S_hat = self._refine(Z[:, subset], subset, S_hat)
+            # many small products: BLAS threads would only spin between them
+            with threadpool_limits(limits=1, user_api="blas"):
+                S_hat = self._refine(Z[:, subset], subset, S_hat)
         return S_hat[:, 0] if self._y_1d else S_hat
 
     def _refine(self, Zs, subset, S0):
         """Continuous maximisation of (2.11) from the best grid cells."""
         theta = np.log(self.hyperparameters_[subset])
-        L, alpha = self.L_[subset], self.alpha_[subset]
+        R_inv = inverse_covariances(self.L_, subset)
+        alpha = self.alpha_[subset]
         noise = self.hyperparameters_[subset, 1] ** 2 + _JITTER
         lo = np.broadcast_to(self.grid_.min(axis=0), S0.shape)
         hi = np.broadcast_to(self.grid_.max(axis=0), S0.shape)
 
-        def fun(s, index, need_hessian):
-            mean, var, dmean, dvar = se_ard_predict(
-                theta, self.positions_, L, alpha, s, return_grad=True
-            )
-            v = var + noise[:, None]  # (k, q)
-            r = Zs[index].T - mean
-            f = 0.5 * np.sum(r**2 / v + np.log(v) + LOG_2PI, axis=0)
-            # df/ds = sum_rho [ -r/v dmean + 0.5 (1/v - r^2/v^2) dvar ]
-            coef_m = -r / v
-            coef_v = 0.5 * (1.0 / v - r**2 / v**2)
-            g = np.einsum("kq,kqd->qd", coef_m, dmean) + np.einsum(
-                "kq,kqd->qd", coef_v, dvar
-            )
-            return f, g, None
+        # queries in blocks: the (features, queries, n) temporaries stay small
+        block = max(1, _REFINE_BLOCK_BYTES // (8 * alpha.size))
 
         scale = np.maximum(np.ptp(self.grid_, axis=0), 1e-12)
 
+        def objective(u, index, eval_gradient):
+            """-(2.11) (and its gradient) at the scaled positions ``u``."""
+            s = u * scale
+            f = np.empty(index.size)
+            g = np.empty_like(s)
+            for start in range(0, index.size, block):
+                rows = slice(start, start + block)
+                out = field_negative_log_likelihood(
+                    theta,
+                    self.positions_,
+                    R_inv,
+                    alpha,
+                    noise,
+                    Zs[index[rows]],
+                    s[rows],
+                    eval_gradient=eval_gradient,
+                )
+                if eval_gradient:
+                    f[rows], g[rows] = out
+                else:
+                    f[rows] = out
+            return f, g * scale
+
         def scaled(u, index, need_hessian):
-            f, g, _ = fun(u * scale, index, need_hessian)
-            return f, g * scale, None
+            f, g = objective(u, index, True)
+            return f, g, None
+
+        def scaled_value(u, index):
+            return objective(u, index, False)[0]
 
         u, _, _, _ = batched_minimize(
             scaled,
@@ -568,6 +590,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             max_iter=50,
             gtol=1e-6,
             max_step=0.1,
+            value=scaled_value,
         )
         return u * scale
 

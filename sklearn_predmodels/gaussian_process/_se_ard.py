@@ -782,6 +782,86 @@ def se_ard_predict(
     return mean, var
 
 
+def inverse_covariances(L, features=None):
+    """``R^-1`` (k, n, n) of the ``features`` (default all) from their Cholesky factors.
+
+    LAPACK ``potri`` per feature; ``features`` indexes ``L`` without copying it.
+    """
+    features = np.arange(L.shape[0]) if features is None else np.asarray(features)
+    n = L.shape[1]
+    R_inv = np.empty((features.size, n, n))
+    for i, j in enumerate(features):
+        # L[j].T is the F-contiguous upper factor U = L^T of R = U^T U
+        inv, _ = lapack.dpotri(L[j].T, lower=0)
+        np.add(inv, inv.T, out=R_inv[i])  # upper triangle + its transpose
+        R_inv[i].reshape(n * n)[:: n + 1] *= 0.5
+    return R_inv
+
+
+def field_negative_log_likelihood(
+    theta, S, R_inv, alpha, noise, Z_query, s, *, eval_gradient=True
+):
+    """``-sum_rho L_rho(s)`` (2.10)-(2.11) and its gradient in ``s``, one position per query.
+
+    The objective of the continuous refinement of the grid maximiser.
+
+    Parameters
+    ----------
+    theta : ndarray of shape (k, d + 2)
+        Log hyperparameters of the features used.
+    S : ndarray of shape (n, d)
+        Training positions.
+    R_inv, alpha : ndarrays of shape (k, n, n) and (k, n)
+        ``R^-1`` (:func:`inverse_covariances`) and ``R^-1 z`` of each feature.
+    noise : ndarray of shape (k,)
+        ``sigma_eps^2`` (plus jitter) of each feature.
+    Z_query : ndarray of shape (q, k)
+        The queries' features.
+    s : ndarray of shape (q, d)
+        One candidate position per query.
+    eval_gradient : bool, default=True
+
+    Returns
+    -------
+    f : ndarray of shape (q,)
+    grad : ndarray of shape (q, d), only with ``eval_gradient``
+
+    Notes
+    -----
+    With ``c = c(s)`` the cross-covariances, ``mu = c^T alpha`` and
+    ``sigma^2 = sigma_f^2 - c^T R^-1 c`` (2.6), so
+    ``d mu / d s_l = -(1/l_l^2) sum_i c_i alpha_i (s_l - s_il)`` and
+    ``d sigma^2 / d s_l = (2/l_l^2) sum_i c_i (R^-1 c)_i (s_l - s_il)``: one
+    batched product ``c^T R^-1`` per evaluation, no triangular solves.
+    """
+    q, d = s.shape
+    sf2 = np.exp(2.0 * theta[:, 0])
+    inv_l2 = np.exp(-2.0 * theta[:, 2:])  # (k, d)
+    diff = s[:, None, :] - S[None, :, :]  # (q, n, d)
+    n = S.shape[0]
+    expo = (inv_l2 @ (diff**2).reshape(q * n, d).T).reshape(-1, q, n)
+    C = np.exp(-0.5 * expo)
+    C *= sf2[:, None, None]  # (k, q, n)
+    mean = np.matmul(C, alpha[:, :, None])[:, :, 0]  # (k, q)
+    U = np.matmul(C, R_inv)  # rows c^T R^-1
+    var = np.maximum(sf2[:, None] - np.einsum("kqn,kqn->kq", U, C), 0.0)
+    v = var + noise[:, None]
+    r = Z_query.T - mean
+    f = 0.5 * np.sum(r**2 / v + np.log(v) + LOG_2PI, axis=0)
+    if not eval_gradient:
+        return f
+    # df/ds = sum_rho [ -r/v dmu + 0.5 (1/v - r^2/v^2) dsigma^2 ]
+    coef_m = -r / v
+    coef_v = 0.5 * (1.0 / v - r**2 / v**2)
+    W = U
+    W *= 2.0 * coef_v[:, :, None]
+    W -= coef_m[:, :, None] * alpha[:, None, :]
+    W *= C
+    P = np.matmul(W.transpose(1, 0, 2), diff)  # (q, k, d)
+    grad = np.einsum("qkd,kd->qd", P, inv_l2)
+    return f, grad
+
+
 def field_log_likelihood(Z_new, mean, total_var):
     """The summed log-likelihood (2.10)-(2.11) of queries over candidate positions.
 
