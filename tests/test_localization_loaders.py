@@ -129,3 +129,35 @@ def test_loaders_name_a_missing_folder(tmp_path):
         load_victoria_park(tmp_path / "nowhere")
     with pytest.raises(FileNotFoundError, match="lacks"):
         load_tuc_labyrinth(tmp_path)
+
+
+def test_tuc_loader_names_a_malformed_record(tmp_path):
+    (tmp_path / "Indoor_UWB_GT.txt").write_text("point2 0.1 1.0 2.0 0 0 0 0\n")
+    (tmp_path / "Indoor_UWB_Input.txt").write_text(
+        "range2 0.1 2.9 0.01 -0.02 -0.01 105 0\n"
+        "odom2diff 0.1 0.2 0.2 0.0 0.3\n"
+        "range2 0.1 2.9 0.01\n"
+    )
+    with pytest.raises(ValueError, match="line 3: a range2 record needs 6 numbers"):
+        load_tuc_labyrinth(tmp_path)
+    (tmp_path / "Indoor_UWB_Input.txt").write_text(
+        "range2 0.1 2.9 0.01 -0.02 -0.01 105 0\nodom2diff 0.1 0.2 0.2 0.0 0.3\n"
+    )
+    data = load_tuc_labyrinth(tmp_path)
+    assert data.X.shape == (1, 4) and data.X[0, 0] == 2.9
+    np.testing.assert_allclose(data.controls[0], [0.2, 0.0, 0.0])
+
+
+def test_victoria_park_loader_names_a_missing_variable(tmp_path):
+    from scipy.io import savemat
+
+    savemat(tmp_path / "aa3_dr.mat", {"time": np.arange(3.0), "speed": np.ones(3)})
+    savemat(
+        tmp_path / "aa3_gpsx.mat",
+        {"timeGps": np.arange(2.0), "Lo_m": np.zeros(2), "La_m": np.zeros(2)},
+    )
+    with pytest.raises(ValueError, match=r"lacks the variables \['steering'\]"):
+        load_victoria_park(tmp_path)
+    (tmp_path / "aa3_dr.mat").write_bytes(b"not a mat file")
+    with pytest.raises(ValueError, match="not a readable MATLAB file"):
+        load_victoria_park(tmp_path)

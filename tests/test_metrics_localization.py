@@ -55,3 +55,33 @@ def test_bad_input():
         compression_ratio(np.zeros(4, dtype=bool))
     with pytest.raises(TypeError, match="support mask"):
         compression_ratio([1.5, 2.5])
+
+
+def test_more_bad_input():
+    with pytest.raises(ValueError, match="at least one coordinate"):
+        localization_rmse(np.zeros((3, 0)), np.zeros((3, 0)))
+    with pytest.raises(ValueError, match="at least one position"):
+        max_position_error([], [])
+    with pytest.raises(ValueError, match="1-D or 2-D"):
+        localization_rmse(np.zeros((2, 2, 1)), np.zeros((2, 2, 1)))
+    # a 1-D y_true is n positions on a line, not one 2-D position
+    with pytest.raises(ValueError, match="different position dimensions: 1 and 2"):
+        localization_rmse(np.zeros(3), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="NaN or infinity"):
+        localization_rmse([[0.0, np.inf]], [[0.0, 0.0]])
+    with pytest.raises(TypeError, match="not booleans"):
+        compression_ratio(True, 1)
+    with pytest.raises(TypeError, match="not booleans"):
+        compression_ratio(10, True)
+
+
+def test_metrics_take_lists_and_dataframes_and_are_scale_equivariant():
+    pd = pytest.importorskip("pandas")
+    S = np.array([[0.0, 0.0], [1.0, 2.0], [3.0, 1.0]])
+    S_hat = S + np.array([[0.3, 0.4], [0.0, 0.0], [-1.2, 0.5]])
+    rmse = localization_rmse(S, S_hat)
+    assert rmse == pytest.approx(np.sqrt((0.25 + 0.0 + 1.69) / 3), rel=1e-14)
+    assert localization_rmse(S.tolist(), pd.DataFrame(S_hat)) == rmse
+    # metres -> millimetres multiplies both errors by 1000
+    assert localization_rmse(1e3 * S, 1e3 * S_hat) == pytest.approx(1e3 * rmse)
+    assert max_position_error(1e3 * S, 1e3 * S_hat) == pytest.approx(1.3e3)

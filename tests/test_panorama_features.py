@@ -163,5 +163,63 @@ def test_bad_settings_raise(params, match):
 
 def test_transform_checks_the_image_shape():
     pf = PanoramaFeatures(fft_size=16, n_fft=4).fit(np.zeros((2, 20, 30)))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"images of shape \(20, 31\) but fit saw"):
         pf.transform(np.zeros((2, 20, 31)))
+    # a different height used to be reported as "X has 10 features"
+    with pytest.raises(ValueError, match=r"images of shape \(10, 30\) but fit saw"):
+        pf.transform(np.zeros((2, 10, 30)))
+    with pytest.raises(ValueError, match=r"images of shape \(20, 30, 3\)"):
+        pf.transform(np.zeros((2, 20, 30, 3)))
+
+
+def test_a_list_of_images_of_mixed_sizes_raises_clearly():
+    small, large = np.zeros((20, 30)), np.zeros((20, 40))
+    pf = PanoramaFeatures(fft_size=16, n_fft=4, sp_shape=(24, 32), sp_scales=2)
+    with pytest.raises(ValueError, match="must all have the same shape"):
+        pf.fit([small, large])
+    same = pf.fit_transform([small, small + 0.5])
+    np.testing.assert_array_equal(same, pf.transform(np.stack([small, small + 0.5])))
+    with pytest.raises(ValueError, match="must all have the same shape"):
+        pf.transform([small, large])
+
+
+@pytest.mark.parametrize(
+    "image_shape, match",
+    [((5.5, 6), "must hold ints"), (("5", 6), "must hold ints"), ((5, 6, 2), "1, 3")],
+)
+def test_image_shape_must_be_ints(image_shape, match):
+    with pytest.raises((TypeError, ValueError), match=match):
+        PanoramaFeatures(image_shape=image_shape).fit(np.zeros((2, 60)))
+
+
+def test_two_channel_images_are_named_in_the_error():
+    with pytest.raises(ValueError, match="C = 1, 3 or 4 channels"):
+        PanoramaFeatures().fit(np.zeros((2, 8, 8, 2)))
+
+
+def test_tiny_images_and_many_bins_keep_the_feature_count():
+    # every family resizes or bins a fixed number of values, so a 2 x 3 image
+    # still gives n_features_out_ features, named consistently
+    tiny = np.random.default_rng(7).random((3, 2, 3))
+    pf = PanoramaFeatures(features=("hist", "sp", "fft"), n_bins=500).fit(tiny)
+    out = pf.transform(tiny)
+    names = pf.get_feature_names_out()
+    assert out.shape == (3, 500 + 72 + 128) == (3, pf.n_features_out_)
+    assert len(names) == pf.n_features_out_ and names[-1] == "fft_col_64"
+    np.testing.assert_allclose(out[:, :500].sum(axis=1), 1.0)
+    assert np.all(np.count_nonzero(out[:, :500], axis=1) <= 6)
+
+
+def test_uint8_grey_and_float_colour_give_the_same_features():
+    rng = np.random.default_rng(8)
+    grey8 = rng.integers(0, 256, size=(2, 24, 64)).astype(np.uint8)
+    rgb = np.repeat(grey8[..., None] / 255.0, 3, axis=-1).astype(np.float32)
+    kw = dict(fft_size=16, n_fft=6, sp_shape=(24, 64), sp_scales=3, n_bins=32)
+    a = PanoramaFeatures(**kw).fit_transform(grey8)
+    b = PanoramaFeatures(**kw).fit_transform(rgb)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_sp_shape_too_narrow_names_the_columns():
+    with pytest.raises(ValueError, match="and 8 columns"):
+        PanoramaFeatures(sp_shape=(24, 4)).fit(np.zeros((2, 30)))

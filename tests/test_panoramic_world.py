@@ -139,6 +139,39 @@ def test_bad_arguments(kwargs, error):
         make_panoramic_world(**kwargs)
 
 
+@pytest.mark.parametrize(
+    "kwargs, error, match",
+    [
+        ({"n_positions": 0}, ValueError, "n_positions must be >= 1"),
+        ({"n_positions": -3}, ValueError, "n_positions must be >= 1"),
+        ({"n_positions": 2.5}, TypeError, "n_positions must be an int"),
+        ({"grid_shape": (2.5, 2)}, TypeError, "grid_shape must be a pair of ints"),
+        ({"room_size": (np.inf, 2.0)}, ValueError, "room_size must be finite"),
+        ({"room_size": (7000.0, 2700.0)}, ValueError, "too large for the renderer"),
+        ({"elevation_range": (-50, 0, 40)}, TypeError, "elevation_range"),
+        ({"render_shape": (0, 8)}, ValueError, "render_shape must be positive"),
+        ({"render_shape": (8, 4.5)}, TypeError, "render_shape must be a pair"),
+        ({"yaw": True}, TypeError, "yaw must be"),
+        ({"textures": [np.full((8, 8), np.nan)]}, ValueError, "NaN"),
+        ({"textures": [np.array([["a"]])]}, TypeError, "numeric image"),
+        ({"textures": np.zeros((8, 8))}, TypeError, "list of images"),
+        ({"layout": "route", "n_steps": True}, ValueError, "n_steps"),
+        ({"layout": "route", "motion_noise": (0.1, 0.1)}, ValueError, "3 numbers"),
+    ],
+)
+def test_bad_arguments_are_named(kwargs, error, match):
+    # each used to pass silently, or fail with a numpy / OpenCV / MemoryError
+    with pytest.raises(error, match=match):
+        make_panoramic_world(**{"image_size": 32, "grid_shape": (2, 2), **kwargs})
+
+
+def test_a_room_of_tens_of_metres_still_renders():
+    data = make_panoramic_world(
+        room_size=(60.0, 25.0), grid_shape=(2, 1), image_size=32, random_state=0
+    )
+    assert data.images.shape == (2, 32, 32) and data.images.max() > 0
+
+
 def test_features_vary_smoothly_with_position():
     """Nearby sites look alike, distant ones differ (the premise of ch. 2-3)."""
     data = make_panoramic_world(grid_shape=(12, 5), image_size=160, random_state=0)
@@ -170,3 +203,11 @@ def test_occluders_and_illumination_change_the_images_only_partly():
     lit = make_panoramic_world(illumination_change=0.4, **kw)
     spread = lit.images.reshape(6, -1).mean(1).std()
     assert spread > 2 * clean.images.reshape(6, -1).mean(1).std()
+
+
+def test_obstacles_that_do_not_fit_are_reported():
+    with pytest.warns(UserWarning, match="only 0 of the n_obstacles=3 boxes fit"):
+        data = make_panoramic_world(
+            grid_shape=(1, 1), image_size=32, n_obstacles=3, margin=0.3, random_state=0
+        )
+    assert len(data.world["box_height"]) == 0

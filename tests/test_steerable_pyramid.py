@@ -87,3 +87,30 @@ def test_bad_input():
     pyr["bands"][0] = pyr["bands"][0][:, :4]
     with pytest.raises(ValueError, match="does not fit"):
         reconstruct_steerable_pyramid(pyr)
+
+
+def test_scales_and_orientations_must_be_ints():
+    img = np.random.default_rng(0).random((16, 16))
+    for kwargs in ({"height": 2.5}, {"height": "2"}, {"n_orientations": 3.0}):
+        with pytest.raises(TypeError, match="must be an int"):
+            steerable_pyramid(img, **kwargs)
+    pyr = steerable_pyramid(img, np.int64(2), np.int32(3))
+    assert [b.shape for b in pyr["bands"]] == [(3, 16, 16), (3, 8, 8)]
+
+
+def test_boolean_images_are_taken_as_zero_one():
+    mask = np.random.default_rng(1).random((16, 16)) > 0.5
+    got = steerable_pyramid(mask, 2, 3)
+    want = steerable_pyramid(mask.astype(float), 2, 3)
+    np.testing.assert_array_equal(got["bands"][1], want["bands"][1])
+    np.testing.assert_allclose(reconstruct_steerable_pyramid(got), mask, atol=1e-12)
+
+
+def test_max_pyramid_height_matches_pyrtools_and_is_never_negative():
+    from sklearn_predmodels.feature_extraction._steerable_pyramid import (
+        max_pyramid_height,
+    )
+
+    assert max_pyramid_height((64, 256)) == 4  # the seed's 4 scales
+    assert max_pyramid_height((8, 100)) == 1
+    assert max_pyramid_height((4, 4)) == 0 and max_pyramid_height((2, 3)) == 0

@@ -74,13 +74,53 @@ def test_batches_colour_and_dtype_are_kept():
         ({"center": (1,)}, TypeError),
         ({"panorama_shape": (0, 10)}, ValueError),
         ({"interpolation": "area"}, ValueError),
+        ({"inner_radius": None}, TypeError),
+        ({"outer_radius": "8"}, TypeError),
+        ({"panorama_shape": (4.5, 8)}, TypeError),
+        ({"panorama_shape": (4, 8, 2)}, TypeError),
+        ({"panorama_shape": (40000, 8)}, ValueError),
     ],
 )
 def test_unwrap_rejects_bad_arguments(kwargs, error):
     args = dict(center=(10, 10), inner_radius=2, outer_radius=8, panorama_shape=(4, 8))
     args.update(kwargs)
-    with pytest.raises(error):
+    with pytest.raises(error, match="radius|radii|panorama_shape|interpolation|center"):
         unwrap_panorama(np.zeros((20, 20)), **args)
+
+
+def test_whole_float_shapes_are_accepted():
+    out = unwrap_panorama(np.ones((20, 20)), (10, 10), 2, 8, (4.0, np.int64(8)))
+    assert out.shape == (4, 8)
+
+
+def test_empty_batches_and_bad_fill_raise_clearly():
+    with pytest.raises(ValueError, match="images is empty"):
+        unwrap_panorama(np.zeros((0, 20, 20)), (10, 10), 2, 8, (4, 8))
+    with pytest.raises(ValueError, match="panoramas is empty"):
+        wrap_panorama(np.zeros((0, 4, 8)), (10, 10), 2, 8, (20, 20))
+    pano = np.full((4, 8), 9, dtype=np.uint8)
+    for fill in (300, -1, np.nan):
+        with pytest.raises(ValueError, match="does not fit the panoramas' dtype uint8"):
+            wrap_panorama(pano, (10, 10), 2, 8, (20, 20), fill=fill)
+    with pytest.raises(TypeError, match="fill must be a real number"):
+        wrap_panorama(pano, (10, 10), 2, 8, (20, 20), fill="0")
+    # a float fill on float panoramas is fine, NaN included
+    out = wrap_panorama(pano.astype(float), (10, 10), 2, 8, (20, 20), fill=np.nan)
+    assert np.isnan(out[0, 0]) and out[10, 15] == 9.0
+
+
+def test_estimate_geometry_rejects_bad_input():
+    donut = wrap_panorama(np.full((8, 64), 200, np.uint8), (30, 30), 8, 25, (60, 60))
+    with pytest.raises(ValueError, match="NaN or infinity"):
+        estimate_mirror_geometry(np.where(donut > 0, np.nan, 0.0))
+    with pytest.raises(ValueError, match="lies outside the 60 x 60 image"):
+        estimate_mirror_geometry(donut, center=(500, 30))
+    with pytest.raises(ValueError, match="images is empty"):
+        estimate_mirror_geometry(np.zeros((0, 60, 60)))
+    with pytest.raises(ValueError, match="smooth must be"):
+        estimate_mirror_geometry(donut, smooth=-1.0)
+    (cx, cy), r0, r1 = estimate_mirror_geometry(donut, center=(30, 30))
+    assert (cx, cy) == (30.0, 30.0) and abs(r1 - 25) <= 2
 
 
 def test_estimate_geometry_of_a_synthetic_donut():

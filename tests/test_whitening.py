@@ -149,3 +149,33 @@ def test_property_whitened_training_data_is_white(n_samples, n_features, seed):
         np.eye(model.rank_),
         atol=1e-6,
     )
+
+
+def test_same_lapack_svd_as_pca_full_on_tall_data():
+    # the SVD is SciPy's gesdd, as in PCA(svd_solver="full"): the whitened values
+    # agree to rounding (NumPy's svd differed by ~1e-12 and was 0.7x on tall data)
+    rng = np.random.default_rng(3)
+    Y = rng.normal(size=(300, 150)) @ rng.normal(size=(150, 150))
+    Z = WhiteningSVD().fit_transform(Y)
+    Z_pca = PCA(whiten=True, svd_solver="full").fit_transform(Y)
+    signs = np.sign(np.sum(Z * Z_pca, axis=0))
+    np.testing.assert_allclose(Z, Z_pca * signs, rtol=0, atol=1e-14)
+
+
+def test_gesdd_failure_falls_back_to_gesvd(correlated, monkeypatch):
+    import scipy.linalg
+
+    real_svd = scipy.linalg.svd
+    drivers = []
+
+    def flaky_svd(a, *args, lapack_driver="gesdd", **kwargs):
+        drivers.append(lapack_driver)
+        if lapack_driver == "gesdd":
+            raise np.linalg.LinAlgError("SVD did not converge")
+        return real_svd(a, *args, lapack_driver=lapack_driver, **kwargs)
+
+    expected = WhiteningSVD().fit_transform(correlated)
+    monkeypatch.setattr(scipy.linalg, "svd", flaky_svd)
+    Z = WhiteningSVD().fit_transform(correlated)
+    assert drivers == ["gesdd", "gesvd"]
+    np.testing.assert_allclose(Z, expected, atol=1e-10)

@@ -24,6 +24,38 @@ def _folder(path, required):
     return folder
 
 
+def _load_mat(loadmat, file, variables):
+    """``loadmat`` with a clear error for a damaged file or a missing variable."""
+    try:
+        content = loadmat(file)
+    except Exception as exc:  # scipy raises several types for a damaged file
+        raise ValueError(f"{file} is not a readable MATLAB file: {exc}") from exc
+    missing = [v for v in variables if v not in content]
+    if missing:
+        raise ValueError(f"{file} lacks the variables {missing}")
+    return content
+
+
+def _records(file, tag, n_fields):
+    """The first ``n_fields`` numbers of every ``tag`` line of a libRSF file."""
+    rows = []
+    for number, line in enumerate(file.read_text().splitlines(), start=1):
+        fields = line.split()
+        if not fields or fields[0] != tag:
+            continue
+        try:
+            values = [float(v) for v in fields[1 : 1 + n_fields]]
+        except ValueError:
+            values = []
+        if len(values) != n_fields:
+            raise ValueError(
+                f"{file.name} line {number}: a {tag} record needs {n_fields} "
+                f"numbers, got {line.strip()!r}"
+            )
+        rows.append(values)
+    return np.array(rows).reshape(-1, n_fields)
+
+
 def load_victoria_park(path, *, speed_correction=True):
     """Victoria Park (Sydney) car run: 40 Hz speed and steering, GPS with gaps.
 
@@ -66,8 +98,15 @@ def load_victoria_park(path, *, speed_correction=True):
     from scipy.io import loadmat
 
     folder = _folder(path, ["aa3_dr.mat", "aa3_gpsx.mat"])
-    dr = loadmat(folder / "aa3_dr.mat")
-    gps = loadmat(folder / "aa3_gpsx.mat")
+    dr = _load_mat(loadmat, folder / "aa3_dr.mat", ["time", "speed", "steering"])
+    gps = _load_mat(loadmat, folder / "aa3_gpsx.mat", ["timeGps", "Lo_m", "La_m"])
+    n_dr = dr["time"].size
+    if n_dr < 2 or dr["speed"].size != n_dr or dr["steering"].size != n_dr:
+        raise ValueError(
+            "aa3_dr.mat: time, speed and steering must have the same length (>= 2)"
+        )
+    if not (gps["timeGps"].size == gps["Lo_m"].size == gps["La_m"].size):
+        raise ValueError("aa3_gpsx.mat: timeGps, Lo_m and La_m differ in length")
     t0 = float(dr["time"].ravel()[0])
     time = (dr["time"].ravel().astype(float) - t0) / 1000.0
     speed = dr["speed"].ravel().astype(float)
@@ -150,20 +189,9 @@ def load_tuc_labyrinth(path):
     (233, 7)
     """
     folder = _folder(path, ["Indoor_UWB_Input.txt", "Indoor_UWB_GT.txt"])
-    ranges, odom, truth = [], [], []
-    for line in (folder / "Indoor_UWB_Input.txt").read_text().splitlines():
-        fields = line.split()
-        if not fields:
-            continue
-        if fields[0] == "range2":
-            ranges.append([float(v) for v in fields[1:7]])
-        elif fields[0] == "odom2diff":
-            odom.append([float(v) for v in fields[1:6]])
-    for line in (folder / "Indoor_UWB_GT.txt").read_text().splitlines():
-        fields = line.split()
-        if fields and fields[0] == "point2":
-            truth.append([float(v) for v in fields[1:4]])
-    ranges, odom, truth = np.array(ranges), np.array(odom), np.array(truth)
+    ranges = _records(folder / "Indoor_UWB_Input.txt", "range2", 6)
+    odom = _records(folder / "Indoor_UWB_Input.txt", "odom2diff", 5)
+    truth = _records(folder / "Indoor_UWB_GT.txt", "point2", 3)
     if len(ranges) == 0 or len(odom) == 0 or len(truth) == 0:
         raise ValueError(f"no range2, odom2diff or point2 records in {folder}")
 

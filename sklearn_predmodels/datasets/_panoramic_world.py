@@ -1,13 +1,17 @@
 """Simulated omnidirectional-camera data sets (seed secs. 2.4, 3.5; eq. (3.9))."""
 
 import math
+import warnings
 from numbers import Integral, Real
 
 import numpy as np
 from sklearn.utils import Bunch, check_random_state
 
 from ..feature_extraction._unwrap import _wrap_maps
-from ._world_render import build_world, render_panorama
+from ._world_render import PIXELS_PER_METRE, build_world, render_panorama
+
+# the floor and ceiling textures are (Lx + 2 margin) (Ly + 2 margin) ppm^2 pixels
+_MAX_TEXTURE_PIXELS = 16e6
 
 _DESCR = """Simulated panoramic world (sklearn_predmodels.datasets.make_panoramic_world)
 
@@ -32,8 +36,35 @@ def _check_positive(value, name, allow_zero=False):
     return float(value)
 
 
+def _check_int(value, name, low):
+    if not isinstance(value, Integral) or isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be an int, got {value!r}")
+    if value < low:
+        raise ValueError(f"{name} must be >= {low}, got {value}")
+    return int(value)
+
+
+def _check_pair(values, name, kind=float):
+    """A pair of finite reals (``kind=float``) or of whole numbers (``kind=int``)."""
+    try:
+        pair = tuple(values)
+    except TypeError:
+        pair = ()
+    ok = len(pair) == 2 and all(
+        isinstance(v, Real) and not isinstance(v, (bool, np.bool_)) for v in pair
+    )
+    if ok and not all(math.isfinite(v) for v in pair):
+        raise ValueError(f"{name} must be finite, got {values!r}")
+    if not ok or (kind is int and not all(float(v).is_integer() for v in pair)):
+        what = "ints" if kind is int else "real numbers"
+        raise TypeError(f"{name} must be a pair of {what}, got {values!r}")
+    return tuple(kind(v) for v in pair)
+
+
 def _grid_positions(room_size, grid_shape, n_positions):
     lx, ly = room_size
+    if n_positions is not None:
+        n_positions = _check_int(n_positions, "n_positions", 1)
     if grid_shape is None:
         if n_positions is None:
             grid_shape = (23, 9)  # seed Case 1: 207 sites on a 7 x 2.7 m lattice
@@ -41,12 +72,7 @@ def _grid_positions(room_size, grid_shape, n_positions):
             nx = max(1, int(round(math.sqrt(n_positions * lx / ly))))
             ny = max(1, int(math.ceil(n_positions / nx)))
             grid_shape = (nx, ny)
-    try:
-        nx, ny = (int(g) for g in grid_shape)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(
-            f"grid_shape must be a pair of ints, got {grid_shape!r}"
-        ) from exc
+    nx, ny = _check_pair(grid_shape, "grid_shape", int)
     if nx < 1 or ny < 1:
         raise ValueError(f"grid_shape must be positive, got {grid_shape!r}")
     xs = np.linspace(0.0, lx, nx) if nx > 1 else np.array([lx / 2])
@@ -179,7 +205,9 @@ def make_panoramic_world(
         (spacing 0.318 x 0.338 m, about the seed's 1 ft).
     room_size : (float, float), default=(7.0, 2.7)
         ``(Lx, Ly)`` of the surveillance area in metres; positions lie in
-        ``[0, Lx] x [0, Ly]`` and the walls ``margin`` metres outside.
+        ``[0, Lx] x [0, Ly]`` and the walls ``margin`` metres outside. The
+        textures are drawn at 40 px/m, so the room with its margins is limited
+        to 1.6e7 px^2 (about 100 x 100 m); larger rooms raise a ``ValueError``.
     image_size : int, default=480
         Side of the square donut images.
     motion_model : {"unicycle", "bicycle"}, default="unicycle"
@@ -219,7 +247,9 @@ def make_panoramic_world(
         Images (2-D or 3-D, uint8 on 0-255 or float on [0, 1]) stretched onto
         the walls and box faces in turn; None: procedural textures.
     n_obstacles : int, default=8
-        Box obstacles placed against the walls.
+        Box obstacles placed against the walls, in the margin; a
+        ``UserWarning`` says so when fewer fit (``world["box_height"]`` holds
+        those placed).
     margin : float, default=1.5
         Distance from the surveillance area to the walls (m).
     camera_height, ceiling_height : float, default=1.0, 2.5
@@ -282,12 +312,7 @@ def make_panoramic_world(
         raise ValueError(
             f"motion_model must be 'unicycle' or 'bicycle', got {motion_model!r}"
         )
-    try:
-        lx, ly = (float(v) for v in room_size)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(
-            f"room_size must be a pair of floats, got {room_size!r}"
-        ) from exc
+    lx, ly = _check_pair(room_size, "room_size")
     if not (lx > 0 and ly > 0):
         raise ValueError(f"room_size must be positive, got {room_size!r}")
     if not isinstance(image_size, Integral) or isinstance(image_size, bool):
@@ -309,7 +334,7 @@ def make_panoramic_world(
     ceiling_height = _check_positive(ceiling_height, "ceiling_height")
     if camera_height >= ceiling_height:
         raise ValueError("camera_height must be below ceiling_height")
-    e_lo, e_hi = (float(v) for v in elevation_range)
+    e_lo, e_hi = _check_pair(elevation_range, "elevation_range")
     if not (-90 < e_lo < e_hi < 90):
         raise ValueError(
             f"elevation_range must satisfy -90 < low < high < 90, got {elevation_range}"
@@ -323,10 +348,36 @@ def make_panoramic_world(
             )
         if yaw == "heading" and layout == "grid":
             raise ValueError("yaw='heading' needs layout='route'")
-    elif not isinstance(yaw, Real) or not math.isfinite(yaw):
+    elif (
+        not isinstance(yaw, Real)
+        or isinstance(yaw, (bool, np.bool_))
+        or not math.isfinite(yaw)
+    ):
         raise TypeError(f"yaw must be a string or a finite number, got {yaw!r}")
-    if textures is not None and len(textures) == 0:
-        raise ValueError("textures must be None or a non-empty list of images")
+    if textures is not None:
+        if isinstance(textures, np.ndarray) or not hasattr(textures, "__len__"):
+            raise TypeError(
+                "textures must be None or a list of images (wrap a single image "
+                "in a list)"
+            )
+        if len(textures) == 0:
+            raise ValueError("textures must be None or a non-empty list of images")
+    if render_shape is not None:
+        rows_, cols_ = _check_pair(render_shape, "render_shape", int)
+        if not (1 <= rows_ <= 32766 and 1 <= cols_ <= 32766):
+            raise ValueError(
+                f"render_shape must be positive and at most 32766 (OpenCV's "
+                f"limit), got {render_shape!r}"
+            )
+        render_shape = (rows_, cols_)
+    extent = (lx + 2 * margin) * (ly + 2 * margin) * PIXELS_PER_METRE**2
+    if extent > _MAX_TEXTURE_PIXELS:
+        raise ValueError(
+            f"room_size={room_size!r} with margin={margin} m is too large for the "
+            f"renderer: its floor texture would have {extent:.3g} pixels at "
+            f"{PIXELS_PER_METRE:g} px/m (at most {_MAX_TEXTURE_PIXELS:.3g}, about "
+            "100 x 100 m). Sizes are in metres."
+        )
 
     rng = check_random_state(random_state)
     gen = np.random.default_rng(rng.randint(0, 2**31 - 1))
@@ -340,6 +391,15 @@ def make_panoramic_world(
         textures=textures,
     )
 
+    if len(world.box_height) < n_obstacles:
+        warnings.warn(
+            f"only {len(world.box_height)} of the n_obstacles={n_obstacles} boxes "
+            f"fit in the {margin} m margin without overlapping; use a wider margin "
+            "or fewer obstacles",
+            UserWarning,
+            stacklevel=2,
+        )
+
     grid_used = None
     wheelbase_used = None
     if layout == "grid":
@@ -350,7 +410,11 @@ def make_panoramic_world(
         controls = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, dt_)])
         times = dt_ * np.arange(n)
     else:
-        if not isinstance(n_steps, Integral) or n_steps < 1:
+        if (
+            not isinstance(n_steps, Integral)
+            or isinstance(n_steps, (bool, np.bool_))
+            or n_steps < 1
+        ):
             raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
         dt_ = _check_positive(dt, "dt")
         if speed is None:
@@ -361,7 +425,13 @@ def make_panoramic_world(
                 min(0.1 * min(lx, ly), 2.83) if wheelbase is None else wheelbase
             )
             wheelbase_used = _check_positive(wheelbase_used, "wheelbase")
-        noise = np.broadcast_to(np.asarray(motion_noise, dtype=float), (3,))
+        try:
+            noise = np.broadcast_to(np.asarray(motion_noise, dtype=float), (3,))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                "motion_noise must be a number or 3 numbers (x, y, psi), got "
+                f"{motion_noise!r}"
+            ) from exc
         if np.any(noise < 0) or not np.all(np.isfinite(noise)):
             raise ValueError(
                 f"motion_noise must be finite and >= 0, got {motion_noise!r}"

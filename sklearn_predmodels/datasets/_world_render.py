@@ -145,6 +145,12 @@ def _ceiling_texture(rng, rows, cols):
 
 def _user_texture(texture, rows, cols):
     arr = np.asarray(texture)
+    if arr.dtype == bool:
+        arr = arr.astype(np.float64)
+    if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
+        raise TypeError(f"a texture must be a numeric image, got dtype {arr.dtype}")
+    if arr.size and not np.all(np.isfinite(arr)):
+        raise ValueError("a texture contains NaN or infinity")
     if arr.ndim == 3:
         arr = (
             arr[..., :3].astype(np.float64)

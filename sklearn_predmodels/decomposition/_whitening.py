@@ -3,6 +3,7 @@
 from numbers import Integral, Real
 
 import numpy as np
+import scipy.linalg
 from sklearn.base import (
     BaseEstimator,
     ClassNamePrefixFeaturesOutMixin,
@@ -12,6 +13,21 @@ from sklearn.base import (
 from sklearn.utils import check_array
 from sklearn.utils._param_validation import Interval, RealNotInt
 from sklearn.utils.validation import check_is_fitted, validate_data
+
+
+def _thin_svd(centred):
+    """Thin SVD by LAPACK ``gesdd`` (what ``PCA(svd_solver="full")`` calls).
+
+    SciPy's ``gesdd`` on a tall matrix takes a QR first; it is as fast as
+    ``PCA`` where NumPy's ``svd`` was 0.7x on 10000 x 128. The rare ``gesdd``
+    convergence failure falls back to the slower, more robust ``gesvd``.
+    """
+    try:
+        return scipy.linalg.svd(centred, full_matrices=False, check_finite=False)
+    except np.linalg.LinAlgError:
+        return scipy.linalg.svd(
+            centred, full_matrices=False, check_finite=False, lapack_driver="gesvd"
+        )
 
 
 def whitening_basis(X, *, rtol=None):
@@ -48,9 +64,9 @@ def whitening_basis(X, *, rtol=None):
     n_samples, n_features = X.shape
     mean = X.mean(axis=0)
     centred = X - mean
-    left, singular_values, components = np.linalg.svd(centred, full_matrices=False)
-    variances = singular_values**2 / (n_samples - 1)
     total_variance = float(np.sum(centred**2) / (n_samples - 1))
+    left, singular_values, components = _thin_svd(centred)
+    variances = singular_values**2 / (n_samples - 1)
     if rtol is None:
         rtol = max(n_samples, n_features) * np.finfo(X.dtype).eps
     top = variances[0] if variances.size else 0.0
@@ -144,7 +160,9 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
     nothing to whiten and raises a ``ValueError``.
 
     The covariance is never formed: the thin SVD of the centred data gives ``U``
-    and ``S`` directly, in ``O(n m min(n, m))`` operations.
+    and ``S`` directly, in ``O(n m min(n, m))`` operations. It is SciPy's
+    LAPACK ``gesdd``, the call of ``PCA(svd_solver="full")`` (``gesvd`` if
+    ``gesdd`` does not converge).
 
     References
     ----------

@@ -16,7 +16,7 @@ from sklearn.utils.validation import (
 )
 
 from ._steerable_pyramid import _analysis
-from ._unwrap import _check_geometry, _check_shape2, _unwrap_maps
+from ._unwrap import _as_int, _check_geometry, _check_shape2, _unwrap_maps
 
 FEATURE_FAMILIES = ("fft", "hist", "sp", "bow")
 _THIRDS = ("top", "mid", "bot")
@@ -155,6 +155,23 @@ def _validate_features(features):
     return features
 
 
+def _input_shape(X):
+    """Shape of ``X`` before validation; a clear error for ragged image lists."""
+    if isinstance(X, (list, tuple)) and len(X) > 1:
+        try:
+            shapes = sorted({np.shape(x) for x in X})
+        except ValueError:  # an element is itself ragged
+            shapes = None
+        if shapes is None or len(shapes) > 1:
+            raise ValueError(
+                "the images must all have the same shape"
+                + (f"; got shapes {shapes}" if shapes else "")
+                + ": resize them to one size first (e.g. with cv2.resize)"
+            )
+        return (len(X),) + tuple(shapes[0])
+    return np.shape(X) if hasattr(X, "shape") else None
+
+
 class PanoramaFeatures(TransformerMixin, BaseEstimator):
     """Unwrap omnidirectional images and extract global appearance features.
 
@@ -220,7 +237,7 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
     Attributes
     ----------
     n_features_in_ : int
-        ``X.shape[1]`` seen in ``fit``.
+        ``X.shape[1]`` seen in ``fit`` (the image height for 3-D and 4-D input).
     feature_names_in_ : ndarray of shape (n_features_in_,)
         Column names of a DataFrame ``X`` (2-D input only).
     image_shape_ : tuple of int
@@ -344,7 +361,8 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
                 raise ValueError(
                     f"sp_shape={tuple(self.sp_shape)} is too small for "
                     f"sp_scales={self.sp_scales}: need at least {min_side} rows "
-                    "so every scale has 3 rows"
+                    f"(so every scale has 3 rows) and {2 ** (self.sp_scales - 1)} "
+                    "columns"
                 )
         geometry = None
         if self.center is not None:
@@ -370,12 +388,15 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
         if X.ndim > 2:
             if X.ndim > 4 or (X.ndim == 4 and X.shape[-1] not in (1, 3, 4)):
                 raise ValueError(
-                    f"images must be (n, H, W) or (n, H, W, 3); got shape {X.shape}"
+                    "images must be (n, H, W) or (n, H, W, C) with C = 1, 3 or 4 "
+                    f"channels; got shape {X.shape}"
                 )
             return tuple(X.shape[1:])
         if self.image_shape is None:
             return None
-        shape = tuple(int(s) for s in self.image_shape)
+        shape = tuple(_as_int(s) for s in self.image_shape)
+        if None in shape:
+            raise TypeError(f"image_shape must hold ints, got {self.image_shape!r}")
         if len(shape) not in (2, 3) or min(shape) < 1:
             raise ValueError(f"image_shape must be (H, W) or (H, W, C), got {shape}")
         if len(shape) == 3 and shape[-1] not in (1, 3, 4):
@@ -479,6 +500,7 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
         self : PanoramaFeatures
         """
         features, geometry = self._check_settings()
+        _input_shape(X)
         X = validate_data(self, X, allow_nd=True, dtype="numeric")
         self.image_shape_ = self._image_shape(X)
         images = self._images(X, self.image_shape_)
@@ -526,6 +548,16 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
         """
         check_is_fitted(self)
         features, geometry = self._check_settings()
+        in_shape = _input_shape(X)
+        if (
+            in_shape is not None
+            and len(in_shape) > 2
+            and tuple(in_shape[1:]) != tuple(self.image_shape_)
+        ):
+            raise ValueError(
+                f"images of shape {tuple(in_shape[1:])} but fit saw "
+                f"{tuple(self.image_shape_)}"
+            )
         X = validate_data(self, X, allow_nd=True, dtype="numeric", reset=False)
         shape = self._image_shape(X)
         images = self._images(X, shape)

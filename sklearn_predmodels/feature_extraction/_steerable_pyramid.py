@@ -21,6 +21,7 @@ With ``r`` the radial frequency (Nyquist = 1) and ``theta`` its angle:
 
 import math
 from functools import lru_cache
+from numbers import Integral
 
 import numpy as np
 import scipy.fft as sfft
@@ -28,6 +29,8 @@ import scipy.fft as sfft
 
 def _check_image(image, name="image"):
     arr = np.asarray(image)
+    if arr.dtype == bool:
+        arr = arr.astype(np.float64)
     if arr.dtype == object or not np.issubdtype(arr.dtype, np.number):
         raise TypeError(f"{name} must be numeric, got dtype {arr.dtype}")
     if np.iscomplexobj(arr):
@@ -42,8 +45,12 @@ def _check_image(image, name="image"):
 
 
 def max_pyramid_height(shape):
-    """Number of scales an image of ``shape`` supports (each level halves it)."""
-    return int(math.floor(math.log2(min(shape)))) - 2
+    """Number of scales an image of ``shape`` supports (each level halves it).
+
+    ``floor(log2(min(shape))) - 2`` as in pyrtools, and 0 (not negative) for
+    images under 8 pixels a side.
+    """
+    return max(int(math.floor(math.log2(min(shape)))) - 2, 0)
 
 
 def lowpass_shape(shape, height):
@@ -190,6 +197,9 @@ def steerable_pyramid(image, height=4, n_orientations=6):
     True
     """
     x = _check_image(image)
+    for name, value in (("height", height), ("n_orientations", n_orientations)):
+        if not isinstance(value, Integral) or isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"{name} must be an int, got {value!r}")
     height, n_orientations = int(height), int(n_orientations)
     if height < 0:
         raise ValueError(f"height must be >= 0, got {height}")

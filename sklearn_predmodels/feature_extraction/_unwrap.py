@@ -15,6 +15,7 @@ Conventions shared by every function here and by
 
 import math
 from functools import lru_cache
+from numbers import Integral, Real
 
 import cv2
 import numpy as np
@@ -26,11 +27,23 @@ _INTERPOLATIONS = {
 }
 
 
+# OpenCV's remap addresses pixels with 16-bit signed integers
+_MAX_SIDE = 32766
+
+
 def _check_geometry(center, inner_radius, outer_radius):
     try:
         cx, cy = (float(c) for c in center)
     except (TypeError, ValueError) as exc:
         raise TypeError(f"center must be a pair (cx, cy), got {center!r}") from exc
+    if not all(
+        isinstance(r, Real) and not isinstance(r, (bool, np.bool_))
+        for r in (inner_radius, outer_radius)
+    ):
+        raise TypeError(
+            "inner_radius and outer_radius must be real numbers, got "
+            f"{inner_radius!r} and {outer_radius!r}"
+        )
     inner, outer = float(inner_radius), float(outer_radius)
     if not (np.isfinite([cx, cy, inner, outer]).all()):
         raise ValueError("center and radii must be finite")
@@ -42,13 +55,32 @@ def _check_geometry(center, inner_radius, outer_radius):
     return cx, cy, inner, outer
 
 
-def _check_shape2(shape, name):
+def _as_int(value):
+    """``value`` as an int if it is a whole number (not a bool), else ``None``."""
+    if isinstance(value, (bool, np.bool_)):
+        return None
+    if isinstance(value, Integral):
+        return int(value)
+    if isinstance(value, Real) and math.isfinite(value) and float(value).is_integer():
+        return int(value)
+    return None
+
+
+def _check_shape2(shape, name, max_side=None):
     try:
-        h, w = (int(s) for s in shape)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a pair of ints, got {shape!r}") from exc
+        values = [_as_int(s) for s in shape]
+    except TypeError:
+        values = []
+    if len(values) != 2 or None in values:
+        raise TypeError(f"{name} must be a pair of ints, got {shape!r}")
+    h, w = values
     if h < 1 or w < 1:
         raise ValueError(f"{name} must be positive, got {shape!r}")
+    if max_side is not None and max(h, w) > max_side:
+        raise ValueError(
+            f"{name}={shape!r} is too large: OpenCV's remap handles at most "
+            f"{max_side} pixels a side"
+        )
     return h, w
 
 
@@ -98,17 +130,24 @@ def _as_image_batch(images, name="images"):
     ):
         raise TypeError(f"{name} must be a numeric array, got dtype {arr.dtype}")
     if arr.ndim == 2:
-        return arr[None], True
-    if arr.ndim == 3:
-        if arr.shape[-1] in (3, 4):
-            return arr[None], True
-        return arr, False
-    if arr.ndim == 4:
-        return arr, False
-    raise ValueError(
-        f"{name} must be (H, W), (H, W, 3), (n, H, W) or (n, H, W, 3); "
-        f"got shape {arr.shape}"
-    )
+        batch, single = arr[None], True
+    elif arr.ndim == 3:
+        batch, single = (arr[None], True) if arr.shape[-1] in (3, 4) else (arr, False)
+    elif arr.ndim == 4:
+        batch, single = arr, False
+    else:
+        raise ValueError(
+            f"{name} must be (H, W), (H, W, 3), (n, H, W) or (n, H, W, 3); "
+            f"got shape {arr.shape}"
+        )
+    if batch.size == 0:
+        raise ValueError(f"{name} is empty: got shape {arr.shape}")
+    if max(batch.shape[1:3]) > _MAX_SIDE:
+        raise ValueError(
+            f"{name} of {batch.shape[1]} x {batch.shape[2]} pixels is too large: "
+            f"OpenCV's remap handles at most {_MAX_SIDE} pixels a side"
+        )
+    return batch, single
 
 
 def _cv_ready(image):
@@ -168,7 +207,7 @@ def unwrap_panorama(
     (16, 64)
     """
     cx, cy, inner, outer = _check_geometry(center, inner_radius, outer_radius)
-    height, width = _check_shape2(panorama_shape, "panorama_shape")
+    height, width = _check_shape2(panorama_shape, "panorama_shape", _MAX_SIDE)
     if interpolation not in _INTERPOLATIONS:
         raise ValueError(
             f"interpolation must be one of {sorted(_INTERPOLATIONS)}, "
@@ -219,7 +258,8 @@ def wrap_panorama(
     image_shape : (int, int)
         ``(rows, columns)`` of the donut image.
     fill : float, default=0
-        Value outside the ring.
+        Value outside the ring; it must fit the panoramas' dtype (0..255 for
+        uint8; NaN only for float panoramas), else a ``ValueError``.
     interpolation : {"linear", "nearest", "cubic"}, default="linear"
         OpenCV interpolation.
     return_mask : bool, default=False
@@ -242,13 +282,14 @@ def wrap_panorama(
     (200, 0, 0)
     """
     cx, cy, inner, outer = _check_geometry(center, inner_radius, outer_radius)
-    img_h, img_w = _check_shape2(image_shape, "image_shape")
+    img_h, img_w = _check_shape2(image_shape, "image_shape", _MAX_SIDE)
     if interpolation not in _INTERPOLATIONS:
         raise ValueError(
             f"interpolation must be one of {sorted(_INTERPOLATIONS)}, "
             f"got {interpolation!r}"
         )
     batch, single = _as_image_batch(panoramas, "panoramas")
+    _check_fill(fill, batch.dtype)
     pano_h, pano_w = batch.shape[1:3]
     map_x, map_y, mask = _wrap_maps(cx, cy, inner, outer, pano_h, pano_w, img_h, img_w)
     flag = _INTERPOLATIONS[interpolation]
@@ -265,6 +306,21 @@ def wrap_panorama(
     result = np.stack(out)
     result = result[0] if single else result
     return (result, mask.copy()) if return_mask else result
+
+
+def _check_fill(fill, dtype):
+    """``fill`` must be a real number that ``dtype`` can hold."""
+    if isinstance(fill, (bool, np.bool_)) or not isinstance(fill, Real):
+        raise TypeError(f"fill must be a real number, got {fill!r}")
+    if np.issubdtype(dtype, np.integer):
+        info = np.iinfo(dtype)
+        if not (math.isfinite(fill) and info.min <= fill <= info.max):
+            raise ValueError(
+                f"fill={fill!r} does not fit the panoramas' dtype {dtype} "
+                f"(range {info.min} .. {info.max})"
+            )
+    elif np.issubdtype(dtype, np.bool_) and fill not in (0, 1):
+        raise ValueError(f"fill={fill!r} does not fit boolean panoramas (0 or 1)")
 
 
 def _grey_mean(images):
@@ -318,8 +374,9 @@ def estimate_mirror_geometry(images, center=None, *, smooth=3.0):
         One donut image or several from the same camera.
     center : (float, float) or None, default=None
         Known centre ``(cx, cy)`` (e.g. from a calibration); estimated if None.
+        It must lie inside the image.
     smooth : float, default=3.0
-        Gaussian smoothing (pixels) of the radial profile.
+        Gaussian smoothing (pixels) of the radial profile; 0 for none.
 
     Returns
     -------
@@ -342,8 +399,23 @@ def estimate_mirror_geometry(images, center=None, *, smooth=3.0):
     >>> bool(abs(r0 - 25) < 3 and abs(r1 - 80) < 3)
     True
     """
+    if (
+        isinstance(smooth, (bool, np.bool_))
+        or not isinstance(smooth, Real)
+        or not (math.isfinite(smooth) and smooth >= 0)
+    ):
+        raise ValueError(f"smooth must be a finite number >= 0, got {smooth!r}")
     mean = _grey_mean(images)
+    if not np.all(np.isfinite(mean)):
+        raise ValueError("images contain NaN or infinity")
     h, w = mean.shape
+    if center is not None:
+        cx, cy = _check_geometry(center, 0.0, 1.0)[:2]
+        if not (0 <= cx <= w - 1 and 0 <= cy <= h - 1):
+            raise ValueError(
+                f"center={center!r} lies outside the {h} x {w} image "
+                "(cx is a column, cy a row)"
+            )
     if center is None:
         lo, hi = mean.min(), mean.max()
         if hi <= lo:
@@ -356,8 +428,6 @@ def estimate_mirror_geometry(images, center=None, *, smooth=3.0):
         largest = max(contours, key=cv2.contourArea)
         (cx, cy), _ = cv2.minEnclosingCircle(largest)
         cx, cy = float(cx), float(cy)
-    else:
-        cx, cy = (float(c) for c in center)
     corners = np.array([[0, 0], [0, h - 1], [w - 1, 0], [w - 1, h - 1]], float)
     max_radius = float(np.max(np.hypot(corners[:, 0] - cx, corners[:, 1] - cy)))
     prof, count = _radial_profile(mean, cx, cy, max_radius)

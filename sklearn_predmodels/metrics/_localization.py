@@ -24,6 +24,8 @@ def _position_errors(y_true, y_pred):
         )
     if y_true.shape[0] == 0:
         raise ValueError("at least one position is needed.")
+    if y_true.shape[1] == 0:
+        raise ValueError("positions need at least one coordinate (d >= 1).")
     if not (np.all(np.isfinite(y_true)) and np.all(np.isfinite(y_pred))):
         raise ValueError("positions contain NaN or infinity.")
     return np.linalg.norm(y_true - y_pred, axis=1)
@@ -43,13 +45,15 @@ def localization_rmse(y_true, y_pred):
     Parameters
     ----------
     y_true : array-like of shape (n_samples, d) or (n_samples,)
-        True positions.
+        True positions (a 1-D array is ``n_samples`` positions on a line).
     y_pred : array-like of shape (n_samples, d) or (n_samples,)
-        Estimated positions.
+        Estimated positions, of the same shape. NaN or infinity in either
+        raises a ``ValueError``.
 
     Returns
     -------
     rmse : float
+        In the units of the positions (lower is better).
 
     See Also
     --------
@@ -79,12 +83,18 @@ def max_position_error(y_true, y_pred):
     Parameters
     ----------
     y_true : array-like of shape (n_samples, d) or (n_samples,)
+        True positions (a 1-D array is ``n_samples`` positions on a line).
     y_pred : array-like of shape (n_samples, d) or (n_samples,)
+        Estimated positions, of the same shape.
 
     Returns
     -------
     e_max : float
         ``max_i ||s_i - s_hat_i||``.
+
+    See Also
+    --------
+    localization_rmse : the root mean square of the same errors.
 
     References
     ----------
@@ -133,6 +143,10 @@ def compression_ratio(n_features, n_selected=None):
     >>> compression_ratio([True, False, False, True])
     2.0
     """
+    if isinstance(n_features, (bool, np.bool_)) or isinstance(
+        n_selected, (bool, np.bool_)
+    ):
+        raise TypeError("n_features and n_selected must be ints, not booleans.")
     if not isinstance(n_features, Integral):
         mask = np.asarray(n_features)
         if mask.dtype != bool or mask.ndim != 1:
