@@ -127,3 +127,44 @@ def test_support_selector_one_d_pickle_and_errors():
     Xc = X.copy()
     Xc[:, 3] = 7.0
     assert not GroupLassoLocalizer(alpha=0.05).fit(Xc, Y).support_[3]
+
+
+def test_explicit_validation_set_is_checked():
+    X, Y = _data(seed=7)
+    X_val, Y_val = X[:20], Y[:20]
+    # a y_val of the wrong length was reshaped into a "wrong number of targets"
+    with pytest.raises(ValueError, match="X_val has 20 samples but y_val has 10"):
+        GroupLassoLocalizer().fit(X, Y, X_val=X_val, y_val=Y_val[:10])
+    # a NaN in y_val made every validation RMSE NaN and alpha_ = alphas[0]
+    bad = Y_val.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="y_val contains NaN"):
+        GroupLassoLocalizer().fit(X, Y, X_val=X_val, y_val=bad)
+    # 1-D y with a 1-D y_val works and predicts 1-D
+    one = GroupLassoLocalizer(alphas=5).fit(X, Y[:, 0], X_val=X_val, y_val=Y_val[:, 0])
+    assert one.predict(X_val).shape == (20,)
+    assert np.isfinite(one.validation_rmse_)
+
+
+def test_automatic_grid_equals_multitask_lasso_cv():
+    from sklearn.linear_model import MultiTaskLassoCV
+
+    X, Y = _data(n=80, p=6, seed=8)
+    Xs, Ys = _standardized(X, Y)
+    ref = MultiTaskLassoCV(alphas=12, fit_intercept=False, cv=3).fit(Xs, Ys)
+    ours = GroupLassoLocalizer(alphas=12, random_state=0).fit(X, Y)
+    np.testing.assert_allclose(ours.alphas_, ref.alphas_, rtol=1e-12)
+
+
+def test_features_in_tiny_units_are_not_constant():
+    """Standardisation is unit-free: features x 1e-16 were all taken as constant."""
+    X, Y = _data(seed=9)
+    ref = GroupLassoLocalizer(alpha=0.05).fit(X, Y)
+    for s in (1e-16, 1e-20, 1e12):
+        tiny = GroupLassoLocalizer(alpha=0.05).fit(X * s, Y)
+        np.testing.assert_array_equal(tiny.support_, ref.support_)
+        np.testing.assert_allclose(tiny.predict(X * s), ref.predict(X), atol=1e-8)
+    Xc = X * 1e-16
+    Xc[:, 2] = 5e-16  # a truly constant column is still one
+    model = GroupLassoLocalizer(alpha=0.05).fit(Xc, Y)
+    assert not model.support_[2] and model.x_scale_[2] == 1.0

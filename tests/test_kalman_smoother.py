@@ -536,3 +536,72 @@ def test_conformance_on_valid_sequences():
     state = {k: v for k, v in est.__dict__.items() if not hasattr(v, "shape")}
     est.predict(X)
     assert state == {k: v for k, v in est.__dict__.items() if not hasattr(v, "shape")}
+
+
+def test_noise_estimates_and_predictions_do_not_depend_on_position_units():
+    """Metres vs micrometres (x 1e6) or kilometres: the same results.
+
+    The maximum-likelihood search was bounded in absolute log-noise units, so
+    with positions in micrometres sigma_e stuck at exp(8) ~ 2981 (true 6e5).
+    """
+    X, _ = _data(n=120)
+    base = KalmanSmoother().fit(X)
+    for s in (1e6, 1e-3):
+        Xs = X.copy()
+        Xs[:, :3] *= s  # positions and speed
+        est = KalmanSmoother().fit(Xs)
+        assert est.observation_noise_ / s == pytest.approx(
+            base.observation_noise_, rel=1e-5
+        )
+        np.testing.assert_allclose(
+            est.process_noise_ / [s, 1.0], base.process_noise_, rtol=1e-5
+        )
+        np.testing.assert_allclose(est.predict(Xs) / s, base.predict(X), atol=1e-5)
+
+
+def test_layout_errors_name_the_column_and_row():
+    pd = pytest.importorskip("pandas")
+    X, states = _data(n=60)
+    y = states[:, :2]
+    est = KalmanSmoother(process_noise=(0.05, 0.02))
+    bad = X.copy()
+    bad[4, 4] = -0.5
+    with pytest.raises(ValueError, match=r"dt .*last three columns.* -0.5 at row 4"):
+        est.fit(bad, y)
+    bad = X.copy()
+    bad[7, 2] = np.nan
+    with pytest.raises(ValueError, match="u is nan at row 7"):
+        est.fit(bad, y)
+    df = pd.DataFrame(bad, columns=["obs_x", "obs_y", "u", "eta", "dt"])
+    with pytest.raises(ValueError, match="columns named u, eta, dt.*row 7"):
+        est.fit(df[["dt", "u", "obs_x", "eta", "obs_y"]], y)
+    with pytest.raises(ValueError, match=r"4 columns \[r_1, u, eta, dt\]"):
+        KalmanSmoother(beacons=[[0.0, 0.0]], process_noise=(0.1, 0.1)).fit(X, y)
+    no_obs = X.copy()
+    no_obs[:, :2] = np.nan
+    # a non-symmetric prior covariance was used as given
+    with pytest.raises(ValueError, match="initial_covariance must be symmetric"):
+        est.set_params(initial_covariance=[[1, 0.1, 0], [0, 1, 0], [0, 0, 1]]).fit(X, y)
+    with pytest.raises(ValueError, match="positive definite"):
+        est.set_params(initial_covariance=[1.0, 1.0, 0.0]).fit(X, y)
+    est.set_params(initial_covariance=None)
+    with pytest.raises(ValueError, match="give observation_noise"):
+        est.fit(no_obs, y)
+    # with the noises given, a sequence without observations fits; predicting
+    # it needs the start
+    fitted = KalmanSmoother(process_noise=(0.05, 0.02), observation_noise=0.5)
+    fitted.fit(no_obs, y)
+    with pytest.raises(ValueError, match="give initial_state"):
+        fitted.predict(no_obs)
+    fitted.set_params(initial_state=[1.0, -2.0, 0.3], method="open_loop")
+    np.testing.assert_allclose(fitted.predict(no_obs)[0], [1.0, -2.0])
+
+
+def test_verbose_reports_maximum_likelihood_progress(capsys):
+    X, states = _data(n=80)
+    KalmanSmoother().fit(X, states[:, :2])
+    assert capsys.readouterr().out == ""
+    KalmanSmoother(verbose=1).fit(X, states[:, :2])
+    out = capsys.readouterr().out
+    assert "maximum likelihood (true track): EKF pass 20, log-likelihood" in out
+    assert "sigma_e=" in out

@@ -241,3 +241,28 @@ def test_bad_inputs_raise_clear_errors():
     y_copy = y.copy()
     kalman_smooth_diagonal(y, 1.0, [0, 1, 2], 0.0, 1.0, 0.0, 1.0)
     np.testing.assert_array_equal(y, y_copy)
+
+
+def test_degenerate_inputs_raise_instead_of_nan_or_index_errors():
+    eye = np.eye(2)
+    # no scan time at all: was an IndexError
+    with pytest.raises(ValueError, match="at least one scan time"):
+        kalman_smooth_diagonal(np.zeros((0, 3)), 1.0, [], 0.0, 1.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match="at least one scan time"):
+        kalman_smooth_block(np.zeros((0, 2)), eye, [], np.zeros(2), eye, 0.0, eye)
+    # the block smoother silently returned NaN for these
+    y = np.arange(8.0).reshape(4, 2)
+    t = [0.0, 1.0, 2.0, 3.0]
+    with pytest.raises(ValueError, match="infinite"):
+        kalman_smooth_block(y + np.inf, eye, t, np.zeros(2), eye, np.zeros(2), eye)
+    with pytest.raises(ValueError, match="growth_rate must be finite"):
+        kalman_smooth_block(y, eye, t, [np.nan, 0.0], eye, np.zeros(2), eye)
+    with pytest.raises(ValueError, match="initial_mean must be finite"):
+        kalman_smooth_block(y, eye, t, np.zeros(2), eye, [0.0, np.nan], eye)
+    # EM options: a raw TypeError and an accepted negative floor before
+    with pytest.raises(ValueError, match="tol must be a non-negative number"):
+        em_diagonal(y, 1.0, t, initial_mean=0.0, initial_var=1.0, tol="small")
+    with pytest.raises(ValueError, match="min_process_var"):
+        em_block(
+            y, eye, t, initial_mean=np.zeros(2), initial_cov=eye, min_process_var=-1
+        )

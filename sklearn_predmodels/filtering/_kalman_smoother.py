@@ -132,7 +132,10 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
     from row ``i - 1`` to row ``i``; ``dt`` is the time since the previous row.
     A NaN observation (any NaN feature in composed mode) is missing: that row is
     only predicted (seed 3.5.1). A DataFrame whose columns are named ``u``,
-    ``eta`` and ``dt`` may hold them in any position.
+    ``eta`` and ``dt`` may hold them in any position. The controls must be
+    finite and ``dt >= 0`` (``dt = 0``: no motion, no process noise). ``X`` is
+    one sequence (do not stack several: the filter would link them); call
+    ``predict`` once per sequence, they share the fitted noises.
 
     Parameters
     ----------
@@ -176,14 +179,17 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
     random_state : int, RandomState instance or None, default=None
         Seeds the particle filter and the composed-mode folds.
     verbose : int, default=0
-        Report the estimated noises and likelihood.
+        Report the estimated noises and likelihood; while noises are fitted
+        by maximum likelihood, also every 20th EKF pass (long sequences).
 
     Attributes
     ----------
     estimator_ : regressor
         Fitted localizer (composed mode only).
     observation_noise_ : float
+        ``sigma_e`` used (given, or estimated in ``fit``).
     process_noise_ : ndarray of shape (2,)
+        ``(q_p, q_psi)`` used (given, or estimated in ``fit``).
     log_likelihood_ : float
         EKF log-likelihood of the training observations.
     n_features_in_ : int
@@ -308,14 +314,27 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         if names is not None and set(CONTROL_NAMES) <= set(names):
             names = list(names)
             ctrl_idx = [names.index(c) for c in CONTROL_NAMES]
+            where = "the columns named u, eta, dt"
         else:
             ctrl_idx = [X.shape[1] - 3, X.shape[1] - 2, X.shape[1] - 1]
+            where = "the last three columns of X"
         rest = [j for j in range(X.shape[1]) if j not in ctrl_idx]
         Z, C = X[:, rest], X[:, ctrl_idx]
-        if not np.all(np.isfinite(C)):
-            raise ValueError("the control columns (u, eta, dt) must be finite.")
+        bad = ~np.isfinite(C)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise ValueError(
+                f"the control columns (u, eta, dt: {where}) must be finite; "
+                f"{CONTROL_NAMES[j]} is {C[i, j]} at row {i} "
+                f"({int(bad.any(axis=1).sum())} row(s) affected). NaN marks a "
+                "missing observation only in the observation columns."
+            )
         if np.any(C[:, 2] < 0):
-            raise ValueError("the time steps dt (last control column) must be >= 0.")
+            i = int(np.flatnonzero(C[:, 2] < 0)[0])
+            raise ValueError(
+                f"the time steps dt (time since the previous row; u, eta, dt: "
+                f"{where}) must be >= 0; dt is {C[i, 2]} at row {i}."
+            )
         return Z, C
 
     def _check_width(self, n_obs_cols):
@@ -331,11 +350,12 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             return
         expected = 2 if beacons is None else len(beacons)
         if n_obs_cols != expected:
-            layout = (
-                "[obs_x, obs_y, u, eta, dt]"
-                if beacons is None
-                else f"[r_1, ..., r_{expected}, u, eta, dt]"
-            )
+            if beacons is None:
+                layout = "[obs_x, obs_y, u, eta, dt]"
+            elif expected == 1:
+                layout = "[r_1, u, eta, dt] (one range per beacon)"
+            else:
+                layout = f"[r_1, ..., r_{expected}, u, eta, dt] (one range per beacon)"
             raise ValueError(
                 f"X must have {expected + 3} columns {layout}; got {n_obs_cols + 3}."
             )
@@ -373,8 +393,13 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             if P0.shape == (3,):
                 P0 = np.diag(P0)
             if P0.shape != (3, 3) or not np.all(np.isfinite(P0)):
-                raise ValueError("initial_covariance must have shape (3,) or (3, 3).")
-            if np.any(np.linalg.eigvalsh(0.5 * (P0 + P0.T)) <= 0):
+                raise ValueError(
+                    "initial_covariance must be finite, of shape (3,) or (3, 3); "
+                    f"got shape {P0.shape}."
+                )
+            if not np.allclose(P0, P0.T, rtol=1e-10, atol=0.0):
+                raise ValueError("initial_covariance must be symmetric.")
+            if np.any(np.linalg.eigvalsh(P0) <= 0):
                 raise ValueError("initial_covariance must be positive definite.")
         return x0, P0
 
@@ -420,34 +445,52 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             diffs = np.diff(obs, axis=0)
             diffs = diffs[np.isfinite(diffs)]
             scale = float(np.sqrt(np.median(diffs**2) / 2.0)) if diffs.size else 1.0
-            scale = max(scale, 1e-6)
+            finite = obs[np.isfinite(obs)]
+            magnitude = float(np.max(np.abs(finite))) if finite.size else 0.0
+            scale = max(scale, 1e-9 * magnitude) or 1.0
         else:
             scale = sigma_e
         x0, P0 = self._prior(obs, C, scale, positions)
         n = len(C)
         dt_mean = max(float(np.mean(C[1:, 2])) if n > 1 else 1.0, 1e-12)
-        start = []
+        # the log-noises are bounded relative to the data's units (positions in
+        # units of ``scale``, time in units of the mean step), not in absolute
+        # terms, so that positions in mm or km give the same estimates; the
+        # heading noise starts at 0.05 rad/sqrt(s) whatever the time unit
+        log_pos, log_time = np.log(scale), 0.5 * np.log(dt_mean)
+        start, offset = [], []
         if fit_q:
-            start += [np.log(0.3 * scale / np.sqrt(dt_mean)), np.log(0.05)]
+            start += [np.log(0.3 * scale) - log_time, np.log(0.05)]
+            offset += [log_pos - log_time, -log_time]
         if fit_sigma:
             start += [np.log(scale)]
-        start = np.array(start)
+            offset += [log_pos]
+        start, offset = np.array(start), np.array(offset)
 
         def unpack(theta):
-            theta = np.clip(theta, -15.0, 8.0)
+            theta = offset + np.clip(theta - offset, -15.0, 8.0)
             q_ = np.exp(theta[:2]) if fit_q else q
             s_ = float(np.exp(theta[-1])) if fit_sigma else sigma_e
             return s_, q_
 
+        n_passes = [0]
+        what = "true track" if positions else "observations"
+
         def nll(theta):
             s_, q_ = unpack(theta)
             P0_ = P0 if self.initial_covariance is not None else _default_P0(s_)
+            n_passes[0] += 1
             try:
                 ll = self._run_ekf(obs, C, s_, q_, (x0, P0_), positions)[
                     "log_likelihood"
                 ]
             except ValueError:
                 return np.inf
+            if self.verbose and n_passes[0] % 20 == 0:
+                print(
+                    f"[KalmanSmoother] maximum likelihood ({what}): EKF pass "
+                    f"{n_passes[0]}, log-likelihood {ll:.4f}"
+                )
             return -ll if np.isfinite(ll) else np.inf
 
         simplex = [start] + [start + 2.0 * e for e in np.eye(len(start))]
@@ -540,7 +583,10 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         elif self.estimator is None and y is not None:
             resid = obs - _measure_states(np.c_[y, np.zeros(n)], beacons)
             if not np.isfinite(resid).any():
-                raise ValueError("no observations to estimate observation_noise from.")
+                raise ValueError(
+                    "no observations to estimate observation_noise from (every "
+                    "observation is NaN); give observation_noise."
+                )
             sigma_e = max(float(np.sqrt(np.nanmean(resid**2))), 1e-9)
         elif self.estimator is not None:
             sigma_e = max(sigma_oof, 1e-9)
@@ -646,6 +692,10 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
     def predict_runs(self, X):
         """Positions of each Monte Carlo run (one run for deterministic methods).
 
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_columns)
+
         Returns
         -------
         positions : ndarray of shape (n_runs, n_samples, 2)
@@ -657,6 +707,9 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
 
     def predict_particles(self, X, steps):
         """Run 0's particles and weights at the given rows (seed Figure 3.10).
+
+        Runs the particle filter of ``method="pf"`` (with ``n_particles`` and
+        the fitted noises) whatever ``method`` is.
 
         Parameters
         ----------

@@ -18,6 +18,8 @@ of the state at the *first* scan time ``tau_0``, before its observation; there a
 (``pairwise_covs[0]`` is zero).
 """
 
+from numbers import Real
+
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 from sklearn.utils import Bunch
@@ -49,6 +51,8 @@ def _as_2d_observations(y):
         y = y[:, None]
     if y.ndim != 2:
         raise ValueError(f"y must have shape (n_times, n_sites); got {y.shape}.")
+    if y.shape[0] == 0:
+        raise ValueError("y must hold at least one scan time; got n_times=0.")
     if np.any(np.isinf(y)):
         raise ValueError(
             "y must not contain infinite values (NaN marks a missing one)."
@@ -189,11 +193,15 @@ def _m_step_diagonal(res, times, growth_rate, update_order):
     return a_new, q_new
 
 
-def _check_em_options(n_iter, tol, update_order, n_times):
+def _check_em_options(n_iter, tol, update_order, n_times, min_process_var):
     if not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
         raise ValueError(f"n_iter must be a non-negative integer; got {n_iter!r}.")
-    if tol is not None and not tol >= 0:
-        raise ValueError(f"tol must be non-negative or None; got {tol!r}.")
+    if tol is not None and (not isinstance(tol, Real) or not tol >= 0):
+        raise ValueError(f"tol must be a non-negative number or None; got {tol!r}.")
+    if not isinstance(min_process_var, Real) or not min_process_var >= 0:
+        raise ValueError(
+            f"min_process_var must be a non-negative number; got {min_process_var!r}."
+        )
     if update_order not in ("joint", "pykalman"):
         raise ValueError(
             f"update_order must be 'joint' or 'pykalman'; got {update_order!r}."
@@ -279,7 +287,7 @@ def em_diagonal(
     y = _as_2d_observations(y)
     n_times, n_sites = y.shape
     times = _check_times(times, n_times)
-    _check_em_options(n_iter, tol, update_order, n_times)
+    _check_em_options(n_iter, tol, update_order, n_times, min_process_var)
     deltas = np.diff(times)
     # start from the M-step applied to the observations themselves: the mean
     # finite-difference rate and the mean squared rate (a generous Sigma_w, so
@@ -340,6 +348,12 @@ def _block_inputs(y, obs_cov, growth_rate, process_cov, initial_mean, initial_co
             f"y must have shape (n_times, m) or (n_blocks, n_times, m); got {y.shape}."
         )
     n_blocks, n_times, m = y.shape
+    if n_times == 0:
+        raise ValueError("y must hold at least one scan time; got n_times=0.")
+    if np.any(np.isinf(y)):
+        raise ValueError(
+            "y must not contain infinite values (NaN marks a missing one)."
+        )
     r = np.asarray(obs_cov, dtype=float)
     if r.shape in ((n_times, m), (n_blocks, n_times, m)):  # diagonal variances
         r = np.broadcast_to(r, (n_blocks, n_times, m))
@@ -354,7 +368,13 @@ def _block_inputs(y, obs_cov, growth_rate, process_cov, initial_mean, initial_co
         raise ValueError(
             f"block model inputs have inconsistent shapes: {exc}"
         ) from None
-    for name, arr in (("obs_cov", r), ("process_cov", q), ("initial_cov", p0)):
+    for name, arr in (
+        ("obs_cov", r),
+        ("growth_rate", a),
+        ("process_cov", q),
+        ("initial_mean", m0),
+        ("initial_cov", p0),
+    ):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be finite.")
     nan_rows = np.isnan(y)
@@ -554,7 +574,7 @@ def em_block(
     )
     n_blocks, n_times, m = y.shape
     times = _check_times(times, n_times)
-    _check_em_options(n_iter, tol, update_order, n_times)
+    _check_em_options(n_iter, tol, update_order, n_times, min_process_var)
     deltas = np.diff(times)
     eye = np.eye(m)
     with np.errstate(invalid="ignore"):

@@ -8,7 +8,7 @@ from sklearn.linear_model import MultiTaskLasso, enet_path
 from sklearn.model_selection import ShuffleSplit, check_cv
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 __all__ = ["GroupLassoLocalizer"]
 
@@ -19,13 +19,18 @@ __all__ = ["GroupLassoLocalizer"]
 
 
 def _standardize(A, mean=None, scale=None):
-    """Centre and scale the columns of ``A``; constant columns keep scale 1."""
+    """Centre and scale the columns of ``A``; constant columns keep scale 1.
+
+    A column is constant when its variance is within the rounding error of the
+    two-pass variance (scikit-learn's ``StandardScaler`` rule), a bound relative
+    to the column's own units: features in tiny units are not constant.
+    """
     if mean is None:
         mean = A.mean(axis=0)
-        scale = A.std(axis=0)
-        scale = np.where(
-            scale > 10 * np.finfo(float).eps * (1 + np.abs(mean)), scale, 1.0
-        )
+        var = A.var(axis=0)
+        n, eps = A.shape[0], np.finfo(float).eps
+        constant = var <= n * eps * var + (n * mean * eps) ** 2
+        scale = np.where(constant, 1.0, np.sqrt(var))
     return (A - mean) / scale, mean, scale
 
 
@@ -149,12 +154,14 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
     Attributes
     ----------
     coef_ : ndarray of shape (n_targets, n_features)
-        Coefficients in original units (``y = X coef_.T + intercept_``).
+        Coefficients in original units (``y = X coef_.T + intercept_``);
+        ``n_targets = 1`` for a 1-D ``y`` (``predict`` then returns 1-D).
     intercept_ : ndarray of shape (n_targets,)
+        Intercepts in original units.
     alpha_ : float
         The penalty used.
     alphas_ : ndarray of shape (n_alphas,)
-        The penalty path (empty-free: the fixed ``alpha`` alone when given).
+        The penalty path, decreasing (the fixed ``alpha`` alone when given).
     coef_path_ : ndarray of shape (n_alphas, n_targets, n_features)
         Standardised coefficients along ``alphas_`` fitted on the training
         part of the (first) split (seed Figure 3.4); with a fixed ``alpha``,
@@ -167,8 +174,9 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
     support_ : ndarray of bool of shape (n_features,)
         Selected features.
     n_selected_ : int
+        Number of selected features, ``support_.sum()``.
     coef_std_ : ndarray of shape (n_targets, n_features)
-        Coefficients on the standardised scale (the B of (3.6)).
+        Coefficients on the standardised scale (the transpose of B in (3.6)).
     n_iter_ : int
         Coordinate-descent iterations of the final fit.
     x_mean_, x_scale_, y_mean_, y_scale_ : ndarray
@@ -291,7 +299,7 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
             Positions.
         X_val, y_val : array-like, default=None
             An explicit validation set (overrides ``cv`` and
-            ``validation_fraction``).
+            ``validation_fraction``; ignored when ``alpha`` is given).
 
         Returns
         -------
@@ -315,7 +323,15 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
             alphas = self._alpha_grid(Xs_all, Ys_all)
             if X_val is not None:
                 X_val = validate_data(self, X_val, reset=False).astype(float)
-                Y_val = np.asarray(y_val, dtype=float).reshape(len(X_val), -1)
+                Y_val = check_array(
+                    y_val, ensure_2d=False, dtype=float, input_name="y_val"
+                )
+                if len(Y_val) != len(X_val):
+                    raise ValueError(
+                        f"X_val has {len(X_val)} samples but y_val has "
+                        f"{len(Y_val)}; they must match."
+                    )
+                Y_val = Y_val.reshape(len(X_val), -1)
                 if Y_val.shape[1] != Y.shape[1]:
                     raise ValueError(
                         f"y_val has {Y_val.shape[1]} targets; y has {Y.shape[1]}."
