@@ -197,3 +197,10 @@ def test_read_vtp_appended_base64(tmp_path, compressed, separate):
     poly = read_vtp(file)
     np.testing.assert_array_equal(poly.point_data["r"], radius)
     np.testing.assert_array_equal(poly.points, points)
+
+
+def test_read_vtp_non_xml_file_is_a_value_error(tmp_path):
+    path = tmp_path / "broken.vtp"
+    path.write_text("solid not-a-vtk-file")
+    with pytest.raises(ValueError, match="not a VTK XML file"):
+        read_vtp(path)

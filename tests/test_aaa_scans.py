@@ -96,3 +96,14 @@ def test_bad_input():
         make_aaa_scans([0.0], geometry="/no/such/file.stl")
     with pytest.raises(ValueError, match="lacks"):
         make_aaa_scans([0.0], growth_parameters={"beta0": 1.0})
+
+
+def test_growth_parameters_out_of_range_are_rejected():
+    for key, value, match in [
+        ("rho", 2.0, "correlation, must lie in"),
+        ("sigma0", -0.1, r"'sigma0'\] is a standard deviation"),
+        ("beta0", np.nan, "finite"),
+    ]:
+        params = {**MASS_GROWTH_MEN, key: value}
+        with pytest.raises(ValueError, match=match):
+            make_aaa_scans([0.0, 1.0], n_points=10, growth_parameters=params)

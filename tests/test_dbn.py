@@ -188,3 +188,36 @@ def test_package_imports_without_torch_and_error_names_the_extra():
     assert result.returncode == 0, result.stderr
     assert "IMPORT-ERROR:" in result.stdout
     assert "pip install sklearn_predmodels[deep]" in result.stdout
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_unavailable_or_malformed_device_raises_a_clear_value_error():
+    X, Y = _smooth_multioutput(20, 0)
+    with pytest.raises(ValueError, match="CUDA is not available"):
+        DBNRegressor((4,), max_epochs=1, device="cuda").fit(X, Y)
+    with pytest.raises(ValueError, match="CUDA is not available"):
+        DBNRegressor((4,), device="cuda:0").pretrain_rbms(X)
+    with pytest.raises(ValueError, match="not a valid torch device"):
+        DBNRegressor((4,), max_epochs=1, device="gpu0").fit(X, Y)
+
+
+def test_constant_target_is_predicted_from_the_sigmoid_midpoint():
+    X, _ = _smooth_multioutput(40, 0)
+    y = np.full(40, 7.0)
+    dbn = DBNRegressor((4,), max_epochs=1, learning_rate=1e-12, random_state=0)
+    dbn.fit(X, y)
+    np.testing.assert_allclose(dbn.target_min_, [6.5])
+    np.testing.assert_allclose(dbn.target_range_, [1.0])
+    # output bias logit(0.5) = 0: only the small random output weights move it
+    assert np.all(np.abs(dbn.predict(X) - 7.0) < 0.15)
+
+
+def test_warm_start_refuses_a_changed_architecture():
+    X, Y = _smooth_multioutput(30, 0)
+    dbn = DBNRegressor((6,), max_epochs=1, warm_start=True, random_state=0).fit(X, Y)
+    with pytest.raises(ValueError, match=r"fitted network has hidden layers \(6,\)"):
+        dbn.set_params(hidden_layer_sizes=(7,)).fit(X, Y)
+    with pytest.raises(ValueError, match="hidden layers"):
+        dbn.partial_fit(X, Y)
+    dbn.set_params(hidden_layer_sizes=(6,)).partial_fit(X, Y)
+    assert dbn.n_epochs_ == 2

@@ -176,3 +176,36 @@ def test_bad_input():
         model2d.predict_mesh(1.0)
     with pytest.raises(TypeError, match="finite real"):
         model2d.predict_field("soon")
+
+
+def test_bad_starting_hyperparameters_name_the_key():
+    X = _sphere_scans(n=20)
+    fast = dict(grid_shape=4, max_iter=1, optimizer=None)
+    with pytest.raises(ValueError, match="one value per spatial axis"):
+        DGPISRegressor(**fast, hyperparameters={"length_scales": [0.3, 0.3]}).fit(X)
+    with pytest.raises(ValueError, match=r"'noise_std'\] must be positive"):
+        DGPISRegressor(**fast, hyperparameters={"noise_std": -1.0}).fit(X)
+    with pytest.raises(ValueError, match=r"'signal_std'\] must be positive"):
+        DGPISRegressor(**fast, hyperparameters={"signal_std": "big"}).fit(X)
+    with pytest.raises(ValueError, match=r"'time_scale'\] must be a float"):
+        DGPISRegressor(**fast, hyperparameters={"time_scale": [0.1, 0.2]}).fit(X)
+    given = {"signal_std": 0.5, "time_scale": 0.2, "length_scales": 0.3}
+    model = DGPISRegressor(**fast, hyperparameters=given).fit(X)
+    np.testing.assert_allclose(model.hyperparameters_["length_scales"], [0.3] * 3)
+    np.testing.assert_allclose(model.hyperparameters_["time_scale"], 0.2)
+
+
+def test_single_scan_and_row_order():
+    X = _sphere_scans(n=40, times=(0.0, 1.0))
+    fast = dict(grid_shape=5, max_iter=2, n_subsample=100, max_points=100)
+    model = DGPISRegressor(**fast, random_state=0).fit(X)
+    # unsorted rows: with every row used (no subsampling) the fit is the same
+    perm = np.random.default_rng(1).permutation(len(X))
+    shuffled = DGPISRegressor(**fast, random_state=0).fit(X[perm])
+    np.testing.assert_allclose(shuffled.predict(X), model.predict(X), atol=1e-10)
+    # one scan: no growth, and the variance grows with the horizon (4.10)
+    single = DGPISRegressor(**fast, random_state=0).fit(X[X[:, 3] == 0.0])
+    np.testing.assert_array_equal(single.scan_times_, [0.0])
+    assert np.all(single.growth_rate_ == 0.0)
+    var1, var2 = single.predict_field(1.0)[1], single.predict_field(2.0)[1]
+    assert np.all(var2 > var1)

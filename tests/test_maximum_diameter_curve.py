@@ -103,3 +103,33 @@ def test_bad_input():
         maximum_diameter_curve(tube, source=[0, 0, 0])
     with pytest.raises(ValueError, match="faces"):
         maximum_diameter_curve((tube.vertices, tube.faces + 1000))
+
+
+def _noisy_cylinder():
+    tube = trimesh.creation.cylinder(radius=3.0, height=20.0, sections=32)
+    v, f = trimesh.remesh.subdivide_to_size(tube.vertices, tube.faces, max_edge=1.0)
+    return v + np.random.default_rng(0).normal(scale=0.01, size=v.shape), f
+
+
+def test_units_scale_with_spacing_and_smoothing():
+    v, f = _noisy_cylinder()
+    ends = np.array([[0, 0, -10], [0, 0, 10]])
+    mm = maximum_diameter_curve((v, f), n_points=11, source=ends[0], target=ends[1])
+    # the same tube in metres, with the parameters in metres: the same curve
+    metres = maximum_diameter_curve(
+        (v * 1e-3, f),
+        n_points=11,
+        source=ends[0] * 1e-3,
+        target=ends[1] * 1e-3,
+        spacing=3e-4,
+        smoothing=1e-3,
+    )
+    np.testing.assert_allclose(metres * 1e3, mm, rtol=1e-5)
+    # millimetre defaults on a metre mesh: the smoothing would erase the curve
+    with pytest.warns(UserWarning, match="smoothing=1.0 is more than a quarter"):
+        maximum_diameter_curve(
+            (v * 1e-3, f), n_points=11, source=ends[0] * 1e-3, target=ends[1] * 1e-3
+        )
+    # millimetre defaults on a micrometre mesh: refused before sampling ~3e10 points
+    with pytest.raises(ValueError, match="spacing=0.3 would sample about"):
+        maximum_diameter_curve((v * 1e3, f), n_points=11)

@@ -404,3 +404,12 @@ def test_augmentation_bad_input():
         translate_mdc(np.ones(1), 1)
     with pytest.raises(ValueError, match="finite"):
         translate_mdc(np.ones(5), np.nan)
+
+
+def test_damage_profile_bad_width_or_exponent():
+    s = np.linspace(0.0, 22.0, 5)
+    with pytest.raises(ValueError, match="sigma_d must be positive"):
+        elastin_damage(s, 0.5, 0.0, 11.0)
+    with pytest.raises(ValueError, match="alpha must be a positive"):
+        elastin_damage(s, 0.5, 2.0, 11.0, alpha=0)
+    np.testing.assert_allclose(elastin_damage(11.0, 0.5, 2.0, 11.0), 0.5)

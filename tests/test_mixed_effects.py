@@ -240,3 +240,25 @@ def test_forecast_equals_blup_of_fit(dietox):
     assert err_forecast < err_fixed
     with pytest.raises(ValueError, match="target"):
         model.forecast(X[rows], np.c_[y[rows], y[rows]], X_new)
+
+
+def test_forecast_history_length_mismatch_is_a_clear_error():
+    X = np.column_stack([np.repeat([0.0, 1.0, 2.0], 4), np.tile(np.arange(4.0), 3)])
+    y = X[:, 1] ** 2 + np.arange(12) % 3
+    model = MixedEffectsGrowth().fit(X, y)
+    with pytest.raises(ValueError, match="one row per row of X_history"):
+        model.forecast(X[:5], y[:4], X[:2])
+
+
+def test_single_group_reduces_to_ordinary_least_squares():
+    rng = np.random.default_rng(0)
+    t = np.tile(np.arange(6.0), 3)
+    y = 40 + 2 * t + 0.1 * t**2 + rng.normal(0, 0.5, t.size)
+    model = MixedEffectsGrowth().fit(np.column_stack([np.zeros(t.size), t]), y)
+    # one group: its random effects are confounded with the fixed ones -> Sigma_b = 0
+    assert np.abs(model.random_effects_cov_).max() < 1e-8
+    np.testing.assert_allclose(
+        model.fixed_effects_, np.polyfit(t, y, 2)[::-1], rtol=1e-6
+    )
+    resid = y - np.polyval(np.polyfit(t, y, 2), t)
+    np.testing.assert_allclose(model.scale_, np.mean(resid**2), rtol=1e-6)

@@ -283,3 +283,39 @@ def test_bad_input():
         PCMSurrogate([]).collocation_points()
     with pytest.raises(ValueError, match="tensor terms"):
         PCMSurrogate(order=4).fit(np.random.default_rng(0).random((5, 12)), np.zeros(5))
+
+
+def test_heavy_tailed_inputs_without_the_needed_moments_are_refused():
+    # order N needs moments up to degree 2N - 1: Cauchy has none, t(5) up to 4
+    with pytest.raises(ValueError, match="tails are too heavy"):
+        PCMSurrogate([stats.cauchy()], order=2).collocation_points()
+    with pytest.raises(ValueError, match="degree 5"):
+        PCMSurrogate([stats.t(5)], order=3).collocation_points()
+    nodes = PCMSurrogate([stats.t(5)], order=2).collocation_points().ravel()
+    # 2-point Gauss rule of t(5): +-sqrt(variance) = +-sqrt(5 / 3)
+    np.testing.assert_allclose(nodes, [-np.sqrt(5 / 3), np.sqrt(5 / 3)], rtol=1e-9)
+
+
+def test_constant_output_has_zero_variance_and_nan_sobol_indices():
+    pcm = PCMSurrogate([stats.uniform(0, 1)] * 2, order=3)
+    X = pcm.collocation_points()
+    pcm.fit(X, np.column_stack([np.full(9, 2.0), X[:, 0]]))
+    assert pcm.variance_[0] == 0.0
+    np.testing.assert_allclose(pcm.variance_[1], 1 / 12, rtol=1e-12)
+    first, total = pcm.sobol_indices()
+    assert np.all(np.isnan(first[:, 0])) and np.all(np.isnan(total[:, 0]))
+    np.testing.assert_allclose(first[:, 1], [1.0, 0.0], atol=1e-12)
+
+
+def test_collocation_points_follow_set_params_after_fit():
+    pcm = PCMSurrogate([stats.uniform(-1, 2)], order=3)
+    X = pcm.collocation_points()
+    pcm.fit(X, X[:, 0] ** 2)
+    pcm.set_params(order=5)
+    nodes = pcm.collocation_points().ravel()
+    np.testing.assert_allclose(nodes, np.polynomial.legendre.leggauss(5)[0], atol=1e-13)
+    # fitted with distributions=None: the fitted ranges, at the current order
+    auto = PCMSurrogate(order=2).fit(np.array([[0.0], [1.0], [4.0]]), [0.0, 1.0, 2.0])
+    auto.set_params(order=3)
+    expected = 2.0 + 2.0 * np.polynomial.legendre.leggauss(3)[0]
+    np.testing.assert_allclose(auto.collocation_points().ravel(), expected, atol=1e-12)

@@ -243,7 +243,10 @@ def read_vtp(file):
         else:
             appended = appended.rstrip(b" \n\r\t")
         content = content[:marker] + content[end + len(b"</AppendedData>") :]
-    root = ET.fromstring(content)
+    try:
+        root = ET.fromstring(content)
+    except ET.ParseError as exc:
+        raise ValueError(f"{file} is not a VTK XML file: {exc}.") from exc
     if root.get("type") != "PolyData":
         raise ValueError(f"{file} is not VTK PolyData (type={root.get('type')!r}).")
     if root.get("byte_order", "LittleEndian") != "LittleEndian":

@@ -57,6 +57,19 @@ def _growth_parameters(growth_parameters):
         raise ValueError(f"growth_parameters lacks {sorted(missing)}.")
     out = dict(MASS_GROWTH_MEN)
     out.update({k: float(growth_parameters[k]) for k in out if k in growth_parameters})
+    if not all(np.isfinite(v) for v in out.values()):
+        raise ValueError("growth_parameters must be finite numbers.")
+    for key in ("sigma0", "sigma1", "sigmaW"):
+        if out[key] < 0:
+            raise ValueError(
+                f"growth_parameters[{key!r}] is a standard deviation, must be >= 0; "
+                f"got {out[key]}."
+            )
+    if not -1.0 <= out["rho"] <= 1.0:
+        raise ValueError(
+            f"growth_parameters['rho'] is a correlation, must lie in [-1, 1]; "
+            f"got {out['rho']}."
+        )
     return out
 
 

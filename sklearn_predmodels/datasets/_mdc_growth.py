@@ -44,6 +44,10 @@ def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
         Damage in [0, k_d].
     """
     s = np.asarray(s, dtype=float)
+    if not np.all(np.asarray(sigma_d, dtype=float) > 0):
+        raise ValueError(f"sigma_d must be positive (a width); got {sigma_d!r}.")
+    if not (np.isscalar(alpha) and np.isfinite(alpha) and alpha > 0):
+        raise ValueError(f"alpha must be a positive number; got {alpha!r}.")
     return k_d * np.exp(-0.5 * (np.abs(s - mu_d) / sigma_d) ** alpha)
 
 

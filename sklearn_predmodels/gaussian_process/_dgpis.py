@@ -30,6 +30,15 @@ __all__ = ["DGPISRegressor"]
 _MAX_SITES = 5_000_000
 
 
+def _is_numeric(value):
+    """True for a real number or an array-like of real numbers (bools excluded)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        return False
+    return arr.dtype.kind in "iuf"
+
+
 def _assign_scans(time, n_bins):
     """Scan time of each row: its distinct time, or the mean of its time-quantile bin."""
     if n_bins is None:
@@ -570,6 +579,23 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         unknown = set(init) - {"signal_std", "time_scale", "length_scales", "noise_std"}
         if unknown:
             raise ValueError(f"unknown keys in hyperparameters: {sorted(unknown)}.")
+        for key, value in init.items():
+            arr = np.asarray(value, dtype=float) if _is_numeric(value) else None
+            if arr is None or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+                raise ValueError(
+                    f"hyperparameters[{key!r}] must be positive and finite; "
+                    f"got {value!r}."
+                )
+            if key == "length_scales":
+                if arr.ndim > 1 or arr.size not in (1, n_dims):
+                    raise ValueError(
+                        "hyperparameters['length_scales'] must be a float or hold "
+                        f"one value per spatial axis ({n_dims}); got {value!r}."
+                    )
+            elif arr.ndim != 0:
+                raise ValueError(
+                    f"hyperparameters[{key!r}] must be a float; got {value!r}."
+                )
         mid = log_bounds.mean(axis=1)
         theta = np.array(
             [np.log(1.0), mid[1]] + list(mid[2 : 2 + n_dims]) + [np.log(0.05)]

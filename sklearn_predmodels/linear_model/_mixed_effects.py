@@ -628,7 +628,13 @@ class MixedEffectsGrowth(RegressorMixin, BaseEstimator):
         X = validate_data(self, X, reset=False, dtype=np.float64)
         beta = np.atleast_2d(self.fixed_effects_)
         S = beta.shape[0]
-        y_history = np.asarray(y_history, dtype=np.float64).reshape(len(X_history), -1)
+        y_history = np.asarray(y_history, dtype=np.float64)
+        if y_history.ndim not in (1, 2) or y_history.shape[0] != len(X_history):
+            raise ValueError(
+                f"y_history must have one row per row of X_history ({len(X_history)}); "
+                f"got shape {y_history.shape}."
+            )
+        y_history = y_history.reshape(len(X_history), -1)
         if y_history.shape[1] != S:
             raise ValueError(
                 f"y_history has {y_history.shape[1]} target(s); the model has {S}."

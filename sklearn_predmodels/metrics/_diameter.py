@@ -11,6 +11,7 @@ of the largest inscribed spheres.
 """
 
 import numbers
+import warnings
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -19,6 +20,9 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
 __all__ = ["maximum_diameter_curve"]
+
+# the dense surface sampling is refused beyond this many lattice points (memory)
+_MAX_SURFACE_POINTS = 10_000_000
 
 
 def _as_mesh(mesh):
@@ -69,7 +73,16 @@ def _dense_surface_points(vertices, faces, spacing):
     """Points on every triangle on a barycentric lattice finer than ``spacing``."""
     tri = vertices[faces]  # (F, 3, 3)
     edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
-    levels = np.maximum(1, np.ceil(edges / spacing).astype(int))
+    ratio = np.ceil(edges / spacing)
+    n_points = float(np.sum((ratio + 1.0) * (ratio + 2.0) / 2.0))
+    if n_points > _MAX_SURFACE_POINTS:
+        raise ValueError(
+            f"spacing={spacing} would sample about {n_points:.3g} surface points "
+            f"(more than {_MAX_SURFACE_POINTS:,}) on triangles with edges up to "
+            f"{edges.max():.3g}: spacing is in mesh units (the default 0.3 assumes "
+            "millimetres); pass a larger spacing for this mesh."
+        )
+    levels = np.maximum(1, ratio.astype(int))
     points = [vertices]
     for k in np.unique(levels):
         i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
@@ -163,16 +176,19 @@ def maximum_diameter_curve(
         iliac bifurcation: the inlet and the farther iliac outlet, the main
         branch), ordered so that the wider end comes first.
     spacing : float, default=0.3
-        Spacing of the surface points used for distances (in mesh units). The
-        surface is sampled on a lattice this fine on every triangle.
+        Spacing of the surface points used for distances (in mesh units; the
+        default suits millimetres, scale it with the unit: 3e-4 for metres). The
+        surface is sampled on a lattice this fine on every triangle; a spacing
+        that would give more than 10 million points raises a ValueError.
     max_edge : float, default=None
         Triangles are subdivided until no edge is longer than this before the
         Voronoi diagram is built (the diagram needs a dense sampling of the
         surface, with edges well below the vessel radius). None uses the median
         edge length.
     smoothing : float, default=1.0
-        Standard deviation (mesh units) of the Gaussian that smooths the Voronoi
-        path before resampling; 0 turns it off.
+        Standard deviation (mesh units; the default suits millimetres) of the
+        Gaussian that smooths the Voronoi path before resampling; 0 turns it off.
+        A value above a quarter of the centerline length warns (wrong unit?).
     return_centerline : bool, default=False
         Also return the centerline points and their arclength.
 
@@ -297,6 +313,14 @@ def maximum_diameter_curve(
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
     if not s[-1] > 0:
         raise ValueError("the centerline has zero length: source and target coincide.")
+    if smoothing > 0.25 * s[-1]:
+        warnings.warn(
+            f"smoothing={smoothing} is more than a quarter of the centerline length "
+            f"{s[-1]:.3g}: it is in mesh units (the defaults spacing=0.3, "
+            "smoothing=1.0 assume millimetres); scale them to the mesh's unit.",
+            UserWarning,
+            stacklevel=2,
+        )
     step = min(spacing, s[-1] / (4 * n_points))
     u = np.linspace(0.0, s[-1], max(int(np.ceil(s[-1] / step)) + 1, 2))
     Q = np.column_stack([np.interp(u, s, P[:, k]) for k in range(3)])

@@ -42,6 +42,40 @@ def _torch_threads(torch, n_threads):
         torch.set_num_threads(previous)
 
 
+def _check_device(torch, device):
+    """``torch.device(device)``, with a ValueError when it is malformed or absent."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(
+            f"device={device!r} is not a valid torch device string (e.g. 'cpu', "
+            "'cuda', 'cuda:0')."
+        ) from exc
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"device={device!r} but CUDA is not available to torch (no GPU, or a "
+                "CPU-only torch build); use device='cpu'."
+            )
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"device={device!r} but torch sees {torch.cuda.device_count()} CUDA "
+                "device(s)."
+            )
+    elif dev.type == "mps":
+        mps = getattr(torch.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            raise ValueError(
+                f"device={device!r} but the MPS backend is not available; use "
+                "device='cpu'."
+            )
+    elif dev.type != "cpu":
+        raise ValueError(
+            f"device={device!r}: only 'cpu', 'cuda[:i]' and 'mps' are supported."
+        )
+    return dev
+
+
 def _glorot_sigmoid(rng, fan_in, fan_out, dtype):
     """scikit-learn's MLP initialisation for logistic units (bound sqrt(2 / (in + out)))."""
     bound = np.sqrt(2.0 / (fan_in + fan_out))
@@ -115,11 +149,14 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         If True, :meth:`fit` continues from the previous state: it fine-tunes the
         fitted network further (keeping its input and target scalings and its
         optimiser state, with the current ``learning_rate``, ``batch_size`` and
-        ``max_epochs``), or, after
+        ``max_epochs``; its architecture, ``dropout`` and ``solver`` are kept, and a
+        changed ``hidden_layer_sizes`` raises a ValueError), or, after
         :meth:`pretrain_rbms`, unfolds those RBMs instead of pre-training again. This is
         the seed's two-stage training (artificial curves, then the real ones).
     device : str, default="cpu"
-        torch device for fine-tuning (pre-training runs in numpy).
+        torch device for fine-tuning (pre-training runs in numpy): "cpu", "cuda",
+        "cuda:i" or "mps". A device torch cannot use (e.g. "cuda" without a GPU or
+        with a CPU-only torch) raises a ValueError at fit; there is no silent fallback.
     n_threads : int or None, default=None
         torch intra-op CPU threads during fit and predict (restored afterwards);
         None keeps torch's setting. Small networks on a busy machine are often
@@ -143,7 +180,8 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
     input_mean_, input_scale_ : ndarray of shape (n_features_in_,)
         Standardisation of the inputs (unit-variance Gaussian visible units).
     target_min_, target_range_ : ndarray of shape (n_outputs_,)
-        Min-max scaling of the targets to [0, 1] for the sigmoid output layer.
+        Min-max scaling of the targets to [0, 1] for the sigmoid output layer (a
+        constant output is mapped to 0.5, with ``target_range_`` 1).
     loss_curve_ : list of float
         Mean squared fine-tuning loss (scaled targets) per epoch, over all calls.
     n_epochs_ : int
@@ -322,7 +360,8 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         self : DBNRegressor
         """
         self._validate_params()
-        _import_deep()
+        torch, _ = _import_deep()
+        _check_device(torch, self.device)
         X = validate_data(self, X, dtype=np.float64)
         rng = np.random.default_rng(self._seed())
         self._set_input_scaling(X)
@@ -369,6 +408,7 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
 
     def _fit(self, X, y, *, epochs, warm):
         torch, skorch = _import_deep()
+        device = _check_device(torch, self.device)
         reuse_net = warm and hasattr(self, "net_")
         reuse_rbms = (
             warm and not reuse_net and getattr(self, "rbm_layers_", None) is not None
@@ -384,6 +424,18 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         )
         single_output = y.ndim == 1
         Y = y.reshape(-1, 1) if single_output else y
+        if reuse_net:
+            built = [
+                m.out_features
+                for m in self.net_.module_
+                if isinstance(m, torch.nn.Linear)
+            ][:-1]
+            if built != self._layer_sizes():
+                raise ValueError(
+                    f"hidden_layer_sizes={self.hidden_layer_sizes!r} but the fitted "
+                    f"network has hidden layers {tuple(built)}; warm_start continues "
+                    "the fitted network: refit with warm_start=False."
+                )
         if reuse_net and Y.shape[1] != self.n_outputs_:
             raise ValueError(
                 f"y has {Y.shape[1]} outputs but the fitted network has "
@@ -399,6 +451,11 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
                 self._set_input_scaling(X)
             self.target_min_ = Y.min(axis=0)
             span = Y.max(axis=0) - self.target_min_
+            # a constant output maps to 0.5, which the sigmoid output reaches
+            # exactly (bias 0), instead of 0, which it cannot
+            self.target_min_ = np.where(
+                span > 0, self.target_min_, self.target_min_ - 0.5
+            )
             self.target_range_ = np.where(span > 0, span, 1.0)
         Xs = self._standardise(X)
         Ys = ((Y - self.target_min_) / self.target_range_).astype(np.float32)
@@ -439,7 +496,6 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
             )
             self.net_.set_params(batch_size=batch_size, lr=self.learning_rate)
 
-        device = torch.device(self.device)
         fork_devices = []
         if device.type == "cuda":
             fork_devices = [

@@ -5,6 +5,7 @@ from numbers import Integral
 
 import numpy as np
 from scipy import linalg, stats
+from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted, validate_data
@@ -27,6 +28,11 @@ _DESIGN_TOL = 1e-9
 _PREDICT_BLOCK = 4096
 # a tensor expansion with more terms than this is refused (memory and time)
 _MAX_TERMS = 1_000_000
+# share of a moment carried by the outermost quadrature nodes above which the
+# moment is taken not to exist (heavy tails: Cauchy, Student t with few dof)
+_TAIL_SHARE = 1e-8
+# a variance below this share of the squared coefficients is rounding: zero
+_ZERO_VARIANCE = 1e-24
 
 
 class UnderdeterminedFitWarning(UserWarning):
@@ -50,6 +56,7 @@ def univariate_basis(dist, order):
         ``scale``, ``nodes`` (in the units of ``dist``) and ``weights``.
     """
     z, w, center, scale = pdf_quadrature(dist)
+    _check_moments(dist, z, w, order)
     alpha, beta = stieltjes(z, w, order)
     nodes_z, weights = golub_welsch(alpha, beta)
     return {
@@ -60,6 +67,31 @@ def univariate_basis(dist, order):
         "nodes": center + scale * nodes_z,
         "weights": weights,
     }
+
+
+def _check_moments(dist, z, w, order):
+    """Raise when the moments the order-``N`` Gauss rule needs appear not to exist.
+
+    The recursion up to ``g_N`` uses the moments of degree ``<= 2N - 1``. On an
+    unbounded support, a moment that diverges shows up as a large share of it
+    carried by the outermost quadrature nodes (which the PDF decay makes
+    negligible for a moment that exists).
+    """
+    lower, upper = (float(v) for v in dist.support())
+    if np.isfinite(lower) and np.isfinite(upper):
+        return
+    degree = max(2 * int(order) - 1, 1)
+    with np.errstate(divide="ignore"):
+        log_terms = np.log(w) + degree * np.log(np.abs(z))
+    outer = np.argsort(np.abs(z))[-8:]
+    share = np.exp(logsumexp(log_terms[outer]) - logsumexp(log_terms))
+    if not share < _TAIL_SHARE:
+        raise ValueError(
+            f"distribution {dist.dist.name!r} with order={order} needs finite "
+            f"moments up to degree {degree}, but its tails are too heavy for them "
+            "(e.g. Cauchy, Student t with few degrees of freedom): lower the order "
+            "or use a lighter-tailed or bounded input distribution."
+        )
 
 
 def design_matrix(X, bases, orders):
@@ -147,11 +179,13 @@ def sobol_from_coefficients(coef, indices):
     -------
     variance : ndarray of shape (n_outputs,)
     first_order, total : ndarray of shape (n_inputs, n_outputs)
-        NaN for an output with zero variance.
+        NaN for an output with zero variance (below ``1e-24`` times the sum of its
+        squared coefficients, i.e. rounding noise of a constant output).
     """
     sq = coef**2
     nonconst = indices.sum(axis=1) > 0
     variance = sq[nonconst].sum(axis=0)
+    variance = np.where(variance > _ZERO_VARIANCE * sq.sum(axis=0), variance, 0.0)
     active = indices > 0
     only = active & (active.sum(axis=1, keepdims=True) == 1)
     first = only.T.astype(float) @ sq
@@ -185,6 +219,8 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
         The PDF ``pi`` of each input, e.g. ``[stats.uniform(0, 1), stats.norm(2, 1)]``.
         None means a uniform distribution over the range of each column of the
         training ``X`` (a column with a single value gets a unit-width range).
+        An input needs finite moments up to degree ``2 N - 1``; a heavier-tailed
+        one (Cauchy, Student t with few degrees of freedom) raises a ValueError.
     order : int or list of int, default=3
         Number ``N`` of collocation points per input (the same for all, or one per
         input); the expansion uses degrees ``0 .. N - 1`` in each input, so it has
@@ -335,8 +371,9 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
     def collocation_points(self, return_weights=False):
         """Tensor-product collocation design (Algorithm 3, Part 1, step 8).
 
-        Needs ``distributions`` (or a fitted model). The first input varies
-        slowest; run the simulator at these rows and pass them to :meth:`fit`.
+        Needs ``distributions`` (or a model fitted with ``distributions=None``,
+        whose fitted ranges are used); always follows the current ``order``. The
+        first input varies slowest; run the simulator at these rows and pass them to :meth:`fit`.
 
         Parameters
         ----------
@@ -349,19 +386,21 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
         weights : ndarray of shape (prod(N_j),)
             Only when ``return_weights`` is True.
         """
-        if hasattr(self, "bases_"):
-            bases = self.bases_
+        # built from the current parameters (a set_params after fit counts); a
+        # model fitted with distributions=None uses the ranges it fitted
+        if self.distributions is None and not hasattr(self, "distributions_"):
+            raise ValueError(
+                "collocation_points needs the input distributions: set "
+                "distributions=[...] (or fit the model first)."
+            )
+        self._validate_params()
+        if self.distributions is None:
+            dists = list(self.distributions_)
         else:
-            if self.distributions is None:
-                raise ValueError(
-                    "collocation_points needs the input distributions: set "
-                    "distributions=[...] (or fit the model first)."
-                )
-            self._validate_params()
             dists = self._checked_distributions()
-            orders = self._checked_orders(len(dists))
-            self._check_size(orders)
-            bases = self._bases(dists, orders)
+        orders = self._checked_orders(len(dists))
+        self._check_size(orders)
+        bases = self._bases(dists, orders)
         points, weights = tensor_grid(
             [b["nodes"] for b in bases], [b["weights"] for b in bases]
         )
