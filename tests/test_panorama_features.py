@@ -26,21 +26,39 @@ def _panoramas(n=4, shape=(128, 512), seed=0):
 def test_fft_equals_numpy_fft2_axes():
     pano = _panoramas(3, (128, 128))
     feats = PanoramaFeatures(features=("fft",)).fit_transform(pano)
-    F = np.abs(np.fft.fft2(pano)) / 128**2
+    F = np.abs(np.fft.fft2(pano))
     expected = np.hstack([F[:, 1:65, 0], F[:, 0, 1:65]])
     np.testing.assert_allclose(feats, expected, rtol=1e-10, atol=1e-14)
 
 
 @pytest.mark.parametrize(
-    "shape, step", [((128, 128), 1), ((128, 512), 4), ((64, 256), 2)]
+    "shape", [(128, 128), (128, 512), (64, 256), (50, 301), (40, 90)]
 )
-def test_fft_is_invariant_to_yaw(shape, step):
+def test_fft_is_invariant_to_yaw(shape):
+    """Any circular column shift, also not a multiple of width / fft_size."""
     pano = _panoramas(2, shape, seed=1)
     pf = PanoramaFeatures(features=("fft",)).fit(pano)
     base = pf.transform(pano)
-    for shift in (step, 7 * step, shape[1] // 2):
+    for shift in (1, 3, 7, shape[1] // 2, shape[1] - 1):
         rotated = np.roll(pano, shift, axis=2)
         np.testing.assert_allclose(pf.transform(rotated), base, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("shape", [(128, 512), (256, 128), (64, 64)])
+def test_fft_of_band_limited_images_gives_the_amplitudes(shape):
+    """Spectral resize: a cosine of amplitude a gives |F| = a fft_size**2 / 2 at any size."""
+    h, w = shape
+    y, x = np.mgrid[0:h, 0:w]
+    pano = (
+        0.5
+        + 0.2 * np.cos(2 * np.pi * 3 * x / w + 0.4)
+        + 0.1 * np.cos(2 * np.pi * 5 * y / h)
+    )[None]
+    feats = PanoramaFeatures(features=("fft",)).fit_transform(pano)[0]
+    expected = np.zeros(128)
+    expected[5 - 1] = 0.05 * 128**2  # |F(5, 0)|
+    expected[64 + 3 - 1] = 0.1 * 128**2  # |F(0, 3)|
+    np.testing.assert_allclose(feats, expected, atol=1e-8)
 
 
 def test_hist_equals_numpy_histogram():

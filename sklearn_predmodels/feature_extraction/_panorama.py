@@ -41,20 +41,52 @@ def _resize_batch(grey, shape):
     return out
 
 
+def _resized_axis_magnitudes(profile, n_other, size, n_fft):
+    """``|DFT|`` at ``1..n_fft`` of one axis of the image resized spectrally to ``size``.
+
+    ``profile`` (n_images, L) is the image summed over the other axis (of
+    length ``n_other``). Resizing by truncating or zero-padding the 2-D DFT
+    (band-limited, periodic interpolation) multiplies each kept coefficient by
+    ``size**2 / (L n_other)``, so the feature is ``|P(k)| size**2 / (L n_other)``.
+    Coefficients above the original Nyquist frequency
+    are zero (upsampling), the original Nyquist bin is split in two halves
+    (upsampling an even length), and ``k > size / 2`` mirrors ``size - k`` (the
+    DFT of a real image).
+    """
+    length = profile.shape[1]
+    spectrum = np.abs(np.fft.rfft(profile, axis=1))  # k = 0 .. length // 2
+    k = np.arange(1, n_fft + 1)
+    k = np.where(k <= size // 2, k, size - k)  # |F(k)| = |F(size - k)|
+    out = np.zeros((profile.shape[0], n_fft))
+    if length >= size:  # downsampling: keep |k| <= size / 2
+        out[:] = spectrum[:, k]
+    else:  # upsampling: the original's coefficients, nothing above its Nyquist
+        kept = k <= length // 2
+        out[:, kept] = spectrum[:, k[kept]]
+        if length % 2 == 0:
+            out[:, k == length // 2] *= 0.5
+    return out * (float(size) ** 2 / (length * n_other))
+
+
 def fft_features(grey, fft_size=128, n_fft=64):
     """FFT magnitudes ``|F(1,0)|..|F(n_fft,0)|, |F(0,1)|..|F(0,n_fft)|`` (seed 2.1).
 
-    Each image is resized to ``fft_size x fft_size``; the axis components of
-    its 2-D DFT are the 1-D DFTs of the row sums (``F(rho, 0)``) and of the
-    column sums (``F(0, l)``), so no 2-D transform is needed. Magnitudes are
-    divided by ``fft_size**2`` (``F(0, 0)`` would be the mean grey level). A
-    circular shift of the columns (a yaw rotation) leaves every magnitude
-    unchanged.
+    Each image is resized to ``fft_size x fft_size`` and the magnitudes of the
+    axis components of its (unnormalised) 2-D DFT are read off, as in the
+    seed. The resize is spectral (band-limited, periodic:
+    the 2-D DFT truncated or zero-padded), so the axis components are the 1-D
+    DFTs of the full-resolution row sums (``F(rho, 0)``) and column sums
+    (``F(0, l)``), rescaled: no image is resampled and no 2-D transform is
+    needed. A circular shift of the columns by any number of pixels (a yaw
+    rotation) multiplies each ``F(0, l)`` by a phase and leaves ``F(rho, 0)``
+    unchanged, so every feature is exactly invariant to yaw. On a
+    ``fft_size x fft_size`` image the features are exactly
+    ``|numpy.fft.fft2(image)|`` on the axes.
     """
-    small = _resize_batch(grey, (fft_size, fft_size))
-    rows = np.fft.fft(small.sum(axis=2), axis=1)[:, 1 : n_fft + 1]
-    cols = np.fft.fft(small.sum(axis=1), axis=1)[:, 1 : n_fft + 1]
-    return np.hstack([np.abs(rows), np.abs(cols)]) / float(fft_size * fft_size)
+    n_images, height, width = grey.shape
+    rows = _resized_axis_magnitudes(grey.sum(axis=2), width, fft_size, n_fft)
+    cols = _resized_axis_magnitudes(grey.sum(axis=1), height, fft_size, n_fft)
+    return np.hstack([rows, cols])
 
 
 def hist_features(grey, n_bins=156):
@@ -257,10 +289,11 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
     -----
     Input scale: integer images are taken on the 0-255 scale, float images on
     ``[0, 1]``; colour is converted to grey by ``0.299 R + 0.587 G + 0.114 B``
-    (RGB order). The FFT magnitudes are divided by ``fft_size**2`` so that they
-    do not depend on the size; the seed reports raw magnitudes, which differ
-    by that constant. The FFT on each axis is computed from the 1-D transform
-    of the row (column) sums, which equals the 2-D DFT's axis.
+    (RGB order). The FFT magnitudes are the seed's raw ``|F|`` of the
+    ``fft_size x fft_size`` image (unnormalised DFT, as ``numpy.fft.fft2``).
+    The resize is spectral, so each axis is computed from the 1-D transform of
+    the full-resolution row (column) sums, and a yaw rotation by any number of
+    columns leaves the features unchanged.
 
     The ``"sp"`` and ``"fft"`` families resize the panorama to a fixed size,
     so any image (even a ``1 x d`` row) gives the same number of features.
