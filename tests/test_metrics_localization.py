@@ -85,3 +85,15 @@ def test_metrics_take_lists_and_dataframes_and_are_scale_equivariant():
     # metres -> millimetres multiplies both errors by 1000
     assert localization_rmse(1e3 * S, 1e3 * S_hat) == pytest.approx(1e3 * rmse)
     assert max_position_error(1e3 * S, 1e3 * S_hat) == pytest.approx(1.3e3)
+
+
+def test_max_error_is_the_euclidean_e_max():
+    """``metrics.max_error`` (the issue's name) is e_max over positions, not sklearn's."""
+    from sklearn.metrics import max_error as sklearn_max_error
+
+    from sklearn_predmodels.metrics import max_error, max_position_error
+
+    y_true = np.array([[0.0, 0.0], [1.0, 1.0]])
+    y_pred = np.array([[3.0, 4.0], [1.0, 2.0]])
+    assert max_error(y_true, y_pred) == max_position_error(y_true, y_pred) == 5.0
+    assert sklearn_max_error(y_true[:, 0], y_pred[:, 0]) == 3.0

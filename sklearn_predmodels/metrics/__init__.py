@@ -8,6 +8,7 @@ __getattr__, __dir__, __all__ = attach(
         "_localization": [
             "localization_rmse",
             "max_position_error",
+            "max_error",
             "compression_ratio",
         ],
         "_surface": ["hausdorff_distance", "directed_hausdorff_distance"],

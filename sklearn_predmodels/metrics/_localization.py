@@ -109,6 +109,12 @@ def max_position_error(y_true, y_pred):
     return float(np.max(_position_errors(y_true, y_pred)))
 
 
+#: ``max_error`` is the name the chapter-2 tables use for ``e_max``; unlike
+#: :func:`sklearn.metrics.max_error` (the largest absolute residual of one
+#: target) it is the largest Euclidean distance between positions.
+max_error = max_position_error
+
+
 @validate_params(
     {
         "n_features": [Interval(Integral, 1, None, closed="left"), "array-like"],
