@@ -7,7 +7,8 @@ on simulated omnidirectional images from
 * Case 1: a regular lattice of sites in a 7 x 2.7 m room (the seed's 207 indoor
   sites), with exact and with noisy (0.3048 m) recorded positions;
 * Case 2: a driven route (the outdoor vehicle), with the camera turning with the
-  heading ("unfixed") or kept at a constant yaw ("fixed").
+  heading ("unfixed") or kept at a constant yaw ("fixed"), and the unfixed route
+  again with noisy (0.3048 m) recorded positions.
 
 For every feature family (FFT, histogram, steerable pyramid) the images are
 whitened (seed eq. (2.1)), one GP per whitened feature is learned on the 50 %
@@ -170,13 +171,16 @@ def main():
     print_table("Table 2.1: Case 1 (lattice, 7 x 2.7 m)", rows1)
     # ---------------------------------------------------------------- Case 2
     route_figure = maps_figure = None
-    for yaw in ("heading", "fixed"):
+    # the seed's two yaw settings, plus (as the issue asks) the route with
+    # noisy recorded positions (0.3048 m, as in Case 1)
+    for yaw, noisy in (("heading", False), ("fixed", False), ("heading", True)):
         world = make_panoramic_world(
             "route",
             n_steps=N_STEPS,
             room_size=ROUTE_ROOM,
             image_size=IMAGE_SIZE,
             yaw=yaw,
+            position_noise=0.3048 if noisy else 0.0,
             random_state=1,
         )
         splits = split_indices(len(world.positions), random_state=0)
@@ -184,17 +188,24 @@ def main():
         for family in ROUTE_FAMILIES:
             if fixed and family == "hist":
                 continue  # the histogram ignores the yaw (the seed skips it too)
-            label = family + (" (fixed)" if fixed else "")
+            label = (
+                family + (" (fixed)" if fixed else "") + (" (noisy)" if noisy else "")
+            )
             row, full, selector, pred = gp_case(
                 world, family, FAMILIES[family], splits, label
             )
             rows2.append(row)
+            if noisy:
+                continue  # Table 2.3 and the figures use exact positions
             table3[(family, fixed)] = row
             if not fixed and (route_figure is None or family == "hist"):
                 route_figure = (world, splits, pred, family)  # Fig. 2.7: histogram
             if not fixed and family == "fft":
                 maps_figure = (full, family)  # Fig. 2.5: FFT
-        table3[("bow", fixed)] = bow_case(world, splits, radius=0.1 * max(ROUTE_ROOM))
+        if not noisy:
+            table3[("bow", fixed)] = bow_case(
+                world, splits, radius=0.1 * max(ROUTE_ROOM)
+            )
     print_table(
         f"Table 2.2: Case 2 (route, {ROUTE_ROOM[0]:g} x {ROUTE_ROOM[1]:g} m)", rows2
     )
@@ -235,13 +246,19 @@ def main():
         f"- GP beats BoW (Case 2, unfixed): {gp_best:.3f} m vs {bow_rmse:.3f} m -> "
         f"{'holds' if gp_best < bow_rmse else 'does not hold'}"
     )
-    noisy_worse = np.mean([r["be_T"] for r in rows1 if "noisy" in r["case"]]) > np.mean(
-        [r["be_T"] for r in rows1 if "noisy" not in r["case"]]
-    )
-    print(
-        "- noisy positions degrade Case 1: "
-        f"{'holds' if noisy_worse else 'does not hold'}"
-    )
+    for case, case_rows in (("Case 1", rows1), ("Case 2", rows2)):
+        noisy_rmse = np.mean([r["be_T"] for r in case_rows if "noisy" in r["case"]])
+        exact_rmse = np.mean(
+            [
+                r["be_T"]
+                for r in case_rows
+                if "noisy" not in r["case"] and "fixed" not in r["case"]
+            ]
+        )
+        print(
+            f"- noisy positions degrade {case}: {exact_rmse:.3f} m -> {noisy_rmse:.3f} m "
+            f"({'holds' if noisy_rmse > exact_rmse else 'does not hold'})"
+        )
     # -------------------------------------------------------------- figures
     try:
         import matplotlib.pyplot as plt
