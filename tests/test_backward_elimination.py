@@ -209,3 +209,78 @@ def test_bad_input_messages():
     ).fit(Z, S)
     np.testing.assert_array_equal(Z, Z0)
     np.testing.assert_array_equal(S, S0)
+
+
+def test_ranking_is_contiguous_when_the_path_runs_past_the_selection():
+    """RFE's convention: eliminated features rank 2, 3, ... (last removed first)."""
+    Z, S = _data(seed=1)
+    sel = BackwardElimination(GPFieldLocalizer(grid_resolution=9), cv=_split(90, 30))
+    sel.fit(Z, S)
+    m, k = Z.shape[1], sel.n_features_
+    assert 1 < k < m  # the path went on below the selected size
+    eliminated = sel.elimination_order_[: m - k]
+    np.testing.assert_array_equal(sel.ranking_[eliminated], np.arange(m - k + 1, 1, -1))
+    assert np.all(sel.ranking_[sel.support_] == 1)
+    assert sorted(sel.ranking_) == [1] * k + list(range(2, m - k + 2))
+
+
+def test_validation_set_and_wrapped_subset_checks():
+    Z, S = _data(seed=1)
+    gp = GPFieldLocalizer(grid_resolution=5)
+    with pytest.raises(ValueError, match="y_val contains NaN"):
+        BackwardElimination(gp).fit(Z, S, X_val=Z[:10], y_val=np.full((10, 2), np.nan))
+    with pytest.raises(ValueError, match="feature_subset"):
+        BackwardElimination(GPFieldLocalizer(feature_subset=[0, 1])).fit(Z, S)
+
+
+def test_validation_set_with_nan_when_the_estimator_allows_it():
+    """X_val is checked like X: NaN passes when the wrapped estimator accepts it."""
+    from sklearn.ensemble import HistGradientBoostingRegressor
+
+    Z, S = _data(seed=2, n=60)
+    Z[::7, 1] = np.nan
+    hgb = HistGradientBoostingRegressor(max_iter=3, min_samples_leaf=5)
+    sel = BackwardElimination(hgb, n_features_to_select=5).fit(
+        Z[:40], S[:40, 0], X_val=Z[40:], y_val=S[40:, 0]
+    )
+    assert sel.n_features_ == 5
+    assert sel.predict(Z).shape == (60,)
+
+
+def test_predict_with_pandas_output_keeps_no_feature_name_warning():
+    """``estimator_`` is fitted on an array: predict gives it the columns as one too."""
+    import warnings
+
+    pd = pytest.importorskip("pandas")
+    Z, S = _data(seed=3, n=60)
+    df = pd.DataFrame(Z, columns=[f"f{j}" for j in range(Z.shape[1])])
+    sel = BackwardElimination(GPFieldLocalizer(grid_resolution=7), random_state=0)
+    sel.fit(df, S).set_output(transform="pandas")
+    assert list(sel.transform(df).columns) == list(sel.get_feature_names_out())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pred = sel.predict(df)
+        score = sel.score(df, S)
+    np.testing.assert_array_equal(pred, sel.estimator_.predict(Z[:, sel.support_]))
+    assert score == pytest.approx(sel.estimator_.score(Z[:, sel.support_], S))
+
+
+def test_pipeline_with_whitening_takes_the_refit_path():
+    """Whitening mixes the columns: removing one changes every GP term, so no shortcut."""
+    from sklearn_predmodels.decomposition import WhiteningSVD
+
+    Z, S = _data(seed=4, n=60, n_noise=2)
+    split = _split(60, 20)
+    pipe = make_pipeline(WhiteningSVD(), GPFieldLocalizer(grid_resolution=7))
+    sel = BackwardElimination(pipe, n_features_to_select=2, cv=split).fit(Z, S)
+    assert not sel.used_no_refit_
+    sfs = SequentialFeatureSelector(
+        pipe,
+        n_features_to_select=2,
+        direction="backward",
+        cv=split,
+        scoring=RMSE_SCORER,
+    ).fit(Z, S)
+    np.testing.assert_array_equal(sel.support_, sfs.support_)
+    with pytest.raises(ValueError, match="no_refit=True"):
+        BackwardElimination(pipe, no_refit=True).fit(Z, S)

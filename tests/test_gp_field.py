@@ -491,3 +491,100 @@ def test_refinement_objective_and_gradient():
         np.testing.assert_allclose(
             g[:, axis], (f_plus - f_minus) / (2 * eps), rtol=1e-3, atol=1e-3
         )
+
+
+def test_input_checks_name_the_parameter():
+    """Non-numeric, empty or non-finite inputs raise a ValueError naming them."""
+    from sklearn_predmodels.gaussian_process import _gp_field
+
+    Z, S = make_gp_field_data(0, n_samples=20)
+    model = GPFieldLocalizer(grid_resolution=5).fit(Z, S)
+    with pytest.raises(ValueError, match="positions must have at least one row"):
+        model.predict_field(np.zeros((0, 2)))
+    with pytest.raises(ValueError, match="positions must be numeric"):
+        model.predict_field([["a", "b"]])
+    with pytest.raises(ValueError, match="theta contains NaN"):
+        model.log_marginal_likelihood(np.full((4, 4), np.nan))
+    with pytest.raises(ValueError, match="selects no feature"):
+        model.set_params(feature_subset=[]).predict(Z[:2])
+    model.set_params(feature_subset=None)
+    with pytest.raises(ValueError, match="noise_std_bounds must be numeric"):
+        GPFieldLocalizer(noise_std_bounds=("a", "b")).fit(Z, S)
+    with pytest.raises(ValueError, match="grid must be numeric"):
+        GPFieldLocalizer(grid=[["a", "b"]]).fit(Z, S)
+
+    # a bad grid is reported before the (expensive) hyperparameter search
+    def no_search(*args, **kwargs):
+        raise AssertionError("the hyperparameter search ran")
+
+    original = _gp_field.fit_se_ard
+    _gp_field.fit_se_ard = no_search
+    try:
+        with pytest.raises(ValueError, match="grid contains NaN"):
+            GPFieldLocalizer(grid=np.full((3, 2), np.nan)).fit(Z, S)
+    finally:
+        _gp_field.fit_se_ard = original
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("scale", [1e80, 1e-80])
+def test_positions_beyond_double_precision_raise_a_clear_error(scale):
+    """Squared distances overflowing (or underflowing) is a ValueError, not LinAlgError."""
+    Z, S = make_gp_field_data(0, n_samples=20)
+    with pytest.raises(ValueError, match="broke down numerically"):
+        GPFieldLocalizer(grid_resolution=5).fit(Z, S * scale)
+    # a wide but representable range is unit-free
+    ref = GPFieldLocalizer(grid_resolution=5).fit(Z, S)
+    far = GPFieldLocalizer(grid_resolution=5).fit(Z, S * scale**0.8)
+    np.testing.assert_allclose(far.predict(Z) / scale**0.8, ref.predict(Z), rtol=1e-9)
+
+
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+def test_bic_with_singular_covariance_raises():
+    """Duplicate positions and a tiny fitted noise: R is singular, BIC undefined."""
+    Z, S = make_gp_field_data(0, n_samples=40)
+    model = GPFieldLocalizer(
+        grid_resolution=5, noise_std_bounds=(1e-9, 1e-8), signal_std_bounds=(1e3, 1e4)
+    ).fit(Z, S)
+    assert np.isfinite(model.bic(Z, S))
+    S_dup = np.vstack([S, S[:5]])
+    Z_dup = np.vstack([Z, Z[:5] + 0.3])
+    with pytest.raises(ValueError, match="not positive definite"):
+        model.bic(Z_dup, S_dup)
+    # fitting on such data fails clearly too
+    with pytest.raises(ValueError, match="raise the lower bound of noise_std_bounds"):
+        GPFieldLocalizer(
+            grid_resolution=5,
+            noise_std_bounds=(1e-12, 1e-11),
+            signal_std_bounds=(1e3, 1e4),
+        ).fit(np.vstack([Z, Z[:10] + 0.5]), np.vstack([S, S[:10]]))
+
+
+def test_verbose_levels(capsys):
+    """0 is silent; 1 reports the fit stages; 2 also every batched evaluation."""
+    Z, S = make_gp_field_data(0, n_samples=20)
+    GPFieldLocalizer(grid_resolution=5).fit(Z, S).predict(Z)
+    assert capsys.readouterr().out == ""
+    GPFieldLocalizer(grid_resolution=5, verbose=1).fit(Z, S)
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2
+    assert "fitting 4 GPs on 20 positions" in lines[0]
+    assert "25 candidate positions" in lines[1]
+    GPFieldLocalizer(grid_resolution=5, verbose=2).fit(Z, S)
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) > 3 and "evaluation 1: 4 GPs running" in lines[1]
+
+
+def test_array_parameters_are_not_modified_or_aliased():
+    Z, S = make_gp_field_data(0, n_samples=30)
+    grid = np.column_stack([np.linspace(0, 3, 12), np.linspace(3, 0, 12)])
+    subset = np.array([-1, 0, 2])
+    grid0, subset0 = grid.copy(), subset.copy()
+    model = GPFieldLocalizer(grid=grid, feature_subset=subset, refine=True).fit(Z, S)
+    model.predict(Z[:4])
+    model.predict_log_likelihood(Z[:4])
+    model.bic(Z, S)
+    np.testing.assert_array_equal(grid, grid0)
+    np.testing.assert_array_equal(subset, subset0)
+    assert not np.shares_memory(model.grid_, grid)
+    assert model.get_params()["grid"] is grid

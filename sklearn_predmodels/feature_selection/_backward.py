@@ -10,7 +10,7 @@ from sklearn.model_selection import ShuffleSplit, check_cv
 from sklearn.utils import check_random_state, get_tags
 from sklearn.utils._param_validation import HasMethods, Interval, RealNotInt, StrOptions
 from sklearn.utils.metaestimators import available_if
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 from ..metrics._localization import localization_rmse
 
@@ -158,8 +158,10 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
     support_ : ndarray of shape (`n_features_in_`,) of bool
         The selected subset ``Omega_opt``.
     ranking_ : ndarray of shape (`n_features_in_`,)
-        1 for selected features; otherwise the reverse order of elimination
-        (2 was removed last).
+        1 for selected features; the eliminated features rank ``2, 3, ...``
+        from the last removed to the first (scikit-learn's ``RFE`` convention:
+        features removed along the path after the selected size are selected
+        and rank 1).
     n_features_ : int
         Number of selected features.
     rmse_path_ : ndarray of shape (`n_features_in_` + 1,)
@@ -297,7 +299,9 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
         X_val, y_val : array-like, default=None
             An explicit validation set (the seed's 25 % "backward sequential
             elimination" subset); then ``X, y`` is the learning set and
-            ``estimator_`` is fitted on it.
+            ``estimator_`` is fitted on it. It takes precedence over ``cv`` and
+            ``validation_fraction``; ``y_val`` has the shape of ``y`` (1-D when
+            ``y`` is) and must be finite.
 
         Returns
         -------
@@ -315,8 +319,15 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
         if (X_val is None) != (y_val is None):
             raise ValueError("give both X_val and y_val, or neither.")
         if X_val is not None:
-            X_val = validate_data(self, X_val, reset=False)
-            y_val = np.asarray(y_val, dtype=float)
+            X_val = validate_data(
+                self,
+                X_val,
+                reset=False,
+                ensure_all_finite=not tags.input_tags.allow_nan,
+            )
+            y_val = check_array(
+                y_val, ensure_2d=False, dtype="numeric", input_name="y_val"
+            ).astype(float, copy=False)
             if y_val.shape[0] != X_val.shape[0] or y_val.shape[1:] != np.shape(y)[1:]:
                 raise ValueError(
                     f"y_val must have shape {(X_val.shape[0], *np.shape(y)[1:])}; got {y_val.shape}."
@@ -334,6 +345,12 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
         else:
             stop = max(1, int(m * self.n_features_to_select))
         estimator = self._base_estimator()
+        if getattr(estimator, "feature_subset", None) is not None:
+            raise ValueError(
+                "the wrapped estimator has feature_subset="
+                f"{estimator.feature_subset!r}; BackwardElimination selects the "
+                "features itself: leave feature_subset=None."
+            )
         folds, explicit = self._splits(X, y, X_val, y_val)
         use_no_refit = self.no_refit in ("auto", True) and _supports_no_refit(estimator)
         if self.no_refit is True and not use_no_refit:
@@ -391,10 +408,11 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
         removed_before = order[: m - n_keep]
         support = np.ones(m, dtype=bool)
         support[removed_before] = False
+        # scikit-learn's RFE convention: the selected features rank 1, the
+        # eliminated ones 2, 3, ... from the last removed to the first
         ranking = np.ones(m, dtype=int)
-        for rank, feature in enumerate(reversed(order), start=2):
+        for rank, feature in enumerate(reversed(removed_before), start=2):
             ranking[feature] = rank
-        ranking[support] = 1
         self.support_ = support
         self.ranking_ = ranking
         self.n_features_ = int(support.sum())
@@ -433,7 +451,7 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
         y_pred : ndarray
         """
         check_is_fitted(self)
-        return self.estimator_.predict(self.transform(X))
+        return self.estimator_.predict(self._selected(X))
 
     @available_if(_estimator_has("score"))
     def score(self, X, y):
@@ -449,7 +467,18 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
         score : float
         """
         check_is_fitted(self)
-        return self.estimator_.score(self.transform(X), y)
+        return self.estimator_.score(self._selected(X), y)
+
+    def _selected(self, X):
+        """The selected columns of ``X`` as an array, whatever ``set_output`` says
+        (``estimator_`` was fitted on an array, without feature names)."""
+        X = validate_data(
+            self,
+            X,
+            reset=False,
+            ensure_all_finite=not get_tags(self).input_tags.allow_nan,
+        )
+        return X[:, self.support_]
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

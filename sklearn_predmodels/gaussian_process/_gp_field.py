@@ -27,14 +27,28 @@ from ._se_ard import (
 )
 
 _JITTER = 1e-10  # scikit-learn's default ``alpha`` of GaussianProcessRegressor
+_SCALE_MESSAGE = (
+    "the GP fits broke down numerically (largest |feature| {0[0]:.3g}, largest "
+    "extent of the positions {0[1]:.3g}): squared distances and their products "
+    "overflow or underflow in double precision. Rescale the positions (e.g. to "
+    "metres or kilometres) and the features (e.g. WhiteningSVD or StandardScaler)."
+)
 # bytes of one (features, queries, n_samples) temporary in the refinement
 _REFINE_BLOCK_BYTES = 2 * 2**20
+
+
+def _as_float_array(value, name):
+    """``np.asarray(value, dtype=float)`` with an error naming ``name``."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numeric; got {value!r:.100}.") from exc
 
 
 def _bounds_or_auto(value, name):
     if isinstance(value, str):
         return None
-    value = np.asarray(value, dtype=float)
+    value = _as_float_array(value, name)
     if (
         value.shape != (2,)
         or not np.all(np.isfinite(value))
@@ -51,6 +65,10 @@ def _as_subset(feature_subset, n_features):
     if feature_subset is None:
         return np.arange(n_features)
     subset = np.asarray(feature_subset)
+    if subset.ndim == 1 and subset.size == 0:
+        raise ValueError(
+            "feature_subset selects no feature; at least one is needed to localize."
+        )
     if subset.dtype == bool:
         if subset.shape != (n_features,):
             raise ValueError(
@@ -118,7 +136,9 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         Newton iterations per start.
     tol : float, default=1e-6
         Stop when the infinity norm of the projected gradient of the log marginal
-        likelihood with respect to the log hyperparameters is below ``tol``.
+        likelihood with respect to the log hyperparameters is below ``tol`` (a
+        fit also stops when its relative decrease falls below ``1e-10``, or when
+        its line search finds no decrease left at working precision).
     n_jobs : int or None, default=None
         Threads for the hyperparameter search, each optimising a group of
         features (None means 1, -1 all cores). The result does not depend on it.
@@ -184,11 +204,16 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
     *Scale.* The prior mean is zero (seed: ``z_rho ~ N(0, R_rho)``), so features
     are expected centred, as whitening (2.1) leaves them; centre raw features
-    first (e.g. ``StandardScaler`` in a ``Pipeline``). The bounds and starts
-    scale with each feature's standard deviation and the positions' extent, so
-    units do not matter, except for the fixed diagonal jitter ``1e-10``
-    (scikit-learn's default ``alpha``, kept for equality with it): a feature
-    whose variance is below ``1e-8`` gets a warning.
+    first (e.g. ``StandardScaler`` in a ``Pipeline``). The "auto" bounds and
+    the starts scale with each feature's standard deviation and the positions'
+    extent, so units do not matter, except for the fixed diagonal jitter
+    ``1e-10`` (scikit-learn's default ``alpha``, kept for equality with it): a
+    feature whose variance is below ``1e-8`` gets a warning. Explicit bounds
+    are in the units of the data. Positions whose extent leaves about
+    ``[1e-75, 1e75]`` overflow double precision in the derivatives: ``fit``
+    raises a ``ValueError``, as it does when a feature's covariance is not
+    positive definite at any start (duplicate positions with a noise bound
+    near zero).
 
     References
     ----------
@@ -288,7 +313,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
     def _make_grid(self, S):
         d = S.shape[1]
         if self.grid is not None:
-            grid = np.asarray(self.grid, dtype=float)
+            grid = _as_float_array(self.grid, "grid")
             if grid.ndim == 1 and d == 1:
                 grid = grid[:, None]
             if grid.ndim != 2 or grid.shape[1] != d or grid.shape[0] < 1:
@@ -357,6 +382,8 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             )
         rng = check_random_state(self.random_state)
         lower, upper = self._log_bounds(Z, S)
+        # a bad grid fails here, before the hyperparameter search
+        grid, axes = self._make_grid(S)
         std = np.where(Z.std(axis=0) > 0, Z.std(axis=0), 1.0)
         extent = np.where(np.ptp(S, axis=0) > 0, np.ptp(S, axis=0), 1.0)
         start = np.empty((m, d + 2))
@@ -370,18 +397,24 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             print(
                 f"[GPFieldLocalizer] fitting {m} GPs on {n} positions ({len(starts)} start(s) each)"
             )
-        theta, lml, n_iter, converged = fit_se_ard(
-            S,
-            Z,
-            np.stack(starts),
-            lower,
-            upper,
-            jitter=_JITTER,
-            max_iter=self.max_iter,
-            gtol=self.tol,
-            n_jobs=self.n_jobs,
-            verbose=self.verbose,
-        )
+        try:
+            theta, lml, n_iter, converged = fit_se_ard(
+                S,
+                Z,
+                np.stack(starts),
+                lower,
+                upper,
+                jitter=_JITTER,
+                max_iter=self.max_iter,
+                gtol=self.tol,
+                n_jobs=self.n_jobs,
+                verbose=self.verbose,
+            )
+        except np.linalg.LinAlgError as exc:
+            # the derivatives overflow (e.g. squared distances beyond 1e300)
+            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S))) from exc
+        if not np.all(np.isfinite(theta)):
+            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S)))
         if not np.all(np.isfinite(lml)):
             raise ValueError(
                 "the covariance of some features is not positive definite at every start; "
@@ -399,8 +432,13 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         self.n_iter_ = n_iter
         self.positions_ = S.copy()
         self.X_train_ = Z.copy()
-        self.L_, self.alpha_, _ = factorize_se_ard(theta, S, Z, jitter=_JITTER)
-        self.grid_, axes = self._make_grid(S)
+        self.L_, self.alpha_, factorised = factorize_se_ard(theta, S, Z, jitter=_JITTER)
+        if not np.all(factorised):  # pragma: no cover - the fit evaluated them
+            raise ValueError(
+                "the covariance of some features is not positive definite at the "
+                "fitted hyperparameters; raise the lower bound of noise_std_bounds."
+            )
+        self.grid_ = grid
         if self.verbose:
             print(
                 f"[GPFieldLocalizer] predictive maps on {self.grid_.shape[0]} candidate positions"
@@ -415,7 +453,16 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             axes=axes,
             n_jobs=self.n_jobs,
         )
+        if not (
+            np.all(np.isfinite(self.mean_map_))
+            and np.all(np.isfinite(self.variance_map_))
+        ):
+            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S)))
         return self
+
+    @staticmethod
+    def _scales(Z, S):
+        return float(np.max(np.abs(Z))), float(np.max(np.ptp(S, axis=0)))
 
     # ------------------------------------------------------------ helpers
     def _subset(self):
@@ -446,11 +493,13 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             if not eval_gradient:
                 return self.log_marginal_likelihood_.copy()
             theta = np.log(self.hyperparameters_)
-        theta = np.asarray(theta, dtype=float)
+        theta = _as_float_array(theta, "theta")
         if theta.shape != self.hyperparameters_.shape:
             raise ValueError(
                 f"theta must have shape {self.hyperparameters_.shape}; got {theta.shape}."
             )
+        if not np.all(np.isfinite(theta)):
+            raise ValueError("theta contains NaN or infinity.")
         Z = self.X_train_
         return se_ard_log_marginal_likelihood(
             theta, self.positions_, Z, jitter=_JITTER, eval_gradient=eval_gradient
@@ -477,12 +526,16 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         return mean.T, var.T
 
     def _check_positions(self, S):
-        S = np.asarray(S, dtype=float)
+        S = _as_float_array(S, "positions")
         d = self.positions_.shape[1]
         if S.ndim == 1 and d == 1:
             S = S[:, None]
         if S.ndim != 2 or S.shape[1] != d:
             raise ValueError(f"positions must have shape (n, {d}); got {S.shape}.")
+        if S.shape[0] == 0:
+            raise ValueError(
+                f"positions must have at least one row; got shape {S.shape}."
+            )
         if not np.all(np.isfinite(S)):
             raise ValueError("positions contain NaN or infinity.")
         return S
@@ -599,15 +652,23 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
         ``-2 sum_{rho in Omega} L_theta_rho + |Omega| (d + 2) log n`` with the
         marginal likelihood (2.4) under the fitted hyperparameters (no refit).
+        Lower is better.
 
         Parameters
         ----------
         X : array-like of shape (n_samples, `n_features_in_`)
-        y : array-like of shape (n_samples, d) or (n_samples,)
+        y : array-like of shape (n_samples, d), or (n_samples,) when d = 1
 
         Returns
         -------
         bic : float
+
+        Raises
+        ------
+        ValueError
+            If a feature's covariance at the positions ``y`` is not positive
+            definite (duplicate positions with a tiny fitted noise), where the
+            criterion is undefined.
         """
         check_is_fitted(self)
         Z = validate_data(self, X, reset=False, dtype=np.float64)
@@ -620,6 +681,13 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         lml = se_ard_log_marginal_likelihood(
             np.log(self.hyperparameters_[subset]), S, Z[:, subset], jitter=_JITTER
         )
+        if not np.all(np.isfinite(lml)):
+            bad = subset[~np.isfinite(lml)]
+            raise ValueError(
+                f"the covariance (2.4) of feature(s) {bad.tolist()[:10]} at these "
+                "positions is not positive definite (duplicate or nearly duplicate "
+                "positions with a tiny fitted noise sigma_eps); the BIC is undefined."
+            )
         k = subset.size * self.hyperparameters_.shape[1]
         return float(-2.0 * np.sum(lml) + k * np.log(Z.shape[0]))
 
