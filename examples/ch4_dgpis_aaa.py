@@ -73,8 +73,9 @@ for pid, data in cohort.items():
         if label == "Full":
             fitted[pid] = model
             hp = model.hyperparameters_
-            row["sigma_t_days"] = hp["time_scale"] * 365.25
-            row["length_scales"] = hp["length_scales"]
+            # (sigma_f, sigma_t, sigma_1..3, sigma_eps)
+            row["sigma_t_days"] = hp[1] * 365.25
+            row["length_scales"] = hp[2:-1]
             # the seed's Jaccard-matched test threshold (Appendix B), for contrast
             model.set_params(test_threshold="jaccard")
             row["Jaccard"] = hausdorff_distance(

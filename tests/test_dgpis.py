@@ -36,9 +36,9 @@ def test_growing_sphere_radius_and_growth_rate(sphere_model):
     X, model = sphere_model
     # hyperparameters stay inside their (relative) bounds: no runaway variance
     hp = model.hyperparameters_
-    assert 0.1 <= hp["signal_std"] <= 3.0
+    assert 0.1 <= hp[0] <= 3.0  # sigma_f
     extent = np.ptp(X[:, :3], axis=0) * 1.2
-    assert np.all(hp["length_scales"] <= 0.25 * extent + 1e-9)
+    assert np.all(hp[2:5] <= 0.25 * extent + 1e-9)  # sigma_1..3
     # predicted radius one and two time units ahead (true 1.4 and 1.5)
     for t in (4.0, 5.0):
         radius = np.linalg.norm(model.predict_point_cloud(t), axis=1)
@@ -73,7 +73,7 @@ def test_predictive_variance_grows_with_horizon(sphere_model):
     )
     # the GP alone is bounded by its prior variance (the seed's argument)
     _, gp_var = model.predict_gp_field(last + 50.0)
-    assert np.all(gp_var <= model.hyperparameters_["signal_std"] ** 2 + 1e-12)
+    assert np.all(gp_var <= model.hyperparameters_[0] ** 2 + 1e-12)
     assert np.mean(variances[-1]) > 0
 
 
@@ -191,8 +191,11 @@ def test_bad_starting_hyperparameters_name_the_key():
         DGPISRegressor(**fast, hyperparameters={"time_scale": [0.1, 0.2]}).fit(X)
     given = {"signal_std": 0.5, "time_scale": 0.2, "length_scales": 0.3}
     model = DGPISRegressor(**fast, hyperparameters=given).fit(X)
-    np.testing.assert_allclose(model.hyperparameters_["length_scales"], [0.3] * 3)
-    np.testing.assert_allclose(model.hyperparameters_["time_scale"], 0.2)
+    # (sigma_f, sigma_t, sigma_1..3, sigma_eps), the seed's order
+    assert model.hyperparameters_.shape == (6,)
+    np.testing.assert_allclose(model.hyperparameters_[0], 0.5)
+    np.testing.assert_allclose(model.hyperparameters_[1], 0.2)
+    np.testing.assert_allclose(model.hyperparameters_[2:5], [0.3] * 3)
 
 
 def test_single_scan_and_row_order():
@@ -209,3 +212,36 @@ def test_single_scan_and_row_order():
     assert np.all(single.growth_rate_ == 0.0)
     var1, var2 = single.predict_field(1.0)[1], single.predict_field(2.0)[1]
     assert np.all(var2 > var1)
+
+
+def test_grid_shape_as_a_list_per_axis():
+    """grid_shape per axis as a tuple or a list (e.g. read from a config file)."""
+    rng = np.random.default_rng(0)
+    t = np.repeat([0.0, 1.0, 2.0], 60)
+    u = rng.normal(size=(180, 2))
+    X = np.c_[u / np.linalg.norm(u, axis=1, keepdims=True) * (1 + 0.1 * t[:, None]), t]
+    fast = dict(max_iter=3, n_subsample=60, max_points=120, random_state=0)
+    as_list = DGPISRegressor(grid_shape=[9, 7], **fast).fit(X)
+    as_tuple = DGPISRegressor(grid_shape=(9, 7), **fast).fit(X)
+    assert as_list.growth_rate_.shape == (9, 7)
+    np.testing.assert_array_equal(as_list.growth_rate_, as_tuple.growth_rate_)
+    with pytest.raises(ValueError, match="tuple of 2 such ints"):
+        DGPISRegressor(grid_shape=[9, 7, 5], **fast).fit(X)
+
+
+def test_jaccard_test_threshold_matches_the_training_site_pattern(sphere_model):
+    """Appendix B's Jaccard rule: the threshold whose site pattern best matches the
+    last scan's, so the extracted surface stays near that scan (documented Notes)."""
+    import copy
+
+    _, model = sphere_model
+    jaccard = copy.deepcopy(model).set_params(test_threshold="jaccard")
+    # at the last scan time both rules give the same cloud
+    np.testing.assert_allclose(
+        jaccard.predict_point_cloud(3.0), model.predict_point_cloud(3.0)
+    )
+    for t in (4.0, 5.0):
+        radius = np.median(np.linalg.norm(jaccard.predict_point_cloud(t), axis=1))
+        assert abs(radius - (1.0 + RATE * 3.0)) < 0.05  # the last scan's sphere
+        grown = np.median(np.linalg.norm(model.predict_point_cloud(t), axis=1))
+        assert grown > radius + 0.05  # the training threshold follows the growth

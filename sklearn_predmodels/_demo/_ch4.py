@@ -43,7 +43,7 @@ def run(quick=True):
     results = {
         "hausdorff_dgpis_mm": float(h_dgpis),
         "hausdorff_no_growth_mm": float(h_none),
-        "sigma_t_days": float(model.hyperparameters_["time_scale"] * 365.25),
+        "sigma_t_days": float(model.hyperparameters_[1] * 365.25),
         "true_diameter_mm": float(data.max_diameters[-1]),
         "variance_ratio_2y": float(ratio),
         "seconds": time.perf_counter() - start,

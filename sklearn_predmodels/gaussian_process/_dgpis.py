@@ -124,7 +124,9 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     Parameters
     ----------
     grid_shape : int or tuple of int, default=40
-        Grid sites per spatial axis (the seed's 40 x 40 x 40).
+        Grid sites per spatial axis: one int for every axis (40 gives the
+        seed's 40 x 40 x 40 grid for 3-D points), or one int per axis (a tuple
+        or a list).
     padding : float, default=0.1
         Fraction of the data extent added on each side of the bounding box.
     prior_mean : float, default=1.0
@@ -193,9 +195,13 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
 
     Attributes
     ----------
-    hyperparameters_ : dict
-        Fitted ``signal_std``, ``time_scale``, ``length_scales``, ``noise_std``
-        (data units; the seed's Table 4.2 column ``Phi_i``).
+    hyperparameters_ : ndarray of shape (n_features_in_ + 2,)
+        Fitted ``(sigma_f, sigma_t, sigma_1, ..., sigma_d, sigma_eps)`` in data
+        units, the seed's order (section 4.2.2; Table 4.2 column ``Phi_i``):
+        signal std, time scale, one length scale per spatial axis
+        (``d = n_features_in_ - 1``), noise std. The keys of the
+        ``hyperparameters`` parameter name them: ``signal_std``,
+        ``time_scale``, ``length_scales``, ``noise_std``.
     log_marginal_likelihood_value_ : float
         Log marginal likelihood of the subsample at the fitted hyperparameters.
     grid_ : tuple of ndarray
@@ -292,11 +298,11 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     """
 
     _parameter_constraints: dict = {
-        "grid_shape": [Interval(Integral, 2, None, closed="left"), tuple],
+        "grid_shape": [Interval(Integral, 2, None, closed="left"), tuple, list],
         "padding": [Interval(Real, 0, None, closed="left")],
         "prior_mean": [Real],
         "covariance": [StrOptions({"diag", "block"})],
-        "block_size": [Interval(Integral, 1, None, closed="left"), tuple],
+        "block_size": [Interval(Integral, 1, None, closed="left"), tuple, list],
         "n_jobs": [Integral, None],
         "last_k_scans": [Interval(Integral, 2, None, closed="left"), None],
         "n_time_bins": [Interval(Integral, 1, None, closed="left"), None],
@@ -382,7 +388,7 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     # ------------------------------------------------------------------ #
 
     def _per_axis(self, value, name, n_dims, minimum):
-        if isinstance(value, tuple):
+        if isinstance(value, (tuple, list)):
             if len(value) != n_dims or not all(
                 isinstance(v, Integral) and v >= minimum for v in value
             ):
@@ -509,12 +515,10 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         )
         sf, st, ls, sn = unpack(theta, n_dims)
         self._theta = theta
-        self.hyperparameters_ = {
-            "signal_std": float(sf),
-            "time_scale": float(st * self._span),
-            "length_scales": ls * self._extent,
-            "noise_std": float(sn),
-        }
+        # the seed's order (sigma_f, sigma_t, sigma_1..sigma_d, sigma_eps)
+        self.hyperparameters_ = np.r_[
+            float(sf), float(st * self._span), ls * self._extent, float(sn)
+        ]
         self._log(f"hyperparameters {self.hyperparameters_}")
 
         # 2. GP posterior (4.5) on the grid at each scan time
