@@ -133,9 +133,9 @@ def test_axial_coupling_smooths_the_curve():
 
 
 def test_alpha_4_is_flatter_topped():
-    params = np.array([[0.8, 2.0, 11.0]])
-    D2 = simulate_mdc_growth(params, [8.0], alpha=2)[0, 0]
-    D4 = simulate_mdc_growth(params, [8.0], alpha=4)[0, 0]
+    # the same half-width (2 cm): sigma_d**(2 / alpha), so sigma_d = 4 for alpha = 4
+    D2 = simulate_mdc_growth([[0.8, 2.0, 11.0]], [8.0], alpha=2)[0, 0]
+    D4 = simulate_mdc_growth([[0.8, 4.0, 11.0]], [8.0], alpha=4)[0, 0]
     near = slice(100, 121)  # +- 1 cm around the centre
     assert D4[near].min() > D2[near].min()
 
@@ -148,7 +148,13 @@ def test_damage_profile_is_seed_eq_5_1():
         elastin_damage(s, k_d, sigma_d, mu_d, 2), literal, rtol=1e-14
     )
     d4 = elastin_damage(s, k_d, sigma_d, mu_d, 4)
-    np.testing.assert_allclose(d4, k_d * np.exp(-0.5 * ((s - mu_d) / sigma_d) ** 4))
+    # the seed's (5.1) literally: the exponent alpha on |s - mu_d|, sigma_d squared
+    np.testing.assert_allclose(
+        d4, k_d * np.exp(-((s - mu_d) ** 4) / (2 * sigma_d**2)), rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        elastin_damage(5.5, 0.5, 2.0, 11.0, alpha=4), 0.5 * np.exp(-(5.5**4) / 8)
+    )
 
 
 def test_vectorised_batch_equals_single_runs(family):

@@ -102,6 +102,14 @@ def test_ishigami_sobol_indices_at_order_10():
     np.testing.assert_allclose(first, ISHIGAMI["S"], atol=1e-3)
     np.testing.assert_allclose(total, ISHIGAMI["ST"], atol=1e-3)
     assert abs(pcm.mean_ - ISHIGAMI["mean"]) < 1e-6
+    # order = points per input (degrees 0..9): the variance within 1e-3 relative
+    # (5.5e-3 absolute); one more point (chaospy's "order 10": degree 10) is
+    # within 1e-3 absolute
+    assert abs(pcm.variance_ - ISHIGAMI["variance"]) < 1e-3 * ISHIGAMI["variance"]
+    pcm11 = PCMSurrogate([stats.uniform(-np.pi, 2 * np.pi)] * 3, order=11)
+    X11 = pcm11.collocation_points()
+    pcm11.fit(X11, ishigami(X11))
+    assert abs(pcm11.variance_ - ISHIGAMI["variance"]) < 1e-3
 
 
 def test_ishigami_moments_and_sobol_at_order_12():

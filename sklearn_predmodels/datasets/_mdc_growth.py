@@ -24,10 +24,10 @@ _RUPTURE_RATIO = 5.0
 def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
     """Elastin damage profile along the centerline (seed eq. (5.1)).
 
-    ``d(s) = k_d exp(-|s - mu_d|**alpha / (2 sigma_d**alpha))``; for ``alpha = 2``
-    this is (5.1) exactly, and for other ``alpha`` ``sigma_d`` stays a width (in
-    the units of ``s``) instead of carrying the units ``s**(alpha/2)`` it has in
-    the literal (5.1).
+    ``d(s) = k_d exp(-|s - mu_d|**alpha / (2 sigma_d**2))``, (5.1) as the seed
+    writes it. For ``alpha = 2`` ``sigma_d`` is the Gaussian width (in the
+    units of ``s``); for other ``alpha`` it carries the units ``s**(alpha/2)``
+    (the half-width at ``d = k_d / e^(1/2)`` is ``sigma_d**(2/alpha)``).
 
     Parameters
     ----------
@@ -48,7 +48,8 @@ def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
         raise ValueError(f"sigma_d must be positive (a width); got {sigma_d!r}.")
     if not (np.isscalar(alpha) and np.isfinite(alpha) and alpha > 0):
         raise ValueError(f"alpha must be a positive number; got {alpha!r}.")
-    return k_d * np.exp(-0.5 * (np.abs(s - mu_d) / sigma_d) ** alpha)
+    sigma_d = np.asarray(sigma_d, dtype=float)
+    return k_d * np.exp(-(np.abs(s - mu_d) ** alpha) / (2.0 * sigma_d**2))
 
 
 def _check_parameters(parameters, centerline_length):
