@@ -605,3 +605,27 @@ def test_verbose_reports_maximum_likelihood_progress(capsys):
     out = capsys.readouterr().out
     assert "maximum likelihood (true track): EKF pass 20, log-likelihood" in out
     assert "sigma_e=" in out
+
+
+def test_run_rmse_is_mean_and_std_over_the_particle_filter_runs():
+    """Seed Table 3.1 reports the PF as (mu, sigma) of the RMSE over runs."""
+    X, states = _data(n=200, missing=0.2)
+    truth = states[:, :2]
+    pf = KalmanSmoother(
+        method="pf",
+        n_particles=200,
+        n_runs=4,
+        process_noise=(0.05, 0.02),
+        random_state=0,
+    ).fit(X, truth)
+    runs = pf.predict_runs(X)
+    per_run = [_rmse(run, truth) for run in runs]
+    mean, std = pf.run_rmse(X, truth)
+    assert mean == pytest.approx(np.mean(per_run), rel=1e-12)
+    assert std == pytest.approx(np.std(per_run), rel=1e-12)
+    assert std > 0  # the runs differ
+    ekf = KalmanSmoother(method="ekf", process_noise=(0.05, 0.02)).fit(X, truth)
+    mean_ekf, std_ekf = ekf.run_rmse(X, truth)
+    assert mean_ekf == pytest.approx(_rmse(ekf.predict(X), truth)) and std_ekf == 0.0
+    with pytest.raises(ValueError, match="true planar positions"):
+        pf.run_rmse(X, truth[:, :1])

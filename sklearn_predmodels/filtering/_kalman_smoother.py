@@ -174,8 +174,9 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
     n_particles : int, default=800
         Particles of ``method="pf"`` (the seed's 800).
     n_runs : int, default=1
-        Independent particle-filter runs; ``predict`` averages them and
-        ``predict_runs`` returns each (seed Table 3.1, "(mu, sigma)").
+        Independent particle-filter runs; ``predict`` averages them,
+        ``predict_runs`` returns each and ``run_rmse`` the mean and standard
+        deviation of their RMSEs (seed Table 3.1, "(mu, sigma)").
     random_state : int, RandomState instance or None, default=None
         Seeds the particle filter and the composed-mode folds.
     verbose : int, default=0
@@ -704,6 +705,30 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         if self.method == "pf":
             return self._run_pf(obs, C)[0][..., :2]
         return self.predict(X)[None]
+
+    def run_rmse(self, X, y):
+        """Mean and standard deviation over the runs of the RMSE (2.12) against ``y``.
+
+        The seed's Table 3.1 reports the particle filter as ``(mu, sigma)`` of
+        the localization RMSE over independent Monte Carlo runs: this is that
+        pair for the ``n_runs`` runs of :meth:`predict_runs` (a deterministic
+        method has one run and ``sigma = 0``).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_columns)
+        y : array-like of shape (n_samples, 2)
+            True positions.
+
+        Returns
+        -------
+        mean, std : float
+            Of the per-run RMSEs (``std`` with ``ddof=0``).
+        """
+        runs = self.predict_runs(X)
+        y = self._check_y(y, runs.shape[1])
+        rmse = np.sqrt(np.mean(np.sum((runs - y[None]) ** 2, axis=2), axis=1))
+        return float(rmse.mean()), float(rmse.std())
 
     def predict_particles(self, X, steps):
         """Run 0's particles and weights at the given rows (seed Figure 3.10).
