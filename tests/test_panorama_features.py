@@ -156,6 +156,26 @@ def test_bow_codebook_is_learned_and_reproducible(world):
     assert pf.get_feature_names_out()[8] == "bow_9"
 
 
+def test_bow_with_sift_descriptors(world):
+    """descriptor="sift" (OpenCV's free SIFT, 128-D): codebook and word histograms."""
+    geo = dict(
+        center=world.center,
+        inner_radius=world.inner_radius,
+        outer_radius=world.outer_radius,
+        panorama_shape=(64, 256),
+    )
+    kw = dict(features=("bow",), n_words=8, random_state=0, **geo)
+    sift = PanoramaFeatures(descriptor="sift", **kw)
+    a = sift.fit_transform(world.images)
+    assert sift.codebook_.shape == (8, 128)
+    np.testing.assert_allclose(a.sum(axis=1), 1.0)
+    # reproducible, and a different vocabulary from ORB's binary descriptors
+    again = PanoramaFeatures(descriptor="sift", **kw).fit_transform(world.images)
+    np.testing.assert_array_equal(again, a)
+    orb = PanoramaFeatures(descriptor="orb", **kw).fit(world.images)
+    assert orb.codebook_.shape == (8, 256)
+
+
 def test_bow_with_too_few_descriptors_raises():
     with pytest.raises(ValueError, match="descriptors"):
         PanoramaFeatures(features=("bow",), n_words=5).fit(np.zeros((3, 20, 20)))
