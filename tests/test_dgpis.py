@@ -146,6 +146,30 @@ def test_block_covariance_recovers_growth():
     assert abs(np.median(radius) - 1.4) < 0.1
     fields = model.sample_fields(4.0, 5, random_state=0)
     assert np.all(np.isfinite(fields))
+    # blocks are independent: n_jobs over blocks gives the same EM
+    threaded = DGPISRegressor(**{**model.get_params(), "n_jobs": 2}).fit(X)
+    np.testing.assert_allclose(threaded.growth_rate_, model.growth_rate_, atol=1e-12)
+    np.testing.assert_allclose(threaded.em_log_likelihood_, model.em_log_likelihood_)
+
+
+def test_off_surface_values_shift_the_field():
+    """y may give off-surface field values (the default is 0 on the surface)."""
+    X = _sphere_scans(n=150, seed=2)
+    fast = dict(grid_shape=8, max_iter=2, n_subsample=200, random_state=0)
+    on_surface = DGPISRegressor(**fast).fit(X)
+    explicit_zeros = DGPISRegressor(**fast).fit(X, np.zeros(len(X)))
+    np.testing.assert_allclose(explicit_zeros.growth_rate_, on_surface.growth_rate_)
+    # points inside the sphere labelled -1: the field there is pulled below 0
+    inner = X.copy()
+    inner[:, :3] *= 0.5
+    both = DGPISRegressor(**fast).fit(
+        np.vstack([X, inner]), np.r_[np.zeros(len(X)), -np.ones(len(inner))]
+    )
+    t_last = X[:, 3].max()
+    centre = both.predict(np.array([[0.0, 0.0, 0.0, t_last]]))
+    assert centre[0] < on_surface.predict(np.array([[0.0, 0.0, 0.0, t_last]]))[0]
+    with pytest.raises(ValueError):
+        DGPISRegressor(**fast).fit(X, np.zeros(len(X) - 1))
 
 
 def test_last_k_scans_and_time_bins():
