@@ -124,14 +124,14 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
 
     Attributes
     ----------
-    mean_ : ndarray of shape (n_features_in_,)
+    mean_ : ndarray of shape (`n_features_in_`,)
         The mean ``mu_y`` of the learning set.
-    components_ : ndarray of shape (n_components_, n_features_in_)
+    components_ : ndarray of shape (`n_components_`, `n_features_in_`)
         Principal directions ``U^T`` by decreasing variance; the largest
         absolute entry of each row is positive.
-    explained_variance_ : ndarray of shape (n_components_,)
+    explained_variance_ : ndarray of shape (`n_components_`,)
         The kept eigenvalues ``S`` of the sample covariance.
-    explained_variance_ratio_ : ndarray of shape (n_components_,)
+    explained_variance_ratio_ : ndarray of shape (`n_components_`,)
         ``explained_variance_`` over the total variance.
     n_components_ : int
         Number of whitened directions kept.
@@ -139,7 +139,7 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
         Number of non-null directions of the learning set.
     n_features_in_ : int
         Number of features seen during ``fit``.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Names of features seen during ``fit``, when X has string column names.
 
     See Also
@@ -222,7 +222,7 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
 
         Returns
         -------
-        Z : ndarray of shape (n_samples, n_components_)
+        Z : ndarray of shape (n_samples, `n_components_`)
             The whitened learning set: identity sample covariance.
         """
         return self._fit(X)
@@ -258,12 +258,12 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
 
         Parameters
         ----------
-        X : array-like of shape (n_samples, n_features_in_)
+        X : array-like of shape (n_samples, `n_features_in_`)
             Feature vectors.
 
         Returns
         -------
-        Z : ndarray of shape (n_samples, n_components_)
+        Z : ndarray of shape (n_samples, `n_components_`)
             ``S^{-1/2} U^T (x - mu_y)`` for each row ``x``; same dtype as ``X``
             for float32 and float64 input.
         """
@@ -280,12 +280,12 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
 
         Parameters
         ----------
-        X : array-like of shape (n_samples, n_components_)
+        X : array-like of shape (n_samples, `n_components_`)
             Whitened vectors.
 
         Returns
         -------
-        Y : ndarray of shape (n_samples, n_features_in_)
+        Y : ndarray of shape (n_samples, `n_features_in_`)
             Feature vectors.
         """
         check_is_fitted(self)

@@ -270,7 +270,7 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
     ----------
     n_features_in_ : int
         ``X.shape[1]`` seen in ``fit`` (the image height for 3-D and 4-D input).
-    feature_names_in_ : ndarray of shape (n_features_in_,)
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
         Column names of a DataFrame ``X`` (2-D input only).
     image_shape_ : tuple of int
         Shape of one input image.
@@ -577,7 +577,7 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
 
         Returns
         -------
-        features : ndarray of shape (n, n_features_out_)
+        features : ndarray of shape (n, `n_features_out_`)
         """
         check_is_fitted(self)
         features, geometry = self._check_settings()

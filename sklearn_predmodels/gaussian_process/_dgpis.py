@@ -195,7 +195,7 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
 
     Attributes
     ----------
-    hyperparameters_ : ndarray of shape (n_features_in_ + 2,)
+    hyperparameters_ : ndarray of shape (`n_features_in_` + 2,)
         Fitted ``(sigma_f, sigma_t, sigma_1, ..., sigma_d, sigma_eps)`` in data
         units, the seed's order (section 4.2.2; Table 4.2 column ``Phi_i``):
         signal std, time scale, one length scale per spatial axis
@@ -208,9 +208,9 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         Coordinates of the grid along each spatial axis.
     scan_times_ : ndarray of shape (n_scans,)
         Training scan times.
-    scan_fields_ : ndarray of shape (n_scans, *grid_shape)
+    scan_fields_ : ndarray of shape (n_scans, ``*grid_shape``)
         GP posterior mean at each scan time: the observations ``y(x, t)`` (4.9).
-    scan_variances_ : ndarray of shape (n_scans, *grid_shape)
+    scan_variances_ : ndarray of shape (n_scans, ``*grid_shape``)
         GP posterior variances: ``Sigma_v(t)`` (diagonal).
     growth_rate_ : ndarray of shape grid_shape
         The growth-rate field ``A(x)`` (4.8), field units per time unit.
@@ -893,7 +893,7 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
 
         Returns
         -------
-        fields : ndarray of shape (n_samples, *grid_shape)
+        fields : ndarray of shape (n_samples, ``*grid_shape``)
         """
         check_is_fitted(self)
         t = self._check_time(t)
@@ -958,7 +958,7 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
 
         Returns
         -------
-        velocity : ndarray of shape (*grid_shape, n_features - 1)
+        velocity : ndarray of shape (``*grid_shape``, n_features - 1)
         """
         mean, _ = self.predict_field(t)
         grads = np.gradient(mean, *self._spacing())

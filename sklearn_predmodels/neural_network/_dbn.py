@@ -177,9 +177,9 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         ``pretrain=False``.
     pretrain_errors_ : list of list of float
         Per RBM, the reconstruction error after each pre-training epoch.
-    input_mean_, input_scale_ : ndarray of shape (n_features_in_,)
+    input_mean_, input_scale_ : ndarray of shape (`n_features_in_`,)
         Standardisation of the inputs (unit-variance Gaussian visible units).
-    target_min_, target_range_ : ndarray of shape (n_outputs_,)
+    target_min_, target_range_ : ndarray of shape (`n_outputs_`,)
         Min-max scaling of the targets to [0, 1] for the sigmoid output layer (a
         constant output is mapped to 0.5, with ``target_range_`` 1).
     loss_curve_ : list of float

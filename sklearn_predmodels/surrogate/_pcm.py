@@ -230,9 +230,9 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
     ----------
     distributions_ : list of frozen distributions
         The input PDFs used.
-    orders_ : ndarray of shape (n_features_in_,)
+    orders_ : ndarray of shape (`n_features_in_`,)
         ``N`` for each input.
-    multi_indices_ : ndarray of shape (n_terms, n_features_in_)
+    multi_indices_ : ndarray of shape (n_terms, `n_features_in_`)
         Degrees of every term, first input slowest.
     coef_ : ndarray of shape (n_terms, n_outputs)
         The coefficients ``beta`` of the orthonormal expansion.
@@ -244,9 +244,9 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
         ``"collocation"`` when ``X`` was the collocation design (exact
         interpolation), else ``"least_squares"``.
     n_features_in_ : int
-        Number of inputs seen during :term:`fit`.
-    feature_names_in_ : ndarray of shape (n_features_in_,)
-        Names of features seen during :term:`fit`, when X has string column names.
+        Number of inputs seen during ``fit``.
+    feature_names_in_ : ndarray of shape (`n_features_in_`,)
+        Names of features seen during ``fit``, when X has string column names.
 
     See Also
     --------
