@@ -246,6 +246,18 @@ def main():
         f"- GP beats BoW (Case 2, unfixed): {gp_best:.3f} m vs {bow_rmse:.3f} m -> "
         f"{'holds' if gp_best < bow_rmse else 'does not hold'}"
     )
+    # the seed: "For Case 1, the SP shows the lowest localization RMSE ... For
+    # Case 2, the histogram" (selected features, exact positions, unfixed yaw)
+    for case, case_rows, seed_best in (
+        ("Case 1", rows1, "sp"),
+        ("Case 2", rows2, "hist"),
+    ):
+        plain = {r["case"]: r["be_T"] for r in case_rows if r["case"] in FAMILIES}
+        best = min(plain, key=plain.get)
+        print(
+            f"- lowest test RMSE in {case}: {best} ({plain[best]:.3f} m; seed: "
+            f"{seed_best}) -> {'holds' if best == seed_best else 'does not hold'}"
+        )
     for case, case_rows in (("Case 1", rows1), ("Case 2", rows2)):
         noisy_rmse = np.mean([r["be_T"] for r in case_rows if "noisy" in r["case"]])
         exact_rmse = np.mean(
