@@ -42,6 +42,19 @@ def render():
         ]
         lines += [".. autosummary::", "   :toctree: generated/", ""]
         lines += [f"   {public}" for public in module.__all__] + [""]
+    # the inherited RegressorMixin.score docstring refers to sklearn's
+    # :ref:`r2_score` user-guide label, which an offline build cannot resolve
+    lines += [
+        ".. _r2_score:",
+        "",
+        "Scores",
+        "------",
+        "",
+        "The ``score`` of every regressor here is scikit-learn's coefficient of",
+        "determination :math:`R^2` of the predictions (``sklearn.metrics.r2_score``),",
+        "averaged uniformly over outputs (positions, curve sites).",
+        "",
+    ]
     return "\n".join(lines)
 
 
