@@ -13,7 +13,6 @@ from sklearn_predmodels.gaussian_process._se_ard import (
     batched_minimize,
     field_log_likelihood,
     se_ard_log_marginal_likelihood,
-    se_ard_predict,
 )
 from sklearn_predmodels.metrics import localization_rmse
 from sklearn_predmodels.utils._test_common._localization_gp import make_gp_field_data
@@ -467,10 +466,18 @@ def test_refinement_objective_and_gradient():
             theta, S, R_inv, model.alpha_, noise, Zq, s, eval_gradient=False
         ),
     )
-    # the gradient against the one assembled from se_ard_predict's derivatives
-    _, _, dmean, dvar = se_ard_predict(
-        theta, S, model.L_, model.alpha_, s, return_grad=True
+    # the gradient against (2.6)'s derivatives written out densely:
+    # dc/ds_l = -c (s_l - s_il) / l_l^2, dmu = dc^T alpha, dsigma^2 = -2 dc^T R^-1 c
+    sf, _, *ls = model.hyperparameters_.T
+    ls = np.array(ls).T  # (k, d)
+    diff = s[:, None, :] - S[None, :, :]  # (q, n, d)
+    c = sf[:, None, None] ** 2 * np.exp(
+        -0.5 * np.einsum("qnd,kd->kqn", diff**2, 1 / ls**2)
     )
+    dc = -c[..., None] * diff[None] / ls[:, None, None, :] ** 2  # (k, q, n, d)
+    R_inv_dense = np.linalg.inv(model.L_ @ model.L_.transpose(0, 2, 1))
+    dmean = np.einsum("kqnd,kn->kqd", dc, model.alpha_)
+    dvar = -2 * np.einsum("kqnd,knm,kqm->kqd", dc, R_inv_dense, c)
     v = var.T + noise[:, None]
     r = Zq.T - mean.T
     expected = np.einsum("kq,kqd->qd", -r / v, dmean) + np.einsum(

@@ -21,7 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from joblib import effective_n_jobs
-from scipy.linalg import lapack, solve_triangular
+from scipy.linalg import lapack
 from threadpoolctl import threadpool_limits
 
 LOG_2PI = np.log(2.0 * np.pi)
@@ -32,20 +32,27 @@ LOG_2PI = np.log(2.0 * np.pi)
 _CHUNK_BYTES = 8 * 2**20
 
 
-def _feature_chunks(n_features, per_feature_bytes, max_bytes=_CHUNK_BYTES):
-    """Slices over features so that one chunk uses about ``max_bytes``."""
-    step = int(max(1, min(n_features, max_bytes // max(per_feature_bytes, 1))))
-    return [
-        slice(start, min(start + step, n_features))
-        for start in range(0, n_features, step)
-    ]
-
-
 def squared_differences(S1, S2):
     """Per-dimension squared differences ``(d, n1, n2)`` of two position sets."""
     S1 = np.asarray(S1, dtype=float)
     S2 = np.asarray(S2, dtype=float)
     return (S1.T[:, :, None] - S2.T[:, None, :]) ** 2
+
+
+def _inverse_from_cholesky(factor, lower, out):
+    """``R^-1`` into ``out`` (full, symmetric) from a Cholesky factor of ``R``.
+
+    ``factor`` is F-contiguous (LAPACK's layout) and is overwritten by ``potri``,
+    which fills one triangle; the other is its transpose. False when ``potri``
+    fails.
+    """
+    n = out.shape[0]
+    inv, info = lapack.dpotri(factor, lower=lower, overwrite_c=1)
+    if info != 0:  # pragma: no cover - potri after a successful potrf
+        return False
+    np.add(inv, inv.T, out=out)  # the filled triangle + its transpose
+    out.reshape(n * n)[:: n + 1] *= 0.5
+    return True
 
 
 class _SEARDEvaluator:
@@ -58,7 +65,7 @@ class _SEARDEvaluator:
     ``(n, n)`` quantity is formed once and products with it are BLAS calls:
 
     - the exponent of the kernel is one matrix-vector product with the stack
-      ``[D_1, ..., D_d, 1]`` of squared differences;
+      ``[1, D_1, ..., D_d]`` of squared differences;
     - with ``W = (alpha alpha^T - R^-1) o Kf`` (``o`` the elementwise product),
       the gradient and the second-derivative terms of the Hessian are the sums
       ``sum(W)``, ``sum(W o D_l)`` and ``sum(W o D_a o D_b)``: one
@@ -81,42 +88,34 @@ class _SEARDEvaluator:
         n, d = S.shape
         self.n, self.d, self.jitter = n, d, float(jitter)
         D = squared_differences(S, S)  # (d, n, n)
-        self.D = D
-        ones = np.ones((1, n * n))
-        # kernel exponent: [-0.5 / l_1^2, ..., -0.5 / l_d^2, log sigma_f^2] @ D_aug
-        self.D_aug = np.vstack([D.reshape(d, n * n), ones])
         self.pairs = [(a, b) for a in range(d) for b in range(a, d)]
+        # [1, D_1..D_d, D_a o D_b (a <= b)]: its first d + 1 rows give the
+        # kernel exponent, all of them the derivative sums
+        self.D_sums = np.empty((1 + d + len(self.pairs), n * n))
+        self.D_sums[0] = 1.0
+        self.D_sums[1 : 1 + d] = D.reshape(d, n * n)
+        for k, (a, b) in enumerate(self.pairs):
+            np.multiply(D[a], D[b], out=self.D_sums[1 + d + k].reshape(n, n))
+        self.D = self.D_sums[1 : 1 + d].reshape(d, n, n)
+        self.sums = np.empty(self.D_sums.shape[0])
+        self.coef = np.empty(d + 1)
+        # work arrays (np.empty: memory is only touched when first used)
         self.Kf = np.empty((n, n))
         self.R = np.empty((n, n), order="F")  # factorised in place by LAPACK
-        self.coef = np.empty(d + 1)
-        self.D_sums = None  # the derivatives' arrays, allocated on first use
-        self.hessian_ready = False
-
-    def _allocate_derivatives(self, eval_hessian):
-        n, d = self.n, self.d
-        if self.D_sums is None:
-            D = self.D
-            ones = np.ones((1, n * n))
-            self.D_sums = np.vstack(
-                [ones, D.reshape(d, n * n)]
-                + [(D[a] * D[b]).reshape(1, n * n) for a, b in self.pairs]
-            )
-            self.sums = np.empty(self.D_sums.shape[0])
-            self.R_inv = np.empty((n, n))
-            self.W = np.empty((n, n))
-        if eval_hessian and not self.hessian_ready:
-            self.G = np.empty((d, n, n))
-            self.B = np.empty((d, n, n))
-            self.Bt = np.empty((d, n, n))
-            self.hessian_ready = True
+        self.R_inv = np.empty((n, n))
+        self.W = np.empty((n, n))
+        self.G = np.empty((d, n, n))
+        self.B = np.empty((d, n, n))
+        self.Bt = np.empty((d, n, n))
 
     def _factorise(self, theta):
         """Kernel ``Kf`` and the Cholesky factor of ``R`` (in place); False if not PD."""
         n, d = self.n, self.d
-        self.coef[:d] = -0.5 * np.exp(-2.0 * theta[2:])
-        self.coef[d] = 2.0 * theta[0]
+        # exponent log sigma_f^2 - 0.5 sum_l D_l / l_l^2
+        self.coef[0] = 2.0 * theta[0]
+        self.coef[1:] = -0.5 * np.exp(-2.0 * theta[2:])
         Kf = self.Kf
-        np.dot(self.coef, self.D_aug, out=Kf.reshape(n * n))
+        np.dot(self.coef, self.D_sums[: d + 1], out=Kf.reshape(n * n))
         np.exp(Kf, out=Kf)
         noise = np.exp(2.0 * theta[1]) + self.jitter
         R_c = self.R.T  # C-contiguous view of the same memory; Kf is symmetric
@@ -138,17 +137,13 @@ class _SEARDEvaluator:
         """``(lml, grad, hess)`` at ``theta`` (``hess`` None without ``eval_hessian``)."""
         n, d = self.n, self.d
         p = d + 2
-        self._allocate_derivatives(eval_hessian)
         L, noise = self._factorise(theta)
         if L is None:
             return -np.inf, np.zeros(p), (np.zeros((p, p)) if eval_hessian else None)
         logdet = 2.0 * np.log(np.diagonal(L)).sum()
-        inv, info = lapack.dpotri(L, lower=1, overwrite_c=1)
-        if info != 0:  # pragma: no cover - potri after a successful potrf
-            return -np.inf, np.zeros(p), (np.zeros((p, p)) if eval_hessian else None)
         R_inv = self.R_inv
-        np.add(inv, inv.T, out=R_inv)  # lower triangle + its transpose
-        R_inv.reshape(n * n)[:: n + 1] *= 0.5
+        if not _inverse_from_cholesky(L, 1, R_inv):  # pragma: no cover
+            return -np.inf, np.zeros(p), (np.zeros((p, p)) if eval_hessian else None)
         alpha = R_inv @ z
         lml = -0.5 * (z @ alpha) - 0.5 * logdet - 0.5 * n * LOG_2PI
         se2 = np.exp(2.0 * theta[1])
@@ -598,16 +593,8 @@ def factorize_se_ard(theta, S, Z, *, jitter=1e-10):
     return L, alpha, ok
 
 
-def _trsm(L, B):
-    """``L[k]^-1 B[k]`` for a stack of lower-triangular ``L`` (a loop: LAPACK per matrix)."""
-    out = np.empty_like(B)
-    for j in range(L.shape[0]):
-        out[j] = solve_triangular(L[j], B[j], lower=True, check_finite=False)
-    return out
-
-
 def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
-    """:func:`se_ard_predict` without gradients: feature by feature, buffers reused.
+    """:func:`se_ard_predict`: feature by feature, in reused buffers.
 
     For each feature and block of positions the cross-covariance ``C^T``
     (n, q_block) is written into one reused buffer, ``mean = alpha^T C^T`` is a
@@ -690,9 +677,7 @@ def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
     return mean, var
 
 
-def se_ard_predict(
-    theta, S, L, alpha, S_new=None, *, axes=None, return_grad=False, n_jobs=None
-):
+def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, n_jobs=None):
     """Predictive mean and latent variance (2.6) of every feature at new positions.
 
     Parameters
@@ -709,12 +694,8 @@ def se_ard_predict(
         The SE kernel factorises over dimensions, so the covariances are
         products of ``d`` small factors: ``sum(len(a))`` exponentials per
         training point instead of ``prod(len(a))``.
-    return_grad : bool, default=False
-        Also return the derivatives with respect to the position (not with
-        ``axes``).
     n_jobs : int or None, default=None
-        Threads over groups of features (joblib's convention), without
-        ``return_grad``.
+        Threads over groups of features (joblib's convention).
 
     Returns
     -------
@@ -723,63 +704,14 @@ def se_ard_predict(
     var : ndarray of shape (m, q)
         ``sigma_f^2 - C^T R^-1 C`` (seed eq. (2.6)), clipped at zero: the variance
         of the latent field, without the observation noise.
-    dmean, dvar : ndarrays of shape (m, q, d), optional
     """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     S = np.asarray(S, dtype=float)
-    m = theta.shape[0]
-    n, d = S.shape
-    if not return_grad:
-        if axes is not None:
-            axes = [np.asarray(a, dtype=float).ravel() for a in axes]
-        else:
-            S_new = np.asarray(S_new, dtype=float)
-        return _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs)
     if axes is not None:
-        if return_grad:
-            raise ValueError("return_grad is not available with axes.")
         axes = [np.asarray(a, dtype=float).ravel() for a in axes]
-        q = int(np.prod([a.size for a in axes]))
-        # per-dimension squared differences (n_l, n)
-        D_axes = [(a[:, None] - S[None, :, j]) ** 2 for j, a in enumerate(axes)]
     else:
         S_new = np.asarray(S_new, dtype=float)
-        q = S_new.shape[0]
-        diff = S_new[:, None, :] - S[None, :, :]  # (q, n, d)
-        D = np.moveaxis(diff**2, -1, 0)  # (d, q, n)
-    mean = np.empty((m, q))
-    var = np.empty((m, q))
-    if return_grad:
-        dmean = np.empty((m, q, d))
-        dvar = np.empty((m, q, d))
-    per_feature = 8 * q * n * (3 + (2 * d if return_grad else 0))
-    for sl in _feature_chunks(m, per_feature, max_bytes=2 * _CHUNK_BYTES):
-        th = theta[sl]
-        k = th.shape[0]
-        sf2 = np.exp(2.0 * th[:, 0])
-        inv_l2 = np.exp(-2.0 * th[:, 2:])  # (k, d)
-        if axes is not None:
-            C = sf2[:, None, None] * np.ones((k, 1, n))
-            for j, Dj in enumerate(D_axes):
-                Ej = np.exp(-0.5 * inv_l2[:, j, None, None] * Dj[None])  # (k, n_j, n)
-                C = (C[:, :, None, :] * Ej[:, None, :, :]).reshape(k, -1, n)
-        else:
-            expo = np.einsum("kd,dqn->kqn", inv_l2, D)
-            C = sf2[:, None, None] * np.exp(-0.5 * expo)  # (k, q, n)
-        mean[sl] = np.einsum("kqn,kn->kq", C, alpha[sl])
-        V = _trsm(L[sl], C.transpose(0, 2, 1))
-        var[sl] = np.maximum(sf2[:, None] - np.einsum("knq,knq->kq", V, V), 0.0)
-        if return_grad:
-            # dC/ds_l = -C (s_l - s_il) / l_l^2
-            dC = -C[:, :, :, None] * diff[None] * inv_l2[:, None, None, :]  # (k,q,n,d)
-            dmean[sl] = np.einsum("kqnd,kn->kqd", dC, alpha[sl])
-            # dvar/ds_l = -2 (L^-1 dC_l) . (L^-1 C)
-            rhs = dC.transpose(0, 2, 1, 3).reshape(k, n, q * d)
-            U = _trsm(L[sl], rhs).reshape(k, n, q, d)
-            dvar[sl] = -2.0 * np.einsum("knqd,knq->kqd", U, V)
-    if return_grad:
-        return mean, var, dmean, dvar
-    return mean, var
+    return _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs)
 
 
 def inverse_covariances(L, features=None):
@@ -791,10 +723,9 @@ def inverse_covariances(L, features=None):
     n = L.shape[1]
     R_inv = np.empty((features.size, n, n))
     for i, j in enumerate(features):
-        # L[j].T is the F-contiguous upper factor U = L^T of R = U^T U
-        inv, _ = lapack.dpotri(L[j].T, lower=0)
-        np.add(inv, inv.T, out=R_inv[i])  # upper triangle + its transpose
-        R_inv[i].reshape(n * n)[:: n + 1] *= 0.5
+        # L[j].T (copied: potri overwrites) is the F-contiguous upper factor
+        # U = L^T of R = U^T U
+        _inverse_from_cholesky(L[j].T.copy(order="F"), 0, R_inv[i])
     return R_inv
 
 
