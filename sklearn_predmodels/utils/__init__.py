@@ -1,8 +1,16 @@
-"""Utilities: estimator discovery and shared validation helpers."""
+"""Utilities: estimator discovery, the memory guard and shared validation helpers."""
 
 from .._lazy import attach
 
 __getattr__, __dir__, __all__ = attach(
     __name__,
-    submod_attrs={"_discovery": ["all_estimators"]},
+    submod_attrs={
+        "_discovery": ["all_estimators"],
+        "_memory": [
+            "MemoryBudgetError",
+            "check_memory",
+            "get_memory_budget",
+            "memory_budget",
+        ],
+    },
 )
