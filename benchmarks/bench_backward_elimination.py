@@ -8,11 +8,9 @@
 2. A small case run for real both ways (12 features): sklearn's selector, our
    refit path and our no-refit path, with the selected subsets compared.
 
-Run: python benchmarks/bench_backward_elimination.py [--quick]
+Run: python benchmarks/bench_backward_elimination.py [--quick] [--write]
 """
 
-import os
-import platform
 import sys
 import time
 import warnings
@@ -28,15 +26,15 @@ from sklearn_predmodels import BackwardElimination, GPFieldLocalizer
 from sklearn_predmodels.metrics import localization_rmse
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import Report  # noqa: E402
 from bench_gp_field import smooth_fields  # noqa: E402
 
 
 def main():
     quick = "--quick" in sys.argv
     warnings.simplefilter("ignore", ConvergenceWarning)
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores,"
-        f" load {os.getloadavg()[0]:.2f}"
+    report = Report(
+        "backward_elimination", "BackwardElimination: no-refit path against refits"
     )
     m, n_learn, n_val, res = (32, 100, 50, 25) if quick else (128, 200, 100, 50)
     Z, S = smooth_fields(n_learn + n_val, m, random_state=0)
@@ -48,12 +46,6 @@ def main():
     start = time.perf_counter()
     GPFieldLocalizer(grid_resolution=res).fit(Z_learn, S_learn)
     t_one_fit = time.perf_counter() - start
-    print(f"full path {m} -> 1 features, {n_val} validation points, {res}x{res} grid:")
-    print(
-        f"  no-refit path {t_path:.2f} s (of which one GP fit {t_one_fit:.2f} s); "
-        f"kept {sel.n_features_} features, validation RMSE "
-        f"{sel.rmse_path_[-1]:.3f} -> {sel.rmse_path_[sel.n_features_]:.3f}"
-    )
     # refit cost: sum over steps of (subset size) fits of size k - 1
     sizes = np.unique(np.linspace(1, m, 5).astype(int))
     per_fit = []
@@ -69,10 +61,28 @@ def main():
     cost = np.interp(all_sizes - 1, sizes, per_fit)
     n_fits = int(np.sum(all_sizes[1:]))
     estimate = float(np.sum(all_sizes[1:] * cost[1:]))
-    print(
-        f"  refit path: {n_fits} fits of GPFieldLocalizer, estimated {estimate:.0f} s "
-        f"({estimate / t_path:.0f}x the no-refit path) from timed fits at sizes "
-        f"{sizes.tolist()}: {np.round(per_fit, 3).tolist()} s"
+    report.table(
+        [
+            "task",
+            "no-refit path",
+            "refit path (what `SequentialFeatureSelector` runs)",
+            "ratio",
+            "target",
+        ],
+        [
+            [
+                f"full {m} -> 1 path, {n_val} validation points, {res} x {res} grid",
+                f"{t_path:.2f} s (one GP fit and maps {t_one_fit:.2f} s)",
+                f"{n_fits} fits, estimated {estimate:.0f} s from timed fits at sizes "
+                f"{sizes.tolist()}",
+                f"{estimate / t_path:.0f}x",
+                "< 60 s",
+            ]
+        ],
+    )
+    report.text(
+        f"Kept {sel.n_features_} features; validation RMSE {sel.rmse_path_[-1]:.3f} with "
+        f"all, {sel.rmse_path_[sel.n_features_]:.3f} with the kept subset."
     )
     # small case, run for real
     k_small, k_keep = (8, 3) if quick else (12, 4)
@@ -103,13 +113,16 @@ def main():
     same = np.array_equal(sfs.support_, fast.support_) and np.array_equal(
         refit.support_, fast.support_
     )
-    print(f"{k_small} -> {k_keep} features, GPFieldLocalizer on a 25x25 grid:")
-    print(
-        f"  sklearn SequentialFeatureSelector {t_sfs:.2f} s, our refit path "
-        f"{t_refit:.2f} s, our no-refit path {t_fast:.2f} s "
-        f"(sklearn/no-refit {t_sfs / t_fast:.1f}x); same subset: {same}"
+    report.table(
+        [f"{k_small} -> {k_keep} features, 25 x 25 grid, run for real", "time [s]"],
+        [
+            ["`SequentialFeatureSelector(direction='backward')`", f"{t_sfs:.2f}"],
+            ["our refit path", f"{t_refit:.2f}"],
+            ["our no-refit path", f"{t_fast:.2f} ({t_sfs / t_fast:.1f}x faster)"],
+        ],
     )
-    print(f"  load {os.getloadavg()[0]:.2f}")
+    report.text(f"Same subset selected by all three: {same}.")
+    report.finish()
 
 
 if __name__ == "__main__":

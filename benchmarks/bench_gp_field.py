@@ -3,18 +3,21 @@
 Fits 128 independent GPs (SE-ARD + white noise) on 200 positions, ours in lockstep
 (projected Newton, exact Hessian) and sklearn's one per feature (L-BFGS-B) with the
 same kernel, bounds and starting point; prints both times, the ratio and the total
-log marginal likelihoods. Then times localizing 500 queries on a 100 x 100 grid.
+log marginal likelihoods. Then a family of random smooth fields (length scales 0.5-6
+over a 10 x 10 area, noise 0.05-0.5, 24-128 features, 150-400 positions, several seeds):
+the default fit's total and per-feature log marginal likelihood against the sklearn loop's.
+Then 2,000 positions x 128 features (ours only), and localizing 500 queries on a 100 x 100
+grid.
 
-Run: python benchmarks/bench_gp_field.py [--quick]
+Run: python benchmarks/bench_gp_field.py [--quick] [--write]
 """
 
-import os
-import platform
 import sys
 import time
 import warnings
 
 import numpy as np
+from _timing import Report
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, WhiteKernel
@@ -23,17 +26,17 @@ from sklearn.gaussian_process.kernels import ConstantKernel as C
 from sklearn_predmodels import GPFieldLocalizer
 
 
-def smooth_fields(n, m, random_state=0):
+def smooth_fields(n, m, random_state=0, scales=(1, 6), noise=(0.05, 0.5)):
     """``m`` random smooth fields (random Fourier features) over ``n`` positions."""
     rng = np.random.default_rng(random_state)
     S = rng.uniform(0, 10, size=(n, 2))
     Z = np.empty((n, m))
     for j in range(m):
-        scale = rng.uniform(1, 6)
+        scale = rng.uniform(*scales)
         w = rng.normal(size=(50, 2)) / scale
         b = rng.uniform(0, 2 * np.pi, 50)
         signal = np.sqrt(2 / 50) * np.cos(S @ w.T + b).sum(axis=1)
-        Z[:, j] = rng.uniform(0.2, 1) * signal + rng.uniform(0.05, 0.5) * rng.normal(
+        Z[:, j] = rng.uniform(0.2, 1) * signal + rng.uniform(*noise) * rng.normal(
             size=n
         )
     return (Z - Z.mean(0)) / Z.std(0), S
@@ -55,13 +58,8 @@ def sklearn_loop(Z, S):
     return lml
 
 
-def main():
-    quick = "--quick" in sys.argv
-    n, m = (100, 16) if quick else (200, 128)
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores,"
-        f" load {os.getloadavg()[0]:.2f}"
-    )
+def fit_128(report, n, m):
+    """The headline: m GPs on n positions, ours (1 and 2 threads) and the sklearn loop."""
     Z, S = smooth_fields(n, m)
     start = time.perf_counter()
     ours = GPFieldLocalizer(grid_resolution=2).fit(Z, S)
@@ -76,18 +74,105 @@ def main():
         lml_sk = sklearn_loop(Z, S)
         t_sk = time.perf_counter() - start
     lml = ours.log_marginal_likelihood_
-    print(f"fit {m} GPs on {n} positions:")
-    print(f"  ours    {t_ours:8.2f} s  total LML {lml.sum():.6f}  (n_jobs=None)")
-    print(f"  ours    {t_ours_2:8.2f} s  n_jobs=2 (2 threads), same optimum: {same}")
-    print(f"  sklearn {t_sk:8.2f} s  total LML {lml_sk.sum():.6f}")
-    print(
-        f"  sklearn/ours {t_sk / t_ours:.2f}x (n_jobs=None), {t_sk / t_ours_2:.2f}x "
-        f"(n_jobs=2; target >= 2x); per feature: ours higher by > 1e-6 on "
-        f"{int(np.sum(lml > lml_sk + 1e-6))}, lower by > 1e-6 on "
-        f"{int(np.sum(lml < lml_sk - 1e-6))} (different local optima)"
+    report.table(
+        ["fit", "time [s]", "total LML", "sklearn / ours"],
+        [
+            [
+                f"ours, {m} GPs x {n} positions",
+                f"{t_ours:.2f}",
+                f"{lml.sum():.3f}",
+                f"**{t_sk / t_ours:.2f}x**",
+            ],
+            [
+                "ours, `n_jobs=2`",
+                f"{t_ours_2:.2f}",
+                f"same optimum: {same}",
+                f"{t_sk / t_ours_2:.2f}x",
+            ],
+            [
+                "sklearn `GaussianProcessRegressor` loop",
+                f"{t_sk:.2f}",
+                f"{lml_sk.sum():.3f}",
+                "1",
+            ],
+        ],
     )
-    print(f"  load {os.getloadavg()[0]:.2f}")
-    # localization of 500 queries on a 100 x 100 grid (maps precomputed at fit)
+    report.text(
+        f"Per feature, ours is higher by more than 1e-6 on "
+        f"{int(np.sum(lml > lml_sk + 1e-6))} and lower on "
+        f"{int(np.sum(lml < lml_sk - 1e-6))} of {m} (different local optima)."
+    )
+    return Z, S
+
+
+def field_family(report, quick):
+    """Random smooth fields over several seeds: default fit vs the sklearn loop."""
+    cases = (
+        [(150, 24, 0), (200, 48, 1)]
+        if quick
+        else [(150, 24, 0), (150, 24, 1), (200, 64, 2), (300, 96, 3), (400, 128, 4)]
+    )
+    rows, all_met = [], True
+    for n, m, seed in cases:
+        Z, S = smooth_fields(n, m, random_state=100 + seed, scales=(0.5, 6))
+        start = time.perf_counter()
+        ours = GPFieldLocalizer(grid_resolution=2).fit(Z, S)
+        t_ours = time.perf_counter() - start
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            start = time.perf_counter()
+            lml_sk = sklearn_loop(Z, S)
+            t_sk = time.perf_counter() - start
+        lml = ours.log_marginal_likelihood_
+        rel = (lml_sk - lml) / np.abs(lml_sk)
+        met = lml.sum() >= lml_sk.sum() and rel.max() <= 1e-3 and t_sk / t_ours >= 3
+        all_met &= bool(met)
+        rows.append(
+            [
+                f"{n} x {m} (seed {seed})",
+                f"{lml.sum():.2f}",
+                f"{lml_sk.sum():.2f}",
+                str(int(np.sum(rel > 1e-3))),
+                f"{rel.max():.1e}",
+                f"{t_ours:.2f} / {t_sk:.2f}",
+                f"{t_sk / t_ours:.1f}x",
+                "yes" if met else "no",
+            ]
+        )
+    report.table(
+        [
+            "positions x features",
+            "total LML ours",
+            "total LML sklearn",
+            "features worse by > 1e-3 rel.",
+            "worst relative shortfall",
+            "time ours / sklearn [s]",
+            "speed-up",
+            "target met",
+        ],
+        rows,
+    )
+    report.text(
+        "Fields: random Fourier features with length scales 0.5-6 over a 10 x 10 area, "
+        "noise SD 0.05-0.5. Target: total LML >= the sklearn loop's on every seed, no "
+        "feature worse by more than 1e-3 relative, >= 3x faster: "
+        + ("**met on every case**." if all_met else "**not met on every case**.")
+    )
+
+
+def large(report, quick):
+    n, m = (500, 32) if quick else (2000, 128)
+    Z, S = smooth_fields(n, m, random_state=7)
+    start = time.perf_counter()
+    GPFieldLocalizer(grid_resolution=2).fit(Z, S)
+    t = time.perf_counter() - start
+    report.text(
+        f"Fit {m} GPs on {n} positions: {t:.1f} s (target < 60 s at 2,000 x 128)."
+    )
+
+
+def localization(report, Z, S, quick):
+    n = len(Z)
     res = 30 if quick else 100
     start = time.perf_counter()
     model = GPFieldLocalizer(grid_resolution=res).fit(Z, S)
@@ -99,15 +184,29 @@ def main():
         start = time.perf_counter()
         model.predict(Zq)
         times.append(time.perf_counter() - start)
-    print(
-        f"fit + maps on {res}x{res} grid {t_fit:.2f} s; localize 500 queries: "
-        f"{min(times):.3f} s (target < 0.5 s)"
-    )
-    # continuous refinement (2.11) from the best grid cell: 100 queries
     model.set_params(refine=True)
     start = time.perf_counter()
     model.predict(Zq[:100])
-    print(f"localize 100 queries with refine=True: {time.perf_counter() - start:.2f} s")
+    t_refine = time.perf_counter() - start
+    report.table(
+        ["task", "time [s]", "target"],
+        [
+            [f"fit + mean/variance maps on a {res} x {res} grid", f"{t_fit:.2f}", "-"],
+            ["localize 500 queries", f"{min(times):.3f}", "< 0.5 s"],
+            ["localize 100 queries with `refine=True`", f"{t_refine:.2f}", "-"],
+        ],
+    )
+
+
+def main():
+    quick = "--quick" in sys.argv
+    report = Report("gp_field", "GPFieldLocalizer against a loop of sklearn GP fits")
+    n, m = (100, 16) if quick else (200, 128)
+    Z, S = fit_128(report, n, m)
+    field_family(report, quick)
+    large(report, quick)
+    localization(report, Z, S, quick)
+    report.finish()
 
 
 if __name__ == "__main__":

@@ -5,14 +5,11 @@ coordinate descent along a 100-penalty path; ours scores one held-out split
 by position RMSE (the seed's protocol), MultiTaskLassoCV the same split by MSE.
 The seed reports 2,061.7 s (indoor) and 1,861.8 s (outdoor) of Matlab training.
 
-Run: ``python benchmarks/bench_group_lasso.py``
+Run: ``python benchmarks/bench_group_lasso.py [--write]``
 """
 
-import os
-import platform
-
 import numpy as np
-from _timing import best_of
+from _timing import Report, best_of
 from sklearn.linear_model import MultiTaskLassoCV
 from sklearn.model_selection import ShuffleSplit
 
@@ -28,14 +25,15 @@ def data(n, p, seed=0):
 
 
 def main():
-    print(f"{platform.platform()}, {os.cpu_count()} CPUs, load {os.getloadavg()}")
-    print(
-        f"{'case':<28}{'ours (s)':>10}{'MTLassoCV (s)':>15}{'ratio':>8}{'alpha ratio':>13}"
+    report = Report(
+        "group_lasso",
+        "GroupLassoLocalizer vs `MultiTaskLassoCV` (same path, same split)",
     )
+    rows = []
     for name, n, p in (
-        ("indoor-like 400 x 60", 400, 60),
-        ("outdoor-like 600 x 200", 600, 200),
-        ("large 5000 x 200", 5000, 200),
+        ("indoor-like", 400, 60),
+        ("outdoor-like", 600, 200),
+        ("large", 5000, 200),
     ):
         X, Y = data(n, p)
         split = ShuffleSplit(1, test_size=0.25, random_state=0)
@@ -52,11 +50,33 @@ def main():
                 alphas=100, cv=split
             ).fit(Xs, Ys)
         )
-        print(
-            f"{name:<28}{ours_t:>10.3f}{ref_t:>15.3f}{ours_t / ref_t:>8.2f}"
-            f"{ours.alpha_ / ref.alpha_:>13.3f}"
+        rows.append(
+            [
+                f"{name} {n} x {p}",
+                f"{ours_t:.3f}",
+                f"{ref_t:.3f}",
+                f"{ours_t / ref_t:.2f}",
+                f"{ours.alpha_ / ref.alpha_:.3f}",
+            ]
         )
-    print("seed (Matlab SOCP): 2061.7 s indoor, 1861.8 s outdoor training")
+    report.table(
+        [
+            "problem (n x p, k = 2)",
+            "ours [s]",
+            "`MultiTaskLassoCV` [s]",
+            "ours / theirs",
+            "alpha ours / theirs",
+        ],
+        rows,
+    )
+    report.text(
+        "Best of 3. Both run scikit-learn's multi-task coordinate descent along a "
+        "100-penalty path; ours scores the held-out split by position RMSE (the seed's "
+        "criterion), `MultiTaskLassoCV` by MSE on the standardised targets, hence slightly "
+        "different penalties. Target: within 1.5x of `MultiTaskLassoCV`. The seed reports "
+        "2,061.7 s (indoor) and 1,861.8 s (outdoor) of Matlab training."
+    )
+    report.finish()
 
 
 if __name__ == "__main__":

@@ -1,27 +1,19 @@
 """WhiteningSVD against sklearn's PCA(whiten=True): same map, time ratio.
 
-Run: python benchmarks/bench_whitening.py
+Run: python benchmarks/bench_whitening.py [--write]
 """
 
-import os
-import platform
-
 import numpy as np
-from _timing import best_of
+from _timing import Report, best_of
 from sklearn.decomposition import PCA
 
 from sklearn_predmodels import WhiteningSVD
 
 
 def main():
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores,"
-        f" load {os.getloadavg()[0]:.2f}"
-    )
+    report = Report("whitening", "WhiteningSVD vs `PCA(whiten=True)`")
     rng = np.random.default_rng(0)
-    print(
-        f"{'n x m':>12} {'ours [ms]':>10} {'PCA [ms]':>10} {'PCA/ours':>9} {'max |dZ|':>9}"
-    )
+    rows = []
     for n, m in [(100, 128), (207, 356), (2000, 356), (10000, 128)]:
         Y = rng.normal(size=(n, m)) @ rng.normal(size=(m, m))
         ours, _ = best_of(lambda Y=Y: WhiteningSVD().fit_transform(Y), repeat=5)
@@ -32,10 +24,30 @@ def main():
         k = Z.shape[1]
         Zp = PCA(whiten=True, svd_solver="full").fit_transform(Y)[:, :k]
         diff = np.max(np.abs(np.abs(Z) - np.abs(Zp)))
-        print(
-            f"{n:>6} x {m:<4} {1e3 * ours:10.2f} {1e3 * anchor:10.2f} "
-            f"{anchor / ours:9.2f} {diff:9.1e}"
+        rows.append(
+            [
+                f"{n} x {m}",
+                f"{1e3 * ours:.2f}",
+                f"{1e3 * anchor:.2f}",
+                f"{anchor / ours:.2f}",
+                f"{diff:.1e}",
+            ]
         )
+    report.table(
+        [
+            "n x m",
+            "ours [ms]",
+            'PCA `svd_solver="full"` [ms]',
+            "PCA / ours",
+            "max abs difference (up to sign)",
+        ],
+        rows,
+    )
+    report.text(
+        "Best of 5 `fit_transform` calls each. Both are SciPy's `gesdd` on the centred "
+        "data, so the ratio is about 1; no speed target is set for this estimator."
+    )
+    report.finish()
 
 
 if __name__ == "__main__":

@@ -1,21 +1,36 @@
 """Assemble docs/benchmarks.md from the per-topic results in docs/_benchmarks/*.md.
 
-Each benchmark script in benchmarks/ prints its numbers; its author records them, with the
-machine, in docs/_benchmarks/<topic>.md. Run this after updating one.
+Each benchmark script in benchmarks/ prints its numbers; run with ``--write`` it stores them,
+headed by the command, the machine and the date, in docs/_benchmarks/<topic>.md and calls
+:func:`main`, which rebuilds the page from those sections (so the page holds the latest run
+of every script, nothing older).
 """
 
 from pathlib import Path
 
 HERE = Path(__file__).parent
-ORDER = ["whitening", "panorama", "ch2", "ch3", "ch4", "pcm", "dbn", "mixed_effects"]
+ORDER = [
+    "whitening",
+    "panorama",
+    "ch2",
+    "gp_field",
+    "backward_elimination",
+    "group_lasso",
+    "ch3",
+    "ch4",
+    "pcm",
+    "dbn",
+    "mdc_scale",
+    "mixed_effects",
+    "stress",
+]
 
 HEADER = """# Benchmarks
 
 Every speed target is checked by a script in `benchmarks/` that times our code and the
-anchor side by side in one run and prints the ratio (never by timed unit tests). Run one
-with `python benchmarks/bench_<topic>.py`. Numbers below were measured on this project's
-development machine: x86_64, 2 cores, 24 GB, no GPU, Python 3.11, numpy 2.4 (OpenBLAS),
-scikit-learn 1.9.1, torch 2.13 CPU. Load averages are noted where other work was running.
+anchor side by side in one run and prints the ratio (never by timed unit tests). Each
+section gives the command that reproduces it, the machine and the date of its run;
+`python benchmarks/bench_<topic>.py --write` reruns one and rewrites its section.
 
 """
 
@@ -26,5 +41,10 @@ def render():
     return HEADER + "\n\n".join(parts[n] for n in names) + "\n"
 
 
-if __name__ == "__main__":
+def main():
+    """Write docs/benchmarks.md from the sections."""
     (HERE / "benchmarks.md").write_text(render())
+
+
+if __name__ == "__main__":
+    main()

@@ -17,6 +17,17 @@ extensions = [
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "_benchmarks"]
 autosummary_generate = True
+templates_path = ["_templates"]
+# The build is offline (no intersphinx): references into other projects cannot resolve,
+# so nitpicky mode (`-n`, run by CI with `-W`) checks only this package's own targets.
+nitpick_ignore_regex = [
+    (
+        r"py:.*",
+        r"(sklearn|numpy|scipy|trimesh|torch|skorch|statsmodels|matplotlib"
+        r"|joblib|pandas|filterpy|chaospy|cv2|skimage|dask|distributed)(\..*)?",
+    ),
+    (r"py:.*", r"(array-like|ndarray|callable|optional|default)"),
+]
 autodoc_default_options = {
     "members": True,
     "inherited-members": False,
