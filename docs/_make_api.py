@@ -19,6 +19,7 @@ TITLES = {
     "neural_network": "Neural networks",
     "datasets": "Datasets: simulators and loaders",
     "metrics": "Metrics",
+    "plotting": "Plotting",
     "utils": "Utilities",
 }
 

@@ -37,6 +37,7 @@ from sklearn_predmodels.metrics import (
     localization_rmse,
     max_position_error,
 )
+from sklearn_predmodels.plotting import EliminationPathDisplay, GPFieldDisplay
 
 QUICK = os.environ.get("SKLEARN_PREDMODELS_QUICK") == "1"
 FIGURE_DIR = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
@@ -201,7 +202,7 @@ def main():
             if not fixed and (route_figure is None or family == "hist"):
                 route_figure = (world, splits, pred, family)  # Fig. 2.7: histogram
             if not fixed and family == "fft":
-                maps_figure = (full, family)  # Fig. 2.5: FFT
+                maps_figure = (full, family, selector)  # Fig. 2.5: FFT
         if not noisy:
             table3[("bow", fixed)] = bow_case(
                 world, splits, radius=0.1 * max(ROUTE_ROOM)
@@ -277,26 +278,18 @@ def main():
     except ImportError:  # pragma: no cover
         print("matplotlib missing: no figures")
     else:
-        full, family = maps_figure
-        res = GRID_RES
-        extent = [*full.grid_[[0, -1], 0], *full.grid_[[0, -1], 1]]
-        fig, axes = plt.subplots(2, 3, figsize=(12, 6))
+        full, family, selector = maps_figure
+        fig, axes = plt.subplots(3, 2, figsize=(9, 10), layout="constrained")
         for j in range(min(3, full.n_features_in_)):
-            for row, (values, name) in enumerate(
-                [(full.mean_map_[j], "mean"), (full.variance_map_[j], "variance")]
-            ):
-                ax = axes[row, j]
-                im = ax.imshow(
-                    values.reshape(res, res).T,
-                    origin="lower",
-                    extent=extent,
-                    aspect="auto",
-                )
-                ax.set_title(f"{family} feature {j + 1}: {name}")
-                fig.colorbar(im, ax=ax)
-        fig.suptitle("Fig. 2.5: GP maps of the first three whitened features (Case 2)")
-        fig.tight_layout()
+            GPFieldDisplay.from_estimator(
+                full, feature=j, resolution=GRID_RES, ax=axes[j]
+            )
+        fig.suptitle(
+            "Fig. 2.5: GP mean and std of the first three whitened features (Case 2)"
+        )
         fig.savefig(FIGURE_DIR / "ch2_fig2_5_gp_maps.png", dpi=80)
+        disp = EliminationPathDisplay.from_estimator(selector, name=f"{family}, Case 2")
+        disp.figure_.savefig(FIGURE_DIR / "ch2_elimination_path.png", dpi=80)
         world, splits, pred, family = route_figure
         test = splits[2]
         order = np.argsort(world.times[test])

@@ -261,6 +261,8 @@ def outdoor():
 def figures(ind, out):
     import matplotlib.pyplot as plt
 
+    from sklearn_predmodels.plotting import TrajectoryDisplay
+
     FIGURES.mkdir(parents=True, exist_ok=True)
     # Figure 3.3: P[1,1] and P[2,2] of the indoor EKF, iterations 20-80
     _, P = ind["ekf_model"].predict_states(ind["X_test"])
@@ -293,12 +295,15 @@ def figures(ind, out):
     # Figures 3.5 / 3.8: trajectories
     for res, name in ((ind, "ch3_fig3_5_indoor"), (out, "ch3_fig3_8_outdoor")):
         fig, ax = plt.subplots(figsize=(6, 5))
-        y = res["y"]
-        ax.plot(*y.T, "k-", label="true")
-        ax.plot(*res["pred"]["gl"].T, "gs", ms=3, label="group lasso")
         ax.plot(*res["best_run"].T, "k:", label="+PF (best run)")
-        ax.plot(*res["pred"]["ekf"].T, "r-.", label="+EKF")
-        ax.set_aspect("equal")
+        TrajectoryDisplay.from_estimator(
+            res["ekf_model"],
+            res["X_test"],
+            res["y"],
+            ax=ax,
+            name="+EKF",
+            observation_kwargs={"label": "group lasso", "s": 9},
+        )
         ax.legend(fontsize=8)
         fig.savefig(FIGURES / f"{name}_trajectories.png", dpi=120, bbox_inches="tight")
         plt.close(fig)

@@ -130,10 +130,10 @@ def main():
         f"surrogate RMSE {10 * rmse:.3f} mm"
     )
 
-    _figures(design, curves, pcm, test, truth, pred)
+    _figures(design, curves, pcm, test, truth, pred, peak)
 
 
-def _figures(design, curves, pcm, test, truth, pred):
+def _figures(design, curves, pcm, test, truth, pred, peak):
     try:
         import matplotlib.pyplot as plt
     except ImportError:  # plotting is optional
@@ -176,6 +176,18 @@ def _figures(design, curves, pcm, test, truth, pred):
     ax.legend()
     fig.tight_layout()
     fig.savefig(FIGURES / "ch5_fig5_3_augmentation.png", dpi=120)
+    plt.close(fig)
+    # Sobol indices of the year-10 peak diameter, and of the whole year-10 curve
+    from sklearn_predmodels.plotting import SobolDisplay
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    SobolDisplay.from_estimator(peak, feature_names=NAMES, ax=axes[0])
+    axes[0].set_title("year-10 peak diameter")
+    year10 = PCMSurrogate(DISTRIBUTIONS, order=ORDER).fit(design, curves[:, -1])
+    SobolDisplay.from_estimator(year10, feature_names=NAMES, ax=axes[1])
+    axes[1].set_title("year-10 curve (variance-weighted)")
+    fig.tight_layout()
+    fig.savefig(FIGURES / "ch5_sobol_indices.png", dpi=120)
     plt.close(fig)
     print(f"figures saved to {FIGURES}/")
 

@@ -30,6 +30,7 @@ __getattr__, __dir__, __all__ = attach(
         "linear_model",
         "metrics",
         "neural_network",
+        "plotting",
         "surrogate",
         "utils",
     ],
@@ -42,6 +43,14 @@ __getattr__, __dir__, __all__ = attach(
         "filtering": ["KalmanSmoother"],
         "surrogate": ["PCMSurrogate"],
         "neural_network": ["DBNRegressor", "MDCForecaster"],
+        "plotting": [
+            "DiameterForecastDisplay",
+            "EliminationPathDisplay",
+            "GPFieldDisplay",
+            "SobolDisplay",
+            "SurfaceSectionDisplay",
+            "TrajectoryDisplay",
+        ],
     },
 )
 __all__ = ["__version__", *__all__]

@@ -1,0 +1,268 @@
+"""GPFieldDisplay: a feature's GP mean and standard deviation over the floor (seed ch. 2)."""
+
+from numbers import Integral
+
+import numpy as np
+from sklearn.utils.validation import check_is_fitted
+
+from ._base import as_float, check_matplotlib_support, style
+
+__all__ = ["GPFieldDisplay"]
+
+
+def _feature_index(estimator, feature):
+    m = estimator.n_features_in_
+    names = getattr(estimator, "feature_names_in_", None)
+    if isinstance(feature, str):
+        if names is None or feature not in list(names):
+            raise ValueError(
+                f"feature {feature!r} is not a feature name of the estimator "
+                f"(names: {None if names is None else list(names)})."
+            )
+        return list(names).index(feature), feature
+    if isinstance(feature, bool) or not isinstance(feature, Integral):
+        raise TypeError(f"feature must be an int or a feature name; got {feature!r}.")
+    if not -m <= feature < m:
+        raise ValueError(f"feature must lie in [0, {m}); got {feature}.")
+    index = int(feature) % m
+    return index, str(names[index]) if names is not None else f"feature {index}"
+
+
+def _grid_axes(positions, resolution, bounds):
+    if isinstance(resolution, bool):
+        raise TypeError(f"resolution must be an int or two ints; got {resolution!r}.")
+    res = np.broadcast_to(np.asarray(resolution), (2,))
+    if not np.issubdtype(res.dtype, np.integer) or np.any(res < 2):
+        raise ValueError(
+            f"resolution must be an int >= 2 or two such ints; got {resolution!r}."
+        )
+    if bounds is None:
+        lo, hi = positions.min(axis=0), positions.max(axis=0)
+    else:
+        b = as_float(bounds, "bounds")
+        if b.shape != (2, 2) or np.any(b[1] <= b[0]):
+            raise ValueError(
+                "bounds must be ((x_min, y_min), (x_max, y_max)) with max > min; "
+                f"got {bounds!r}."
+            )
+        lo, hi = b
+    return [np.linspace(lo[k], hi[k], int(res[k])) for k in range(2)]
+
+
+class GPFieldDisplay:
+    """Two panels: a feature's GP predictive mean and standard deviation over position.
+
+    The seed's Figure 2.5: each feature ``rho`` is a GP over the floor, with
+    predictive mean ``mu_rho(s)`` and latent standard deviation
+    ``sigma_rho(s)`` of (2.6); the training positions are marked (the standard
+    deviation is smallest there).
+
+    Parameters
+    ----------
+    grid_x : array-like of shape (n_x,)
+    grid_y : array-like of shape (n_y,)
+        Axes of the position grid.
+    mean : array-like of shape (n_y, n_x)
+        Predictive mean at ``(grid_x[j], grid_y[i])``.
+    std : array-like of shape (n_y, n_x)
+        Predictive standard deviation, same layout.
+    positions : array-like of shape (n_samples, 2) or None, default=None
+        Training positions to mark.
+    feature_name : str or None, default=None
+        Title of the panels.
+
+    Attributes
+    ----------
+    mean_mesh_ : matplotlib QuadMesh
+        The mean panel (``get_array()`` holds ``mean``).
+    std_mesh_ : matplotlib QuadMesh
+    colorbars_ : list of matplotlib Colorbar
+    positions_ : list of matplotlib PathCollection
+        The training positions on each panel (empty without ``positions``).
+    ax_ : ndarray of shape (2,) of matplotlib Axes
+        Mean and standard-deviation axes.
+    figure_ : matplotlib Figure
+
+    See Also
+    --------
+    sklearn_predmodels.gaussian_process.GPFieldLocalizer : The per-feature maps.
+
+    References
+    ----------
+    Seed dissertation, chapter 2, eq. (2.6), Figure 2.5.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import numpy as np
+    >>> from sklearn_predmodels.gaussian_process import GPFieldLocalizer
+    >>> from sklearn_predmodels.plotting import GPFieldDisplay
+    >>> rng = np.random.default_rng(0)
+    >>> S = rng.uniform(0, 3, size=(40, 2))
+    >>> Z = np.column_stack([np.cos(S[:, 0]), np.sin(S.sum(1))])
+    >>> model = GPFieldLocalizer(grid_resolution=11).fit(Z, S)
+    >>> disp = GPFieldDisplay.from_estimator(model, feature=1, resolution=30)
+    >>> disp.mean_mesh_.get_array().shape
+    (30, 30)
+    """
+
+    def __init__(self, *, grid_x, grid_y, mean, std, positions=None, feature_name=None):
+        self.grid_x = grid_x
+        self.grid_y = grid_y
+        self.mean = mean
+        self.std = std
+        self.positions = positions
+        self.feature_name = feature_name
+
+    def plot(
+        self,
+        ax=None,
+        *,
+        cmap="viridis",
+        std_cmap="magma",
+        position_kwargs=None,
+        **kwargs,
+    ):
+        """Draw the mean and standard-deviation panels.
+
+        Parameters
+        ----------
+        ax : sequence of two matplotlib Axes or None, default=None
+            Axes of the mean and of the standard deviation; None makes a figure
+            with two panels.
+        cmap, std_cmap : str or Colormap
+            Colour maps of the two panels.
+        position_kwargs : dict or None, default=None
+            Keywords of the training positions' ``scatter``.
+        **kwargs : dict
+            Keywords of both ``pcolormesh`` calls.
+
+        Returns
+        -------
+        display : GPFieldDisplay
+        """
+        check_matplotlib_support(f"{type(self).__name__}.plot")
+        import matplotlib.pyplot as plt
+
+        gx = as_float(self.grid_x, "grid_x", ndim=1)
+        gy = as_float(self.grid_y, "grid_y", ndim=1)
+        panels = {}
+        for name in ("mean", "std"):
+            arr = as_float(getattr(self, name), name, ndim=2)
+            if arr.shape != (len(gy), len(gx)):
+                raise ValueError(
+                    f"{name} must have shape (len(grid_y), len(grid_x)) = "
+                    f"({len(gy)}, {len(gx)}); got {arr.shape}."
+                )
+            panels[name] = arr
+        if np.any(panels["std"] < 0):
+            raise ValueError("std must be non-negative.")
+        positions = None
+        if self.positions is not None:
+            positions = as_float(self.positions, "positions", ndim=2)
+            if positions.shape[1] != 2:
+                raise ValueError(
+                    f"positions must have shape (n_samples, 2); got {positions.shape}."
+                )
+        if ax is None:
+            # panels of the floor's aspect ratio, a little room for the colour bars
+            aspect = np.ptp(gy) / max(np.ptp(gx), 1e-300)
+            height = float(np.clip(3.6 * aspect, 2.0, 8.0)) + 0.9
+            fig, axes = plt.subplots(1, 2, figsize=(10, height), layout="constrained")
+        else:
+            axes = np.asarray(ax, dtype=object).ravel()
+            if axes.shape != (2,):
+                raise ValueError(
+                    f"ax must be two Axes (mean, std); got {len(axes)} object(s)."
+                )
+            fig = axes[0].figure
+        axes = np.asarray(axes, dtype=object)
+        mesh_kw = style({"shading": "auto"}, kwargs)
+        self.mean_mesh_ = axes[0].pcolormesh(
+            gx, gy, panels["mean"], cmap=cmap, **mesh_kw
+        )
+        self.std_mesh_ = axes[1].pcolormesh(
+            gx, gy, panels["std"], cmap=std_cmap, **mesh_kw
+        )
+        self.colorbars_ = [
+            fig.colorbar(mesh, ax=a)
+            for mesh, a in ((self.mean_mesh_, axes[0]), (self.std_mesh_, axes[1]))
+        ]
+        label = self.feature_name or "feature"
+        axes[0].set_title(f"{label}: mean")
+        axes[1].set_title(f"{label}: std")
+        self.positions_ = []
+        for a in axes:
+            if positions is not None:
+                kw = style(
+                    {
+                        "color": "white",
+                        "edgecolor": "black",
+                        "s": 14,
+                        "marker": "o",
+                        "linewidths": 0.5,
+                        "label": "training positions",
+                    },
+                    position_kwargs,
+                )
+                self.positions_.append(a.scatter(*positions.T, **kw))
+            a.set_xlabel("x")
+            a.set_ylabel("y")
+            a.set_aspect("equal", adjustable="box")
+        self.ax_, self.figure_ = axes, fig
+        return self
+
+    @classmethod
+    def from_estimator(
+        cls, estimator, feature=0, *, resolution=50, bounds=None, ax=None, **kwargs
+    ):
+        """Maps of one feature of a fitted GPFieldLocalizer with 2-D positions.
+
+        Evaluates ``estimator.predict_field`` on a regular grid (mean, and the
+        square root of the latent variance) and marks ``estimator.positions_``.
+
+        Parameters
+        ----------
+        estimator : GPFieldLocalizer
+            Fitted on 2-D positions.
+        feature : int or str, default=0
+            Column index, or name when the estimator saw feature names.
+        resolution : int or (int, int), default=50
+            Grid points along x and y.
+        bounds : ((x_min, y_min), (x_max, y_max)) or None, default=None
+            Region drawn; None is the bounding box of the training positions.
+        ax : sequence of two Axes or None, default=None
+        **kwargs : dict
+            Passed to :meth:`plot`.
+
+        Returns
+        -------
+        display : GPFieldDisplay
+        """
+        check_matplotlib_support(f"{cls.__name__}.from_estimator")
+        if not hasattr(estimator, "predict_field"):
+            raise TypeError(
+                "estimator must be a GPFieldLocalizer (with predict_field); got "
+                f"{type(estimator).__name__}."
+            )
+        check_is_fitted(estimator)
+        positions = np.asarray(estimator.positions_, dtype=float)
+        if positions.ndim != 2 or positions.shape[1] != 2:
+            raise ValueError(
+                "GPFieldDisplay draws 2-D positions; the estimator was fitted on "
+                f"positions of shape {positions.shape}."
+            )
+        index, name = _feature_index(estimator, feature)
+        gx, gy = _grid_axes(positions, resolution, bounds)
+        xx, yy = np.meshgrid(gx, gy)  # (n_y, n_x)
+        mean, var = estimator.predict_field(np.column_stack([xx.ravel(), yy.ravel()]))
+        display = cls(
+            grid_x=gx,
+            grid_y=gy,
+            mean=mean[:, index].reshape(xx.shape),
+            std=np.sqrt(np.maximum(var[:, index], 0.0)).reshape(xx.shape),
+            positions=positions,
+            feature_name=name,
+        )
+        return display.plot(ax=ax, **kwargs)
