@@ -1,13 +1,14 @@
 """MixedEffectsGrowth against statsmodels MixedLM: fit time on dietox, ratio.
 
 Also times a curve of many sites (the seed applies the model per centerline
-site): our one vectorised fit against a loop of MixedLM fits.
+site): our one vectorised fit against a loop of MixedLM fits; and the
+conditional (next-scan) design on the whole Chichester trial against MixedLM
+fitted to the same consecutive-pair design.
 
-Run: python benchmarks/bench_mixed_effects.py
+Run: python benchmarks/bench_mixed_effects.py [--write]
 """
 
 import os
-import platform
 import time
 import warnings
 
@@ -15,7 +16,7 @@ import numpy as np
 import pandas as pd
 import statsmodels
 import statsmodels.formula.api as smf
-from _timing import best_of
+from _timing import Report, best_of
 
 from sklearn_predmodels import MixedEffectsGrowth
 
@@ -28,10 +29,7 @@ def statsmodels_fit(frame, formula, re_formula, reml):
 
 
 def main():
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores,"
-        f" load {os.getloadavg()[0]:.2f}"
-    )
+    report = Report("mixed_effects", "MixedEffectsGrowth vs statsmodels `MixedLM`")
     path = os.path.join(
         os.path.dirname(statsmodels.__file__), "regression/tests/results/dietox.csv"
     )
@@ -64,10 +62,14 @@ def main():
             "0 + Time + I(Time**2)",
         ),
     ]
-    print(f"dietox: {len(y)} rows, {len(np.unique(X[:, 0]))} pigs")
-    print(
-        f"{'model':<26} {'ours [ms]':>10} {'MixedLM [ms]':>13} {'ratio':>7} {'|d logL|':>9}"
+    report.text(
+        f"Fit time on statsmodels' dietox data ({len(y)} rows, "
+        f"{len(np.unique(X[:, 0]))} pigs); best of 5 (ours) and of 3 (MixedLM) fits; "
+        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')} (on a loaded "
+        "machine, BLAS threads contending for the cores slow our many small "
+        "per-group solves far more than MixedLM; run with OMP_NUM_THREADS=1 there)."
     )
+    rows = []
     for name, params, formula, re_formula in cases:
         ours, _ = best_of(lambda p=params: MixedEffectsGrowth(**p).fit(X, y), repeat=5)
         anchor, _ = best_of(
@@ -80,27 +82,101 @@ def main():
         llf_ref = statsmodels_fit(
             frame, formula, re_formula, params.get("reml", False)
         ).llf
-        print(
-            f"{name:<26} {1e3 * ours:10.1f} {1e3 * anchor:13.1f} {anchor / ours:7.1f} "
-            f"{abs(llf_ours - llf_ref):9.1e}"
+        rows.append(
+            [
+                name,
+                f"{1e3 * ours:.1f}",
+                f"{1e3 * anchor:.1f}",
+                f"{anchor / ours:.1f}",
+                f"{abs(llf_ours - llf_ref):.1e}",
+            ]
         )
 
-    # many sites: one vectorised fit against a MixedLM loop
+    # many sites: one vectorised fit against a MixedLM loop (a row of the table)
     rng = np.random.default_rng(0)
     n_sites = 221
     Y = y[:, None] * rng.uniform(0.5, 1.5, n_sites) + rng.normal(size=(len(y), n_sites))
-    n_loop = 20
+    n_loop = 10
     ours, _ = best_of(lambda: MixedEffectsGrowth().fit(X, Y), repeat=3)
     start = time.perf_counter()
     for j in range(n_loop):
         site = frame.assign(Weight=Y[:, j])
         statsmodels_fit(site, "Weight ~ Time + I(Time**2)", "~Time", False)
     per_site = (time.perf_counter() - start) / n_loop
-    print(
-        f"{n_sites} sites: ours one fit {ours:.2f} s; MixedLM {per_site * 1e3:.0f} ms/site "
-        f"x {n_sites} = {per_site * n_sites:.1f} s (timed on {n_loop} sites); ratio "
-        f"{per_site * n_sites / ours:.1f}"
+    rows.append(
+        [
+            f"{n_sites} curve sites, ML, int+slope, quad",
+            f"{1e3 * ours:.0f} (one vectorised fit)",
+            f"{1e3 * per_site * n_sites:.0f} ({1e3 * per_site:.0f} per site, "
+            f"timed on {n_loop})",
+            f"{per_site * n_sites / ours:.0f}",
+            "",
+        ]
     )
+    rows.append(chichester_conditional())
+    report.table(
+        ["model", "ours [ms]", "MixedLM [ms]", "MixedLM / ours", "abs. diff. log L"],
+        rows,
+    )
+    report.text(
+        "The profiled deviance needs only per-group moment sums, computed once, and has "
+        "an analytic gradient; the sites are optimised together in one L-BFGS-B "
+        "problem. The conditional design (Chichester whole trial, artificial first "
+        "rows removed) is compared with MixedLM fitted to the same consecutive-pair "
+        "design (`inc ~ x + dt + dt:x + dt:I(x**2) + delta`, random slope on `dt`); "
+        "its random-slope variance is on the boundary (ML estimate 0), where "
+        "MixedLM's default L-BFGS returns an infinite log-likelihood, so it runs "
+        "Nelder-Mead then L-BFGS."
+    )
+    report.finish()
+
+
+def chichester_conditional():
+    """design='conditional' on the whole trial against MixedLM on the pair design."""
+    from pathlib import Path
+
+    from sklearn_predmodels.datasets import load_aneurysm_screening
+
+    folder = (
+        Path(__file__).resolve().parents[2] / "shared" / "data" / "aaa" / "msm_aneur"
+    )
+    if not folder.is_dir():
+        return ["conditional design: Chichester data not found", "", "", "", ""]
+    full = load_aneurysm_screening(folder).full
+    keep = ~full.artificial
+    X = np.column_stack([full.patient[keep], full.age[keep]]).astype(float)
+    y = full.target[keep]
+    ours, model = best_of(
+        lambda: MixedEffectsGrowth(design="conditional").fit(X, y), repeat=5
+    )
+    frame = pd.DataFrame({"g": X[:, 0], "t": X[:, 1], "y": y})
+    frame["last"] = frame.groupby("g")["y"].shift(1)
+    frame["prev"] = frame.groupby("g")["y"].shift(2)
+    frame["dt"] = frame["t"] - frame.groupby("g")["t"].shift(1)
+    pairs = frame.dropna(subset=["last"]).copy()
+    pairs["x"] = pairs["last"] - pairs["last"].mean()
+    pairs["delta"] = (pairs["prev"] - pairs["last"]).fillna(0.0)
+    pairs["inc"] = pairs["y"] - pairs["last"]
+
+    def anchor_fit():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return smf.mixedlm(
+                "inc ~ x + dt + dt:x + dt:I(x**2) + delta",
+                pairs,
+                groups=pairs["g"],
+                re_formula="0 + dt",
+            ).fit(reml=False, method=["nm", "lbfgs"], maxiter=5000)
+
+    anchor, ref = best_of(anchor_fit, repeat=3)
+    return [
+        f"design='conditional', Chichester ({len(pairs)} pairs, "
+        f"{pairs['g'].nunique()} men)",
+        f"{1e3 * ours:.1f}",
+        f"{1e3 * anchor:.1f}",
+        f"{anchor / ours:.1f}",
+        f"{abs(model.log_likelihood_ - ref.llf):.1e}",
+    ]
 
 
 if __name__ == "__main__":

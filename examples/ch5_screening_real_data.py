@@ -1,24 +1,35 @@
 """Real data for chapter 5: aneurysm growth forecasts on the Chichester screening trial.
 
-Seed section 5.5 compares a mixed-effects growth model (5.5.1) with a Gaussian
-process scale model on real maximum diameters. Here, on the 113 Chichester
-patients with at least three scans of 30 mm or more (788 ultrasound scans), each
-patient's next maximum diameter is forecast from the earlier scans with
+Seed section 5.5.1 uses a mixed-effects growth curve as the baseline model of
+aneurysm growth. As a forecaster it loses to the last value: a population curve
+in time since the first scan cannot say how fast a given aneurysm grows next.
+Here each patient's **last scan is forecast from the earlier ones**, patients
+split by 5-fold GroupKFold (no patient in both the training and the test folds),
+on two cohorts of :func:`~sklearn_predmodels.datasets.load_aneurysm_screening`:
 
-* MixedEffectsGrowth (quadratic fixed effects, random intercept and slope, ML),
-  its patient's random effects estimated from that patient's earlier scans only;
-* the GP scale model: sklearn's GaussianProcessRegressor on
-  ``[d_{j-3}, d_{j-2}, d_{j-1}, t_j - t_{j-1}]`` (the seed's three last maxima,
-  plus the gap to the forecast scan, which varies here), predicting the increment
-  ``d_j - d_{j-1}``;
+* the 113 patients with at least three scans of 30 mm or more (788 scans);
+* the whole trial: 606 men with at least three recorded scans (the artificial
+  first row at age 60 and the 10 missing diameters removed), time = age.
+
+Forecasters:
+
+* the last value ``d_{j-1}`` (persistence);
+* a ridge regression on the last value, the interval and the slope of the
+  patient's history (a strong simple baseline);
+* :class:`~sklearn_predmodels.linear_model.MixedEffectsGrowth` with
+  ``design="curve"``: the seed's quadratic population curve with random
+  intercept and slope (ML), the patient's random effects from the earlier scans;
+* ``MixedEffectsGrowth(design="conditional")``: the next diameter given the last
+  one(s), the interval and the patient's random growth rate (which depends on
+  the current diameter), fitted by ML on consecutive scans;
 * the MASS growth model with its published parameters (no fitting), the same
-  conditional forecast on the log scale;
-* the last value ``d_{j-1}`` as a baseline.
+  conditional forecast on the log scale.
 
-Patients are split by GroupKFold: no patient is in both the training and the
-test folds. Every scan with at least three earlier scans is forecast. The script
-also fits the MASS model form (log-linear, random intercept and slope) to the
-Chichester data and prints it beside the published MASS parameters, and checks
+For the mixed models the script prints the 90% predictive-interval coverage and
+the Brier score of the probability that the next scan exceeds 55 mm (the repair
+threshold), against a logistic regression on the last value, and draws a
+reliability (calibration) plot. It also fits the MASS model form to the
+Chichester subset and checks
 :func:`~sklearn_predmodels.metrics.maximum_diameter_curve` against vmtk on the
 real aorta.
 """
@@ -29,8 +40,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+from sklearn.linear_model import LogisticRegression, Ridge
 from sklearn.model_selection import GroupKFold
 
 from sklearn_predmodels.datasets import load_aneurysm_screening, load_vmtk_aorta
@@ -38,41 +48,44 @@ from sklearn_predmodels.linear_model import MixedEffectsGrowth
 from sklearn_predmodels.linear_model._mixed_effects import conditional_random_effects
 from sklearn_predmodels.metrics import maximum_diameter_curve
 
-QUICK = os.environ.get("SKLEARN_PREDMODELS_QUICK") == "1"
+# quick mode (SKLEARN_PREDMODELS_QUICK=1) runs everything: the whole script takes ~25 s
 FIGURES = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "aaa"
 N_SPLITS = 5
-N_LAGS = (
-    3  # forecasts need this many earlier scans (the seed's [f_{t-2}, f_{t-1}, f_t])
-)
+THRESHOLD = 55.0  # mm, the repair threshold
+Z90 = 1.6448536269514722  # 90% central normal interval: mean +- Z90 sd
 
 
-def forecast_rows(patient, t, d):
-    """Indices of the scans to forecast: those with >= N_LAGS earlier scans."""
-    rows = []
-    for p in np.unique(patient):
+def cohorts(data):
+    """``{name: (patient, t, d)}``, patients with at least 3 scans, sorted by time."""
+    full = data.full
+    keep = ~full.artificial
+    out = {
+        ">= 30 mm subset": (data.patient, data.t, data.diameter),
+        "whole trial": (full.patient[keep], full.age[keep], full.target[keep]),
+    }
+    for name, (patient, t, d) in out.items():
+        labels, counts = np.unique(patient, return_counts=True)
+        rows = np.isin(patient, labels[counts >= 3])
+        out[name] = (patient[rows].astype(np.float64), t[rows], d[rows])
+    return out
+
+
+def history_slope(t, d):
+    """Least-squares slope of each history (0 for a single scan)."""
+    return np.polyfit(t, d, 1)[0] if len(t) > 1 else 0.0
+
+
+def ridge_rows(patient, t, d, mask):
+    """``[last value, interval, history slope]`` of every scan with >= 2 earlier ones."""
+    X, y = [], []
+    for p in np.unique(patient[mask]):
         idx = np.flatnonzero(patient == p)
-        rows.extend(idx[N_LAGS:])
-    return np.array(rows)
-
-
-def history(patient, rows, pseudo_offset=0):
-    """Earlier scans of each forecast row, each history as its own pseudo-group."""
-    hist_index, hist_group = [], []
-    for k, j in enumerate(rows):
-        earlier = np.flatnonzero(
-            (patient == patient[j]) & (np.arange(len(patient)) < j)
-        )
-        hist_index.extend(earlier)
-        hist_group.extend([pseudo_offset + k] * len(earlier))
-    return np.array(hist_index), np.array(hist_group, dtype=np.float64)
-
-
-def gp_features(patient, t, d, rows):
-    """``[d_{j-3}, d_{j-2}, d_{j-1}, t_j - t_{j-1}]`` and the increment target."""
-    lags = np.column_stack([d[rows - k] for k in range(N_LAGS, 0, -1)])
-    gap = t[rows] - t[rows - 1]
-    return np.column_stack([lags, gap]), d[rows] - d[rows - 1]
+        for k in range(2, len(idx)):
+            h = idx[:k]
+            X.append([d[h[-1]], t[idx[k]] - t[h[-1]], history_slope(t[h], d[h])])
+            y.append(d[idx[k]])
+    return np.array(X), np.array(y)
 
 
 def mass_forecast(mass, t_hist, d_hist, group, n_groups, t_new):
@@ -85,8 +98,124 @@ def mass_forecast(mass, t_hist, d_hist, group, n_groups, t_new):
         Z, resid[:, None], group, n_groups, cov, np.array([mass["sigmaW"] ** 2])
     )[0]
     log_d = mass["beta0"] + b[:, 0] + (mass["beta1_per_year"] + b[:, 1]) * t_new
-    # median of the log-normal forecast, in mm
-    return 10.0 * np.exp(log_d)
+    return 10.0 * np.exp(log_d)  # median of the log-normal forecast, in mm
+
+
+def cross_validate(patient, t, d, mass):
+    """Forecast every patient's last scan from the earlier ones (GroupKFold)."""
+    X = np.column_stack([patient, t])
+    is_last = np.r_[patient[1:] != patient[:-1], True]
+    before_last = np.r_[is_last[1:], False]
+    position = np.cumsum(is_last) - 1
+    n = int(is_last.sum())
+    out = {key: np.zeros(n) for key in ("truth", "last", "ridge", "mass", "logit")}
+    for design in ("curve", "conditional"):
+        for suffix in ("", "_sd", "_p"):
+            out[design + suffix] = np.zeros(n)
+    labels = np.unique(patient)
+    for train, test in GroupKFold(n_splits=N_SPLITS).split(labels, groups=labels):
+        tr, te = np.isin(patient, labels[train]), np.isin(patient, labels[test])
+        hist, new = te & ~is_last, te & is_last
+        k = position[new]
+        out["truth"][k], out["last"][k] = d[new], d[te & before_last]
+        for design in ("curve", "conditional"):
+            model = MixedEffectsGrowth(design=design).fit(X[tr], d[tr])
+            out[design][k], out[design + "_sd"][k] = model.forecast(
+                X[hist], d[hist], X[new], return_std=True
+            )
+            out[design + "_p"][k] = model.forecast_proba(
+                X[hist], d[hist], X[new], threshold=THRESHOLD
+            )
+        Xr, yr = ridge_rows(patient, t, d, tr)
+        ridge = Ridge(alpha=1.0).fit(Xr, yr)
+        feats = [
+            [
+                d[h][-1],
+                t[j] - t[h][-1],
+                history_slope(t[h], d[h]),
+            ]
+            for j, h in (
+                (j, np.flatnonzero(hist & (patient == patient[j])))
+                for j in np.flatnonzero(new)
+            )
+        ]
+        out["ridge"][k] = ridge.predict(np.array(feats))
+        # baseline probability: logistic regression on the last value alone
+        nxt = tr & np.r_[False, patient[1:] == patient[:-1]]
+        prev = np.r_[nxt[1:], False]
+        logit = LogisticRegression().fit(d[prev][:, None], d[nxt] > THRESHOLD)
+        out["logit"][k] = logit.predict_proba(out["last"][k][:, None])[:, 1]
+        # MASS with its published parameters, time since each patient's first scan
+        t0 = {p: t[patient == p][0] for p in labels[test]}
+        rel = t - np.array([t0.get(p, 0.0) for p in patient])
+        group = np.searchsorted(labels[test], patient[hist])
+        out["mass"][k] = mass_forecast(
+            mass, rel[hist], d[hist], group, len(test), rel[new]
+        )
+    return out
+
+
+def rmse(a, b):
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+def reliability(p, outcome, n_bins=5):
+    """Mean predicted probability and observed frequency per probability bin."""
+    edges = np.linspace(0.0, 1.0, n_bins + 1)
+    which = np.clip(np.digitize(p, edges) - 1, 0, n_bins - 1)
+    rows = []
+    for b in range(n_bins):
+        sel = which == b
+        if sel.any():
+            rows.append((p[sel].mean(), outcome[sel].mean(), int(sel.sum())))
+    return np.array(rows)
+
+
+def report(name, out):
+    truth = out["truth"]
+    last = rmse(out["last"], truth)
+    print(
+        f"\n{name}: {len(truth)} patients, each one's last scan from the earlier ones"
+    )
+    print(f"  {'forecaster':<44} {'RMSE mm':>8} {'vs last':>8}")
+    labels = {
+        "last": "last value",
+        "ridge": "ridge (last, interval, history slope)",
+        "mass": "MASS, published parameters (no fit)",
+        "curve": "MixedEffectsGrowth, design='curve' (seed)",
+        "conditional": "MixedEffectsGrowth, design='conditional'",
+    }
+    scores = {}
+    for key, label in labels.items():
+        scores[key] = rmse(out[key], truth)
+        print(
+            f"  {label:<44} {scores[key]:8.3f} {100 * (scores[key] / last - 1):+7.1f}%"
+        )
+    exceeds = truth > THRESHOLD
+    brier_logit = float(np.mean((out["logit"] - exceeds) ** 2))
+    print(
+        f"  {'':<44} {'cover90':>8} {'Brier55':>8}   (logistic on last value: "
+        f"Brier {brier_logit:.4f}; {int(exceeds.sum())} scans > {THRESHOLD:g} mm)"
+    )
+    for key in ("curve", "conditional"):
+        cover = float(np.mean(np.abs(truth - out[key]) <= Z90 * out[key + "_sd"]))
+        brier = float(np.mean((out[key + "_p"] - exceeds) ** 2))
+        scores[key + "_coverage"], scores[key + "_brier"] = cover, brier
+        print(f"  {labels[key]:<44} {cover:8.3f} {brier:8.4f}")
+    scores["logit_brier"] = brier_logit
+    gain = 1 - scores["conditional"] / last
+    ok = (
+        gain >= 0.05
+        and 0.85 <= scores["conditional_coverage"] <= 0.95
+        and scores["conditional_brier"] < brier_logit
+    )
+    print(
+        f"  conditional design: {100 * gain:.1f}% below the last value, 90% coverage "
+        f"{scores['conditional_coverage']:.3f}, Brier {scores['conditional_brier']:.4f} "
+        f"vs {brier_logit:.4f}: targets (>= 5%, [0.85, 0.95], below) "
+        + ("met" if ok else "NOT met")
+    )
+    return scores
 
 
 def main():
@@ -95,84 +224,33 @@ def main():
     mass = json.loads((DATA / "growth_parameters.json").read_text())[
         "mass_log_linear_growth_men"
     ]
-    patient, t, d = data.patient, data.t, data.diameter
-    rows = forecast_rows(patient, t, d)
     print(
-        f"Chichester subset: {len(np.unique(patient))} patients, {len(d)} scans; "
-        f"{len(rows)} scans forecast from >= {N_LAGS} earlier scans"
+        f"Chichester trial: {len(np.unique(data.full.patient))} men, "
+        f"{len(data.full.target)} recorded diameters "
+        f"({data.full.n_missing_diameter} missing ones, coded 0, dropped by the loader)"
     )
-
-    preds = {name: np.zeros(len(rows)) for name in ("last", "mixed", "gp", "mass")}
-    splitter = GroupKFold(n_splits=N_SPLITS)
-    for fold, (train_idx, test_idx) in enumerate(
-        splitter.split(rows, groups=patient[rows])
-    ):
-        test_rows = rows[test_idx]
-        train_patients = np.unique(patient[rows[train_idx]])
-        train_scans = np.isin(patient, train_patients)
-
-        # mixed effects: fit on the training patients' scans, forecast from history
-        me = MixedEffectsGrowth().fit(data.data[train_scans], d[train_scans])
-        hist_index, hist_group = history(patient, test_rows, pseudo_offset=1e6)
-        X_hist = np.column_stack([hist_group, t[hist_index]])
-        X_new = np.column_stack([1e6 + np.arange(len(test_rows)), t[test_rows]])
-        preds["mixed"][test_idx] = me.forecast(X_hist, d[hist_index], X_new)
-
-        # GP scale model on the last three maxima and the time gap
-        train_rows = rows[train_idx]
-        if QUICK:  # a subset keeps the quick run short
-            keep = np.random.default_rng(fold).permutation(len(train_rows))[:100]
-            train_rows = train_rows[np.sort(keep)]
-        Xg, yg = gp_features(patient, t, d, train_rows)
-        kernel = (
-            ConstantKernel() * RBF(np.ones(Xg.shape[1]), (1e-2, 1e3)) + WhiteKernel()
-        )
-        gp = GaussianProcessRegressor(
-            kernel,
-            normalize_y=True,
-            n_restarts_optimizer=0 if QUICK else 3,
-            random_state=fold,
-        ).fit(Xg, yg)
-        Xt, _ = gp_features(patient, t, d, test_rows)
-        preds["gp"][test_idx] = d[test_rows - 1] + gp.predict(Xt)
-
-        # MASS, published parameters; last value
-        group = (hist_group - 1e6).astype(int)
-        preds["mass"][test_idx] = mass_forecast(
-            mass, t[hist_index], d[hist_index], group, len(test_rows), t[test_rows]
-        )
-        preds["last"][test_idx] = d[test_rows - 1]
-
-    truth = d[rows]
-    names = {
-        "last": "last value d_{j-1}",
-        "mixed": "MixedEffectsGrowth (ML, quad.)",
-        "gp": "GP scale model",
-        "mass": "MASS (published, no fit)",
-    }
-    print(f"\nNext-scan forecast error, {N_SPLITS}-fold patient-split CV (mm):")
-    print(f"  {'model':<32} {'RMSE':>6} {'MAE':>6}")
-    rmse = {}
-    for key, label in names.items():
-        err = preds[key] - truth
-        rmse[key] = float(np.sqrt(np.mean(err**2)))
-        print(f"  {label:<32} {rmse[key]:6.2f} {np.mean(np.abs(err)):6.2f}")
-    gain = 100 * (1 - rmse["mixed"] / rmse["last"])
-    print(f"  mixed effects vs last value: {gain:+.1f}% RMSE")
-    print(
-        "  seed's claim that the mixed-effects model is a strong growth baseline: "
-        + ("holds" if rmse["mixed"] < rmse["last"] else "does not hold")
-        + f" here (mixed {rmse['mixed']:.2f} mm vs last value {rmse['last']:.2f} mm, "
-        f"GP {rmse['gp']:.2f} mm)"
-    )
+    results = {}
+    for name, (patient, t, d) in cohorts(data).items():
+        out = cross_validate(patient, t, d, mass)
+        results[name] = (out, report(name, out))
 
     # the population quadratic (REFERENCE: 38.65 + 1.955 t + 0.160 t^2, SD 3.2)
+    d = data.diameter
     full = MixedEffectsGrowth().fit(data.data, d)
     a0, a1, a2 = full.fixed_effects_
     print(
         f"\nQuadratic mixed model, all 113 patients: D = {a0:.2f} + {a1:.3f} t + "
         f"{a2:.3f} t^2 mm, residual SD {np.sqrt(full.scale_):.2f} mm, "
         f"log L {full.log_likelihood_:.2f}, AIC {full.aic_:.1f}"
+    )
+    nxt = MixedEffectsGrowth(design="conditional").fit(data.data, d)
+    g = nxt.fixed_effects_[2:5]
+    print(
+        "Conditional model, all 113 patients: growth rate "
+        f"{g[0]:.2f} + {g[1]:.3f} x + {g[2]:.4f} x^2 mm/yr at x = d - "
+        f"{nxt.last_value_centre_:.1f} mm, random rate SD "
+        f"{np.sqrt(nxt.random_effects_cov_[0, 0]):.2f} mm/yr, residual SD "
+        f"{np.sqrt(nxt.scale_):.2f} mm"
     )
     # the MASS model form fitted to Chichester
     log_model = MixedEffectsGrowth(degree=1, random_effects="intercept+slope").fit(
@@ -191,11 +269,6 @@ def main():
     }
     for key, value in fitted.items():
         print(f"  {key:<15} MASS {mass[key]:9.5f}   Chichester {value:9.5f}")
-    print(
-        f"  population growth: MASS {100 * np.expm1(mass['beta1_per_year']):.1f}%/yr, "
-        f"Chichester {100 * np.expm1(fitted['beta1_per_year']):.1f}%/yr (these "
-        "patients are followed from their first scan of >= 30 mm)"
-    )
 
     # maximum diameter curve on the real aorta against vmtk
     aorta = load_vmtk_aorta(DATA / "vmtk_aorta")
@@ -219,7 +292,31 @@ def main():
         plt = None
     if plt is not None:
         FIGURES.mkdir(parents=True, exist_ok=True)
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+        for ax, (name, (out, _)) in zip(axes, results.items()):
+            exceeds = (out["truth"] > THRESHOLD).astype(float)
+            ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls=":", label="perfect")
+            for key, label, style in (
+                ("conditional_p", "MixedEffectsGrowth (conditional)", "o-"),
+                ("curve_p", "MixedEffectsGrowth (curve, seed)", "s--"),
+                ("logit", "logistic on last value", "^-."),
+            ):
+                rel = reliability(out[key], exceeds)
+                ax.plot(rel[:, 0], rel[:, 1], style, ms=5, label=label)
+            ax.set(
+                xlabel=f"predicted P(next scan > {THRESHOLD:g} mm)",
+                ylabel="observed frequency",
+                title=f"{name} ({len(exceeds)} patients)",
+                xlim=(0, 1),
+                ylim=(0, 1),
+            )
+            ax.legend(fontsize=8, loc="upper left")
+        fig.tight_layout()
+        fig.savefig(FIGURES / "ch5_screening_reliability.png", dpi=100)
+        plt.close(fig)
+
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+        patient, t = data.patient, data.t
         for p in np.unique(patient)[:8]:
             sel = patient == p
             axes[0].plot(t[sel], d[sel], "o-", ms=3, lw=1)
@@ -234,6 +331,10 @@ def main():
         fig.tight_layout()
         fig.savefig(FIGURES / "ch5_screening_real_data.png", dpi=100)
         plt.close(fig)
+        print(
+            f"\nfigures: {FIGURES / 'ch5_screening_reliability.png'} and "
+            f"{FIGURES / 'ch5_screening_real_data.png'}"
+        )
     print(f"\ntotal time {time.perf_counter() - start:.1f} s")
 
 

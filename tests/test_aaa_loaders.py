@@ -17,8 +17,14 @@ def test_load_aneurysm_screening():
     assert data.data.shape == (788, 2)
     assert data.target.shape == (788,)
     assert len(np.unique(data.patient)) == 113
-    assert len(data.full.patient) == 4337
+    # 4,337 rows recorded, the 10 with diam == 0 (missing) dropped and counted
+    assert len(data.full.patient) == 4327
+    assert data.full.n_missing_diameter == 10
+    assert data.full.diameter.min() > 0
+    assert data.full.data.shape == (4327, 2)
+    np.testing.assert_array_equal(data.full.target, data.full.diameter)
     assert len(np.unique(data.full.patient)) == 838
+    assert data.full.artificial.sum() == 838
     np.testing.assert_array_equal(data.data[:, 0], data.patient)
     np.testing.assert_array_equal(data.data[:, 1], data.t)
     for p in np.unique(data.patient):
@@ -204,3 +210,158 @@ def test_read_vtp_non_xml_file_is_a_value_error(tmp_path):
     path.write_text("solid not-a-vtk-file")
     with pytest.raises(ValueError, match="not a VTK XML file"):
         read_vtp(path)
+
+
+# --------------------------------------------------------------------------- #
+# Damaged files: every one is a ValueError that names the file                 #
+# --------------------------------------------------------------------------- #
+
+_SCREENING_FILES = ("aneur.csv", "aneur_aaa_subset_ge30mm_ge3scans.csv")
+_AORTA_FILES = (
+    "aorta-surface.stl",
+    "aorta-centerline.vtp",
+    "aorta_centerline_MISdiameter_221.csv",
+)
+
+
+def _damage(data, how):
+    """Bytes of a damaged copy of a file."""
+    rng = np.random.default_rng(0)
+    if how == "empty":
+        return b""
+    if how == "truncated50":
+        return data[: len(data) // 2]
+    if how == "truncated90":
+        return data[: int(0.9 * len(data))]
+    if how == "header_only":
+        end = data.find(b"\n")
+        return data[:84] if data[:5] != b"<?xml" and end > 200 else data[: end + 1]
+    if how == "random_bytes":
+        return rng.integers(0, 256, size=len(data), dtype=np.uint8).tobytes()
+    raise AssertionError(how)
+
+
+def _copy_folder(source, tmp_path, names):
+    for name in names:
+        (tmp_path / name).write_bytes((source / name).read_bytes())
+    return tmp_path
+
+
+_DAMAGES = ["empty", "truncated50", "truncated90", "header_only", "random_bytes"]
+
+
+@pytest.mark.parametrize("how", _DAMAGES)
+@pytest.mark.parametrize("name", _SCREENING_FILES)
+def test_screening_damaged_file_is_named(tmp_path, name, how):
+    folder = _copy_folder(shared_data("aaa", "msm_aneur"), tmp_path, _SCREENING_FILES)
+    (folder / name).write_bytes(_damage((folder / name).read_bytes(), how))
+    with pytest.raises(ValueError, match=name):
+        load_aneurysm_screening(folder)
+
+
+@pytest.mark.parametrize("how", _DAMAGES)
+@pytest.mark.parametrize("name", _AORTA_FILES)
+def test_vmtk_damaged_file_is_named(tmp_path, name, how):
+    pytest.importorskip("trimesh")
+    folder = _copy_folder(shared_data("aaa", "vmtk_aorta"), tmp_path, _AORTA_FILES)
+    (folder / name).write_bytes(_damage((folder / name).read_bytes(), how))
+    with pytest.raises(ValueError, match=name):
+        load_vmtk_aorta(folder)
+
+
+def _edit_csv(file, edit):
+    lines = file.read_text().splitlines()
+    file.write_text("\n".join(edit(lines)) + "\n")
+
+
+@pytest.mark.parametrize(
+    "name, edit, message",
+    [
+        # a renamed column is named as missing
+        (
+            "aneur.csv",
+            lambda lines: [lines[0].replace("diam", "diameter")] + lines[1:],
+            "lacks the column.*diam",
+        ),
+        (
+            _SCREENING_FILES[1],
+            lambda lines: [lines[0].replace(",t,", ",time,")] + lines[1:],
+            "lacks the column.*t",
+        ),
+        # implausible diameters and ages
+        (
+            "aneur.csv",
+            lambda lines: lines[:1] + ["1,65.0,250,1"] + lines[2:],
+            "'diam'.*plausible range of diameters",
+        ),
+        (
+            "aneur.csv",
+            lambda lines: lines[:1] + ["1,65.0,-3,1"] + lines[2:],
+            "'diam'.*plausible range",
+        ),
+        (
+            _SCREENING_FILES[1],
+            lambda lines: lines[:1] + ["685,150.0,31,2,0.0,31"] + lines[2:],
+            "'age'.*plausible range of ages",
+        ),
+        # a row missing (another version or a truncated file)
+        ("aneur.csv", lambda lines: lines[:-1], "4337"),
+        ("aneur.csv", lambda lines: lines[:5] + ["1,66.0,nan,1"] + lines[6:], "NaN"),
+        (
+            "aneur.csv",
+            lambda lines: lines[:5] + ["1,66.0,abc,1"] + lines[6:],
+            "numeric",
+        ),
+    ],
+)
+def test_screening_wrong_columns_and_implausible_values(tmp_path, name, edit, message):
+    folder = _copy_folder(shared_data("aaa", "msm_aneur"), tmp_path, _SCREENING_FILES)
+    _edit_csv(folder / name, edit)
+    with pytest.raises(ValueError, match=message) as info:
+        load_aneurysm_screening(folder)
+    assert name in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda lines: [lines[0].replace("diam1_mm", "d1")] + lines[1:], "diam1_mm"),
+        (lambda lines: lines[:-1], "221"),
+        (lambda lines: lines[:3] + ["0.5,500.0,0.5,11.0"] + lines[4:], "diam0_mm"),
+    ],
+)
+def test_vmtk_diameter_csv_checked(tmp_path, edit, message):
+    pytest.importorskip("trimesh")
+    folder = _copy_folder(shared_data("aaa", "vmtk_aorta"), tmp_path, _AORTA_FILES)
+    _edit_csv(folder / _AORTA_FILES[2], edit)
+    with pytest.raises(ValueError, match=message):
+        load_vmtk_aorta(folder)
+
+
+def test_vmtk_centerline_without_radius_is_named(tmp_path):
+    pytest.importorskip("trimesh")
+    folder = _copy_folder(shared_data("aaa", "vmtk_aorta"), tmp_path, _AORTA_FILES)
+    file = folder / _AORTA_FILES[1]
+    file.write_bytes(
+        file.read_bytes().replace(
+            b"MaximumInscribedSphereRadius", b"SomethingElseRadius"
+        )
+    )
+    with pytest.raises(ValueError, match="lacks the point array"):
+        load_vmtk_aorta(folder)
+
+
+def test_vmtk_corrupt_compressed_vtp_is_named(tmp_path):
+    """A damaged zlib block inside the .vtp: a ValueError naming the file."""
+    import re
+
+    pytest.importorskip("trimesh")
+    folder = _copy_folder(shared_data("aaa", "vmtk_aorta"), tmp_path, _AORTA_FILES)
+    file = folder / _AORTA_FILES[1]
+    text = file.read_text()
+    body = re.search(r'format="binary"[^>]*>\s*([A-Za-z0-9+/=]+)', text).group(1)
+    k = len(body) // 2
+    damaged = body[:k] + ("A" if body[k] != "A" else "B") * 8 + body[k + 8 :]
+    file.write_text(text.replace(body, damaged))
+    with pytest.raises(ValueError, match="aorta-centerline.vtp is a damaged"):
+        load_vmtk_aorta(folder)

@@ -2,6 +2,7 @@
 
 import os
 import pickle
+import warnings
 
 import numpy as np
 import pytest
@@ -262,3 +263,382 @@ def test_single_group_reduces_to_ordinary_least_squares():
     )
     resid = y - np.polyval(np.polyfit(t, y, 2), t)
     np.testing.assert_allclose(model.scale_, np.mean(resid**2), rtol=1e-6)
+
+
+# --------------------------------------------------------------------------- #
+# Predictive uncertainty (curve design)                                        #
+# --------------------------------------------------------------------------- #
+
+
+def test_forecast_std_equals_gaussian_conditioning(dietox):
+    """Mean and SD of a new scan: conditioning the marginal normal of the model.
+
+    With the fitted parameters, ``y = X beta + Z b + e`` makes the history and a
+    new scan jointly normal; the conditional mean is the BLUP forecast and the
+    conditional variance plus ``x' Cov(beta) x`` the forecast variance.
+    """
+    X, y = _xy(dietox)
+    pig = np.unique(X[:, 0])[5]
+    rows = X[:, 0] == pig
+    model = MixedEffectsGrowth().fit(X[~rows], y[~rows])
+    hist = rows & (X[:, 1] <= 6)
+    X_new = np.array([[pig, 9.0], [pig, 12.0], [-5.0, 12.0]])
+    mean, sd = model.forecast(X[hist], y[hist], X_new, return_std=True)
+
+    beta, G, s2 = model.fixed_effects_, model.random_effects_cov_, model.scale_
+    t_h, t_n = X[hist, 1], X_new[:, 1]
+    Xh, Xn = (
+        _fixed_design(t_h, np.zeros((len(t_h), 0)), 2),
+        _fixed_design(t_n, np.zeros((3, 0)), 2),
+    )
+    Zh, Zn = np.c_[np.ones_like(t_h), t_h], np.c_[np.ones(3), t_n]
+    V = Zh @ G @ Zh.T + s2 * np.eye(len(t_h))
+    C = Zn[:2] @ G @ Zh.T
+    cond_mean = Xn[:2] @ beta + C @ np.linalg.solve(V, y[hist] - Xh @ beta)
+    cond_var = (
+        np.diag(Zn[:2] @ G @ Zn[:2].T)
+        + s2
+        - np.einsum("ij,ji->i", C, np.linalg.solve(V, C.T))
+    )
+    fixed_var = np.einsum("ip,pr,ir->i", Xn, model.fixed_effects_cov_, Xn)
+    np.testing.assert_allclose(mean[:2], cond_mean, rtol=1e-9)
+    np.testing.assert_allclose(sd[:2] ** 2, cond_var + fixed_var[:2], rtol=1e-7)
+    # a pig without history: the prior random effects
+    prior_var = Zn[2] @ G @ Zn[2] + s2 + fixed_var[2]
+    assert sd[2] ** 2 == pytest.approx(prior_var, rel=1e-9)
+    assert mean[2] == pytest.approx(Xn[2] @ beta)
+    # forecast_proba is the normal tail of the same mean and SD
+    from scipy.stats import norm
+
+    for threshold in (60.0, 90.0):
+        p = model.forecast_proba(X[hist], y[hist], X_new, threshold=threshold)
+        np.testing.assert_allclose(p, norm.sf(threshold, mean, sd), rtol=1e-10)
+    p_mean = model.forecast_proba(X[hist], y[hist], X_new[:1], threshold=mean[0])
+    assert p_mean[0] == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="threshold"):
+        model.forecast_proba(X[hist], y[hist], X_new, threshold=np.nan)
+
+
+def test_forecast_std_multi_output_matches_single(dietox):
+    X, y = _xy(dietox)
+    Y = np.column_stack([y, 2.0 * y + 3.0])
+    joint = MixedEffectsGrowth().fit(X, Y)
+    hist = X[:, 1] <= 4
+    mean, sd = joint.forecast(X[hist], Y[hist], X[~hist][:5], return_std=True)
+    assert mean.shape == sd.shape == (5, 2)
+    single = MixedEffectsGrowth().fit(X, y)
+    m1, s1 = single.forecast(X[hist], y[hist], X[~hist][:5], return_std=True)
+    np.testing.assert_allclose(mean[:, 0], m1, rtol=1e-6)
+    np.testing.assert_allclose(sd[:, 0], s1, rtol=1e-5)
+    # an affine response: SD doubles (the model is equivariant)
+    np.testing.assert_allclose(sd[:, 1], 2.0 * sd[:, 0], rtol=1e-4)
+
+
+# --------------------------------------------------------------------------- #
+# Conditional (next-scan) design                                               #
+# --------------------------------------------------------------------------- #
+
+
+def _simulate_conditional(n_patients=300, seed=0):
+    """Next-scan model with a random growth rate on irregular schedules."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n_patients):
+        n = rng.integers(3, 8)
+        t = np.cumsum(np.r_[0.0, rng.uniform(0.3, 2.0, n - 1)])
+        rate_i = rng.normal(0.0, 0.5)
+        d = [rng.uniform(30, 50)]
+        for j in range(1, n):
+            dt = t[j] - t[j - 1]
+            x = d[-1] - 40.0
+            d.append(d[-1] + (2.0 + 0.05 * x + rate_i) * dt + rng.normal(0, 1.0))
+        rows.extend((i, t[j], d[j]) for j in range(n))
+    a = np.array(rows)
+    return a[:, :2], a[:, 2]
+
+
+def test_conditional_recovers_simulated_parameters_and_calibrates():
+    X, y = _simulate_conditional()
+    train = X[:, 0] < 240
+    model = MixedEffectsGrowth(design="conditional", degree=1).fit(X[train], y[train])
+    a0, a1, g0, g1, c = model.fixed_effects_
+    centre = model.last_value_centre_
+    # rate at x = d - centre: g0 + g1 x, simulated 2 + 0.05 (d - 40)
+    assert g0 + g1 * (40.0 - centre) == pytest.approx(2.0, abs=0.15)
+    assert g1 == pytest.approx(0.05, abs=0.02)
+    assert abs(a0) < 0.5 and abs(a1) < 0.05 and abs(c) < 0.1
+    assert np.sqrt(model.scale_) == pytest.approx(1.0, abs=0.1)
+    assert np.sqrt(model.random_effects_cov_[0, 0]) == pytest.approx(0.5, abs=0.15)
+    # each held-out patient's last scan from the earlier ones
+    test = ~train
+    last = np.r_[X[1:, 0] != X[:-1, 0], True]
+    hist, new = test & ~last, test & last
+    mean, sd = model.forecast(X[hist], y[hist], X[new], return_std=True)
+    coverage = np.mean(np.abs(y[new] - mean) <= 1.6449 * sd)
+    assert 0.8 <= coverage <= 0.98  # 60 patients: binomial SD 0.04
+    prev = np.r_[last[1:], False] & test
+    assert np.sqrt(np.mean((mean - y[new]) ** 2)) < np.sqrt(
+        np.mean((y[prev] - y[new]) ** 2)
+    )
+
+
+def test_conditional_forecast_by_hand():
+    """forecast = last + the documented design @ fixed_effects_ + z'b (the BLUP)."""
+    X, y = _simulate_conditional(120, seed=1)
+    model = MixedEffectsGrowth(design="conditional").fit(X, y)
+    beta, tau2, s2 = model.fixed_effects_, model.random_effects_cov_, model.scale_
+    centre = model.last_value_centre_
+    # a new patient: scans at 0, 1, 2.5; forecast at 4
+    t_h, d_h = np.array([0.0, 1.0, 2.5]), np.array([41.0, 43.5, 46.0])
+    X_h = np.column_stack([np.full(3, 7e3), t_h])
+
+    def row(last, delta, dt):
+        x = last - centre
+        return np.r_[1.0, x, dt, dt * x, dt * x**2, delta]
+
+    F = np.array([row(41.0, 0.0, 1.0), row(43.5, 41.0 - 43.5, 1.5)])
+    r = d_h[1:] - d_h[:-1] - F @ beta
+    z = F[:, 2]  # random growth rate: the dt column
+    V = tau2[0, 0] * np.outer(z, z) + s2 * np.eye(2)
+    b = tau2[0, 0] * z @ np.linalg.solve(V, r)
+    b_var = tau2[0, 0] - tau2[0, 0] ** 2 * z @ np.linalg.solve(V, z)
+    f = row(46.0, 43.5 - 46.0, 1.5)
+    expected = 46.0 + f @ beta + f[2] * b
+    var = s2 + f[2] ** 2 * b_var + f @ model.fixed_effects_cov_ @ f
+    mean, sd = model.forecast(X_h, d_h, [[7e3, 4.0]], return_std=True)
+    assert mean[0] == pytest.approx(expected, rel=1e-10)
+    assert sd[0] == pytest.approx(np.sqrt(var), rel=1e-8)
+    # scans given in any order, and a query before every scan: first-scan mean
+    order = [2, 0, 1]
+    again = model.forecast(X_h[order], d_h[order], [[7e3, 4.0], [7e3, -1.0]])
+    assert again[0] == pytest.approx(expected, rel=1e-10)
+    assert again[1] == pytest.approx(model.first_scan_mean_)
+    # predict: one-step forecasts from the training scans before each row
+    first = np.r_[True, X[1:, 0] != X[:-1, 0]]
+    pred = model.predict(X)
+    np.testing.assert_allclose(pred[first], model.first_scan_mean_)
+    assert np.sqrt(np.mean((pred - y)[~first] ** 2)) < 1.1 * np.sqrt(model.scale_)
+
+
+def test_conditional_equal_intervals_and_two_scans():
+    """Confounded columns (equal intervals; no delta with 2 scans) get 0."""
+    rng = np.random.default_rng(0)
+    g = np.repeat(np.arange(40.0), 4)
+    t = np.tile(np.arange(4.0), 40)
+    y = 40 + rng.normal(0, 3, 40)[g.astype(int)] + 2 * t + rng.normal(0, 0.5, 160)
+    model = MixedEffectsGrowth(design="conditional").fit(np.c_[g, t], y)
+    assert model.fixed_effects_[0] == 0.0 and model.fixed_effects_[1] == 0.0
+    assert model.fixed_effects_[2] + model.fixed_effects_[3] * (
+        40 - model.last_value_centre_
+    ) == pytest.approx(2.0, abs=0.3)
+    g2, t2 = np.repeat(np.arange(80.0), 2), rng.uniform(0, 3, 160)
+    y2 = 40 + 2 * t2 + rng.normal(0, 0.5, 160)
+    model = MixedEffectsGrowth(design="conditional").fit(np.c_[g2, t2], y2)
+    assert model.fixed_effects_[5] == 0.0
+    with pytest.raises(ValueError, match="random_effects with 'intercept'"):
+        MixedEffectsGrowth(design="conditional", random_effects="intercept").fit(
+            np.c_[g, t], y
+        )
+
+
+def test_conditional_bad_input_and_pickle():
+    X, y = _simulate_conditional(40)
+    with pytest.raises(ValueError, match="one response"):
+        MixedEffectsGrowth(design="conditional").fit(X, np.c_[y, y])
+    single = np.c_[np.arange(12.0), np.arange(12.0)]
+    with pytest.raises(ValueError, match="consecutive scans"):
+        MixedEffectsGrowth(design="conditional").fit(single, np.arange(12.0))
+    with pytest.raises(ValueError, match="degree >= 1"):
+        MixedEffectsGrowth(
+            design="conditional", degree=0, random_effects="slope+quadratic"
+        ).fit(X, y)
+    with pytest.raises(ValueError, match="design"):
+        MixedEffectsGrowth(design="bogus").fit(X, y)
+    model = MixedEffectsGrowth(design="conditional").fit(X, y)
+    assert not model.__sklearn_tags__().target_tags.multi_output
+    restored = pickle.loads(pickle.dumps(model))
+    np.testing.assert_array_equal(restored.predict(X), model.predict(X))
+    X_copy, y_copy = X.copy(), y.copy()
+    model.forecast(X, y, X, return_std=True)
+    np.testing.assert_array_equal(X, X_copy)
+    np.testing.assert_array_equal(y, y_copy)
+
+
+# --------------------------------------------------------------------------- #
+# Groups as metadata (issue 15)                                                #
+# --------------------------------------------------------------------------- #
+
+
+@pytest.mark.parametrize("design", ["curve", "conditional"])
+def test_groups_argument_equals_group_column(dietox, design):
+    X, y = _xy(dietox)
+    in_X = MixedEffectsGrowth(design=design).fit(X, y)
+    routed = MixedEffectsGrowth(design=design).fit(X[:, 1:], y, groups=X[:, 0])
+    assert not routed.groups_in_X_ and in_X.groups_in_X_
+    assert routed.n_features_in_ == 1
+    np.testing.assert_allclose(routed.fixed_effects_, in_X.fixed_effects_, rtol=1e-8)
+    np.testing.assert_allclose(routed.random_effects_, in_X.random_effects_, atol=1e-8)
+    np.testing.assert_allclose(
+        routed.predict(X[:, 1:], groups=X[:, 0]), in_X.predict(X), rtol=1e-8
+    )
+    hist = X[:, 1] <= 6
+    a = in_X.forecast(X[hist], y[hist], X[~hist], return_std=True)
+    b = routed.forecast(
+        X[hist, 1:],
+        y[hist],
+        X[~hist, 1:],
+        groups_history=X[hist, 0],
+        groups=X[~hist, 0],
+        return_std=True,
+    )
+    np.testing.assert_allclose(a, b, rtol=1e-8)
+    with pytest.raises(ValueError, match="groups_history"):
+        routed.forecast(X[hist, 1:], y[hist], X[~hist, 1:], groups=X[~hist, 0])
+    with pytest.raises(ValueError, match="groups must be 1-D"):
+        MixedEffectsGrowth(design=design).fit(X[:, 1:], y, groups=X[:5, 0])
+    with pytest.raises(ValueError, match="numeric"):
+        MixedEffectsGrowth(design=design).fit(
+            X[:, 1:], y, groups=np.char.add("pig", X[:, 0].astype(int).astype(str))
+        )
+    with pytest.raises(ValueError, match="fitted with the groups in X"):
+        in_X.predict(X, groups=X[:, 0])
+
+
+def test_groups_routing_pipeline_and_grid_search(dietox):
+    """``set_fit_request(groups=True)``: groups reach fit in Pipeline and GridSearchCV."""
+    import sklearn
+    from sklearn.model_selection import GridSearchCV, GroupKFold, cross_validate
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import FunctionTransformer
+
+    X, y = _xy(dietox)
+    t, g = X[:, 1:], X[:, 0]
+    with sklearn.config_context(enable_metadata_routing=True):
+        est = MixedEffectsGrowth().set_fit_request(groups=True)
+        pipe = make_pipeline(FunctionTransformer(), est).fit(t, y, groups=g)
+        direct = MixedEffectsGrowth().fit(t, y, groups=g)
+        np.testing.assert_allclose(
+            pipe[-1].random_effects_, direct.random_effects_, rtol=1e-8
+        )
+        search = GridSearchCV(
+            make_pipeline(FunctionTransformer(), est),
+            {"mixedeffectsgrowth__random_effects": ["intercept", "intercept+slope"]},
+            cv=GroupKFold(n_splits=3),
+        ).fit(t, y, groups=g)
+        # every fold fitted with the groups: BLUPs exist for the training pigs
+        best = search.best_estimator_[-1]
+        assert len(best.groups_) == len(np.unique(g))
+        q = {"intercept": 1, "intercept+slope": 2}[best.random_effects]
+        assert best.random_effects_cov_.shape == (q, q)
+        # the split kept pigs apart: scores equal a manual GroupKFold loop
+        scores = cross_validate(
+            MixedEffectsGrowth().set_fit_request(groups=True),
+            t,
+            y,
+            params={"groups": g},
+            cv=GroupKFold(n_splits=3),
+        )["test_score"]
+    manual = []
+    for train, test in GroupKFold(n_splits=3).split(t, y, groups=g):
+        m = MixedEffectsGrowth().fit(t[train], y[train], groups=g[train])
+        manual.append(m.score(t[test], y[test]))  # new pigs: population curve
+    np.testing.assert_allclose(scores, manual, rtol=1e-10)
+    # the group-column convention still works without routing
+    assert MixedEffectsGrowth().fit(X, y).groups_in_X_
+
+
+# --------------------------------------------------------------------------- #
+# Extreme scales (issue 14)                                                    #
+# --------------------------------------------------------------------------- #
+
+
+@pytest.mark.parametrize("design", ["curve", "conditional"])
+@pytest.mark.parametrize("factor", [1e-120, 1e-8, 1e9, 1e120])
+def test_response_scale_free(dietox, design, factor):
+    X, y = _xy(dietox)
+    base = MixedEffectsGrowth(design=design).fit(X, y)
+    scaled = MixedEffectsGrowth(design=design).fit(X, y * factor)
+    np.testing.assert_allclose(scaled.predict(X), factor * base.predict(X), rtol=1e-6)
+    np.testing.assert_allclose(scaled.scale_, factor**2 * base.scale_, rtol=1e-6)
+    n = len(y) - (len(np.unique(X[:, 0])) if design == "conditional" else 0)
+    assert scaled.log_likelihood_ == pytest.approx(
+        base.log_likelihood_ - n * np.log(factor), rel=1e-8
+    )
+    hist = X[:, 1] <= 6
+    m0, s0 = base.forecast(X[hist], y[hist], X[~hist], return_std=True)
+    m1, s1 = scaled.forecast(X[hist], factor * y[hist], X[~hist], return_std=True)
+    np.testing.assert_allclose(m1, factor * m0, rtol=1e-6)
+    np.testing.assert_allclose(s1, factor * s0, rtol=1e-5)
+
+
+@pytest.mark.parametrize("design", ["curve", "conditional"])
+@pytest.mark.parametrize("factor", [1e-200, 1e300])
+def test_response_out_of_range_is_named(dietox, design, factor):
+    X, y = _xy(dietox)
+    with pytest.raises(ValueError, match="y is out of range"):
+        MixedEffectsGrowth(design=design).fit(X, y * factor)
+
+
+def test_time_scale(dietox):
+    X, y = _xy(dietox)
+    base = MixedEffectsGrowth().fit(X, y)
+    for factor in (1e-50, 1e50):
+        Xs = X.copy()
+        Xs[:, 1] *= factor
+        scaled = MixedEffectsGrowth().fit(Xs, y)
+        np.testing.assert_allclose(scaled.predict(Xs), base.predict(X), rtol=1e-6)
+    Xs = X.copy()
+    Xs[:, 1] *= 1e200  # t**2 overflows
+    with pytest.raises(ValueError, match="t is out of range"):
+        MixedEffectsGrowth().fit(Xs, y)
+    # the conditional design uses intervals only: any time unit
+    cond = MixedEffectsGrowth(design="conditional").fit(X, y)
+    Xs[:, 1] = X[:, 1] * 1e200
+    cond_s = MixedEffectsGrowth(design="conditional").fit(Xs, y)
+    np.testing.assert_allclose(cond_s.predict(Xs), cond.predict(X), rtol=1e-6)
+
+
+def _pair_frame(X, y):
+    frame = pd.DataFrame({"g": X[:, 0], "t": X[:, 1], "y": y}).sort_values(["g", "t"])
+    frame["last"] = frame.groupby("g")["y"].shift(1)
+    frame["prev"] = frame.groupby("g")["y"].shift(2)
+    frame["dt"] = frame["t"] - frame.groupby("g")["t"].shift(1)
+    pairs = frame.dropna(subset=["last"]).copy()
+    pairs["x"] = pairs["last"] - pairs["last"].mean()
+    pairs["delta"] = (pairs["prev"] - pairs["last"]).fillna(0.0)
+    pairs["inc"] = pairs["y"] - pairs["last"]
+    return pairs
+
+
+@pytest.mark.parametrize("data", ["irregular", "dietox"])
+def test_conditional_equals_mixedlm_on_the_pair_design(dietox, data):
+    """design='conditional' is MixedLM on the documented consecutive-pair design.
+
+    dietox is weighed weekly: with equal intervals [1, x] is confounded with
+    [dt, dt x] and the model drops them (coefficients 0); MixedLM is given the
+    design without them.
+    """
+    X, y = _simulate_conditional(150, seed=3) if data == "irregular" else _xy(dietox)
+    model = MixedEffectsGrowth(design="conditional").fit(X, y)
+    pairs = _pair_frame(X, y)
+    assert model.last_value_centre_ == pytest.approx(pairs["last"].mean())
+    terms = "dt + dt:x + dt:I(x**2) + delta"
+    formula = f"inc ~ x + {terms}" if data == "irregular" else f"inc ~ 0 + {terms}"
+    # dietox's random rate is on the boundary (variance 0): Nelder-Mead gets there
+    options = (
+        {} if data == "irregular" else {"method": ["nm", "lbfgs"], "maxiter": 5000}
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = smf.mixedlm(formula, pairs, groups=pairs["g"], re_formula="0 + dt").fit(
+            reml=False, **options
+        )
+    beta = model.fixed_effects_ if data == "irregular" else model.fixed_effects_[2:]
+    if data == "dietox":
+        assert model.fixed_effects_[0] == model.fixed_effects_[1] == 0.0
+    assert abs(model.log_likelihood_ - ref.llf) < 1e-3
+    np.testing.assert_allclose(beta, ref.fe_params.values, rtol=1e-4, atol=1e-8)
+    np.testing.assert_allclose(
+        model.random_effects_cov_, ref.cov_re.values, rtol=1e-3, atol=1e-6
+    )
+    np.testing.assert_allclose(model.scale_, ref.scale, rtol=1e-4)

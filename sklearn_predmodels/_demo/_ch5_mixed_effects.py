@@ -1,6 +1,8 @@
-"""Demo: the mixed-effects growth baseline (seed 5.5.1) on a simulated cohort."""
+"""Demo: the mixed-effects growth baseline (seed 5.5.1) and its next-scan design."""
 
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -30,6 +32,72 @@ def _simulate(n_patients, rng):
     return np.concatenate(patients), np.concatenate(times), np.concatenate(logd)
 
 
+def _rmse(a, b):
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+def _print_race(title, rmse):
+    """One line: each forecaster's RMSE beside the last value, and the winner."""
+    best = min(rmse, key=rmse.get)
+    cells = ", ".join(f"{name} {value:.2f} mm" for name, value in rmse.items())
+    print(f"{title}: RMSE {cells} -> {best} wins")
+
+
+def _chichester_folder():
+    """The Chichester data, if present (env SKLEARN_PREDMODELS_DATA or ../shared)."""
+    root = os.environ.get("SKLEARN_PREDMODELS_DATA")
+    candidates = [Path(root)] if root else []
+    candidates.append(Path(__file__).resolve().parents[3] / "shared" / "data")
+    for folder in candidates:
+        if (folder / "aaa" / "msm_aneur" / "aneur.csv").is_file():
+            return folder / "aaa" / "msm_aneur"
+    return None
+
+
+def _chichester_race():
+    """Whole trial, 5-fold GroupKFold: each patient's last scan from the earlier ones."""
+    from sklearn.model_selection import GroupKFold
+
+    from ..datasets import load_aneurysm_screening
+    from ..linear_model import MixedEffectsGrowth
+
+    folder = _chichester_folder()
+    if folder is None:
+        print("Chichester data not found (set SKLEARN_PREDMODELS_DATA): skipped")
+        return {}
+    full = load_aneurysm_screening(folder).full
+    keep = ~full.artificial
+    patient, age, d = full.patient[keep], full.age[keep], full.target[keep]
+    labels, counts = np.unique(patient, return_counts=True)
+    rows = np.isin(patient, labels[counts >= 3])
+    patient, age, d = patient[rows].astype(float), age[rows], d[rows]
+    X = np.column_stack([patient, age])
+    is_last = np.r_[patient[1:] != patient[:-1], True]
+    before = np.r_[is_last[1:], False]
+    labels = np.unique(patient)
+    forecasts = {"conditional": np.zeros(len(d)), "curve": np.zeros(len(d))}
+    for _, test in GroupKFold(n_splits=5).split(labels, groups=labels):
+        held = np.isin(patient, labels[test])
+        hist, new = held & ~is_last, held & is_last
+        for design, out in forecasts.items():
+            model = MixedEffectsGrowth(design=design).fit(X[~held], d[~held])
+            out[new] = model.forecast(X[hist], d[hist], X[new])
+    rmse = {
+        f"mixed effects ({design})": _rmse(out[is_last], d[is_last])
+        for design, out in forecasts.items()
+    }
+    rmse["last value"] = _rmse(d[before], d[is_last])
+    _print_race(
+        f"Chichester trial next scan, {len(labels)} patients (5-fold GroupKFold)",
+        rmse,
+    )
+    return {
+        "chichester_rmse_conditional_mm": rmse["mixed effects (conditional)"],
+        "chichester_rmse_curve_mm": rmse["mixed effects (curve)"],
+        "chichester_rmse_last_mm": rmse["last value"],
+    }
+
+
 def run(quick=True):
     """Fit MixedEffectsGrowth to a MASS-simulated cohort; print the headlines.
 
@@ -37,8 +105,11 @@ def run(quick=True):
     -------
     results : dict
         ``beta1`` and ``sigmaW`` recovered (MASS: 0.0584, 0.0753), ``fit_s``,
-        ``rmse_mixed_mm`` and ``rmse_last_mm`` of next-scan forecasts on held-out
-        patients, ``sites_fit_s`` (a 221-site curve fit).
+        ``rmse_mixed_mm``, ``rmse_conditional_mm`` and ``rmse_last_mm`` of
+        next-scan forecasts on held-out patients, ``sites_fit_s`` (a 221-site
+        curve fit), and when the Chichester data are found
+        ``chichester_rmse_{conditional,curve,last}_mm`` (whole trial, a third of
+        the patients held out).
     """
     from ..linear_model import MixedEffectsGrowth
 
@@ -67,13 +138,22 @@ def run(quick=True):
         new.append(rows[-1])
         truth.append(10 * np.exp(logd[rows[-1]]))
         last.append(10 * np.exp(logd[rows[-2]]))
+    truth, last = np.array(truth), np.array(last)
     forecast = 10 * np.exp(model.forecast(X[hist], logd[hist], X[new]))
-    rmse_mixed = float(np.sqrt(np.mean((forecast - truth) ** 2)))
-    rmse_last = float(np.sqrt(np.mean((np.array(last) - truth) ** 2)))
-    print(
-        f"next-scan forecast on {len(test_ids)} held-out patients: RMSE mixed effects "
-        f"{rmse_mixed:.2f} mm vs last value {rmse_last:.2f} mm"
+    conditional = MixedEffectsGrowth(design="conditional").fit(X[train], logd[train])
+    forecast_c = 10 * np.exp(conditional.forecast(X[hist], logd[hist], X[new]))
+    rmse_mixed = _rmse(forecast, truth)
+    rmse_conditional = _rmse(forecast_c, truth)
+    rmse_last = _rmse(last, truth)
+    _print_race(
+        f"MASS-simulated next scan, {len(test_ids)} held-out patients",
+        {
+            "mixed effects (curve, the true model here)": rmse_mixed,
+            "mixed effects (conditional)": rmse_conditional,
+            "last value": rmse_last,
+        },
     )
+    real = _chichester_race()
 
     # per-site fit of a 221-site curve (the seed applies the model per site)
     sites = np.linspace(0, 1, 221)
@@ -92,6 +172,8 @@ def run(quick=True):
         "sigmaW": float(np.sqrt(model.scale_)),
         "fit_s": fit_s,
         "rmse_mixed_mm": rmse_mixed,
+        "rmse_conditional_mm": rmse_conditional,
         "rmse_last_mm": rmse_last,
+        **real,
         "sites_fit_s": sites_fit_s,
     }

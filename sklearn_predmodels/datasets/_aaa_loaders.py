@@ -12,6 +12,7 @@ The data are never shipped with the package: every loader takes the folder.
 """
 
 import base64
+import binascii
 import csv
 import os
 import struct
@@ -45,14 +46,77 @@ def _folder(path, required):
     return folder
 
 
-def _read_csv_columns(file):
-    """Columns of a numeric CSV with a header row, as float arrays."""
-    with open(file, newline="") as handle:
-        reader = csv.reader(handle)
-        header = [name.strip() for name in next(reader)]
-        rows = [row for row in reader if row]
-    values = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
+def _read_csv_columns(file, required=(), n_rows=None):
+    """Columns of a numeric CSV with a header row, as float arrays.
+
+    Every failure is a ValueError that names the file: empty, unreadable (binary)
+    or header-only files, missing columns, ragged (truncated) or non-numeric rows,
+    non-finite values, and a row count other than ``n_rows`` when given.
+    """
+    try:
+        with open(file, newline="", encoding="utf-8") as handle:
+            reader = csv.reader(handle)
+            header = next(reader, None)
+            rows = [row for row in reader if row]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ValueError(f"{file} is not a readable CSV text file: {exc}.") from exc
+    if header is None:
+        raise ValueError(f"{file} is empty.")
+    header = [name.strip() for name in header]
+    missing = [name for name in required if name not in header]
+    if missing:
+        raise ValueError(
+            f"{file} lacks the column(s) {', '.join(missing)} (header: {header})."
+        )
+    if not rows:
+        raise ValueError(f"{file} has a header but no data rows.")
+    ragged = [k for k, row in enumerate(rows) if len(row) != len(header)]
+    if ragged:
+        raise ValueError(
+            f"{file}: data row {ragged[0] + 1} has {len(rows[ragged[0]])} field(s) "
+            f"for {len(header)} columns (a truncated or damaged file)."
+        )
+    try:
+        values = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
+    except ValueError as exc:
+        raise ValueError(f"{file} has a non-numeric value: {exc}.") from exc
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"{file} contains NaN or infinite values.")
+    if n_rows is not None and len(rows) != n_rows:
+        raise ValueError(
+            f"{file} has {len(rows)} data rows; the published file has {n_rows} "
+            "(a truncated file, or another version of the data)."
+        )
     return {name: values[:, j] for j, name in enumerate(header)}
+
+
+def _check_range(file, name, values, low, high, what):
+    bad = (values < low) | (values > high)
+    if np.any(bad):
+        raise ValueError(
+            f"{file}: column {name!r} has {int(bad.sum())} value(s) outside the "
+            f"plausible range of {what} [{low:g}, {high:g}] (first: "
+            f"{values[bad][0]:g}); the file is damaged."
+        )
+
+
+# plausible ranges: a maximum aortic diameter in mm, a screened man's age in years
+_DIAMETER_RANGE = (0.0, 200.0)
+_AGE_RANGE = (40.0, 110.0)
+_SCREENING_COLUMNS = ("ptnum", "age", "diam", "state")
+_SCREENING_ROWS = {_SCREENING_FULL: 4337, _SCREENING_SUBSET: 788}
+
+
+def _read_screening(file, extra=()):
+    table = _read_csv_columns(
+        file, _SCREENING_COLUMNS + tuple(extra), _SCREENING_ROWS[file.name]
+    )
+    _check_range(file, "diam", table["diam"], *_DIAMETER_RANGE, "diameters (mm)")
+    _check_range(file, "age", table["age"], *_AGE_RANGE, "ages (years)")
+    _check_range(file, "state", table["state"], 1, 4, "msm states")
+    for name in extra:
+        _check_range(file, name, table[name], 0.0, np.inf, "non-negative values")
+    return table
 
 
 def load_aneurysm_screening(path):
@@ -76,15 +140,31 @@ def load_aneurysm_screening(path):
         - ``patient``, ``t``, ``age`` (years), ``diameter`` (mm), ``state``
           (1-4), ``d0`` (first diameter of 30 mm or more): per-scan arrays;
         - ``feature_names`` ``["patient", "t"]``, ``target_names`` ``["diameter_mm"]``;
-        - ``full``: a Bunch of the whole trial (838 men, 4,337 rows) with
-          ``patient``, ``age``, ``diameter`` and ``state``;
+        - ``full``: a Bunch of the whole trial (838 men, 4,337 rows recorded,
+          4,327 after dropping the 10 missing diameters) with ``patient``,
+          ``age``, ``diameter``, ``state``, ``artificial`` (bool, the first row of
+          every patient, see Notes), ``data`` (``[patient, age]``), ``target``
+          (the diameters) and ``n_missing_diameter`` (10: the rows dropped);
         - ``DESCR``.
+
+    Raises
+    ------
+    FileNotFoundError
+        When the folder or one of its two files is missing.
+    ValueError
+        Naming the file, when a file is empty, not text, header-only, lacks a
+        column (named), has a ragged (truncated) or non-numeric row, another row
+        count than the published file (4,337 and 788), or implausible values:
+        diameters outside [0, 200] mm, ages outside [40, 110] years, states
+        outside 1-4.
 
     Notes
     -----
-    Rows are sorted by patient then time. In ``full``, every patient has an
-    artificial first row at age 60, 29 mm codes "under 30 mm", and a few values
-    (0, 2, 13 mm) are implausible; they are kept as recorded.
+    Rows are sorted by patient then time. In the whole trial, ``diam == 0`` codes
+    a missing measurement (10 rows): those rows are dropped from ``full`` and
+    counted in ``full.n_missing_diameter``. Every patient has an artificial first
+    row at age 60 (29 mm, flagged by ``full.artificial``); 29 mm codes "under 30
+    mm", and a few values (2, 13 mm) are implausible but kept as recorded.
 
     References
     ----------
@@ -98,15 +178,22 @@ def load_aneurysm_screening(path):
     >>> data = load_aneurysm_screening("../shared/data/aaa/msm_aneur")  # doctest: +SKIP
     >>> data.data.shape, len(set(data.patient))  # doctest: +SKIP
     ((788, 2), 113)
+    >>> data.full.target.shape, data.full.n_missing_diameter  # doctest: +SKIP
+    ((4327,), 10)
     """
     folder = _folder(path, [_SCREENING_FULL, _SCREENING_SUBSET])
-    sub = _read_csv_columns(folder / _SCREENING_SUBSET)
+    sub = _read_screening(folder / _SCREENING_SUBSET, extra=("t", "d0"))
     order = np.lexsort((sub["t"], sub["ptnum"]))
     sub = {name: values[order] for name, values in sub.items()}
-    full = _read_csv_columns(folder / _SCREENING_FULL)
+    full = _read_screening(folder / _SCREENING_FULL)
     order = np.lexsort((full["age"], full["ptnum"]))
     full = {name: values[order] for name, values in full.items()}
+    first = np.r_[True, full["ptnum"][1:] != full["ptnum"][:-1]]
+    artificial = first & (full["age"] == 60.0)
+    recorded = full["diam"] > 0  # diam == 0 codes a missing measurement
+    full = {name: values[recorded] for name, values in full.items()}
     patient = sub["ptnum"].astype(np.int64)
+    full_patient = full["ptnum"].astype(np.int64)
     return Bunch(
         data=np.column_stack([patient, sub["t"]]).astype(np.float64),
         target=sub["diam"].copy(),
@@ -119,15 +206,20 @@ def load_aneurysm_screening(path):
         feature_names=["patient", "t"],
         target_names=["diameter_mm"],
         full=Bunch(
-            patient=full["ptnum"].astype(np.int64),
+            patient=full_patient,
             age=full["age"],
             diameter=full["diam"],
             state=full["state"].astype(np.int64),
+            artificial=artificial[recorded],
+            data=np.column_stack([full_patient, full["age"]]).astype(np.float64),
+            target=full["diam"].copy(),
+            n_missing_diameter=int(np.sum(~recorded)),
         ),
         DESCR=(
             "Chichester AAA screening trial (msm::aneur): 113 men with at least 3 "
             "scans of 30 mm or more, 788 ultrasound maximum diameters (mm); t in "
-            "years since the first such scan."
+            "years since the first such scan. full: all 838 men, 4,327 recorded "
+            "diameters (10 missing ones, coded 0, dropped)."
         ),
     )
 
@@ -307,6 +399,110 @@ def read_vtp(file):
     )
 
 
+_AORTA_COUNTS = {"vertices": 6468, "faces": 12932, "points": 409, "samples": 221}
+
+
+def _read_stl(file):
+    """The surface mesh, after checks that name the file on any damage."""
+    import trimesh
+
+    size = file.stat().st_size
+    if size == 0:
+        raise ValueError(f"{file} is empty.")
+    with open(file, "rb") as handle:
+        start = handle.read(4096)
+    head = start[:84]
+    ascii_stl = start.lstrip().startswith(b"solid") and b"facet" in start
+    if not ascii_stl:
+        if size < 84:
+            raise ValueError(f"{file} is not an STL file: {size} bytes, no header.")
+        (n_faces,) = struct.unpack("<I", head[80:84])
+        if size != 84 + 50 * n_faces:
+            raise ValueError(
+                f"{file} is not a complete binary STL: its header announces "
+                f"{n_faces} triangles ({84 + 50 * n_faces} bytes), the file has "
+                f"{size} bytes (truncated or not STL)."
+            )
+    try:
+        mesh = trimesh.load_mesh(file, file_type="stl", process=True)
+    except Exception as exc:  # trimesh raises many types on garbage
+        raise ValueError(f"{file} could not be read as STL: {exc!r}.") from exc
+    if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
+        raise ValueError(f"{file} holds no triangles.")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"{file} has non-finite vertex coordinates.")
+    if not mesh.is_watertight:
+        raise ValueError(
+            f"{file} is not a closed surface (the mesh is not watertight)."
+        )
+    counts = (len(mesh.vertices), len(mesh.faces))
+    expected = (_AORTA_COUNTS["vertices"], _AORTA_COUNTS["faces"])
+    if counts != expected:
+        raise ValueError(
+            f"{file} has {counts[0]} vertices and {counts[1]} triangles; the vmtk "
+            f"test aorta has {expected[0]} and {expected[1]} (another or a damaged "
+            "file)."
+        )
+    return mesh
+
+
+def _read_centerline(file):
+    try:
+        polydata = read_vtp(file)
+    except (
+        zlib.error,
+        struct.error,
+        binascii.Error,
+        UnicodeDecodeError,
+        KeyError,
+        TypeError,
+        IndexError,
+        ValueError,
+    ) as exc:
+        if isinstance(exc, ValueError) and str(file) in str(exc):
+            raise
+        raise ValueError(f"{file} is a damaged .vtp file: {exc!r}.") from exc
+    name = "MaximumInscribedSphereRadius"
+    if name not in polydata.point_data:
+        raise ValueError(
+            f"{file} lacks the point array {name!r} "
+            f"(has: {sorted(polydata.point_data)})."
+        )
+    radius = np.asarray(polydata.point_data[name], dtype=np.float64)
+    n_points = _AORTA_COUNTS["points"]
+    if len(polydata.points) != n_points or radius.shape != (n_points,):
+        raise ValueError(
+            f"{file} has {len(polydata.points)} points and {radius.size} radii; the "
+            f"vmtk test centerline has {n_points} of each."
+        )
+    if not (np.all(np.isfinite(polydata.points)) and np.all(np.isfinite(radius))):
+        raise ValueError(f"{file} has non-finite points or radii.")
+    _check_range(file, name, radius, 1e-6, _DIAMETER_RANGE[1] / 2, "radii (mm)")
+    if len(polydata.lines) == 0 or any(
+        line.size == 0 or line.min() < 0 or line.max() >= n_points
+        for line in polydata.lines
+    ):
+        raise ValueError(f"{file} has no valid centerline branches (lines).")
+    return polydata, radius
+
+
+def _read_diameters(file):
+    columns = ("s0_mm", "diam0_mm", "s1_mm", "diam1_mm")
+    table = _read_csv_columns(file, columns, _AORTA_COUNTS["samples"])
+    for b in range(2):
+        _check_range(
+            file,
+            f"diam{b}_mm",
+            table[f"diam{b}_mm"],
+            1e-6,
+            _DIAMETER_RANGE[1],
+            "diameters (mm)",
+        )
+        if np.any(np.diff(table[f"s{b}_mm"]) < 0):
+            raise ValueError(f"{file}: column 's{b}_mm' (arclength) decreases.")
+    return table
+
+
 def load_vmtk_aorta(path):
     """Load the vmtk test aorta: surface, centerline and inscribed-sphere diameters.
 
@@ -329,6 +525,19 @@ def load_vmtk_aorta(path):
           and maximum inscribed sphere diameter (mm) per branch;
         - ``DESCR``.
 
+    Raises
+    ------
+    FileNotFoundError
+        When the folder or one of its three files is missing.
+    ValueError
+        Naming the file, when it is empty, truncated (a binary STL shorter or
+        longer than its header announces, a CSV with ragged rows or fewer than
+        221 rows), header-only, random bytes, a .vtp that does not parse or
+        decompress, lacks ``MaximumInscribedSphereRadius`` or has another number
+        of points than 409, a surface that is not closed or has other counts
+        than the vmtk aorta, a CSV lacking a column (named), or implausible
+        values (non-finite, radii or diameters outside (0, 200] mm).
+
     Examples
     --------
     >>> from sklearn_predmodels.datasets import load_vmtk_aorta
@@ -336,20 +545,15 @@ def load_vmtk_aorta(path):
     >>> aorta.diameter.shape  # doctest: +SKIP
     (2, 221)
     """
-    import trimesh
-
     folder = _folder(path, [_AORTA_SURFACE, _AORTA_CENTERLINE, _AORTA_DIAMETERS])
-    mesh = trimesh.load_mesh(folder / _AORTA_SURFACE, process=True)
-    polydata = read_vtp(folder / _AORTA_CENTERLINE)
-    table = _read_csv_columns(folder / _AORTA_DIAMETERS)
-    n_branches = sum(1 for name in table if name.startswith("s"))
-    s = np.stack([table[f"s{b}_mm"] for b in range(n_branches)])
-    diameter = np.stack([table[f"diam{b}_mm"] for b in range(n_branches)])
+    mesh = _read_stl(folder / _AORTA_SURFACE)
+    polydata, radius = _read_centerline(folder / _AORTA_CENTERLINE)
+    table = _read_diameters(folder / _AORTA_DIAMETERS)
+    s = np.stack([table[f"s{b}_mm"] for b in range(2)])
+    diameter = np.stack([table[f"diam{b}_mm"] for b in range(2)])
     centerline = Bunch(
         points=polydata.points,
-        radius=np.asarray(
-            polydata.point_data["MaximumInscribedSphereRadius"], dtype=np.float64
-        ),
+        radius=radius,
         branches=polydata.lines,
         point_data=polydata.point_data,
     )

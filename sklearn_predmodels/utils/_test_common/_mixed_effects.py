@@ -26,7 +26,10 @@ SPECS = {
                 "degree of freedom is left and the fit raises a ValueError"
             ),
         },
-        grid={"random_effects": ["intercept", "intercept+slope"]},
+        grid={
+            "random_effects": ["intercept", "intercept+slope"],
+            "design": ["curve", "conditional"],
+        },
         make_data=make_growth_data,
     ),
 }
