@@ -6,8 +6,15 @@
 2. Particle filter, 800 particles x 100 Monte Carlo runs on 400 steps (target
    < 10 s) against a per-run loop with numpy particles and filterpy's
    ``systematic_resample`` (timed on 5 runs, scaled to 100).
+3. Noise estimation on long sequences (issue 16: 1e6 steps < 60 s, linear in
+   the steps): ``KalmanSmoother.fit`` with and without ``y`` at 1e5 and 1e6
+   steps, the former sequential Nelder-Mead search at 1e5 (forced by raising
+   the blocked-search threshold), the extended RTS smoother at 1e6 against
+   the row loop, and the anchor: pykalman's EM (``KalmanFilter.em``, a linear
+   constant-velocity model with the same observations) per iteration at 1e5.
 
-Run from the repository root: ``python benchmarks/bench_kalman.py``
+Run from the repository root: ``python benchmarks/bench_kalman.py`` (all three)
+or ``python benchmarks/bench_kalman.py --long`` (part 3 only).
 """
 
 import os
@@ -169,5 +176,119 @@ def main():
     )
 
 
+def _long_track(n, seed=0):
+    """A unicycle run of ``n`` steps (0.5 s), noisy controls, fixes at 70 % of rows."""
+    from sklearn_predmodels.filtering._motion_models import dead_reckoning
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n)
+    C = np.c_[1.0 + 0.2 * np.sin(t / 50), 0.1 * np.sin(t / 300), np.full(n, 0.5)]
+    driven = C.copy()
+    driven[:, 0] += 0.05 * rng.normal(size=n)
+    driven[:, 1] += 0.01 * rng.normal(size=n)
+    truth = dead_reckoning(np.zeros(3), driven, "unicycle", 1.0)[:, :2]
+    obs = truth + 0.5 * rng.normal(size=truth.shape)
+    obs[rng.random(n) < 0.3] = np.nan
+    return np.c_[obs, C], truth
+
+
+def _rts_row_loop(res):
+    x_s, P_s = res["x_filt"].copy(), res["P_filt"].copy()
+    Gt = np.linalg.solve(res["P_pred"][1:], res["F"][1:] @ res["P_filt"][:-1])
+    for i in range(len(x_s) - 2, -1, -1):
+        g = Gt[i].T
+        x_s[i] = res["x_filt"][i] + g @ (x_s[i + 1] - res["x_pred"][i + 1])
+        P_s[i] = res["P_filt"][i] + g @ (P_s[i + 1] - res["P_pred"][i + 1]) @ Gt[i]
+    return x_s, P_s
+
+
+def _pykalman_em_iteration(X):
+    """Seconds of one pykalman EM iteration (constant velocity, Q and R estimated)."""
+    from pykalman import KalmanFilter
+
+    dt = 0.5
+    F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    H = np.eye(2, 4)
+    obs = np.ma.masked_invalid(X[:, :2])
+    kf = KalmanFilter(
+        transition_matrices=F,
+        observation_matrices=H,
+        initial_state_mean=np.r_[X[0, :2], 0, 0],
+        em_vars=["transition_covariance", "observation_covariance"],
+    )
+    t0 = time.perf_counter()
+    kf.em(obs, n_iter=1)
+    return time.perf_counter() - t0
+
+
+def long_sequences():
+    """Part 3: noise estimation and smoothing at 1e5 and 1e6 steps."""
+    from sklearn_predmodels.filtering import _kalman_smoother as ks
+
+    print(f"{platform.platform()}, {os.cpu_count()} CPUs, load {os.getloadavg()}")
+    rmse = lambda a, b: float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))  # noqa: E731
+    for n in (100_000, 1_000_000):
+        X, truth = _long_track(n)
+        for with_y in (True, False):
+            t0 = time.perf_counter()
+            model = KalmanSmoother().fit(X, truth if with_y else None)
+            t_fit = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            pred = model.predict(X)
+            t_pred = time.perf_counter() - t0
+            print(
+                f"  n={n:>9,} fit({'X, y' if with_y else 'X'}): {t_fit:6.1f} s, "
+                f"predict (EKF + RTS) {t_pred:5.1f} s; sigma_e "
+                f"{model.observation_noise_:.4f} (true 0.5), q {model.process_noise_}, "
+                f"RMSE {rmse(pred, truth):.4f} m (fixes: {0.5 * np.sqrt(2):.3f} m)"
+            )
+        if n == 100_000:
+            threshold = ks._BLOCK_MIN_STEPS
+            ks._BLOCK_MIN_STEPS = 10**12  # the former sequential search
+            try:
+                t0 = time.perf_counter()
+                seq = KalmanSmoother().fit(X, truth)
+                t_seq = time.perf_counter() - t0
+            finally:
+                ks._BLOCK_MIN_STEPS = threshold
+            print(
+                f"  n={n:>9,} sequential Nelder-Mead search (before): fit(X, y) "
+                f"{t_seq:6.1f} s; q {seq.process_noise_}"
+            )
+            t_em = _pykalman_em_iteration(X)
+            print(
+                f"  anchor pykalman EM (constant velocity), n={n:,}: {t_em:.1f} s per "
+                f"iteration ({10 * t_em:.0f} s for 10 iterations; x10 at 1e6 steps)"
+            )
+        else:
+            res = vehicle_ekf_filter(
+                np.zeros(3),
+                np.diag([0.25, 0.25, 0.01]),
+                X[:, 2:],
+                "unicycle",
+                1.0,
+                X[:, :2],
+                process_covariances(X[:, 2:], model.process_noise_),
+                model.observation_noise_**2 * np.eye(2),
+            )
+            t0 = time.perf_counter()
+            rts_smooth(res)
+            t_blk = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            _rts_row_loop(res)
+            t_loop = time.perf_counter() - t0
+            print(
+                f"  n={n:>9,} extended RTS: blocked {t_blk:.1f} s, row loop (before) "
+                f"{t_loop:.1f} s ({t_loop / t_blk:.1f}x)"
+            )
+    print(f"load at the end {os.getloadavg()}")
+
+
 if __name__ == "__main__":
-    main()
+    import sys
+
+    if "--long" in sys.argv:
+        long_sequences()
+    else:
+        main()
+        long_sequences()

@@ -542,8 +542,8 @@ def test_positions_beyond_double_precision_raise_a_clear_error(scale):
         GPFieldLocalizer(grid_resolution=5).fit(Z, S * scale)
     # a wide but representable range is unit-free
     ref = GPFieldLocalizer(grid_resolution=5).fit(Z, S)
-    far = GPFieldLocalizer(grid_resolution=5).fit(Z, S * scale**0.8)
-    np.testing.assert_allclose(far.predict(Z) / scale**0.8, ref.predict(Z), rtol=1e-9)
+    far = GPFieldLocalizer(grid_resolution=5).fit(Z, S * scale**0.7)
+    np.testing.assert_allclose(far.predict(Z) / scale**0.7, ref.predict(Z), rtol=1e-9)
 
 
 @pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")

@@ -36,10 +36,66 @@ def _load_mat(loadmat, file, variables):
     return content
 
 
-def _records(file, tag, n_fields):
+# plausibility bounds: values beyond them mean a damaged file, not a recording
+_MAX_SPEED = 50.0  # m/s, car or robot
+_MAX_STEERING = 1.0  # rad, front-wheel angle
+_MAX_COORDINATE = 1e5  # m, GPS metres or indoor positions
+_MAX_RANGE = 1e4  # m, UWB range
+
+
+def _text(file):
+    """The text of ``file``; a ``ValueError`` naming it when empty or not text."""
+    data = file.read_bytes()
+    if not data.strip():
+        raise ValueError(f"{file} is empty")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"{file} is not a libRSF text file (byte {exc.start} is not UTF-8 text); "
+            "the file is damaged"
+        ) from None
+
+
+def _numeric(content, file, name):
+    """Variable ``name`` of a loaded MAT file as a finite float vector."""
+    try:
+        values = np.asarray(content[name], dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ValueError(f"{file}: variable {name} is not numeric") from None
+    if not np.all(np.isfinite(values)):
+        bad = int(np.flatnonzero(~np.isfinite(values))[0])
+        raise ValueError(
+            f"{file}: {name} holds NaN or infinity (first at element {bad}); "
+            "the file is damaged"
+        )
+    return values
+
+
+def _check_bound(values, bound, file, what):
+    """Refuse values whose magnitude exceeds a physical bound."""
+    if values.size and np.max(np.abs(values)) > bound:
+        i = int(np.argmax(np.abs(values)))
+        raise ValueError(
+            f"{file}: {what} of {values.flat[i]:.6g} at element {i} exceeds the "
+            f"plausible {bound:g} in magnitude; the file is damaged"
+        )
+
+
+def _check_increasing(time, file, what):
+    if time.size > 1 and not np.all(np.diff(time) > 0):
+        i = int(np.flatnonzero(np.diff(time) <= 0)[0])
+        raise ValueError(
+            f"{file}: the {what} must increase; element {i + 1} "
+            f"({time[i + 1]:.6g}) follows {time[i]:.6g}; the file is damaged"
+        )
+
+
+def _records(file, tag, n_fields, text=None):
     """The first ``n_fields`` numbers of every ``tag`` line of a libRSF file."""
     rows = []
-    for number, line in enumerate(file.read_text().splitlines(), start=1):
+    text = _text(file) if text is None else text
+    for number, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
         if not fields or fields[0] != tag:
             continue
@@ -49,11 +105,17 @@ def _records(file, tag, n_fields):
             values = []
         if len(values) != n_fields:
             raise ValueError(
-                f"{file.name} line {number}: a {tag} record needs {n_fields} "
-                f"numbers, got {line.strip()!r}"
+                f"{file} line {number}: a {tag} record needs {n_fields} "
+                f"numbers, got {line.strip()[:100]!r}"
             )
         rows.append(values)
-    return np.array(rows).reshape(-1, n_fields)
+    rows = np.array(rows).reshape(-1, n_fields)
+    if not np.all(np.isfinite(rows)):
+        bad = int(np.flatnonzero(~np.isfinite(rows).all(axis=1))[0])
+        raise ValueError(
+            f"{file}: {tag} record {bad + 1} holds NaN or infinity; the file is damaged"
+        )
+    return rows
 
 
 def load_victoria_park(path, *, speed_correction=True):
@@ -88,6 +150,12 @@ def load_victoria_park(path, *, speed_correction=True):
     same row keep the later one. The GPS failed at times: there are jumps and
     41 gaps longer than 5 s.
 
+    The loader verifies what it reads and raises a ``ValueError`` naming the
+    file for an empty, truncated or unreadable file, a missing or non-numeric
+    variable, variables of different lengths, NaN or infinite values,
+    non-increasing time stamps, and implausible values: speeds above 50 m/s,
+    steering angles above 1 rad, GPS coordinates beyond 100 km.
+
     Examples
     --------
     >>> from sklearn_predmodels.datasets import load_victoria_park
@@ -100,24 +168,39 @@ def load_victoria_park(path, *, speed_correction=True):
     folder = _folder(path, ["aa3_dr.mat", "aa3_gpsx.mat"])
     dr = _load_mat(loadmat, folder / "aa3_dr.mat", ["time", "speed", "steering"])
     gps = _load_mat(loadmat, folder / "aa3_gpsx.mat", ["timeGps", "Lo_m", "La_m"])
-    n_dr = dr["time"].size
-    if n_dr < 2 or dr["speed"].size != n_dr or dr["steering"].size != n_dr:
+    dr_file, gps_file = folder / "aa3_dr.mat", folder / "aa3_gpsx.mat"
+    raw_time, speed, steering = (
+        _numeric(dr, dr_file, k) for k in ("time", "speed", "steering")
+    )
+    n_dr = raw_time.size
+    if n_dr < 2 or speed.size != n_dr or steering.size != n_dr:
         raise ValueError(
-            "aa3_dr.mat: time, speed and steering must have the same length (>= 2)"
+            f"{dr_file}: time, speed and steering must have the same length (>= 2); "
+            f"got {raw_time.size}, {speed.size} and {steering.size}"
         )
-    if not (gps["timeGps"].size == gps["Lo_m"].size == gps["La_m"].size):
-        raise ValueError("aa3_gpsx.mat: timeGps, Lo_m and La_m differ in length")
-    t0 = float(dr["time"].ravel()[0])
-    time = (dr["time"].ravel().astype(float) - t0) / 1000.0
-    speed = dr["speed"].ravel().astype(float)
-    steering = dr["steering"].ravel().astype(float)
+    gps_raw = [_numeric(gps, gps_file, k) for k in ("timeGps", "Lo_m", "La_m")]
+    if (
+        not (gps_raw[0].size == gps_raw[1].size == gps_raw[2].size)
+        or not gps_raw[0].size
+    ):
+        raise ValueError(
+            f"{gps_file}: timeGps, Lo_m and La_m must have the same length (>= 1); "
+            f"got {[v.size for v in gps_raw]}"
+        )
+    _check_increasing(raw_time, dr_file, "time stamps")
+    _check_bound(speed, _MAX_SPEED, dr_file, "a speed (m/s)")
+    _check_bound(steering, _MAX_STEERING, dr_file, "a steering angle (rad)")
+    _check_bound(gps_raw[1], _MAX_COORDINATE, gps_file, "a GPS coordinate Lo_m (m)")
+    _check_bound(gps_raw[2], _MAX_COORDINATE, gps_file, "a GPS coordinate La_m (m)")
+    t0 = float(raw_time[0])
+    time = (raw_time - t0) / 1000.0
     wheelbase, H, a, b = 2.83, 0.76, 0.95, 0.5
     u = speed / (1.0 - np.tan(steering) * H / wheelbase) if speed_correction else speed
     dt = np.r_[0.0, np.diff(time)]
     controls = np.c_[u, steering, dt]
 
-    gps_time = (gps["timeGps"].ravel().astype(float) - t0) / 1000.0
-    fixes = np.c_[gps["Lo_m"].ravel(), gps["La_m"].ravel()].astype(float)
+    gps_time = (gps_raw[0] - t0) / 1000.0
+    fixes = np.c_[gps_raw[1], gps_raw[2]]
     right = np.clip(np.searchsorted(time, gps_time), 1, len(time) - 1)
     left = right - 1
     nearest = np.where(
@@ -181,6 +264,15 @@ def load_tuc_labyrinth(path):
     The odometry reported at a row's time stamp drives the state from the
     previous row to that row.
 
+    The loader verifies what it reads and raises a ``ValueError`` naming the
+    file for an empty or non-text file, a record with too few numbers (a
+    truncated line), a missing record type, NaN or infinite values, a number
+    of odometry records other than the number of ground-truth rows (a
+    truncated file), sensor time stamps without a ground-truth row,
+    non-increasing time stamps, and implausible values: wheel speeds above
+    50 m/s, ranges outside [0, 10 km], positions beyond 100 km, variances or
+    wheel distances <= 0.
+
     Examples
     --------
     >>> from sklearn_predmodels.datasets import load_tuc_labyrinth
@@ -189,11 +281,41 @@ def load_tuc_labyrinth(path):
     (233, 7)
     """
     folder = _folder(path, ["Indoor_UWB_Input.txt", "Indoor_UWB_GT.txt"])
-    ranges = _records(folder / "Indoor_UWB_Input.txt", "range2", 6)
-    odom = _records(folder / "Indoor_UWB_Input.txt", "odom2diff", 5)
-    truth = _records(folder / "Indoor_UWB_GT.txt", "point2", 3)
-    if len(ranges) == 0 or len(odom) == 0 or len(truth) == 0:
-        raise ValueError(f"no range2, odom2diff or point2 records in {folder}")
+    input_file, gt_file = folder / "Indoor_UWB_Input.txt", folder / "Indoor_UWB_GT.txt"
+    text = _text(input_file)
+    ranges = _records(input_file, "range2", 6, text)
+    odom = _records(input_file, "odom2diff", 5, text)
+    truth = _records(gt_file, "point2", 3)
+    for file, tag, rows in (
+        (input_file, "range2", ranges),
+        (input_file, "odom2diff", odom),
+        (gt_file, "point2", truth),
+    ):
+        if len(rows) == 0:
+            raise ValueError(f"{file} holds no {tag} record; the file is damaged")
+    if len(odom) != len(truth):
+        raise ValueError(
+            f"{input_file} has {len(odom)} odom2diff records but {gt_file} has "
+            f"{len(truth)} point2 rows (one each per time stamp): a file is truncated"
+        )
+    _check_increasing(truth[:, 0], gt_file, "point2 time stamps")
+    _check_bound(truth[:, 1:3], _MAX_COORDINATE, gt_file, "a position (m)")
+    _check_bound(odom[:, 1:3], _MAX_SPEED, input_file, "a wheel speed (m/s)")
+    if not np.all((ranges[:, 1] >= 0) & (ranges[:, 1] <= _MAX_RANGE)):
+        i = int(np.flatnonzero((ranges[:, 1] < 0) | (ranges[:, 1] > _MAX_RANGE))[0])
+        raise ValueError(
+            f"{input_file}: range2 record {i + 1} has range {ranges[i, 1]:.6g} m, "
+            f"outside the plausible [0, {_MAX_RANGE:g}]; the file is damaged"
+        )
+    if not np.all(ranges[:, 2] > 0):
+        raise ValueError(
+            f"{input_file}: a range2 variance is <= 0; the file is damaged"
+        )
+    _check_bound(ranges[:, 3:5], _MAX_COORDINATE, input_file, "an anchor position (m)")
+    if not np.all(odom[:, 4] > 0):
+        raise ValueError(
+            f"{input_file}: an odom2diff wheel distance is <= 0; the file is damaged"
+        )
 
     # one row per ground-truth time stamp; sensors matched by time stamp
     time = truth[:, 0]
@@ -203,7 +325,10 @@ def load_tuc_labyrinth(path):
         prev = np.clip(idx - 1, 0, len(time) - 1)
         idx = np.where(np.abs(time[prev] - t) < np.abs(time[idx] - t), prev, idx)
         if np.max(np.abs(time[idx] - t)) > 1e-6:
-            raise ValueError("sensor time stamps do not match the ground truth ones")
+            raise ValueError(
+                f"the sensor time stamps of {input_file} do not match the ground "
+                f"truth ones of {gt_file}: a file is truncated or damaged"
+            )
         return idx
 
     beacon_ids, first = np.unique(ranges[:, 5], return_index=True)

@@ -8,6 +8,7 @@ import numpy as np
 from sklearn.utils import Bunch, check_random_state
 
 from ..feature_extraction._unwrap import _wrap_maps
+from ..utils._memory import check_memory
 from ._world_render import PIXELS_PER_METRE, build_world, render_panorama
 
 # the floor and ceiling textures are (Lx + 2 margin) (Ly + 2 margin) ppm^2 pixels
@@ -61,7 +62,31 @@ def _check_pair(values, name, kind=float):
     return tuple(kind(v) for v in pair)
 
 
-def _grid_positions(room_size, grid_shape, n_positions):
+def obstacle_capacity(room_size, margin):
+    """Upper bound on the boxes that fit in the margin without overlapping.
+
+    Boxes have half sizes of at least 0.15 m and keep ``r_1 + r_2 + 0.05`` m
+    between centres (``r = hypot(hx, hy) >= 0.212``), so disjoint discs of
+    radius 0.237 m around them tile the margin ring, which is the room less the
+    area and its 0.3 m clearance.
+    """
+    lx, ly = room_size
+    ring = (lx + 2 * margin + 0.1) * (ly + 2 * margin + 0.1) - (lx + 0.6) * (ly + 0.6)
+    disc = math.pi * (math.hypot(0.15, 0.15) + 0.025) ** 2
+    return max(int(ring / disc), 0)
+
+
+def _check_image_memory(n_images, image_size, what):
+    """Memory guard: the (n, image_size, image_size) uint8 images and work arrays."""
+    size2 = float(image_size) ** 2
+    check_memory(
+        float(n_images) * (size2 + 64.0) + 40.0 * size2,
+        f"{what}: {float(n_images):.3g} images of {image_size} x {image_size} pixels",
+        "render fewer positions or smaller images (image_size)",
+    )
+
+
+def _grid_positions(room_size, grid_shape, n_positions, image_size=16):
     lx, ly = room_size
     if n_positions is not None:
         n_positions = _check_int(n_positions, "n_positions", 1)
@@ -75,6 +100,15 @@ def _grid_positions(room_size, grid_shape, n_positions):
     nx, ny = _check_pair(grid_shape, "grid_shape", int)
     if nx < 1 or ny < 1:
         raise ValueError(f"grid_shape must be positive, got {grid_shape!r}")
+    n_images = (
+        float(nx) * ny if n_positions is None else min(float(nx) * ny, n_positions)
+    )
+    _check_image_memory(n_images, image_size, f"grid_shape={grid_shape!r}")
+    check_memory(
+        200.0 * float(nx) * ny,
+        f"the {float(nx) * ny:.3g} lattice sites of grid_shape={grid_shape!r}",
+        "use a smaller grid_shape",
+    )
     xs = np.linspace(0.0, lx, nx) if nx > 1 else np.array([lx / 2])
     ys = np.linspace(0.0, ly, ny) if ny > 1 else np.array([ly / 2])
     # serpentine (boustrophedon) order, as a person carrying the camera walks it
@@ -209,7 +243,10 @@ def make_panoramic_world(
         textures are drawn at 40 px/m, so the room with its margins is limited
         to 1.6e7 px^2 (about 100 x 100 m); larger rooms raise a ``ValueError``.
     image_size : int, default=480
-        Side of the square donut images.
+        Side of the square donut images. The images (``n * image_size**2``
+        bytes) and work arrays must fit the memory budget of
+        :func:`sklearn_predmodels.utils.memory_budget` (4 GiB by default),
+        checked before anything is rendered.
     motion_model : {"unicycle", "bicycle"}, default="unicycle"
         Route only: the two-wheel robot (``eta`` is the turn rate) or the
         front-wheel-driven car (``eta`` the steering angle, wheelbase ``L``)
@@ -249,7 +286,9 @@ def make_panoramic_world(
     n_obstacles : int, default=8
         Box obstacles placed against the walls, in the margin; a
         ``UserWarning`` says so when fewer fit (``world["box_height"]`` holds
-        those placed).
+        those placed). More than an upper bound on what the margin can hold
+        (its area over the footprint of the smallest box, about 182 for the
+        default room) raises a ``ValueError``.
     margin : float, default=1.5
         Distance from the surveillance area to the walls (m).
     camera_height, ceiling_height : float, default=1.0, 2.5
@@ -319,6 +358,7 @@ def make_panoramic_world(
         raise TypeError(f"image_size must be an int, got {image_size!r}")
     if image_size < 16:
         raise ValueError(f"image_size must be >= 16, got {image_size}")
+    _check_image_memory(1, image_size, f"image_size={image_size}")
     for name, value in (("occluders", occluders), ("n_obstacles", n_obstacles)):
         if not isinstance(value, Integral) or isinstance(value, bool):
             raise TypeError(f"{name} must be an int, got {value!r}")
@@ -370,6 +410,13 @@ def make_panoramic_world(
                 f"limit), got {render_shape!r}"
             )
         render_shape = (rows_, cols_)
+    capacity = obstacle_capacity((lx, ly), margin)
+    if n_obstacles > capacity:
+        raise ValueError(
+            f"n_obstacles={n_obstacles} boxes cannot fit in the {margin} m margin "
+            f"around a {lx} x {ly} m area: at most {capacity} boxes of the smallest "
+            "size fit without overlapping; use fewer obstacles or a wider margin"
+        )
     extent = (lx + 2 * margin) * (ly + 2 * margin) * PIXELS_PER_METRE**2
     if extent > _MAX_TEXTURE_PIXELS:
         raise ValueError(
@@ -403,7 +450,9 @@ def make_panoramic_world(
     grid_used = None
     wheelbase_used = None
     if layout == "grid":
-        positions, grid_used = _grid_positions((lx, ly), grid_shape, n_positions)
+        positions, grid_used = _grid_positions(
+            (lx, ly), grid_shape, n_positions, image_size
+        )
         n = len(positions)
         headings = np.zeros(n)
         dt_ = _check_positive(dt, "dt")
@@ -417,6 +466,7 @@ def make_panoramic_world(
         ):
             raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
         dt_ = _check_positive(dt, "dt")
+        _check_image_memory(n_steps, image_size, f"n_steps={n_steps}")
         if speed is None:
             speed = min(0.3 * max(1.0, min(lx, ly) / 2.7), 5.0)
         speed = _check_positive(speed, "speed")

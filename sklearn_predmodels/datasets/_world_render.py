@@ -223,9 +223,17 @@ def build_world(
     lx, ly = room_size
     x0, y0, x1, y1 = -margin, -margin, lx + margin, ly + margin
     centers, halves, angles, heights = [], [], [], []
-    tries = 0
-    while len(centers) < n_obstacles and tries < 200 * max(n_obstacles, 1):
+    placed_c = np.empty((0, 2))
+    placed_r = np.empty(0)
+    tries = misses = 0
+    # stop after 2,000 consecutive misses: the margin is (nearly) full
+    while (
+        len(centers) < n_obstacles
+        and tries < 200 * max(n_obstacles, 1)
+        and misses < 2000
+    ):
         tries += 1
+        misses += 1
         hx, hy = rng.uniform(0.15, 0.55, 2)
         side = rng.integers(0, 4)
         depth = 0.05 + rng.uniform(0.0, max(margin - 0.35 - 2 * max(hx, hy), 0.0))
@@ -243,11 +251,11 @@ def build_world(
         # keep clear of the surveillance area (0.3 m) and of the other boxes
         if (-0.3 - r < c[0] < lx + 0.3 + r) and (-0.3 - r < c[1] < ly + 0.3 + r):
             continue
-        if any(
-            np.hypot(*(c - cc)) < r + np.hypot(*hh) + 0.05
-            for cc, hh in zip(centers, halves)
-        ):
+        if len(placed_r) and np.any(np.hypot(*(placed_c - c).T) < r + placed_r + 0.05):
             continue
+        misses = 0
+        placed_c = np.vstack([placed_c, c])
+        placed_r = np.append(placed_r, r)
         centers.append(c)
         halves.append(np.array([hx, hy]))
         angles.append(ang)

@@ -62,11 +62,31 @@ def whitening_basis(X, *, rtol=None):
         The whitened learning set ``Xc U S^{-1/2}``, read off the SVD for free.
     """
     n_samples, n_features = X.shape
-    mean = X.mean(axis=0)
-    centred = X - mean
-    total_variance = float(np.sum(centred**2) / (n_samples - 1))
+    # data far from unit magnitude are divided by one global unit (their
+    # largest magnitude) so that the squares stay representable in any units;
+    # the covariance's structure is unchanged by it
+    peak = float(np.max(np.abs(X))) if X.size else 0.0
+    info = np.finfo(X.dtype)
+    far = peak > float(info.max) ** 0.25 or peak < float(info.tiny) ** 0.25
+    unit = peak if far and 0 < peak < np.inf else 1.0
+    scaled = X / X.dtype.type(unit)
+    mean_u = scaled.mean(axis=0)
+    centred = scaled - mean_u
+    mean = mean_u * unit
     left, singular_values, components = _thin_svd(centred)
-    variances = singular_values**2 / (n_samples - 1)
+    with np.errstate(over="ignore", under="ignore"):
+        total_variance = float(np.sum(centred.astype(float) ** 2) / (n_samples - 1))
+        total_variance = float(np.float64(total_variance) * np.float64(unit) ** 2)
+        variances = (singular_values.astype(float) * np.float64(unit)) ** 2
+        variances /= n_samples - 1
+    with np.errstate(over="ignore"):
+        variances = variances.astype(X.dtype)
+    if not (np.isfinite(total_variance) and np.all(np.isfinite(variances))):
+        raise ValueError(
+            f"the variance of X (largest |X| {peak:.3g}) overflows {X.dtype} "
+            f"precision: features above about {np.sqrt(np.finfo(X.dtype).max):.0e} "
+            "in magnitude cannot be whitened; rescale X."
+        )
     if rtol is None:
         rtol = max(n_samples, n_features) * np.finfo(X.dtype).eps
     top = variances[0] if variances.size else 0.0
@@ -159,6 +179,14 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
     columns share their weight equally. Data whose columns are all constant has
     nothing to whiten and raises a ``ValueError``.
 
+    **Limits.** The result does not depend on the units of ``X``: data far from
+    unit magnitude are divided by their largest magnitude before the SVD
+    (tested from 1e-150 to 1e150 times the data, whitened outputs equal to
+    1e-14). Only variances that are not representable (features above about
+    ``1e154``, or non-constant ones below about ``1e-154``, in float64;
+    ``2e19`` and ``1e-19`` in float32) raise a ``ValueError`` saying so.
+    Memory: the centred copy and the thin SVD, ``O(n m)``.
+
     The covariance is never formed: the thin SVD of the centred data gives ``U``
     and ``S`` directly, in ``O(n m min(n, m))`` operations. It is SciPy's
     LAPACK ``gesdd``, the call of ``PCA(svd_solver="full")`` (``gesvd`` if
@@ -237,6 +265,14 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
             )
         mean, components, variances, total, scores = whitening_basis(X, rtol=self.rtol)
         if variances.size == 0:
+            peak = float(np.max(np.abs(X)))
+            if np.ptp(X, axis=0).max() > 0:
+                raise ValueError(
+                    f"the variance of X (largest |X| {peak:.3g}) underflows "
+                    f"{X.dtype} precision: features below about "
+                    f"{np.sqrt(np.finfo(X.dtype).tiny):.0e} in magnitude cannot be "
+                    "whitened; rescale X."
+                )
             raise ValueError(
                 "Every feature of X is constant: there is no direction to whiten."
             )

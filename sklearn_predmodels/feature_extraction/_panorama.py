@@ -15,7 +15,8 @@ from sklearn.utils.validation import (
     validate_data,
 )
 
-from ._steerable_pyramid import _analysis
+from ..utils._memory import check_memory
+from ._steerable_pyramid import _analysis, check_pyramid_memory
 from ._unwrap import _as_int, _check_geometry, _check_shape2, _unwrap_maps
 
 FEATURE_FAMILIES = ("fft", "hist", "sp", "bow")
@@ -295,6 +296,16 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
     the full-resolution row (column) sums, and a yaw rotation by any number of
     columns leaves the features unchanged.
 
+    Limits: images must be at least 1 x 1 (a height or width of 0 raises a
+    ``ValueError`` naming the shape); ``sp_scales`` can be at most
+    ``1 + floor(log2(sp_shape[0] / 3))``. The memory guard
+    (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default) refuses
+    settings whose allocations exceed the budget before anything is computed:
+    the output names (about 100 bytes per feature), the ``(n, n_features_out_)``
+    result, the pyramid of two ``sp_shape`` images (about
+    ``16 (4/3 sp_orientations + 3)`` bytes per pixel) and the unwrapping maps of
+    ``panorama_shape``.
+
     The ``"sp"`` and ``"fft"`` families resize the panorama to a fixed size,
     so any image (even a ``1 x d`` row) gives the same number of features.
     Feature names (1-based counts): ``fft_row_1`` .. ``fft_row_{n_fft}``
@@ -389,6 +400,16 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
             )
         sp_h, sp_w = _check_shape2(self.sp_shape, "sp_shape")
         if "sp" in features:
+            # compare in logarithms first: 2 ** (sp_scales - 1) of a huge
+            # sp_scales would be an endless big-integer computation
+            if self.sp_scales - 1 > math.log2(max(sp_h / 3.0, sp_w, 1.0)):
+                raise ValueError(
+                    f"sp_scales={self.sp_scales} is too large for "
+                    f"sp_shape={tuple(self.sp_shape)}: every scale halves the "
+                    "image and needs at least 3 rows, so at most "
+                    f"{1 + int(math.floor(math.log2(max(sp_h / 3.0, 1.0))))} "
+                    "scales fit"
+                )
             min_side = 3 * 2 ** (self.sp_scales - 1)
             if sp_h < min_side or sp_w < 2 ** (self.sp_scales - 1):
                 raise ValueError(
@@ -407,7 +428,50 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
             _check_shape2(self.panorama_shape, "panorama_shape")
         elif self.inner_radius is not None or self.outer_radius is not None:
             raise ValueError("inner_radius/outer_radius need center")
+        self._check_sizes(features, (sp_h, sp_w), geometry)
         return features, geometry
+
+    def _n_out(self, features):
+        """Number of output features, from the parameters (no list built)."""
+        sizes = {
+            "fft": 2 * self.n_fft,
+            "hist": self.n_bins,
+            "sp": self.sp_scales * self.sp_orientations * 3,
+            "bow": self.n_words,
+        }
+        return sum(float(sizes[f]) for f in features)
+
+    def _check_sizes(self, features, sp_shape, geometry, n_images=None):
+        """Memory guard on what the parameters (and ``n_images``) would allocate."""
+        n_out = self._n_out(features)
+        check_memory(
+            100.0 * n_out,
+            f"the {n_out:.3g} feature names (n_fft={self.n_fft}, "
+            f"n_bins={self.n_bins}, sp_scales x sp_orientations="
+            f"{self.sp_scales} x {self.sp_orientations}, n_words={self.n_words})",
+            "lower the parameter that sets the number of features",
+        )
+        if n_images is not None:
+            check_memory(
+                2.0 * 8.0 * n_out * n_images,
+                f"the ({n_images}, {n_out:.3g}) feature matrix",
+                "transform fewer images at a time or choose fewer features",
+            )
+        if "sp" in features:
+            check_pyramid_memory(
+                (2, *sp_shape),
+                self.sp_orientations,
+                "PanoramaFeatures",
+                "sp_orientations",
+            )
+        if geometry is not None:
+            ph, pw = (float(v) for v in self.panorama_shape)
+            check_memory(
+                8.0 * ph * pw * (2 + min(self.batch_size, 4)),
+                f"the unwrapping maps and panoramas of panorama_shape="
+                f"{tuple(self.panorama_shape)}",
+                "lower panorama_shape",
+            )
 
     def _images(self, X, shape):
         """Reshape validated ``X`` into images ``(n, H, W[, C])``."""
@@ -418,6 +482,11 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
         return X
 
     def _image_shape(self, X):
+        if X.ndim > 2 and min(X.shape[1:3]) == 0:
+            raise ValueError(
+                f"images must be at least 1 x 1 pixels; X has shape {X.shape} "
+                "(height or width 0)"
+            )
         if X.ndim > 2:
             if X.ndim > 4 or (X.ndim == 4 and X.shape[-1] not in (1, 3, 4)):
                 raise ValueError(
@@ -592,6 +661,11 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
                 f"{tuple(self.image_shape_)}"
             )
         X = validate_data(self, X, allow_nd=True, dtype="numeric", reset=False)
+        check_memory(
+            2.0 * 8.0 * self._n_out(features) * X.shape[0],
+            f"the ({X.shape[0]}, {self._n_out(features):.3g}) feature matrix",
+            "transform fewer images at a time or choose fewer features",
+        )
         shape = self._image_shape(X)
         images = self._images(X, shape)
         if images.shape[1:] != tuple(self.image_shape_):

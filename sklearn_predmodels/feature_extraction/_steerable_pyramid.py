@@ -26,6 +26,8 @@ from numbers import Integral
 import numpy as np
 import scipy.fft as sfft
 
+from ..utils._memory import check_memory
+
 
 def _check_image(image, name="image"):
     arr = np.asarray(image)
@@ -102,11 +104,19 @@ def _plan(shape, height, n_orientations):
     hi0 = _high(log_rad, 0.0)
     lo0 = np.sqrt(1.0 - hi0**2)
     order = n_orientations - 1
-    const = (
-        2.0 ** (2 * order)
-        * math.factorial(order) ** 2
-        / (n_orientations * math.factorial(2 * order))
-    )
+    if order <= 80:
+        const = (
+            2.0 ** (2 * order)
+            * math.factorial(order) ** 2
+            / (n_orientations * math.factorial(2 * order))
+        )
+    else:  # the factorials overflow a float: the same constant through lgamma
+        const = math.exp(
+            2 * order * math.log(2.0)
+            + 2.0 * math.lgamma(order + 1)
+            - math.log(n_orientations)
+            - math.lgamma(2 * order + 1)
+        )
     levels = []
     dims = np.array(shape)
     for level in range(height):
@@ -153,7 +163,11 @@ def steerable_pyramid(image, height=4, n_orientations=6):
         One image or a batch (leading axes are kept), at least 2 x 2.
     height : int, default=4
         Number of scales (``max_pyramid_height(shape)`` at most is sensible;
-        larger values keep halving down to 1 x 1).
+        larger values keep halving down to 1 x 1, and more than
+        ``ceil(log2(max(H, W))) + 1``, where the image is 1 x 1 already, raise
+        a ``ValueError``). The bands must fit the memory budget of
+        :func:`sklearn_predmodels.utils.memory_budget` (about
+        ``16 (4/3 n_orientations + 3)`` bytes per pixel of the batch).
     n_orientations : int, default=6
         Orientations per scale.
 
@@ -205,7 +219,37 @@ def steerable_pyramid(image, height=4, n_orientations=6):
         raise ValueError(f"height must be >= 0, got {height}")
     if n_orientations < 1:
         raise ValueError(f"n_orientations must be >= 1, got {n_orientations}")
+    shape = x.shape[-2:]
+    limit = max_useful_height(shape)
+    if height > limit:
+        raise ValueError(
+            f"height={height} exceeds {limit}, the number of halvings after which "
+            f"a {shape[0]} x {shape[1]} image is 1 x 1 (further scales would "
+            "repeat it)"
+        )
+    check_pyramid_memory(x.shape, n_orientations, "steerable_pyramid", "n_orientations")
     return _analysis(x, height, n_orientations, with_highpass=True)
+
+
+def max_useful_height(shape):
+    """Halvings until a ``shape`` image is 1 x 1: the largest accepted ``height``."""
+    return int(math.ceil(math.log2(max(max(shape), 1)))) + 1
+
+
+def check_pyramid_memory(shape, n_orientations, what, hint_param):
+    """Refuse (memory guard) a pyramid whose subbands would not fit the budget.
+
+    The bands of all scales hold about ``4/3 n_orientations`` complex copies of
+    the batch ``shape`` while they are computed, plus the image's DFT.
+    """
+    pixels = float(np.prod([float(v) for v in shape]))
+    n_bytes = 16.0 * pixels * (4.0 / 3.0 * float(n_orientations) + 3.0)
+    check_memory(
+        n_bytes,
+        f"{what}: the subbands of {n_orientations} orientation(s) of images of "
+        f"shape {tuple(int(v) for v in shape)}",
+        f"lower {hint_param} or the image size",
+    )
 
 
 def _analysis(x, height, n_orientations, with_highpass=True):

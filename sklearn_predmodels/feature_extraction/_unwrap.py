@@ -142,6 +142,8 @@ def _as_image_batch(images, name="images"):
         )
     if batch.size == 0:
         raise ValueError(f"{name} is empty: got shape {arr.shape}")
+    if np.issubdtype(batch.dtype, np.inexact) and not np.all(np.isfinite(batch)):
+        raise ValueError(f"{name} contains NaN or infinity")
     if max(batch.shape[1:3]) > _MAX_SIDE:
         raise ValueError(
             f"{name} of {batch.shape[1]} x {batch.shape[2]} pixels is too large: "

@@ -268,17 +268,29 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
             cv = check_cv(self.cv, y, classifier=False)
             splits = list(cv.split(X, y))
         else:
+            if len(X) < 3:
+                raise ValueError(
+                    "holding out validation_fraction needs at least 3 samples "
+                    f"(2 training, 1 validation); got n_samples={len(X)}."
+                )
             rng = check_random_state(self.random_state)
             splitter = ShuffleSplit(
                 n_splits=1, test_size=self.validation_fraction, random_state=rng
             )
             splits = list(splitter.split(X))
+        if not splits:
+            raise ValueError(
+                f"cv={self.cv!r} yields no train/validation split; give a number "
+                "of folds >= 2, a splitter or a non-empty iterable of (train, val) "
+                "pairs."
+            )
         folds = []
         for train, val in splits:
             if len(train) < 2 or len(val) < 1:
                 raise ValueError(
-                    "each split needs at least 2 training and 1 validation sample; "
-                    f"got {len(train)} and {len(val)}."
+                    "each split (cv or validation_fraction) needs at least 2 "
+                    f"training and 1 validation sample; got {len(train)} and "
+                    f"{len(val)}."
                 )
             folds.append((X[train], y[train], X[val], y[val]))
         return folds, False
@@ -400,6 +412,14 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
                     f"[BackwardElimination] {current.size} features: removed {removed}, "
                     f"validation RMSE {scores[best]:.6g}"
                 )
+        filled = np.r_[0, np.arange(stop, m + 1)]
+        if not np.all(np.isfinite(path[filled])):
+            bad = filled[~np.isfinite(path[filled])]
+            raise ValueError(
+                "the validation RMSE is not finite for subsets of sizes "
+                f"{bad.tolist()[:10]}: the estimator's predictions (or y) overflow "
+                "or are NaN; rescale y or check the estimator."
+            )
         if self.n_features_to_select is None:
             sizes = np.arange(1, m + 1)
             n_keep = int(sizes[np.argmin(path[1:])])  # first minimum: smallest subset

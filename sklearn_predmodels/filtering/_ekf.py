@@ -167,13 +167,19 @@ def ekf_filter(x0, P0, step, measure, observations, Q, R):
     }
 
 
-def rts_smooth(filtered):
+def rts_smooth(filtered, block_len=None):
     """Extended Rauch-Tung-Striebel smoother on an :func:`ekf_filter` result.
 
     ``G_i = P_i F_{i+1}^T (P_{i+1}^-)^{-1}``, ``x_i^s = x_i + G_i (x_{i+1}^s - x_{i+1}^-)``,
     ``P_i^s = P_i + G_i (P_{i+1}^s - P_{i+1}^-) G_i^T``, with the Jacobians of
-    the forward pass. The gains of all steps are one batched solve; only the
-    backward recursion loops.
+    the forward pass. The gains of all steps are one batched solve. The
+    backward recursions are affine, ``x_i^s = G_i x_{i+1}^s + c_i`` and
+    ``P_i^s = G_i P_{i+1}^s G_i^T + D_i``, so they are solved in blocks of
+    ``block_len`` rows: every block composes its maps in lockstep (array
+    operations over the blocks), a short loop over the blocks carries the
+    smoothed state across their boundaries, and one batched product gives
+    every row. The work is linear in the steps with ``O(block_len + n /
+    block_len)`` Python iterations (``block_len=None``: about ``sqrt(n)``).
 
     Returns
     -------
@@ -182,11 +188,9 @@ def rts_smooth(filtered):
     """
     x_f, P_f = filtered["x_filt"], filtered["P_filt"]
     x_p, P_p, F = filtered["x_pred"], filtered["P_pred"], filtered["F"]
-    n = len(x_f)
-    x_s = x_f.copy()
-    P_s = P_f.copy()
+    n, d = x_f.shape
     if n < 2:
-        return x_s, P_s
+        return x_f.copy(), P_f.copy()
     # G_i^T = (P_{i+1}^-)^{-1} F_{i+1} P_i  (P^- symmetric)
     try:
         Gt = np.linalg.solve(P_p[1:], F[1:] @ P_f[:-1])
@@ -195,17 +199,47 @@ def rts_smooth(filtered):
             "a predicted covariance is singular; the smoother needs a positive "
             "process noise or initial covariance."
         ) from exc
-    G = np.swapaxes(Gt, 1, 2)
-    for i in range(n - 2, -1, -1):
-        g = G[i]
-        x_s[i] = x_f[i] + g @ (x_s[i + 1] - x_p[i + 1])
-        P_s[i] = P_f[i] + g @ (P_s[i + 1] - P_p[i + 1]) @ Gt[i]
+    G = np.swapaxes(Gt, 1, 2)  # rows 0 .. n-2
+    m = n - 1  # rows with a successor
+    c = x_f[:-1] - np.einsum("nij,nj->ni", G, x_p[1:])
+    D = P_f[:-1] - G @ P_p[1:] @ Gt
+    L = int(block_len) if block_len else max(16, int(math.sqrt(m)))
+    B = -(-m // L)
+    pad = B * L - m
+    # padded rows are identity maps with no offset
+    eye = np.broadcast_to(np.eye(d), (pad, d, d))
+    Gb = np.concatenate([G, eye]).reshape(B, L, d, d)
+    cb = np.concatenate([c, np.zeros((pad, d))]).reshape(B, L, d)
+    Db = np.concatenate([D, np.zeros((pad, d, d))]).reshape(B, L, d, d)
+    # within each block, row t's state from the row after the block:
+    # x_t = A_t x_next + b_t, P_t = A_t P_next A_t^T + M_t
+    A = np.empty((B, L, d, d))
+    b = np.empty((B, L, d))
+    M = np.empty((B, L, d, d))
+    A[:, L - 1], b[:, L - 1], M[:, L - 1] = Gb[:, L - 1], cb[:, L - 1], Db[:, L - 1]
+    for t in range(L - 2, -1, -1):
+        g = Gb[:, t]
+        A[:, t] = g @ A[:, t + 1]
+        b[:, t] = np.einsum("bij,bj->bi", g, b[:, t + 1]) + cb[:, t]
+        M[:, t] = g @ M[:, t + 1] @ np.swapaxes(g, 1, 2) + Db[:, t]
+    # the smoothed state after each block, from the last block backwards
+    x_next = np.empty((B, d))
+    P_next = np.empty((B, d, d))
+    xs, Ps = x_f[-1], P_f[-1]
+    for k in range(B - 1, -1, -1):
+        x_next[k], P_next[k] = xs, Ps
+        xs = A[k, 0] @ xs + b[k, 0]
+        Ps = A[k, 0] @ Ps @ A[k, 0].T + M[k, 0]
+    x_s = np.einsum("bnij,bj->bni", A, x_next) + b
+    P_s = A @ P_next[:, None] @ np.swapaxes(A, 2, 3) + M
+    x_s = np.concatenate([x_s.reshape(B * L, d)[:m], x_f[-1:]])
+    P_s = np.concatenate([P_s.reshape(B * L, d, d)[:m], P_f[-1:]])
     P_s = 0.5 * (P_s + np.swapaxes(P_s, 1, 2))
     return x_s, P_s
 
 
 def vehicle_ekf_filter(
-    x0, P0, controls, model, wheelbase, observations, Q, R, beacons=None
+    x0, P0, controls, model, wheelbase, observations, Q, R, beacons=None, keep=None
 ):
     """:func:`ekf_filter` for the vehicle models, with the prediction in scalars.
 
@@ -228,6 +262,11 @@ def vehicle_ekf_filter(
         As in :func:`ekf_filter`.
     beacons : ndarray of shape (m, 2) or None, default=None
         Range measurements to these beacons; None observes positions (3.13).
+    keep : array-like of int or None, default=None
+        Rows whose predicted state to return; None returns everything. With
+        ``keep`` the result holds only ``x_pred``, ``P_pred`` (of those rows),
+        ``log_likelihood`` and ``n_updates`` (a likelihood pass that stores
+        almost nothing).
 
     Returns
     -------
@@ -271,6 +310,11 @@ def vehicle_ekf_filter(
         bxs, bys = beacons[:, 0].tolist(), beacons[:, 1].tolist()
         r_diag = np.diag(R).tolist()
 
+    store = keep is None
+    kept = [False] * n
+    if not store:
+        for i in np.asarray(keep, dtype=int).tolist():
+            kept[i] = True
     X0, X1, X2 = (float(v) for v in x0)
     P0 = np.asarray(P0, dtype=float)
     p00, p01, p02 = P0[0, 0], P0[0, 1], P0[0, 2]
@@ -292,9 +336,11 @@ def vehicle_ekf_filter(
                 p12 + b * p22 + q12[i],
             )
             p22 = p22 + q22[i]
-            jac.append((a, b))
+            if store:
+                jac.append((a, b))
         state = (X0, X1, X2, p00, p01, p02, p11, p12, p22)
-        pred.append(state)
+        if store or kept[i]:
+            pred.extend(state)
         if fast[i]:
             s00, s01, s11 = p00 + r00, p01 + r01, p11 + r11
             det = s00 * s11 - s01 * s01
@@ -355,17 +401,25 @@ def vehicle_ekf_filter(
             X0, X1, X2 = x.tolist()
             (p00, p01, p02), (_, p11, p12), (_, _, p22) = P.tolist()
             state = (X0, X1, X2, p00, p01, p02, p11, p12, p22)
-        filt.append(state)
+        if store:
+            filt.extend(state)
 
     def unpack(rows):
-        rows = np.array(rows)
-        P = np.empty((n, 3, 3))
+        rows = np.array(rows).reshape(-1, 9)
+        P = np.empty((len(rows), 3, 3))
         P[:, 0, 0], P[:, 0, 1], P[:, 0, 2] = rows[:, 3], rows[:, 4], rows[:, 5]
         P[:, 1, 0], P[:, 1, 1], P[:, 1, 2] = rows[:, 4], rows[:, 6], rows[:, 7]
         P[:, 2, 0], P[:, 2, 1], P[:, 2, 2] = rows[:, 5], rows[:, 7], rows[:, 8]
         return rows[:, :3].copy(), P
 
     x_pred, P_pred = unpack(pred)
+    if not store:
+        return {
+            "x_pred": x_pred,
+            "P_pred": P_pred,
+            "log_likelihood": loglik,
+            "n_updates": n_updates,
+        }
     x_filt, P_filt = unpack(filt)
     ab = np.array(jac)
     F = np.zeros((n, 3, 3))
@@ -380,3 +434,164 @@ def vehicle_ekf_filter(
         "log_likelihood": loglik,
         "n_updates": n_updates,
     }
+
+
+def block_starts(n, block_len):
+    """First rows of the blocks of :func:`vehicle_ekf_block_loglik` (``block_len`` rows each)."""
+    return np.arange(0, n, int(block_len))
+
+
+def vehicle_ekf_block_loglik(
+    x_prior, P_prior, controls, model, wheelbase, observations, q, sigma, block_len
+):
+    """EKF log-likelihood of position observations, every block filtered at once.
+
+    The sequence is cut into blocks of ``block_len`` rows; block ``b`` starts
+    at row ``b * block_len`` from the *predicted* state ``N(x_prior[b],
+    P_prior[b])`` of that row (before its update), and all blocks run the
+    recursions of :func:`vehicle_ekf_filter` (prediction (3.11), update
+    (3.14)-(3.15), complete or one-coordinate position observations, missing
+    rows only predicted) in lockstep: ``block_len`` iterations of array
+    operations over the blocks instead of ``n`` scalar iterations. With the
+    priors taken from a sequential pass at the same noises the sum equals that
+    pass's log-likelihood (the filter is Markov); at other noises only the
+    first rows of each block differ.
+
+    Parameters
+    ----------
+    x_prior : ndarray of shape (n_blocks, 3)
+    P_prior : ndarray of shape (n_blocks, 3, 3)
+    controls : ndarray of shape (n, 3)
+        ``(u, eta, dt)``.
+    model : {"unicycle", "bicycle"}
+    wheelbase : float
+    observations : ndarray of shape (n, 2)
+        Positions, NaN where missing.
+    q : array-like of shape (2,)
+        ``(q_p, q_psi)``: ``Q_i = dt_i diag(q_p^2, q_p^2, q_psi^2)``.
+    sigma : float
+        Observation noise per axis.
+    block_len : int
+
+    Returns
+    -------
+    log_likelihood : float
+        ``-inf`` where an innovation covariance is not positive definite.
+    """
+    layout = block_layout(controls, model, wheelbase, observations, block_len)
+    return block_loglik(layout, x_prior, P_prior, q, sigma)
+
+
+def block_layout(controls, model, wheelbase, observations, block_len):
+    """The per-row inputs of :func:`block_loglik`, as ``(block_len, n_blocks)`` grids.
+
+    Independent of the noises: computed once per noise search.
+    """
+    from ._motion_models import heading_rate
+
+    controls = np.asarray(controls, dtype=float)
+    obs = np.asarray(observations, dtype=float)
+    n = len(obs)
+    L = int(block_len)
+    B = -(-n // L)
+    pad = B * L - n
+
+    def grid(values, fill):
+        return np.concatenate([values, np.full(pad, fill)]).reshape(B, L).T.copy()
+
+    dt = controls[:, 2]
+    z0, z1 = grid(obs[:, 0], np.nan), grid(obs[:, 1], np.nan)
+    has0, has1 = np.isfinite(z0), np.isfinite(z1)
+    both = has0 & has1
+    m_full = both.astype(float)
+    m_x = (has0 & ~has1).astype(float)
+    m_y = (has1 & ~has0).astype(float)
+    return {
+        "L": L,
+        "B": B,
+        "step_len": grid(dt * controls[:, 0], 0.0),
+        "dpsi": grid(
+            dt * heading_rate(controls[:, 0], controls[:, 1], model, wheelbase), 0.0
+        ),
+        "dt": grid(dt, 0.0),
+        "z0": np.where(has0, z0, 0.0),
+        "z1": np.where(has1, z1, 0.0),
+        "m_full": m_full,
+        "m_x": m_x,
+        "m_y": m_y,
+        "w0": m_full + m_x,
+        "w1": m_full + m_y,
+        "m_none": 1.0 - m_full - m_x - m_y,
+        "observed": (has0 | has1).any(axis=1).tolist(),
+        "n_dims": float(np.sum(has0) + np.sum(has1)),
+    }
+
+
+def block_loglik(layout, x_prior, P_prior, q, sigma):
+    """Blocked EKF log-likelihood on a :func:`block_layout` (see :func:`vehicle_ekf_block_loglik`)."""
+    L = layout["L"]
+    step_len, dpsi, dts = layout["step_len"], layout["dpsi"], layout["dt"]
+    z0, z1, w0, w1 = layout["z0"], layout["z1"], layout["w0"], layout["w1"]
+    m_full, m_x, m_y, m_none = (layout[k] for k in ("m_full", "m_x", "m_y", "m_none"))
+    observed = layout["observed"]
+    q_p2, q_h2 = float(q[0]) ** 2, float(q[1]) ** 2
+    r = float(sigma) ** 2
+
+    X0, X1, X2 = (np.array(x_prior[:, k], dtype=float) for k in range(3))
+    p00, p01, p02 = (np.array(P_prior[:, 0, k], dtype=float) for k in range(3))
+    p11, p12, p22 = (
+        np.array(P_prior[:, a, b], dtype=float) for a, b in ((1, 1), (1, 2), (2, 2))
+    )
+    maha_sum = np.zeros(len(X0))
+    logdet_sum = np.zeros(len(X0))
+    for t in range(L):
+        if t > 0:
+            s = step_len[t]
+            c, sn = np.cos(X2), np.sin(X2)
+            a, b = -s * sn, s * c
+            X0 = X0 + s * c
+            X1 = X1 + s * sn
+            X2 = X2 + dpsi[t]
+            qp = dts[t] * q_p2
+            a_p22, b_p22 = a * p22, b * p22
+            p00, p01, p02, p11, p12 = (
+                p00 + a * (2.0 * p02 + a_p22) + qp,
+                p01 + a * p12 + b * p02 + a * b_p22,
+                p02 + a_p22,
+                p11 + b * (2.0 * p12 + b_p22) + qp,
+                p12 + b_p22,
+            )
+            p22 = p22 + dts[t] * q_h2
+        if not observed[t]:
+            continue
+        mf, mx, my = m_full[t], m_x[t], m_y[t]
+        s00, s11 = p00 + r, p11 + r
+        det = s00 * s11 - p01 * p01
+        if not det.min() > 0.0:
+            return -np.inf
+        inv_det = mf / det
+        # complete rows: S^-1; one coordinate: 1 / S_jj; missing: 0
+        i00 = s11 * inv_det + mx / s00
+        i11 = s00 * inv_det + my / s11
+        i01 = -p01 * inv_det
+        e0 = (z0[t] - X0) * w0[t]
+        e1 = (z1[t] - X1) * w1[t]
+        k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
+        k10, k11 = p01 * i00 + p11 * i01, p01 * i01 + p11 * i11
+        k20, k21 = p02 * i00 + p12 * i01, p02 * i01 + p12 * i11
+        X0 = X0 + k00 * e0 + k01 * e1
+        X1 = X1 + k10 * e0 + k11 * e1
+        X2 = X2 + k20 * e0 + k21 * e1
+        p00, p01, p02, p11, p12, p22 = (
+            p00 - (k00 * p00 + k01 * p01),
+            p01 - (k00 * p01 + k01 * p11),
+            p02 - (k00 * p02 + k01 * p12),
+            p11 - (k10 * p01 + k11 * p11),
+            p12 - (k10 * p02 + k11 * p12),
+            p22 - (k20 * p02 + k21 * p12),
+        )
+        maha_sum += e0 * (i00 * e0 + 2.0 * i01 * e1) + e1 * (i11 * e1)
+        logdet_sum += np.log(mf * det + mx * s00 + my * s11 + m_none[t])
+    return -0.5 * (
+        float(maha_sum.sum()) + float(logdet_sum.sum()) + layout["n_dims"] * _LOG_2PI
+    )

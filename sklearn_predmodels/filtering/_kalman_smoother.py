@@ -1,5 +1,6 @@
 """KalmanSmoother: vehicle-kinematics filtering of noisy positions (seed ch. 3.4-3.5)."""
 
+import math
 from numbers import Integral, Real
 
 import numpy as np
@@ -10,13 +11,29 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._ekf import rts_smooth, vehicle_ekf_filter
+from ..utils._memory import check_memory
+from ._ekf import (
+    block_layout,
+    block_loglik,
+    block_starts,
+    rts_smooth,
+    vehicle_ekf_filter,
+)
 from ._motion_models import MOTION_MODELS, dead_reckoning
 from ._particle_filter import particle_filter
 
 __all__ = ["KalmanSmoother"]
 
 CONTROL_NAMES = ("u", "eta", "dt")
+# noise estimation on sequences of at least this many steps uses the blocked
+# likelihood (blocks of _BLOCK_LEN rows filtered in lockstep), its first round
+# on about _BLOCK_SEARCH_STEPS rows
+_BLOCK_MIN_STEPS = 20_000
+_BLOCK_LEN = 250
+_BLOCK_SEARCH_STEPS = 100_000
+# bytes per row of one EKF pass and RTS smoothing (states, covariances,
+# Jacobians, gains and the per-row tuples of the scalar recursion)
+_BYTES_PER_STEP = 1800.0
 _DEFAULT_HEADING_STD = 0.1  # rad, prior std of the initial heading
 
 
@@ -44,6 +61,31 @@ def process_covariances(controls, process_noise):
     Q[:, 0, 0] = Q[:, 1, 1] = dt * q_p**2
     Q[:, 2, 2] = dt * q_h**2
     return Q
+
+
+def length_unit(*arrays):
+    """A power of two near the magnitude of the lengths in ``arrays`` (1 if moderate).
+
+    Positions, ranges, speeds, the wheelbase and the position noises are
+    divided by it inside the smoother, so data in any length unit (``1e-300``
+    to ``1e300``) is filtered in numbers near 1: every squared length and every
+    determinant stays representable. A power of two makes the division exact,
+    so moderate data (magnitudes ``2**-16`` to ``2**16``) is left as it is.
+    """
+    peaks = []
+    for a in arrays:
+        if a is None:
+            continue
+        a = np.abs(np.asarray(a, dtype=float))
+        a = a[np.isfinite(a) & (a > 0)]
+        if a.size:
+            peaks.append(float(a.max()))
+    if not peaks:
+        return 1.0
+    peak = max(peaks)
+    if 2.0**-16 <= peak <= 2.0**16:
+        return 1.0
+    return float(2.0 ** round(math.log2(peak)))
 
 
 def _default_P0(sigma_e):
@@ -83,8 +125,15 @@ def initial_pose(observations, controls, model, wheelbase, beacons, scale):
     path = np.concatenate(
         [[0.0], np.cumsum(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1))]
     )
-    n_obs = np.cumsum(observed)
-    ok = np.flatnonzero((n_obs >= 10) & (path >= 10.0 * scale))
+    # enough rows: ten observations of every component that is observed at
+    # all (a position with x missing for a while still needs x fixes)
+    counts = np.cumsum(finite, axis=0)
+    needed = np.minimum(10, counts[-1])
+    if beacons is None:
+        enough = np.all(counts >= needed, axis=1)
+    else:
+        enough = np.cumsum(observed) >= 10
+    ok = np.flatnonzero(enough & (path >= 10.0 * scale))
     end = ok[0] + 1 if len(ok) else len(observations)
     rows = np.flatnonzero(observed[:end])
     d, z, mask = track[rows], observations[rows], finite[rows]
@@ -98,8 +147,9 @@ def initial_pose(observations, controls, model, wheelbase, beacons, scale):
         return (_measure_states(states, beacons) - np.where(mask, z, 0.0))[mask]
 
     if beacons is None:
-        p_start = z[0]
-        p_start = np.where(np.isfinite(p_start), p_start, np.nanmean(z, axis=0))
+        # the first available value of each coordinate (0 for one never observed)
+        first = np.argmax(mask, axis=0)
+        p_start = np.where(mask.any(axis=0), z[first, [0, 1]], 0.0)
     else:
         p_start = beacons.mean(axis=0)
     best = None
@@ -222,9 +272,36 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
     ``y`` the observations are all there is.
 
     With ``initial_state=None`` the start pose is the rigid placement of the
-    open-loop track that best fits the first observations (their number and
-    the distance covered scale with ``sigma_e``); open loop uses the same
-    start. Give ``initial_state`` when the start is known.
+    open-loop track that best fits the first observations (at least ten of
+    each observed coordinate, over a distance that scales with ``sigma_e``;
+    the search starts from the first available value of each coordinate, so
+    ``obs_x`` may be missing for a while when ``obs_y`` is not); open loop
+    uses the same start. Give ``initial_state`` when the start is known.
+
+    Long sequences. From 20,000 rows on, the noise search (positions, or the
+    true track ``y``; not ranges) evaluates a blocked likelihood: the rows are
+    cut into blocks of 250 that are filtered in lockstep, each from the
+    predicted state of a sequential pass (seed eq. (3.11)-(3.15) unchanged).
+    A first Nelder-Mead round runs on evenly spread blocks of about 100,000
+    rows in all, a second on every block with priors from a sequential pass
+    at the first round's optimum, where the blocked and sequential
+    likelihoods agree (tested to 1e-12 relative). The estimate is linear in
+    the steps: 1e5 steps in 14 s against 134 s for the sequential search, 1e6
+    steps in 49-60 s, measured on 2 cores at load average 10-12
+    (``benchmarks/bench_kalman.py --long``). The extended RTS smoother solves its
+    affine backward recursions in blocks of about ``sqrt(n)`` rows, also
+    linear.
+
+    Limits. Lengths (positions, ranges, speeds, the wheelbase, the position
+    noises) are divided internally by a power of two near their magnitude,
+    so data in any length unit from ``1e-300`` to ``1e300`` gives the same
+    estimates in that unit (tested); a given ``observation_noise`` or
+    ``process_noise[0]`` more than a factor ``1e150`` away from the data's
+    lengths raises a ``ValueError`` naming it. Memory: about 1.8 kB per row
+    (the filter and smoother passes) and ``24 n_runs (6 n_particles + n)``
+    bytes for the particle filter; the memory guard
+    (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default, about
+    2.4 million rows) refuses larger inputs before any pass.
 
     References
     ----------
@@ -307,7 +384,36 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             )
         if not np.all(np.isfinite(beacons)):
             raise ValueError("beacons must be finite.")
-        return beacons
+        return beacons / getattr(self, "_unit", 1.0)
+
+    def _check_sizes(self, n):
+        """Memory guard: the EKF/RTS passes over ``n`` rows and the particles."""
+        check_memory(
+            _BYTES_PER_STEP * float(n),
+            f"the filter and smoother passes over n_samples={n} rows",
+            "filter the sequence in shorter pieces",
+        )
+        if self.method == "pf":
+            runs, parts = float(self.n_runs), float(self.n_particles)
+            check_memory(
+                8.0 * 3 * runs * (6.0 * parts + float(n)),
+                f"the particle filter's n_runs={self.n_runs} x "
+                f"n_particles={self.n_particles} particles over {n} rows",
+                "lower n_particles or n_runs",
+            )
+
+    def _wheelbase(self):
+        """``wheelbase`` in the internal length unit."""
+        return float(self.wheelbase) / getattr(self, "_unit", 1.0)
+
+    def _scaled_controls(self, C):
+        """Controls with the speed ``u`` in the internal length unit."""
+        unit = getattr(self, "_unit", 1.0)
+        if unit == 1.0:
+            return C
+        C = C.copy()
+        C[:, 0] /= unit
+        return C
 
     def _split(self, X):
         """Observation part and controls of validated ``X``."""
@@ -402,6 +508,13 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
                 raise ValueError("initial_covariance must be symmetric.")
             if np.any(np.linalg.eigvalsh(P0) <= 0):
                 raise ValueError("initial_covariance must be positive definite.")
+        unit = getattr(self, "_unit", 1.0)
+        if unit != 1.0:
+            d = np.array([unit, unit, 1.0])
+            if x0 is not None:
+                x0 = x0 / d
+            if P0 is not None:
+                P0 = P0 / np.outer(d, d)
         return x0, P0
 
     def _prior(self, obs, C, sigma_e, positions=False):
@@ -410,20 +523,42 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         if x0 is None or positions:
             beacons = None if positions else self._beacons()
             x0 = initial_pose(
-                obs, C, self.motion_model, self.wheelbase, beacons, sigma_e
+                obs, C, self.motion_model, self._wheelbase(), beacons, sigma_e
             )
         if P0 is None:
             P0 = _default_P0(sigma_e)
         return x0, P0
 
-    def _run_ekf(self, obs, C, sigma_e, q, prior=None, positions=False):
+    def _run_ekf(self, obs, C, sigma_e, q, prior=None, positions=False, keep=None):
         beacons = None if positions else self._beacons()
         x0, P0 = self._prior(obs, C, sigma_e, positions) if prior is None else prior
         Q = process_covariances(C, q)
         R = sigma_e**2 * np.eye(obs.shape[1])
         return vehicle_ekf_filter(
-            x0, P0, C, self.motion_model, self.wheelbase, obs, Q, R, beacons
+            x0, P0, C, self.motion_model, self._wheelbase(), obs, Q, R, beacons, keep
         )
+
+    def _check_noise_scale(self, q):
+        """Given noises within 1e150 of the data's length unit (squares representable)."""
+        for name, value in (
+            ("observation_noise", self.observation_noise),
+            ("process_noise[0] (q_position)", None if q is None else q[0]),
+        ):
+            if value is None or value == 0:
+                continue
+            ratio = float(value) / self._unit
+            if not 1e-150 <= ratio <= 1e150:
+                raise ValueError(
+                    f"{name}={float(value):.3g} is out of range for data whose "
+                    f"lengths are of magnitude {self._unit:.3g}: the noise must lie "
+                    "within a factor 1e150 of them (its square would overflow or "
+                    "underflow double precision); check the units."
+                )
+        if q is not None and q[1] > 1e150:
+            raise ValueError(
+                f"process_noise[1] (q_heading)={q[1]:.3g} rad/sqrt(s) is out of range "
+                "(at most 1e150: its square would overflow double precision)."
+            )
 
     def _process_noise(self, noise):
         q = np.asarray(noise, dtype=float).reshape(-1)
@@ -477,16 +612,15 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         n_passes = [0]
         what = "true track" if positions else "observations"
 
-        def nll(theta):
+        def prior0(s_):
+            return P0 if self.initial_covariance is not None else _default_P0(s_)
+
+        def sequential(theta, keep=()):
             s_, q_ = unpack(theta)
-            P0_ = P0 if self.initial_covariance is not None else _default_P0(s_)
+            return self._run_ekf(obs, C, s_, q_, (x0, prior0(s_)), positions, keep)
+
+        def report(ll):
             n_passes[0] += 1
-            try:
-                ll = self._run_ekf(obs, C, s_, q_, (x0, P0_), positions)[
-                    "log_likelihood"
-                ]
-            except ValueError:
-                return np.inf
             if self.verbose and n_passes[0] % 20 == 0:
                 print(
                     f"[KalmanSmoother] maximum likelihood ({what}): EKF pass "
@@ -494,24 +628,87 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
                 )
             return -ll if np.isfinite(ll) else np.inf
 
-        simplex = [start] + [start + 2.0 * e for e in np.eye(len(start))]
-        res = minimize(
-            nll,
-            start,
-            method="Nelder-Mead",
-            options={
-                "initial_simplex": simplex,
-                "xatol": 0.05,
-                "fatol": 1e-3,
-                "maxiter": 60 * len(start),
-            },
-        )
+        def nll(theta):
+            try:
+                ll = sequential(theta)["log_likelihood"]
+            except ValueError:
+                return np.inf
+            return report(ll)
+
+        def nelder_mead(func, x_start, step, max_iter):
+            simplex = [x_start] + [x_start + step * e for e in np.eye(len(x_start))]
+            return minimize(
+                func,
+                x_start,
+                method="Nelder-Mead",
+                options={
+                    "initial_simplex": simplex,
+                    "xatol": 0.05,
+                    "fatol": 1e-3,
+                    "maxiter": max_iter,
+                },
+            )
+
+        blocked = (positions or self.beacons is None) and n >= _BLOCK_MIN_STEPS
+        if not blocked:
+            res = nelder_mead(nll, start, 2.0, 60 * len(start))
+            n_fev = res.nfev
+        else:
+            res, n_fev = self._blocked_search(
+                obs, C, start, unpack, prior0, sequential, report, nelder_mead
+            )
         if self.verbose:
             print(
                 f"[KalmanSmoother] maximum likelihood: {res.nit} iterations, "
-                f"{res.nfev} EKF passes"
+                f"{n_fev} EKF passes" + (" (blocked)" if blocked else "")
             )
         return unpack(res.x)
+
+    def _blocked_search(
+        self, obs, C, start, unpack, prior0, sequential, report, nelder_mead
+    ):
+        """Nelder-Mead on the blocked likelihood, linear in the steps (long sequences).
+
+        Round 1 searches from ``start`` on evenly spread blocks of about
+        ``_BLOCK_SEARCH_STEPS`` rows in all, their priors read off one
+        sequential pass at ``start``; round 2 refines on every block with
+        priors from a sequential pass at round 1's optimum (where the blocked
+        likelihood equals the sequential one).
+        """
+        n = len(C)
+        L = _BLOCK_LEN
+        starts = block_starts(n, L)
+        n_blocks = len(starts)
+        wheelbase = self._wheelbase()
+
+        def priors(theta):
+            result = sequential(theta, keep=starts)
+            return result["x_pred"], result["P_pred"]
+
+        def make_nll(x_p, P_p, chosen):
+            rows = (chosen[:, None] * L + np.arange(L)).ravel()
+            rows = rows[rows < n]
+            layout = block_layout(C[rows], self.motion_model, wheelbase, obs[rows], L)
+            first = chosen[0] == 0
+
+            def nll(theta):
+                s_, q_ = unpack(theta)
+                P_first = P_p[chosen].copy()
+                if first:  # block 0 starts from the prior itself
+                    P_first[0] = prior0(s_)
+                return report(block_loglik(layout, x_p[chosen], P_first, q_, s_))
+
+            return nll
+
+        x_p, P_p = priors(start)
+        stride = max(1, int(round(n_blocks * L / _BLOCK_SEARCH_STEPS)))
+        subset = np.arange(0, n_blocks, stride)
+        res1 = nelder_mead(make_nll(x_p, P_p, subset), start, 2.0, 60 * len(start))
+        x_p, P_p = priors(res1.x)
+        res2 = nelder_mead(
+            make_nll(x_p, P_p, np.arange(n_blocks)), res1.x, 0.3, 20 * len(start)
+        )
+        return res2, res1.nfev + res2.nfev + 2
 
     @_fit_context(prefer_skip_nested_validation=False)
     def fit(self, X, y=None):
@@ -549,16 +746,31 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
                 multi_output=True,
                 y_numeric=True,
             )
+        self._unit = 1.0
+        self._check_sizes(len(X))
         Z, C = self._split(X)
         self._check_width(Z.shape[1])
-        self._given_prior()  # validates initial_state and initial_covariance
+        x0_given, _ = self._given_prior()  # validates the prior parameters
+        q_given = (
+            None
+            if self.process_noise is None
+            else self._process_noise(self.process_noise)
+        )
         rng = check_random_state(self.random_state)
-        beacons = self._beacons()
         n = len(X)
         if y is not None:
             y = self._check_y(y, n)
             if not np.all(np.isfinite(y)):
                 raise ValueError("y must be finite.")
+        self._unit = unit = length_unit(
+            None if self.estimator is not None else Z,
+            y,
+            self._beacons(),
+            C[:, 0] * C[:, 2],
+            None if x0_given is None else x0_given[:2],
+        )
+        self._check_noise_scale(q_given)
+        beacons = self._beacons()
 
         if self.estimator is not None:
             if y is None:
@@ -575,12 +787,15 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
                     y[rows],
                     cv=KFold(n_folds, shuffle=True, random_state=rng.randint(2**31)),
                 )
-                sigma_oof = float(np.sqrt(np.mean((oof - y[rows]) ** 2)))
-        obs = self._observations(Z)
+                sigma_oof = float(np.sqrt(np.mean(((oof - y[rows]) / unit) ** 2)))
+        obs = self._observations(Z) / unit
+        C = self._scaled_controls(C)
+        if y is not None:
+            y = y / unit
 
         sigma_e = None
         if self.observation_noise is not None:
-            sigma_e = float(self.observation_noise)
+            sigma_e = float(self.observation_noise) / unit
         elif self.estimator is None and y is not None:
             resid = obs - _measure_states(np.c_[y, np.zeros(n)], beacons)
             if not np.isfinite(resid).any():
@@ -592,11 +807,7 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         elif self.estimator is not None:
             sigma_e = max(sigma_oof, 1e-9)
 
-        q = (
-            None
-            if self.process_noise is None
-            else self._process_noise(self.process_noise)
-        )
+        q = None if q_given is None else q_given / np.array([unit, 1.0])
         if q is None and y is not None:
             # the vehicle's motion noise from its true track: EKF likelihood of
             # y (whose own small noise level is fitted alongside, a nuisance)
@@ -609,17 +820,21 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
                 )
             sigma_e, q = self._max_likelihood(obs, C, sigma_e, q)
 
-        self.observation_noise_ = sigma_e
-        self.process_noise_ = q
+        self._sigma, self._q = sigma_e, np.asarray(q, dtype=float)
+        self.observation_noise_ = sigma_e * unit
+        self.process_noise_ = self._q * np.array([unit, 1.0])
         # with y the training start is read off the true track
         train_prior = None if y is None else self._prior(y, C, sigma_e, positions=True)
+        # the density of the observations in their own units: each observed
+        # component divided by the unit contributes -log(unit)
         self.log_likelihood_ = float(
-            self._run_ekf(obs, C, sigma_e, q, train_prior)["log_likelihood"]
-        )
+            self._run_ekf(obs, C, sigma_e, q, train_prior, keep=())["log_likelihood"]
+        ) - float(np.isfinite(obs).sum()) * math.log(unit)
         self._pf_seed = int(rng.randint(2**31 - 1))
         if self.verbose:
             print(
-                f"[KalmanSmoother] sigma_e={sigma_e:.4g} q_position={q[0]:.4g} "
+                f"[KalmanSmoother] sigma_e={self.observation_noise_:.4g} "
+                f"q_position={self.process_noise_[0]:.4g} "
                 f"q_heading={q[1]:.4g} log-likelihood={self.log_likelihood_:.4f}"
             )
         return self
@@ -630,22 +845,33 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         X = validate_data(
             self, X, reset=False, ensure_all_finite="allow-nan", dtype=float
         )
+        self._check_sizes(len(X))
         Z, C = self._split(X)
         self._check_width(Z.shape[1])
-        return self._observations(Z), C
+        return self._observations(Z) / self._unit, self._scaled_controls(C)
+
+    def _to_units(self, states, covariances=None):
+        """States (and covariances) from the internal length unit to the data's."""
+        if self._unit == 1.0:
+            return states if covariances is None else (states, covariances)
+        d = np.array([self._unit, self._unit, 1.0])
+        states = states * d
+        if covariances is None:
+            return states
+        return states, covariances * np.outer(d, d)
 
     def _run_pf(self, obs, C, snapshot_steps=()):
-        x0, P0 = self._prior(obs, C, self.observation_noise_)
+        x0, P0 = self._prior(obs, C, self._sigma)
         m = obs.shape[1]
         return particle_filter(
             x0,
             P0,
             C,
             obs,
-            process_covariances(C, self.process_noise_),
-            self.observation_noise_**2 * np.eye(m),
+            process_covariances(C, self._q),
+            self._sigma**2 * np.eye(m),
             model=self.motion_model,
-            wheelbase=self.wheelbase,
+            wheelbase=self._wheelbase(),
             beacons=self._beacons(),
             n_particles=self.n_particles,
             n_runs=self.n_runs,
@@ -674,21 +900,17 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             est, _ = self._run_pf(obs, C)
             dev = est - est.mean(axis=0)
             cov = np.einsum("rni,rnj->nij", dev, dev) / max(len(est) - 1, 1)
-            return est.mean(axis=0), cov
+            return self._to_units(est.mean(axis=0), cov)
         if self.method == "open_loop":
-            prior = self._prior(obs, C, self.observation_noise_)
+            prior = self._prior(obs, C, self._sigma)
             result = self._run_ekf(
-                np.full_like(obs, np.nan),
-                C,
-                self.observation_noise_,
-                self.process_noise_,
-                prior,
+                np.full_like(obs, np.nan), C, self._sigma, self._q, prior
             )
-            return result["x_filt"], result["P_filt"]
-        result = self._run_ekf(obs, C, self.observation_noise_, self.process_noise_)
+            return self._to_units(result["x_filt"], result["P_filt"])
+        result = self._run_ekf(obs, C, self._sigma, self._q)
         if self.method == "ekf":
-            return result["x_filt"], result["P_filt"]
-        return rts_smooth(result)
+            return self._to_units(result["x_filt"], result["P_filt"])
+        return self._to_units(*rts_smooth(result))
 
     def predict_runs(self, X):
         """Positions of each Monte Carlo run (one run for deterministic methods).
@@ -703,7 +925,7 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         """
         obs, C = self._prepare(X)
         if self.method == "pf":
-            return self._run_pf(obs, C)[0][..., :2]
+            return self._run_pf(obs, C)[0][..., :2] * self._unit
         return self.predict(X)[None]
 
     def run_rmse(self, X, y):
@@ -749,7 +971,11 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         steps = [int(s) for s in steps]
         if any(s < 0 or s >= len(obs) for s in steps):
             raise ValueError(f"steps must lie in [0, {len(obs)}); got {steps}.")
-        return self._run_pf(obs, C, snapshot_steps=steps)[1]
+        snapshots = self._run_pf(obs, C, snapshot_steps=steps)[1]
+        return {
+            step: (self._to_units(particles), weights)
+            for step, (particles, weights) in snapshots.items()
+        }
 
     def predict(self, X):
         """Filtered, smoothed, particle or open-loop positions of every row.
@@ -764,8 +990,9 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         """
         if self.method == "open_loop":
             obs, C = self._prepare(X)
-            x0, _ = self._prior(obs, C, self.observation_noise_)
-            return dead_reckoning(x0, C, self.motion_model, self.wheelbase)[:, :2]
+            x0, _ = self._prior(obs, C, self._sigma)
+            track = dead_reckoning(x0, C, self.motion_model, self._wheelbase())
+            return track[:, :2] * self._unit
         return self.predict_states(X)[0][:, :2]
 
     def __sklearn_tags__(self):

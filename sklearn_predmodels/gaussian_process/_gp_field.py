@@ -14,6 +14,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 from threadpoolctl import threadpool_limits
 
+from ..utils._memory import check_memory
 from ._se_ard import (
     LOG_2PI,
     batched_minimize,
@@ -33,6 +34,9 @@ _SCALE_MESSAGE = (
     "overflow or underflow in double precision. Rescale the positions (e.g. to "
     "metres or kilometres) and the features (e.g. WhiteningSVD or StandardScaler)."
 )
+# magnitudes of features and position extents in which the fits are tested
+# scale-free (squared distances, their products and the gradients stay normal)
+_MAX_SCALE = 1e60
 # bytes of one (features, queries, n_samples) temporary in the refinement
 _REFINE_BLOCK_BYTES = 2 * 2**20
 
@@ -43,6 +47,32 @@ def _as_float_array(value, name):
         return np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be numeric; got {value!r:.100}.") from exc
+
+
+def _check_scales(Z, S):
+    """Refuse features or positions outside the range the fits are exact in."""
+    peak = np.max(np.abs(Z), axis=0)
+    spread = np.ptp(Z, axis=0)
+    bad = (peak > _MAX_SCALE) | ((spread > 0) & (peak < 1.0 / _MAX_SCALE))
+    if np.any(bad):
+        j = int(np.argmax(bad))
+        raise ValueError(
+            f"feature X[:, {j}] has magnitude {peak[j]:.3g}, outside "
+            f"[{1 / _MAX_SCALE:g}, {_MAX_SCALE:g}] where the GP fits are computed "
+            "reliably in double precision (beyond it they broke down numerically); "
+            "rescale the features (e.g. WhiteningSVD or StandardScaler)."
+        )
+    extent = np.ptp(S, axis=0)
+    reach = np.max(np.abs(S), axis=0)
+    bad = (reach > _MAX_SCALE) | ((extent > 0) & (extent < 1.0 / _MAX_SCALE))
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        raise ValueError(
+            f"positions y[:, {k}] span {extent[k]:.3g} (largest |y| {reach[k]:.3g}), "
+            f"outside [{1 / _MAX_SCALE:g}, {_MAX_SCALE:g}] where the GP fits are "
+            "computed reliably in double precision (beyond it they broke down "
+            "numerically); rescale the positions (e.g. to metres or kilometres)."
+        )
 
 
 def _bounds_or_auto(value, name):
@@ -141,7 +171,8 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         its line search finds no decrease left at working precision).
     n_jobs : int or None, default=None
         Threads for the hyperparameter search, each optimising a group of
-        features (None means 1, -1 all cores). The result does not depend on it.
+        features (None means 1, -1 all cores; 0 is refused). The result does
+        not depend on it.
     random_state : int, RandomState instance or None, default=None
         Draws the restarts.
     verbose : int, default=0
@@ -182,6 +213,23 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
 
     Notes
     -----
+    *Limits.* The fits are equivariant in the units of the positions (the
+    length-scale bounds and starts scale with them) for position extents in
+    ``[1e-60, 1e60]``, and in the units of the features for feature standard
+    deviations from ``1e-4`` to magnitudes of ``1e60`` (measured: identical
+    predictions at 1e-50 and 1e50 times the positions, at 1e50 times the
+    features). Outside ``[1e-60, 1e60]`` ``fit`` raises a ``ValueError`` naming
+    the column of ``X`` or ``y``; features with variance below ``1e-8`` (within
+    a factor 100 of the absolute ``1e-10`` jitter) warn: their fits are
+    dominated by the jitter, so standardise them first.
+
+    *Memory.* The fitted model keeps the ``(m, n, n)`` Cholesky factors and the
+    ``(m, n_grid)`` mean and variance maps; ``fit`` estimates both (and the
+    restarts) first and the memory guard
+    (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default) refuses
+    a fit above the budget, naming ``grid_resolution`` or the data size. Memory: ``O(m n^2)`` for the
+    Cholesky factors of ``m`` features on ``n`` positions.
+
     *Fitting.* A projected Newton method with the exact Hessian of (2.4)
     (absolute-eigenvalue modification, Armijo line search, active bounds) runs
     every feature's optimisation in lockstep, each with its own step and
@@ -246,7 +294,11 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         "n_restarts": [Interval(Integral, 0, None, closed="left")],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
-        "n_jobs": [Integral, None],
+        "n_jobs": [
+            Interval(Integral, None, -1, closed="right"),
+            Interval(Integral, 1, None, closed="left"),
+            None,
+        ],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -310,7 +362,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         upper[:, 2:] = np.log(hi)
         return lower, upper
 
-    def _make_grid(self, S):
+    def _make_grid(self, S, n_features=1):
         d = S.shape[1]
         if self.grid is not None:
             grid = _as_float_array(self.grid, "grid")
@@ -325,7 +377,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             return grid.copy(), None
         res = np.asarray(self.grid_resolution)
         if res.ndim == 0:
-            res = np.full(d, int(res))
+            res = np.full(d, res)
         if (
             res.shape != (d,)
             or not np.issubdtype(res.dtype, np.integer)
@@ -334,6 +386,14 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
             raise ValueError(
                 f"grid_resolution must be an int >= 2 or {d} ints >= 2 (one per position dimension); got {self.grid_resolution!r}."
             )
+        n_grid = float(np.prod(res.astype(float)))
+        check_memory(
+            8.0 * n_grid * (d + 2 * n_features),
+            f"the grid of grid_resolution={self.grid_resolution!r} ({n_grid:.3g} "
+            f"candidate positions) and the mean and variance maps of "
+            f"{n_features} features on it",
+            "lower grid_resolution or pass an explicit grid",
+        )
         axes = [
             np.linspace(lo, hi, r)
             for lo, hi, r in zip(S.min(axis=0), S.max(axis=0), res)
@@ -369,6 +429,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
                 f"GPFieldLocalizer needs at least 2 samples; got n_samples={n}."
             )
         d = S.shape[1]
+        _check_scales(Z, S)
         variance = Z.var(axis=0)
         tiny = (variance > 0) & (variance < 100 * _JITTER)
         if np.any(tiny):
@@ -380,10 +441,16 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
                 UserWarning,
                 stacklevel=2,
             )
+        check_memory(
+            8.0 * (self.n_restarts + 1) * m * (d + 2) + 8.0 * m * n * n,
+            f"the Cholesky factors of {m} GPs on n_samples={n} positions and "
+            f"n_restarts={self.n_restarts} starts",
+            "use fewer positions or features, or fewer n_restarts",
+        )
         rng = check_random_state(self.random_state)
         lower, upper = self._log_bounds(Z, S)
         # a bad grid fails here, before the hyperparameter search
-        grid, axes = self._make_grid(S)
+        grid, axes = self._make_grid(S, m)
         std = np.where(Z.std(axis=0) > 0, Z.std(axis=0), 1.0)
         extent = np.where(np.ptp(S, axis=0) > 0, np.ptp(S, axis=0), 1.0)
         start = np.empty((m, d + 2))

@@ -10,7 +10,11 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
+from ..utils._memory import check_memory
+
 __all__ = ["GroupLassoLocalizer"]
+
+_MAX_ITER = 2**31 - 1
 
 
 # --------------------------------------------------------------------------- #
@@ -23,14 +27,23 @@ def _standardize(A, mean=None, scale=None):
 
     A column is constant when its variance is within the rounding error of the
     two-pass variance (scikit-learn's ``StandardScaler`` rule), a bound relative
-    to the column's own units: features in tiny units are not constant.
+    to the column's own units: features in tiny units are not constant. The
+    moments are taken of each column divided by its largest magnitude, so
+    columns in units anywhere in double precision's range (``1e-300`` to
+    ``1e300``) give the same standardised data: their squares never overflow
+    or underflow.
     """
     if mean is None:
-        mean = A.mean(axis=0)
-        var = A.var(axis=0)
+        peak = np.max(np.abs(A), axis=0) if A.shape[0] else np.ones(A.shape[1])
+        peak = np.where((peak > 0) & np.isfinite(peak), peak, 1.0)
+        unit = A / peak
+        mean_u = unit.mean(axis=0)
+        var = unit.var(axis=0)
         n, eps = A.shape[0], np.finfo(float).eps
-        constant = var <= n * eps * var + (n * mean * eps) ** 2
-        scale = np.where(constant, 1.0, np.sqrt(var))
+        constant = var <= n * eps * var + (n * mean_u * eps) ** 2
+        scale_u = np.where(constant, 1.0, np.sqrt(var))
+        mean, scale = mean_u * peak, np.where(constant, 1.0, scale_u * peak)
+        return (unit - mean_u) / scale_u, mean, scale
     return (A - mean) / scale, mean, scale
 
 
@@ -98,8 +111,32 @@ def group_lasso_path(X, Y, alphas, *, max_iter=1000, tol=1e-4, return_n_iter=Fal
 
 
 def _position_rmse(Y_true, Y_pred):
-    """Root mean squared Euclidean error, as in the seed's RMSE (2.15)."""
-    return np.sqrt(np.mean(np.sum((Y_true - Y_pred) ** 2, axis=-1), axis=-1))
+    """Root mean squared Euclidean error, as in the seed's RMSE (2.15).
+
+    Computed on the errors divided by their largest magnitude (then scaled
+    back), so positions in any units neither overflow nor underflow.
+    """
+    err = Y_true - Y_pred
+    peak = float(np.max(np.abs(err))) if err.size else 0.0
+    if not (peak > 0 and np.isfinite(peak)):
+        peak = 1.0
+    err = err / peak
+    return peak * np.sqrt(np.mean(np.sum(err**2, axis=-1), axis=-1))
+
+
+def _check_splits(splits, cv):
+    """A clear error for a ``cv`` that yields no split or an empty part."""
+    if not splits:
+        raise ValueError(
+            f"cv={cv!r} yields no train/validation split; give a number of "
+            "folds >= 2, a splitter or a non-empty iterable of (train, val) pairs."
+        )
+    for i, (train, val) in enumerate(splits):
+        if len(train) < 2 or len(val) < 1:
+            raise ValueError(
+                f"cv={cv!r}: split {i} has {len(train)} training and {len(val)} "
+                "validation samples; each split needs at least 2 and 1."
+            )
 
 
 # --------------------------------------------------------------------------- #
@@ -143,7 +180,8 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
         A feature is selected when its standardised coefficient row norm
         exceeds this (the seed's footnote 3).
     max_iter : int, default=1000
-        Coordinate-descent iterations.
+        Coordinate-descent iterations, at most ``2**31 - 1`` (the solver's
+        counter is a C int).
     tol : float, default=1e-4
         Coordinate-descent tolerance.
     random_state : int, RandomState instance or None, default=None
@@ -200,6 +238,17 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
     The validation criterion is the position RMSE in original units, the root
     mean of squared Euclidean errors.
 
+    Limits: the standardisation divides each column by its largest magnitude
+    before taking moments, so features and positions in units from ``1e-300``
+    to ``1e300`` give the same fit (tested); only coefficients that themselves
+    overflow double precision (``std(y) / std(X)`` above about ``1e300``) raise
+    a ``ValueError`` naming ``X`` and ``y``. ``cv`` must yield at least one
+    split with 2 training and 1 validation samples. Memory: the path holds
+    ``n_alphas x n_targets x n_features`` coefficients and the validation
+    predictions of every penalty; the memory guard
+    (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default) refuses a
+    larger ``alphas`` before fitting.
+
     References
     ----------
     Seed dissertation, chapter 3, eqs. (3.3)-(3.6), Figures 3.1, 3.4, Table 3.1.
@@ -226,7 +275,8 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
         "cv": ["cv_object"],
         "refit": ["boolean"],
         "threshold": [Interval(Real, 0, None, closed="left")],
-        "max_iter": [Interval(Integral, 1, None, closed="left")],
+        # coordinate descent counts iterations in a C int
+        "max_iter": [Interval(Integral, 1, _MAX_ITER, closed="both")],
         "tol": [Interval(Real, 0, None, closed="neither")],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
@@ -320,6 +370,18 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
             alphas = np.array([float(self.alpha)])
             rmse_path = None
         else:
+            n_alphas = (
+                float(self.alphas)
+                if isinstance(self.alphas, Integral)
+                else float(np.size(self.alphas))
+            )
+            check_memory(
+                8.0 * n_alphas * (Y.shape[1] * (X.shape[1] + X.shape[0]) + 1),
+                f"the penalty path of alphas={n_alphas:.3g} penalties (coefficients "
+                f"and validation predictions for {X.shape[1]} features, "
+                f"{Y.shape[1]} targets)",
+                "use fewer alphas",
+            )
             alphas = self._alpha_grid(Xs_all, Ys_all)
             if X_val is not None:
                 X_val = validate_data(self, X_val, reset=False).astype(float)
@@ -352,6 +414,7 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
                 else:
                     splitter = check_cv(self.cv)
                 splits = list(splitter.split(X, Y))
+                _check_splits(splits, self.cv)
             rmse = np.zeros((len(splits), len(alphas)))
             for s, (train, val) in enumerate(splits):
                 if train is None:
@@ -409,8 +472,18 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
         self.x_mean_, self.x_scale_ = x_mean, x_scale
         self.y_mean_, self.y_scale_ = y_mean, y_scale
         # back to original units: y = (x - mx)/sx @ B^T * sy + my
-        self.coef_ = coef_std * y_scale[:, None] / x_scale[None, :]
-        self.intercept_ = y_mean - self.coef_ @ x_mean
+        with np.errstate(over="ignore", invalid="ignore"):
+            self.coef_ = coef_std * y_scale[:, None] / x_scale[None, :]
+            self.intercept_ = y_mean - self.coef_ @ x_mean
+        if not (
+            np.all(np.isfinite(self.coef_)) and np.all(np.isfinite(self.intercept_))
+        ):
+            raise ValueError(
+                "the coefficients in original units overflow double precision: "
+                f"the targets y (standard deviations up to {np.max(y_scale):.3g}) "
+                f"and the features X (down to {np.min(x_scale):.3g}) differ by "
+                "more than about 1e300 in scale; rescale X or y."
+            )
         row_norm = np.linalg.norm(coef_std, axis=0)
         self.support_ = row_norm > self.threshold
         self.n_selected_ = int(self.support_.sum())

@@ -7,9 +7,24 @@ from sklearn.utils import check_consistent_length
 from sklearn.utils._param_validation import Interval, validate_params
 
 
-def _position_errors(y_true, y_pred):
-    y_true = np.asarray(y_true, dtype=float)
-    y_pred = np.asarray(y_pred, dtype=float)
+def _as_positions(value, name):
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(
+            f"{name} must be a numeric array of positions; got {value!r:.80}"
+        ) from exc
+
+
+def _position_errors(y_true, y_pred, scaled=False):
+    """Euclidean errors; ``scaled=True`` returns ``(errors / peak, peak)``.
+
+    The errors are computed from the differences divided by their largest
+    magnitude, so positions anywhere in double precision's range neither
+    overflow nor underflow when squared.
+    """
+    y_true = _as_positions(y_true, "y_true")
+    y_pred = _as_positions(y_pred, "y_pred")
     if y_true.ndim == 1:
         y_true = y_true[:, None]
     if y_pred.ndim == 1:
@@ -27,8 +42,20 @@ def _position_errors(y_true, y_pred):
     if y_true.shape[1] == 0:
         raise ValueError("positions need at least one coordinate (d >= 1).")
     if not (np.all(np.isfinite(y_true)) and np.all(np.isfinite(y_pred))):
-        raise ValueError("positions contain NaN or infinity.")
-    return np.linalg.norm(y_true - y_pred, axis=1)
+        raise ValueError("positions contain NaN or infinity (y_true or y_pred).")
+    with np.errstate(over="ignore"):
+        diff = y_true - y_pred
+    peak = float(np.max(np.abs(diff)))
+    if not np.isfinite(peak):
+        raise ValueError(
+            "y_true - y_pred overflows double precision (positions near 1e308); "
+            "rescale the positions."
+        )
+    unit = diff / peak if peak > 0 else diff
+    errors = np.sqrt(np.sum(unit * unit, axis=1))
+    if scaled:
+        return errors, (peak if peak > 0 else 1.0)
+    return errors * (peak if peak > 0 else 1.0)
 
 
 @validate_params(
@@ -69,8 +96,8 @@ def localization_rmse(y_true, y_pred):
     >>> localization_rmse([[0, 0], [1, 1]], [[3, 4], [1, 1]])
     3.5355...
     """
-    errors = _position_errors(y_true, y_pred)
-    return float(np.sqrt(np.mean(errors**2)))
+    errors, peak = _position_errors(y_true, y_pred, scaled=True)
+    return float(peak * np.sqrt(np.mean(errors**2)))
 
 
 @validate_params(
