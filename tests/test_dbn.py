@@ -1,5 +1,6 @@
 """DBNRegressor: pre-training, fine-tuning, two-stage training, determinism."""
 
+import logging
 import pickle
 import subprocess
 import sys
@@ -158,12 +159,29 @@ def test_bad_parameters_are_rejected():
         dbn.set_params(warm_start=True, hidden_layer_sizes=(5,)).fit(X, Y)
 
 
-def test_verbose_reports_progress(capsys):
+def test_verbose_logs_progress_and_is_silent_by_default(caplog):
     X, Y = _smooth_multioutput(40, 0)
-    DBNRegressor((6,), max_epochs=2, verbose=1, random_state=0).fit(X, Y)
+    with caplog.at_level(logging.INFO, logger="sklearn_predmodels"):
+        DBNRegressor((6,), max_epochs=2, random_state=0).fit(X, Y)
+        assert caplog.records == []
+        DBNRegressor((6,), max_epochs=2, verbose=1, random_state=0).fit(X, Y)
+    text = caplog.text
+    assert all(r.name.startswith("sklearn_predmodels") for r in caplog.records)
+    assert "RBM-1 (gaussian, 5x6)" in text and "reconstruction error" in text
+    assert "epoch 2: train loss" in text and "fine-tuned 2 epochs" in text
+
+
+def test_verbose_prints_when_logging_is_not_configured(capsys):
+    X, Y = _smooth_multioutput(40, 0)
+    package = logging.getLogger("sklearn_predmodels")
+    propagate, package.propagate = package.propagate, False  # hide pytest's handlers
+    try:
+        DBNRegressor((6,), max_epochs=2, verbose=1, random_state=0).fit(X, Y)
+    finally:
+        package.propagate = propagate
     out = capsys.readouterr().out
-    assert "RBM-1 (gaussian, 5x6)" in out and "reconstruction error" in out
-    assert "fine-tuned 2 epochs" in out
+    assert "RBM-1 (gaussian, 5x6)" in out and "fine-tuned 2 epochs" in out
+    assert not logging.getLogger("sklearn_predmodels.neural_network").handlers
 
 
 def test_package_imports_without_torch_and_error_names_the_extra():
@@ -221,3 +239,189 @@ def test_warm_start_refuses_a_changed_architecture():
         dbn.partial_fit(X, Y)
     dbn.set_params(hidden_layer_sizes=(6,)).partial_fit(X, Y)
     assert dbn.n_epochs_ == 2
+
+
+def _validation_split(dbn, n_samples):
+    """The fit's validation rows, drawn as documented from its own generator."""
+    from sklearn.utils import check_random_state
+
+    seed = int(check_random_state(dbn.random_state).randint(np.iinfo(np.int32).max))
+    order = torch.randperm(n_samples, generator=torch.Generator().manual_seed(seed))
+    n_valid = int(np.ceil(dbn.validation_fraction * n_samples))
+    return np.sort(order[:n_valid].numpy())
+
+
+def test_early_stopping_stops_and_keeps_the_best_validation_epoch():
+    X, Y = _smooth_multioutput(300, 0)
+    dbn = DBNRegressor(
+        (32, 16),
+        max_epochs=400,
+        learning_rate=0.05,
+        early_stopping=True,
+        validation_fraction=0.2,
+        n_iter_no_change=5,
+        random_state=0,
+    ).fit(X, Y)
+    assert 5 < dbn.n_iter_ < 400 and dbn.n_iter_ == dbn.n_epochs_
+    assert len(dbn.loss_curve_) == len(dbn.validation_loss_curve_) == dbn.n_iter_
+    curve = np.array(dbn.validation_loss_curve_)
+    best = int(np.argmin(curve))
+    assert dbn.best_validation_loss_ == pytest.approx(curve[best])
+    # it stopped n_iter_no_change epochs after the last improvement by tol
+    assert dbn.n_iter_ - 1 - best <= 5
+    # the kept weights are the best epoch's: their validation loss is the minimum
+    rows = _validation_split(dbn, 300)
+    scaled = (dbn.predict(X[rows]) - dbn.target_min_) / dbn.target_range_
+    target = (Y[rows] - dbn.target_min_) / dbn.target_range_
+    assert np.mean((scaled - target) ** 2) == pytest.approx(curve[best], rel=1e-4)
+
+
+def test_auto_early_stopping_needs_100_validation_rows():
+    X, Y = _smooth_multioutput(1000, 0)
+    small = DBNRegressor((4,), max_epochs=3, random_state=0).fit(X[:990], Y[:990])
+    assert small.best_validation_loss_ is None
+    assert np.all(np.isnan(small.validation_loss_curve_))
+    big = DBNRegressor((4,), max_epochs=3, random_state=0).fit(X, Y)
+    assert big.best_validation_loss_ is not None
+    assert np.all(np.isfinite(big.validation_loss_curve_))
+    # "auto" batch size: about 20 mini-batches an epoch of the 900 training rows
+    assert big.net_.batch_size == 45 and small.net_.batch_size == 49  # 990 // 20
+    assert DBNRegressor((4,), max_epochs=1).fit(X[:50], Y[:50]).net_.batch_size == 16
+    # "auto" learning rate: 0.01 with early stopping, 0.001 without
+    assert big.net_.lr == 0.01 and small.net_.lr == 0.001
+    with pytest.raises(ValueError, match="validation_fraction"):
+        DBNRegressor((4,), early_stopping=True, validation_fraction=0.1).fit(
+            X[:10], Y[:10]
+        )
+
+
+def test_threads_are_set_inside_fit_and_restored(monkeypatch):
+    from sklearn_predmodels.neural_network import _dbn_torch
+
+    before = torch.get_num_threads()
+    X, Y = _smooth_multioutput(60, 0)
+    dbn = _DBNRegressor((8,), max_epochs=2, random_state=0).fit(X, Y)
+    assert dbn.n_threads_ == 1  # "auto": a small network runs in one thread
+    assert torch.get_num_threads() == before
+    cores = min(_dbn_torch.physical_cores(), 4)
+    monkeypatch.setattr(_dbn_torch, "_busy_cores", lambda: 0.0)
+    assert _dbn_torch.resolve_threads("auto", 663 * 400, 100) == cores
+    monkeypatch.setattr(_dbn_torch, "_busy_cores", lambda: 10.0)  # a loaded machine
+    assert _dbn_torch.resolve_threads("auto", 663 * 400, 100) == 1
+    assert _dbn_torch.resolve_threads("auto", 40 * 64, 54) == 1
+    assert _dbn_torch.resolve_threads(3, 1, 1) == 3
+    assert _dbn_torch.resolve_threads(None, 10**9, 10**9) is None
+    with _dbn_torch.torch_threads(torch, 1):
+        with _dbn_torch.torch_threads(torch, 1):
+            assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == before
+
+
+def test_fits_in_four_threads_equal_a_serial_fit():
+    """random_state owns every draw: concurrent fits cannot disturb each other."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    X, Y = _smooth_multioutput(150, 0)
+    params = dict(
+        hidden_layer_sizes=(12, 6),
+        max_epochs=25,
+        dropout=0.1,
+        early_stopping=True,
+        n_iter_no_change=50,
+        random_state=7,
+    )
+
+    def fit_predict(_):
+        return DBNRegressor(**params).fit(X, Y).predict(X)
+
+    torch.manual_seed(0)
+    serial = fit_predict(None)
+    torch.manual_seed(1)  # the global seed plays no part
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(fit_predict, range(4)))
+    for result in results:
+        np.testing.assert_array_equal(result, serial)
+
+
+@pytest.mark.parametrize(
+    "name, value, error",
+    [
+        ("batch_size", True, TypeError),
+        ("max_epochs", True, TypeError),
+        ("pretrain_batch_size", False, TypeError),
+        ("n_iter_no_change", True, TypeError),
+        ("n_threads", True, TypeError),
+        ("learning_rate", True, TypeError),
+        ("hidden_layer_sizes", (True, 3), TypeError),
+        ("batch_size", 0, ValueError),
+        ("validation_fraction", 1.0, ValueError),
+        ("tol", -1.0, ValueError),
+        ("early_stopping", "yes", ValueError),
+        ("n_threads", 0, ValueError),
+    ],
+)
+def test_bad_numeric_parameters_name_themselves(name, value, error):
+    X, Y = _smooth_multioutput(20, 0)
+    with pytest.raises(error, match=name):
+        _DBNRegressor((4,), max_epochs=1, **{name: value}).fit(X, Y)
+
+
+def test_pickle_and_skops_round_trips_predict_and_continue_identically():
+    skops_io = pytest.importorskip("skops.io")
+    X, Y = _smooth_multioutput(80, 0)
+    dbn = DBNRegressor((10, 5), max_epochs=5, dropout=0.1, random_state=0).fit(X, Y)
+    blob = skops_io.dumps(dbn)
+    restored = skops_io.loads(blob, trusted=skops_io.get_untrusted_types(data=blob))
+    pickled = pickle.loads(pickle.dumps(dbn))
+    for copy in (restored, pickled):
+        np.testing.assert_array_equal(copy.predict(X), dbn.predict(X))
+        assert copy.loss_curve_ == dbn.loss_curve_
+        assert len(copy.net_.history) == 5
+    # the optimiser state travels too: continuing gives the same network
+    expected = dbn.partial_fit(X, Y).predict(X)
+    np.testing.assert_array_equal(restored.partial_fit(X, Y).predict(X), expected)
+    np.testing.assert_array_equal(pickled.partial_fit(X, Y).predict(X), expected)
+
+
+def test_defaults_beat_the_scaled_mlp_on_the_benchmark_task():
+    """benchmarks/bench_dbn.py --case small, seed 0: R^2 at least MLPRegressor's."""
+    import warnings
+
+    from sklearn.neural_network import MLPRegressor
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    from sklearn_predmodels.datasets import make_mdc_windows
+
+    def curves(n_series, rng, n_times=6, n_sites=40):
+        s = np.linspace(0.0, 1.0, n_sites)
+        draw = [
+            rng.uniform(lo, hi, (n_series, 1, 1))
+            for lo, hi in [
+                (1.5, 2.5),
+                (-0.5, 0.5),
+                (0.2, 0.8),
+                (0.1, 0.3),
+                (0.5, 1.5),
+                (0.05, 0.2),
+            ]
+        ]
+        base, slope, centre, width, height, rate = draw
+        t = np.arange(n_times)[None, :, None]
+        bump = np.exp(-0.5 * ((s - centre) / width) ** 2)
+        return base + slope * s + height * np.exp(rate * t) * bump
+
+    rng = np.random.default_rng(0)
+    X, y = make_mdc_windows(curves(240, rng), n_lags=1)
+    X_test, y_test = make_mdc_windows(curves(100, rng), n_lags=1)
+    dbn = _DBNRegressor((64, 32), random_state=0).fit(X, y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mlp = make_pipeline(
+            StandardScaler(), MLPRegressor(hidden_layer_sizes=(64, 32), random_state=0)
+        ).fit(X, y)
+    assert dbn.best_validation_loss_ is not None and dbn.n_iter_ < 200
+    r2_dbn = r2_score(y_test, dbn.predict(X_test))
+    assert r2_dbn >= r2_score(y_test, mlp.predict(X_test))
+    assert r2_dbn > 0.98

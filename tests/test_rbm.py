@@ -222,3 +222,103 @@ def test_pretraining_lowers_reconstruction_error():
 def test_log_partition_refuses_large_hidden_layers():
     with pytest.raises(ValueError, match="n_hidden"):
         log_partition(np.zeros((2, 30)), np.zeros(2), np.zeros(30))
+
+
+class _ReplayRng:
+    """A numpy-Generator stand-in that returns pre-drawn arrays in order."""
+
+    def __init__(self, draws):
+        self._draws = list(draws)
+
+    def _next(self, shape):
+        draw = self._draws.pop(0)
+        assert draw.shape == tuple(shape)
+        return draw
+
+    def random(self, shape):
+        return self._next(shape)
+
+    def standard_normal(self, shape):
+        return self._next(shape)
+
+
+@pytest.mark.parametrize("visible", ["gaussian", "bernoulli"])
+@pytest.mark.parametrize("k", [1, 3])
+def test_torch_cd_step_equals_the_numpy_reference(visible, k):
+    """The vectorised torch update is lr times the numpy CD-k gradients (5.18)."""
+    torch = pytest.importorskip("torch")
+    from sklearn_predmodels.neural_network._rbm_torch import cd_step
+
+    W, b, c = _tiny_rbm(6, n_visible=5, n_hidden=4)
+    data_rng = np.random.default_rng(2)
+    if visible == "gaussian":
+        v = data_rng.normal(size=(7, 5))
+    else:
+        v = (data_rng.random((7, 5)) < 0.5).astype(float)
+    N, V, H = 7, 5, 4
+    # the documented draw order, replayed from a copy of the generator
+    replay = torch.Generator().manual_seed(11)
+    draws = [torch.rand((N, H), generator=replay, dtype=torch.float64)]
+    for step in range(k):
+        if visible == "gaussian":
+            draws.append(torch.randn((N, V), generator=replay, dtype=torch.float64))
+        else:
+            draws.append(torch.rand((N, V), generator=replay, dtype=torch.float64))
+        if step < k - 1:
+            draws.append(torch.rand((N, H), generator=replay, dtype=torch.float64))
+    dW, db, dc, v_ref = cd_gradients(
+        v, W, b, c, _ReplayRng([d.numpy() for d in draws]), visible=visible, k=k
+    )
+    Wt, bt, ct = (torch.tensor(a) for a in (W, b, c))
+    v_k = cd_step(
+        torch,
+        torch.tensor(v),
+        Wt,
+        bt,
+        ct,
+        torch.Generator().manual_seed(11),
+        learning_rate=0.5,
+        visible=visible,
+        k=k,
+    )
+    np.testing.assert_allclose(v_k.numpy(), v_ref, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(Wt.numpy(), W + 0.5 * dW, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(bt.numpy(), b + 0.5 * db, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ct.numpy(), c + 0.5 * dc, rtol=1e-12, atol=1e-14)
+
+
+def test_torch_pretraining_matches_numpy_quality_and_is_reproducible():
+    """Same data as the numpy stack test: the torch stack learns the structure."""
+    torch = pytest.importorskip("torch")
+    from sklearn_predmodels.neural_network import _rbm_torch
+
+    rng = np.random.default_rng(0)
+    latent = rng.normal(size=(600, 3))
+    X = latent @ rng.normal(size=(3, 20)) + 0.1 * rng.normal(size=(600, 20))
+    X = torch.from_numpy(((X - X.mean(0)) / X.std(0)).astype(np.float32))
+
+    def run(seed):
+        return _rbm_torch.pretrain_stack(
+            torch,
+            X,
+            [32, 8],
+            torch.Generator().manual_seed(seed),
+            n_epochs=15,
+            learning_rate=0.01,
+            batch_size=20,
+        )
+
+    state = torch.get_rng_state()
+    layers, errors = run(1)
+    assert torch.equal(torch.get_rng_state(), state)  # the global RNG is unused
+    W, b, c = layers[0]
+    assert W.dtype == np.float32 and W.shape == (20, 32)
+    Xn = X.numpy()
+    assert errors[0][-1] == pytest.approx(reconstruction_error(Xn, W, b, c), rel=1e-4)
+    untrained = reconstruction_error(Xn, 0.01 * W / np.abs(W).max(), b, 0 * c)
+    assert errors[0][-1] < 0.5 * untrained
+    assert errors[1][-1] < errors[1][0]
+    again, _ = run(1)
+    other, _ = run(2)
+    np.testing.assert_array_equal(again[1][0], layers[1][0])
+    assert not np.allclose(other[0][0], W)

@@ -1,7 +1,7 @@
 """Deep belief network regressor: RBM pre-training + skorch fine-tuning (seed section 5.4)."""
 
+import math
 import time
-from contextlib import contextmanager
 from numbers import Integral, Real
 
 import numpy as np
@@ -10,12 +10,34 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._rbm import pretrain_stack
+from . import _dbn_torch as _dt
+from ._progress import log_progress, verbose_logging
+from ._rbm_torch import pretrain_stack
 
 _DEEP_HINT = (
     "DBNRegressor needs torch and skorch, the 'deep' extra: "
     "pip install sklearn_predmodels[deep]"
 )
+
+# parameters whose Integral / Real constraint would also accept a bool
+_NUMERIC_PARAMS = (
+    "pretrain_epochs",
+    "pretrain_learning_rate",
+    "pretrain_batch_size",
+    "cd_k",
+    "max_epochs",
+    "learning_rate",
+    "batch_size",
+    "dropout",
+    "n_threads",
+    "validation_fraction",
+    "n_iter_no_change",
+    "tol",
+    "random_state",
+)
+
+# "auto" early stopping needs at least this many validation rows
+_MIN_AUTO_VALIDATION = 100
 
 
 def _import_deep():
@@ -26,20 +48,6 @@ def _import_deep():
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError(_DEEP_HINT) from exc
     return torch, skorch
-
-
-@contextmanager
-def _torch_threads(torch, n_threads):
-    """Use ``n_threads`` intra-op torch threads inside the block, then restore."""
-    if n_threads is None:
-        yield
-        return
-    previous = torch.get_num_threads()
-    torch.set_num_threads(n_threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
 
 
 def _check_device(torch, device):
@@ -76,31 +84,23 @@ def _check_device(torch, device):
     return dev
 
 
-def _glorot_sigmoid(rng, fan_in, fan_out, dtype):
-    """scikit-learn's MLP initialisation for logistic units (bound sqrt(2 / (in + out)))."""
-    bound = np.sqrt(2.0 / (fan_in + fan_out))
-    W = rng.uniform(-bound, bound, size=(fan_in, fan_out)).astype(dtype)
-    return W, np.zeros(fan_out, dtype=dtype)
-
-
-def _build_module(torch, layers, dropout):
-    """Unfold ``layers`` [(W (in, out), bias (out,)), ...] into a sigmoid MLP.
-
-    Dropout (if any) is applied to the input of every linear layer, i.e. to the
-    visible and the hidden units (seed section 5.5.1, "neural network with dropouts").
-    The last layer is the sigmoid regression output layer (seed Fig. 5.4).
-    """
-    nn = torch.nn
-    modules = []
-    for W, bias in layers:
-        if dropout > 0:
-            modules.append(nn.Dropout(dropout))
-        linear = nn.Linear(W.shape[0], W.shape[1])
-        with torch.no_grad():
-            linear.weight.copy_(torch.from_numpy(np.ascontiguousarray(W.T)))
-            linear.bias.copy_(torch.from_numpy(np.ascontiguousarray(bias)))
-        modules += [linear, nn.Sigmoid()]
-    return nn.Sequential(*modules)
+def _reject_bools(estimator):
+    """TypeError naming the parameter when a numeric parameter is a bool."""
+    for name in _NUMERIC_PARAMS:
+        value = getattr(estimator, name)
+        if isinstance(value, (bool, np.bool_)):
+            raise TypeError(
+                f"{name} must be a number (or its documented string option), not "
+                f"the bool {value!r}."
+            )
+    sizes = estimator.hidden_layer_sizes
+    if isinstance(sizes, (bool, np.bool_)) or any(
+        isinstance(s, (bool, np.bool_))
+        for s in np.atleast_1d(np.asarray(sizes, object))
+    ):
+        raise TypeError(
+            f"hidden_layer_sizes must contain positive ints, not bools; got {sizes!r}."
+        )
 
 
 class DBNRegressor(RegressorMixin, BaseEstimator):
@@ -111,7 +111,8 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
     Bernoulli-Bernoulli RBMs above it), unfolded into a multilayer perceptron with
     sigmoid hidden units and a sigmoid output layer, then fine-tuned by
     back-propagation (seed section 5.4, Fig. 5.4). Fine-tuning uses skorch, by
-    composition: a ``NeuralNetRegressor`` is built inside :meth:`fit`.
+    composition: a ``NeuralNetRegressor`` is built inside :meth:`fit`, with
+    skorch's ``EarlyStopping`` callback on a held-out validation loss.
 
     Needs the ``deep`` extra (``pip install sklearn_predmodels[deep]``).
 
@@ -135,38 +136,80 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
     cd_k : int, default=1
         Gibbs steps of CD-k (the seed uses CD-1).
     max_epochs : int, default=500
-        Fine-tuning epochs per call to :meth:`fit` (the seed's best, Fig. 5.5).
-    learning_rate : float, default=0.001
-        Fine-tuning learning rate of the optimiser.
+        Most fine-tuning epochs per call to :meth:`fit` (the seed's best fixed
+        count, Fig. 5.5); fewer run when early stopping ends the fit.
+    learning_rate : float or "auto", default="auto"
+        Fine-tuning learning rate of the optimiser. "auto" is 0.01 for a fit with
+        early stopping and 0.001 for one without. With a validation loss to stop
+        on, the larger step reaches its minimum in fewer epochs (1,200 windows,
+        40 -> 40, (64, 32): 60 epochs at 0.01, test R^2 0.985, against 160 at
+        0.001, R^2 0.975); on the seed's fixed 500 epochs on 100 labelled
+        windows the smaller one generalises better (test RMSE 0.249 at 0.001,
+        0.250 at 0.003, 0.293 at 0.01).
     batch_size : int or "auto", default="auto"
-        Fine-tuning mini-batch size; "auto" is ``min(16, n_samples)``.
+        Fine-tuning mini-batch size. "auto" is ``min(200, max(16, n // 20))`` for
+        ``n`` training rows: 16 up to 320 rows (the seed's small fine-tuning sets),
+        about 20 mini-batches an epoch up to 4,000 rows, and scikit-learn's 200
+        above.
     solver : {"adam", "sgd"}, default="adam"
         Fine-tuning optimiser.
     dropout : float, default=0.0
         Probability of dropping a unit (visible and hidden) during fine-tuning. The
         seed's DBN+DO keeps units with probability 0.9, i.e. ``dropout=0.1``.
+    early_stopping : bool or "auto", default="auto"
+        Hold out ``validation_fraction`` of the rows (drawn from ``random_state``)
+        and stop fine-tuning when their loss has not improved by ``tol`` for
+        ``n_iter_no_change`` consecutive epochs, then restore the weights of the
+        best epoch (skorch's ``EarlyStopping(load_best=True)``). "auto" turns it on
+        when the validation split has at least 100 rows (1,000 rows at the default
+        fraction) and off below, where a validation loss of a few rows is too noisy
+        to stop on and the seed's protocol of a fixed epoch count on few labelled
+        windows applies. Without early stopping every fit runs ``max_epochs``
+        epochs on all rows (unlike ``MLPRegressor``, the training loss is not
+        monitored). Measured on 1,200 windows of 40 inputs and 40 outputs:
+        see ``docs/_benchmarks/dbn.md``.
+    validation_fraction : float, default=0.1
+        Fraction of the rows held out for early stopping (``ceil`` of it, as in
+        ``train_test_split``); ignored without early stopping.
+    n_iter_no_change : int, default=10
+        Epochs without an improvement of the validation loss larger than ``tol``
+        before fine-tuning stops.
+    tol : float, default=1e-4
+        Least improvement that counts, as in ``MLPRegressor`` on its validation
+        R^2: the validation loss (mean squared error of the [0, 1]-scaled targets)
+        must drop by ``tol`` times the mean variance of the scaled validation
+        targets, i.e. the variance-weighted validation R^2 must rise by ``tol``.
     warm_start : bool, default=False
         If True, :meth:`fit` continues from the previous state: it fine-tunes the
         fitted network further (keeping its input and target scalings and its
-        optimiser state, with the current ``learning_rate``, ``batch_size`` and
-        ``max_epochs``; its architecture, ``dropout`` and ``solver`` are kept, and a
-        changed ``hidden_layer_sizes`` raises a ValueError), or, after
-        :meth:`pretrain_rbms`, unfolds those RBMs instead of pre-training again. This is
-        the seed's two-stage training (artificial curves, then the real ones).
+        optimiser state, with the current ``learning_rate``, ``batch_size``,
+        ``max_epochs`` and early-stopping settings; its architecture, ``dropout``
+        and ``solver`` are kept, and a changed ``hidden_layer_sizes`` raises a
+        ValueError), or, after :meth:`pretrain_rbms`, unfolds those RBMs instead of
+        pre-training again. This is the seed's two-stage training (artificial
+        curves, then the real ones).
     device : str, default="cpu"
-        torch device for fine-tuning (pre-training runs in numpy): "cpu", "cuda",
-        "cuda:i" or "mps". A device torch cannot use (e.g. "cuda" without a GPU or
-        with a CPU-only torch) raises a ValueError at fit; there is no silent fallback.
-    n_threads : int or None, default=None
-        torch intra-op CPU threads during fit and predict (restored afterwards);
-        None keeps torch's setting. Small networks on a busy machine are often
-        fastest with 1.
+        torch device for pre-training and fine-tuning: "cpu", "cuda", "cuda:i" or
+        "mps". A device torch cannot use (e.g. "cuda" without a GPU or with a
+        CPU-only torch) raises a ValueError at fit; there is no silent fallback.
+    n_threads : int, "auto" or None, default="auto"
+        torch intra-op CPU threads during fit and predict, set inside a block that
+        restores torch's previous count afterwards. "auto": 1 when the widest
+        layer's multiply-adds per mini-batch are below 4e6 (small networks, whose
+        operations are too short to share: extra threads only wait on each other,
+        and collapse on a busy machine), else ``min(physical cores, 4)``. None
+        keeps torch's setting. torch's count is process-wide: concurrent fits in
+        several Python threads share the last one requested.
     random_state : int, RandomState instance or None, default=None
-        Seeds the RBM initialisation and sampling, the output-layer initialisation,
-        and torch (batch order, dropout) inside a forked torch RNG, so the global
-        torch state is untouched. On CPU, equal seeds give identical fits.
+        Seeds a ``torch.Generator`` owned by the fit, the only source of the RBM
+        initialisation and CD sampling, the validation split, the output-layer
+        initialisation, the batch order and the dropout masks; torch's global RNG
+        is neither used nor changed. On CPU, equal seeds give identical fits, also
+        when several fits run at once in different threads.
     verbose : int, default=0
-        Print pre-training reconstruction errors and skorch's per-epoch log.
+        Log the pre-training reconstruction errors, the per-epoch losses and the
+        timings at level INFO on the ``"sklearn_predmodels"`` logger (a temporary
+        stdout handler is attached when logging is not configured). Silent at 0.
 
     Attributes
     ----------
@@ -183,9 +226,20 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         Min-max scaling of the targets to [0, 1] for the sigmoid output layer (a
         constant output is mapped to 0.5, with ``target_range_`` 1).
     loss_curve_ : list of float
-        Mean squared fine-tuning loss (scaled targets) per epoch, over all calls.
+        Mean squared fine-tuning loss (scaled targets) on the training rows per
+        epoch, over all calls.
+    validation_loss_curve_ : list of float
+        Validation loss per epoch, over all calls (NaN for epochs of fits without
+        early stopping); the same length as ``loss_curve_``.
+    best_validation_loss_ : float or None
+        Lowest validation loss of the last fit (whose weights are kept), None when
+        it ran without early stopping.
     n_epochs_ : int
-        Fine-tuning epochs run so far.
+        Fine-tuning epochs run so far, over all calls.
+    n_iter_ : int
+        The same count, under ``MLPRegressor``'s name.
+    n_threads_ : int or None
+        torch threads used by the last fit.
     n_outputs_ : int
     n_features_in_ : int
     feature_names_in_ : ndarray of str
@@ -206,11 +260,21 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
     statistics from sampled hidden states, negative statistics from
     ``P(h | v~)`` at the sampled reconstruction. The visible-bias rule is applied with
     the sign of gradient ascent, ``b += eps (mean(v) - mean(v~))``, consistent with the
-    weight and hidden-bias rules (the printed (5.18) flips it).
+    weight and hidden-bias rules (the printed (5.18) flips it). Pre-training runs
+    in float32 torch, whole mini-batches at a time (``_rbm_torch``), checked
+    against the numpy reference functions of ``_rbm``; it uses every row of
+    ``X``, validation rows included (it never sees ``y``).
 
     Targets are scaled per output to [0, 1] (the output layer is a logistic
     function, seed section 5.2) and predictions mapped back. The fine-tuning loss is
-    the mean squared error. Pre-training runs in float32 numpy on the CPU.
+    the mean squared error. Mini-batches are slices of whole tensors (no
+    ``DataLoader``), which removes most of the per-batch cost of small networks.
+
+    Fitted models pickle and round-trip through ``skops.io``: the network is
+    stored as numpy arrays (its architecture, weights, optimiser state and
+    history, without skorch's per-batch records) and rebuilt on load, on the CPU
+    when the saved device is an unavailable GPU. For ``skops.io.load`` the one type
+    to trust is ``sklearn_predmodels.neural_network._dbn.DBNRegressor``.
 
     References
     ----------
@@ -241,16 +305,27 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         "pretrain_batch_size": [Interval(Integral, 1, None, closed="left")],
         "cd_k": [Interval(Integral, 1, None, closed="left")],
         "max_epochs": [Interval(Integral, 1, None, closed="left")],
-        "learning_rate": [Interval(Real, 0, None, closed="neither")],
+        "learning_rate": [
+            Interval(Real, 0, None, closed="neither"),
+            StrOptions({"auto"}),
+        ],
         "batch_size": [
             StrOptions({"auto"}),
             Interval(Integral, 1, None, closed="left"),
         ],
         "solver": [StrOptions({"adam", "sgd"})],
         "dropout": [Interval(Real, 0, 1, closed="left")],
+        "early_stopping": ["boolean", StrOptions({"auto"})],
+        "validation_fraction": [Interval(Real, 0, 1, closed="neither")],
+        "n_iter_no_change": [Interval(Integral, 1, None, closed="left")],
+        "tol": [Interval(Real, 0, None, closed="left")],
         "warm_start": ["boolean"],
         "device": [str],
-        "n_threads": [Interval(Integral, 1, None, closed="left"), None],
+        "n_threads": [
+            Interval(Integral, 1, None, closed="left"),
+            StrOptions({"auto"}),
+            None,
+        ],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -265,13 +340,17 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         pretrain_batch_size=100,
         cd_k=1,
         max_epochs=500,
-        learning_rate=0.001,
+        learning_rate="auto",
         batch_size="auto",
         solver="adam",
         dropout=0.0,
+        early_stopping="auto",
+        validation_fraction=0.1,
+        n_iter_no_change=10,
+        tol=1e-4,
         warm_start=False,
         device="cpu",
-        n_threads=None,
+        n_threads="auto",
         random_state=None,
         verbose=0,
     ):
@@ -286,6 +365,10 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         self.batch_size = batch_size
         self.solver = solver
         self.dropout = dropout
+        self.early_stopping = early_stopping
+        self.validation_fraction = validation_fraction
+        self.n_iter_no_change = n_iter_no_change
+        self.tol = tol
         self.warm_start = warm_start
         self.device = device
         self.n_threads = n_threads
@@ -322,24 +405,69 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
             scale > 1e-12 * max(1.0, np.abs(X).max()), scale, 1.0
         )
 
-    def _pretrain_layers(self, Xs, rng):
-        sizes = self._layer_sizes()
+    def _set_target_scaling(self, Y):
+        self.target_min_ = Y.min(axis=0)
+        span = Y.max(axis=0) - self.target_min_
+        # a constant output maps to 0.5, which the sigmoid output reaches
+        # exactly (bias 0), instead of 0, which it cannot
+        self.target_min_ = np.where(span > 0, self.target_min_, self.target_min_ - 0.5)
+        self.target_range_ = np.where(span > 0, span, 1.0)
+
+    def _fit_batch_size(self, n_train):
+        if self.batch_size == "auto":
+            return int(min(200, max(16, n_train // 20), n_train))
+        return int(min(self.batch_size, n_train))
+
+    def _threads(self, n_features, batch_size):
+        fan = [n_features, *self._layer_sizes()]
+        widest = max(a * b for a, b in zip(fan[:-1], fan[1:]))
+        if self.pretrain:
+            batch_size = max(batch_size, self.pretrain_batch_size)
+        return _dt.resolve_threads(self.n_threads, widest, batch_size)
+
+    def _validation_rows(self, n_samples):
+        """Number of validation rows of this fit (0 without early stopping)."""
+        n_valid = math.ceil(self.validation_fraction * n_samples)
+        if self.early_stopping == "auto":
+            use = n_valid >= _MIN_AUTO_VALIDATION and n_samples - n_valid >= 1
+        else:
+            use = bool(self.early_stopping)
+            if use and (n_valid < 2 or n_samples - n_valid < 1):
+                raise ValueError(
+                    f"early_stopping=True with validation_fraction="
+                    f"{self.validation_fraction} leaves {n_valid} validation and "
+                    f"{n_samples - n_valid} training rows of {n_samples}; needs at "
+                    "least 2 and 1. Increase validation_fraction or the data, or "
+                    "use early_stopping=False."
+                )
+        return n_valid if use else 0
+
+    def _pretrain_layers(self, torch, Xs, generator, device):
         start = time.perf_counter()
         layers, errors = pretrain_stack(
-            Xs,
-            sizes,
-            rng,
+            torch,
+            torch.from_numpy(Xs).to(device),
+            self._layer_sizes(),
+            generator,
             n_epochs=self.pretrain_epochs,
             learning_rate=self.pretrain_learning_rate,
             batch_size=self.pretrain_batch_size,
             k=self.cd_k,
             verbose=self.verbose,
         )
-        if self.verbose:
-            print(
-                f"[DBNRegressor] pre-training took {time.perf_counter() - start:.2f} s"
-            )
+        log_progress(
+            self.verbose,
+            "[DBNRegressor] pre-training took %.2f s",
+            time.perf_counter() - start,
+        )
         return layers, errors
+
+    def _generators(self, torch, seed, device):
+        """(CPU generator, generator on ``device``), both owned by this fit."""
+        cpu = _dt.make_generator(torch, seed, "cpu")
+        if device.type == "cpu":
+            return cpu, cpu
+        return cpu, _dt.make_generator(torch, seed + 1, device)
 
     # ------------------------------------------------------------------ API
     def pretrain_rbms(self, X, y=None):
@@ -360,15 +488,26 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         self : DBNRegressor
         """
         self._validate_params()
+        _reject_bools(self)
         torch, _ = _import_deep()
-        _check_device(torch, self.device)
+        device = _check_device(torch, self.device)
         X = validate_data(self, X, dtype=np.float64)
-        rng = np.random.default_rng(self._seed())
         self._set_input_scaling(X)
-        self.rbm_layers_, self.pretrain_errors_ = self._pretrain_layers(
-            self._standardise(X), rng
-        )
-        for attr in ("net_", "loss_curve_", "n_epochs_"):
+        threads = self._threads(X.shape[1], self.pretrain_batch_size)
+        with verbose_logging(self.verbose), _dt.torch_threads(torch, threads):
+            _, generator = self._generators(torch, self._seed(), device)
+            self.rbm_layers_, self.pretrain_errors_ = self._pretrain_layers(
+                torch, self._standardise(X), generator, device
+            )
+        self.n_threads_ = threads
+        for attr in (
+            "net_",
+            "loss_curve_",
+            "validation_loss_curve_",
+            "best_validation_loss_",
+            "n_epochs_",
+            "n_iter_",
+        ):
             if hasattr(self, attr):
                 delattr(self, attr)
         return self
@@ -393,7 +532,7 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         """One fine-tuning epoch on ``(X, y)``, initialising the network on first call.
 
         The first call unfolds the RBMs of a previous :meth:`pretrain_rbms` if any, else
-        pre-trains on this ``X`` (when ``pretrain=True``).
+        pre-trains on this ``X`` (when ``pretrain=True``). No rows are held out.
 
         Parameters
         ----------
@@ -404,9 +543,10 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         -------
         self : DBNRegressor
         """
-        return self._fit(X, y, epochs=1, warm=True)
+        return self._fit(X, y, epochs=1, warm=True, allow_validation=False)
 
-    def _fit(self, X, y, *, epochs, warm):
+    def _fit(self, X, y, *, epochs, warm, allow_validation=True):
+        _reject_bools(self)
         torch, skorch = _import_deep()
         device = _check_device(torch, self.device)
         reuse_net = warm and hasattr(self, "net_")
@@ -422,122 +562,169 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
             dtype=np.float64,
             reset=not (reuse_net or reuse_rbms),
         )
-        single_output = y.ndim == 1
-        Y = y.reshape(-1, 1) if single_output else y
+        Y = y.reshape(-1, 1) if y.ndim == 1 else y
         if reuse_net:
-            built = [
-                m.out_features
-                for m in self.net_.module_
-                if isinstance(m, torch.nn.Linear)
-            ][:-1]
-            if built != self._layer_sizes():
-                raise ValueError(
-                    f"hidden_layer_sizes={self.hidden_layer_sizes!r} but the fitted "
-                    f"network has hidden layers {tuple(built)}; warm_start continues "
-                    "the fitted network: refit with warm_start=False."
+            self._check_warm_network(torch, Y)
+        else:
+            self._single_output = y.ndim == 1
+            self.n_outputs_ = Y.shape[1]
+            if not reuse_rbms:
+                self._set_input_scaling(X)
+            self._set_target_scaling(Y)
+        Xs = self._standardise(X)
+        Ys = ((Y - self.target_min_) / self.target_range_).astype(np.float32)
+        n_valid = self._validation_rows(X.shape[0]) if allow_validation else 0
+        batch_size = self._fit_batch_size(X.shape[0] - n_valid)
+        threads = self._threads(X.shape[1], batch_size)
+        with verbose_logging(self.verbose), _dt.torch_threads(torch, threads):
+            cpu_gen, dev_gen = self._generators(torch, self._seed(), device)
+            order = torch.randperm(X.shape[0], generator=cpu_gen).numpy()
+            valid, train = np.sort(order[:n_valid]), np.sort(order[n_valid:])
+            if not reuse_net:
+                layers = self._initial_layers(
+                    torch, Xs, Ys, (cpu_gen, dev_gen), device, reuse_rbms
                 )
-        if reuse_net and Y.shape[1] != self.n_outputs_:
+                self.net_ = self._new_net(torch, skorch, layers)
+                self.net_.initialize()
+                self.n_epochs_ = 0
+            self._fine_tune(
+                torch,
+                skorch,
+                (Xs, Ys),
+                (train, valid),
+                epochs,
+                batch_size,
+                gens=(cpu_gen, dev_gen),
+            )
+        self.n_threads_ = threads
+        return self
+
+    def _check_warm_network(self, torch, Y):
+        sizes, _ = _dt.module_architecture(torch, self.net_.module_)
+        if sizes[1:-1] != self._layer_sizes():
+            raise ValueError(
+                f"hidden_layer_sizes={self.hidden_layer_sizes!r} but the fitted "
+                f"network has hidden layers {tuple(sizes[1:-1])}; warm_start continues "
+                "the fitted network: refit with warm_start=False."
+            )
+        if Y.shape[1] != self.n_outputs_:
             raise ValueError(
                 f"y has {Y.shape[1]} outputs but the fitted network has "
                 f"{self.n_outputs_}; warm_start needs the same outputs."
             )
-        seed = self._seed()
-        rng = np.random.default_rng(seed)
 
-        if not reuse_net:
-            self._single_output = single_output
-            self.n_outputs_ = Y.shape[1]
-            if not reuse_rbms:
-                self._set_input_scaling(X)
-            self.target_min_ = Y.min(axis=0)
-            span = Y.max(axis=0) - self.target_min_
-            # a constant output maps to 0.5, which the sigmoid output reaches
-            # exactly (bias 0), instead of 0, which it cannot
-            self.target_min_ = np.where(
-                span > 0, self.target_min_, self.target_min_ - 0.5
+    def _initial_layers(self, torch, Xs, Ys, gens, device, reuse_rbms):
+        """[(W, bias), ...] of the unfolded network: RBMs (or Glorot) + output layer."""
+        sizes, (cpu_gen, dev_gen) = self._layer_sizes(), gens
+        if reuse_rbms:
+            if [W.shape[1] for W, _, _ in self.rbm_layers_] != sizes:
+                raise ValueError(
+                    "hidden_layer_sizes changed since pretrain_rbms(); pre-train again."
+                )
+            layers = [(W, c) for W, _, c in self.rbm_layers_]
+        elif self.pretrain:
+            self.rbm_layers_, self.pretrain_errors_ = self._pretrain_layers(
+                torch, Xs, dev_gen, device
             )
-            self.target_range_ = np.where(span > 0, span, 1.0)
-        Xs = self._standardise(X)
-        Ys = ((Y - self.target_min_) / self.target_range_).astype(np.float32)
-
-        if not reuse_net:
-            sizes = self._layer_sizes()
-            if reuse_rbms:
-                if [W.shape[1] for W, _, _ in self.rbm_layers_] != sizes:
-                    raise ValueError(
-                        "hidden_layer_sizes changed since pretrain_rbms(); pre-train again."
-                    )
-                layers = [(W, c) for W, _, c in self.rbm_layers_]
-            elif self.pretrain:
-                rbms, self.pretrain_errors_ = self._pretrain_layers(Xs, rng)
-                self.rbm_layers_ = rbms
-                layers = [(W, c) for W, _, c in rbms]
-            else:
-                self.rbm_layers_, self.pretrain_errors_ = None, []
-                fan = [Xs.shape[1], *sizes]
-                layers = [
-                    _glorot_sigmoid(rng, fan[i], fan[i + 1], np.float32)
-                    for i in range(len(sizes))
-                ]
-            W_out, b_out = _glorot_sigmoid(
-                rng, layers[-1][0].shape[1], Y.shape[1], np.float32
-            )
-            mean = np.clip(Ys.mean(axis=0), 0.02, 0.98)
-            b_out = np.log(mean / (1.0 - mean)).astype(np.float32)
-            module_layers = [*layers, (W_out, b_out)]
-            batch_size = (
-                min(16, X.shape[0]) if self.batch_size == "auto" else self.batch_size
-            )
-            self.n_epochs_ = 0
+            layers = [(W, c) for W, _, c in self.rbm_layers_]
         else:
-            # a warm fit honours the current fine-tuning batch size and rate
-            batch_size = (
-                min(16, X.shape[0]) if self.batch_size == "auto" else self.batch_size
-            )
-            self.net_.set_params(batch_size=batch_size, lr=self.learning_rate)
-
-        fork_devices = []
-        if device.type == "cuda":
-            fork_devices = [
-                device.index
-                if device.index is not None
-                else torch.cuda.current_device()
+            self.rbm_layers_, self.pretrain_errors_ = None, []
+            fan = [Xs.shape[1], *sizes]
+            layers = [
+                _dt.glorot_sigmoid(torch, cpu_gen, fan[i], fan[i + 1])
+                for i in range(len(sizes))
             ]
-        with (
-            torch.random.fork_rng(devices=fork_devices),
-            _torch_threads(torch, self.n_threads),
-        ):
-            torch.manual_seed(seed)
-            if not reuse_net:
-                # nn.Linear draws its default initialisation from torch's RNG
-                # before it is overwritten: build the net inside the forked RNG
-                optimizer = (
-                    torch.optim.Adam if self.solver == "adam" else torch.optim.SGD
-                )
-                self.net_ = skorch.NeuralNetRegressor(
-                    _build_module(torch, module_layers, self.dropout),
-                    criterion=torch.nn.MSELoss,
-                    optimizer=optimizer,
-                    lr=self.learning_rate,
-                    max_epochs=epochs,
-                    batch_size=batch_size,
-                    train_split=None,
-                    iterator_train__shuffle=True,
-                    device=self.device,
-                    verbose=int(self.verbose > 0),
-                )
-            if not self.net_.initialized_:
-                self.net_.initialize()
-            start = time.perf_counter()
-            self.net_.partial_fit(Xs, Ys, epochs=epochs)
-        if self.verbose:
-            print(
-                f"[DBNRegressor] fine-tuned {epochs} epochs in "
-                f"{time.perf_counter() - start:.2f} s"
+        W_out, _ = _dt.glorot_sigmoid(torch, cpu_gen, sizes[-1], Ys.shape[1])
+        mean = np.clip(Ys.mean(axis=0), 0.02, 0.98)
+        b_out = np.log(mean / (1.0 - mean)).astype(np.float32)
+        return [*layers, (W_out, b_out)]
+
+    def _new_net(self, torch, skorch, layers):
+        optimizer = torch.optim.Adam if self.solver == "adam" else torch.optim.SGD
+        return skorch.NeuralNetRegressor(
+            _dt.build_module(torch, layers, self.dropout),
+            criterion=torch.nn.MSELoss,
+            optimizer=optimizer,
+            **_dt.optimizer_options(torch, self.solver, self.device),
+            lr=0.001 if self.learning_rate == "auto" else self.learning_rate,
+            max_epochs=self.max_epochs,
+            batch_size=16,
+            train_split=None,
+            iterator_train=_dt.BatchIterator,
+            iterator_train__shuffle=True,
+            iterator_valid=_dt.BatchIterator,
+            callbacks__print_log=None,
+            device=self.device,
+            verbose=0,
+        )
+
+    def _fine_tune(self, torch, skorch, data, rows, epochs, batch_size, gens):
+        """Run up to ``epochs`` epochs on the rows ``train``, stopping on ``valid``."""
+        (Xs, Ys), (train, valid) = data, rows
+        net, (cpu_gen, dev_gen) = self.net_, gens
+        device = net.device
+        X_t = torch.from_numpy(Xs[train]).to(device)
+        Y_t = torch.from_numpy(Ys[train]).to(device)
+        callbacks = [("epoch_log", _dt.epoch_log_callback(skorch, self.verbose))]
+        early = None
+        if len(valid):
+            Y_valid = Ys[valid]
+            threshold = self.tol * float(np.mean(Y_valid.var(axis=0)))
+            early = skorch.callbacks.EarlyStopping(
+                monitor="valid_loss",
+                patience=self.n_iter_no_change,
+                threshold=threshold,
+                threshold_mode="abs",
+                load_best=True,
+                sink=lambda message: log_progress(
+                    self.verbose, "[DBNRegressor] %s", message
+                ),
             )
-        self.n_epochs_ += epochs
-        self.loss_curve_ = [float(v) for v in self.net_.history[:, "train_loss"]]
-        return self
+            callbacks.append(("early_stopping", early))
+            valid_ds = skorch.dataset.Dataset(
+                torch.from_numpy(Xs[valid]).to(device),
+                torch.from_numpy(Y_valid).to(device),
+            )
+            net.train_split = _dt.predefined_split(skorch, valid_ds)
+            net.iterator_valid__batch_size = len(valid)
+        else:
+            net.train_split = None
+        net.callbacks = callbacks
+        net.initialize_callbacks()
+        lr = self.learning_rate
+        if lr == "auto":
+            lr = 0.01 if len(valid) else 0.001
+        if lr != net.lr:
+            net.set_params(lr=lr)
+        net.batch_size = batch_size
+        net.iterator_train__generator = cpu_gen
+        _dt.set_dropout_generator(net.module_, dev_gen)
+        first = len(net.history)
+        start = time.perf_counter()
+        try:
+            net.partial_fit(X_t, Y_t, epochs=epochs)
+        finally:
+            _dt.set_dropout_generator(net.module_, None)
+            net.iterator_train__generator = None
+            net.train_split = None
+            net.callbacks = [("epoch_log", _dt.epoch_log_callback(skorch, 0))]
+            net.initialize_callbacks()
+        ran = len(net.history) - first
+        log_progress(
+            self.verbose,
+            "[DBNRegressor] fine-tuned %d epochs in %.2f s",
+            ran,
+            time.perf_counter() - start,
+        )
+        self.n_epochs_ += ran
+        self.n_iter_ = self.n_epochs_
+        self.loss_curve_ = [float(row["train_loss"]) for row in net.history]
+        self.validation_loss_curve_ = [
+            float(row.get("valid_loss", np.nan)) for row in net.history
+        ]
+        self.best_validation_loss_ = (
+            None if early is None else float(min(self.validation_loss_curve_[first:]))
+        )
 
     def predict(self, X):
         """Predict with the fine-tuned network, in the original target units.
@@ -555,11 +742,35 @@ class DBNRegressor(RegressorMixin, BaseEstimator):
         torch, _ = _import_deep()
         module = self.net_.module_
         module.eval()
-        with torch.no_grad(), _torch_threads(torch, self.n_threads):
+        threads = self.n_threads if isinstance(self.n_threads, Integral) else None
+        if self.n_threads == "auto":
+            threads = getattr(self, "n_threads_", None)
+        with torch.no_grad(), _dt.torch_threads(torch, threads):
             inputs = torch.from_numpy(self._standardise(X)).to(self.net_.device)
             out = module(inputs).cpu().numpy().astype(np.float64)
         y = out * self.target_range_ + self.target_min_
         return y[:, 0] if self._single_output else y
+
+    # ------------------------------------------------------------------ persistence
+    def __getstate__(self):
+        """State with the skorch net as numpy arrays (pickle and ``skops.io``)."""
+        state = super().__getstate__()
+        if "net_" in state:
+            torch, _ = _import_deep()
+            state = dict(state)
+            state["net_"] = _dt.net_to_state(torch, state["net_"])
+        return state
+
+    def __setstate__(self, state):
+        net_state = state.get("net_")
+        if isinstance(net_state, dict):
+            torch, skorch = _import_deep()
+            device = state.get("device", "cpu")
+            if str(device).startswith("cuda") and not torch.cuda.is_available():
+                device = "cpu"
+            state = dict(state)
+            state["net_"] = _dt.state_to_net(torch, skorch, net_state, device)
+        super().__setstate__(state)
 
     def __sklearn_is_fitted__(self):
         return hasattr(self, "net_")
