@@ -1,6 +1,12 @@
 """Sphinx configuration: builds offline (no intersphinx, no remote themes)."""
 
+import sys
+from pathlib import Path
+
 import sklearn_predmodels
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _gallery import sphinx_gallery_conf  # noqa: E402, F401
 
 project = "sklearn_predmodels"
 author = "sklearn_predmodels developers"
@@ -13,9 +19,10 @@ extensions = [
     "sphinx.ext.viewcode",
     "numpydoc",
     "myst_parser",
+    "sphinx_gallery.gen_gallery",
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
-exclude_patterns = ["_build", "_benchmarks"]
+exclude_patterns = ["_build", "_benchmarks", "auto_examples/*.ipynb", "auto_examples/*.py"]
 autosummary_generate = True
 templates_path = ["_templates"]
 # The build is offline (no intersphinx): references into other projects cannot resolve,
@@ -49,4 +56,4 @@ numpydoc_show_class_members = False
 numpydoc_validation_checks = set()
 myst_enable_extensions = ["dollarmath", "amsmath"]
 html_theme = "alabaster"
-suppress_warnings = ["myst.header"]
+suppress_warnings = ["myst.header", "config.cache"]

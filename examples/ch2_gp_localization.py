@@ -1,4 +1,5 @@
 """Chapter 2: GP feature maps, maximum-likelihood localization and backward elimination.
+=====================================================================================
 
 Reproduces the experiment of seed section 2.4 (Tables 2.1-2.3, Figs. 2.5 and 2.7)
 on simulated omnidirectional images from

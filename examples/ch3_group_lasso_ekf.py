@@ -1,4 +1,5 @@
 """Chapter 3: group lasso localization filtered by vehicle kinematics (seed Table 3.1).
+====================================================================================
 
 Reproduces the seed's experiment on simulated omnidirectional images
 (``make_panoramic_world``), with the seed's protocol:

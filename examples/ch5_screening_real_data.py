@@ -1,4 +1,5 @@
 """Real data for chapter 5: aneurysm growth forecasts on the Chichester screening trial.
+=====================================================================================
 
 Seed section 5.5.1 uses a mixed-effects growth curve as the baseline model of
 aneurysm growth. As a forecaster it loses to the last value: a population curve
