@@ -66,7 +66,8 @@ def test_windows_reject_bad_input():
 def test_forecast_is_predicted_shape_times_predicted_scale():
     X, y = make_mdc_windows(_growing_cohort())
     X_copy = X.copy()
-    model = MDCForecaster(Ridge(alpha=0.1), LinearRegression()).fit(X, y)
+    model = MDCForecaster(Ridge(alpha=0.1), LinearRegression(), shape_target="curve")
+    model.fit(X, y)
     np.testing.assert_array_equal(X, X_copy)
     assert model.n_lags_ == 3 and model.n_sites_ == 21
     # the same pipeline by hand (Fig. 5.2)
@@ -91,28 +92,33 @@ def test_linear_growth_is_forecast_exactly_on_unseen_patients():
     X_new, y_new = make_mdc_windows(test)
     # scales grow linearly: v = 2 f_t - f_{t-1} is exact; shapes are a linear map
     model = MDCForecaster(Ridge(alpha=1e-8), LinearRegression()).fit(X, y)
+    assert model.n_intervals_ == 0
     scale_error = np.abs(model.predict_scale(X_new) - y_new.max(axis=1)).max()
     assert scale_error < 1e-8
     rmse = np.sqrt(np.mean((model.predict(X_new) - y_new) ** 2))
     assert rmse < 0.02 * y_new.max()
 
 
-def test_default_estimators_and_gp_scale_model():
+def test_default_estimators_and_seed_gp_scale_model():
     pytest.importorskip("torch")
     from sklearn_predmodels.neural_network import DBNRegressor
     from sklearn_predmodels.neural_network._mdc_forecaster import (
         _default_shape_estimator,
+        seed_scale_estimator,
     )
+    from sklearn_predmodels.neural_network._mdc_scale import _LogGrowthRidge
 
     default_shape = _default_shape_estimator()
     assert isinstance(default_shape, DBNRegressor)
     assert default_shape.hidden_layer_sizes == (400, 100)
     X, y = make_mdc_windows(_growing_cohort(6, 6))
     dbn = DBNRegressor((32,), max_epochs=200, learning_rate=0.01, n_threads=1)
-    model = MDCForecaster(dbn).fit(X, y)
+    model = MDCForecaster(dbn, seed_scale_estimator()).fit(X, y)
     assert isinstance(model.scale_estimator_, GaussianProcessRegressor)
     assert model.predict(X).shape == y.shape
     assert np.sqrt(np.mean((model.predict(X) - y) ** 2)) < 0.05 * y.max()
+    default = MDCForecaster(Ridge(1e-3)).fit(X, y)
+    assert isinstance(default.scale_estimator_, _LogGrowthRidge)
 
 
 def test_warm_start_continues_the_shape_estimator():
@@ -143,7 +149,205 @@ def test_single_point_curves_and_bad_shapes():
     pred = model.predict(X)
     assert pred.shape == (30,)
     np.testing.assert_allclose(pred, y, atol=1e-4)
-    with pytest.raises(ValueError, match="multiple of the curve length"):
+    with pytest.raises(ValueError, match="n_lags curves plus n_lags intervals"):
         MDCForecaster(Ridge()).fit(np.ones((10, 7)), np.ones((10, 3)))
+    with pytest.raises(ValueError, match="multiple of the curve length"):
+        MDCForecaster(Ridge(), n_intervals=2).fit(np.ones((10, 7)), np.ones((10, 3)))
     with pytest.raises(ValueError, match="features"):
         model.predict(X[:, :2])
+
+
+# ------------------------------------------------------------ scan intervals
+def _exponential_cohort(n_series=30, n_scans=7, noise=0.0, seed=0):
+    """Bumps whose height grows exponentially in time, on irregular schedules."""
+    from sklearn_predmodels.datasets import make_scan_schedules
+
+    rng = np.random.default_rng(seed)
+    times = make_scan_schedules(n_series, n_scans, random_state=rng)
+    curves = []
+    for t in times:
+        centre, width = rng.uniform(0.3, 0.7), rng.uniform(0.08, 0.15)
+        a0, rate = rng.uniform(1.0, 2.0), rng.uniform(0.05, 0.25)
+        bump = np.exp(-((SITES - centre) ** 2) / (2 * width**2))
+        height = a0 * np.exp(rate * t)
+        c = 1.0 + height[:, None] * bump
+        curves.append(c + noise * rng.standard_normal(c.shape))
+    return np.array(curves), times
+
+
+def test_windows_carry_the_scan_intervals():
+    curves, times = _exponential_cohort(3, 6)
+    X, y, groups, t_index = make_mdc_windows(curves, times=times, return_groups=True)
+    assert X.shape == (9, 3 * 21 + 3)
+    for row, (g, t) in enumerate(zip(groups, t_index)):
+        np.testing.assert_array_equal(X[row, 42:63], curves[g, t])
+        expected = [
+            times[g, t - 1] - times[g, t - 2],
+            times[g, t] - times[g, t - 1],
+            times[g, t + 1] - times[g, t],
+        ]
+        np.testing.assert_allclose(X[row, 63:], expected, rtol=1e-12)
+    X2, _ = make_mdc_windows(list(curves), times=list(times), n_lags=2, horizon=2)
+    np.testing.assert_allclose(
+        X2[0, -2:], [times[0, 1] - times[0, 0], times[0, 3] - times[0, 1]]
+    )
+    with pytest.raises(ValueError, match="schedules"):
+        make_mdc_windows(curves, times=times[:2])
+    with pytest.raises(ValueError, match="one time per curve"):
+        make_mdc_windows(curves, times=times[:, :4])
+    with pytest.raises(ValueError, match="strictly increasing"):
+        make_mdc_windows(curves, times=times[:, ::-1])
+    with pytest.raises(ValueError, match="NaN"):
+        make_mdc_windows(curves, times=np.full(times.shape, np.nan))
+
+
+class _Spy(Ridge):
+    """Ridge that records the width of what it was fitted on."""
+
+    def fit(self, X, y):
+        self.seen_width_ = np.shape(X)[1]
+        return super().fit(X, y)
+
+
+def test_intervals_reach_the_scale_and_the_shape_model():
+    curves, times = _exponential_cohort(8, 6)
+    X, y = make_mdc_windows(curves, times=times)
+    model = MDCForecaster(_Spy(1e-3), _Spy(1e-3)).fit(X, y)
+    assert model.n_intervals_ == 3 and model.n_lags_ == 3
+    assert model.scale_estimator_.seen_width_ == 3 + 3
+    assert model.shape_estimator_.seen_width_ == 3 * 21 + 3
+    with pytest.raises(ValueError, match="positive"):
+        model.predict(np.hstack([X[:, :-1], -np.ones((len(X), 1))]))
+
+
+def test_time_aware_scale_model_forecasts_exponential_growth_exactly():
+    train, t_train = _exponential_cohort(30, 7, seed=0)
+    test, t_test = _exponential_cohort(10, 6, seed=1)
+    X, y = make_mdc_windows(train, times=t_train)
+    X_new, y_new = make_mdc_windows(test, times=t_test)
+    v_new = y_new.max(axis=1)
+    model = MDCForecaster(Ridge(1e-6)).fit(X, y)
+    # the peak 1 + h(t) grows nearly exponentially: log(v / u_t) ~ rate * d_f
+    error = np.abs(model.predict_scale(X_new) / v_new - 1).max()
+    assert error < 0.01
+    # without the intervals (the seed's set-up) the same model cannot know the gap
+    blind = MDCForecaster(Ridge(1e-6)).fit(X[:, :-3], y)
+    blind_error = np.abs(blind.predict_scale(X_new[:, :-3]) / v_new - 1).max()
+    assert blind_error > 10 * error
+
+
+def test_forecaster_is_scale_free():
+    """Curves in other units (x 1e-6) give the same forecast in those units."""
+    from sklearn_predmodels.neural_network._mdc_forecaster import seed_scale_estimator
+
+    curves, times = _exponential_cohort(12, 6, noise=0.01)
+    X, y = make_mdc_windows(curves, times=times)
+    small_X = np.hstack([X[:, :-3] * 1e-6, X[:, -3:]])
+    for scale in (None, seed_scale_estimator()):
+        big = MDCForecaster(Ridge(1e-3), scale).fit(X, y)
+        small = MDCForecaster(Ridge(1e-3), scale).fit(small_X, y * 1e-6)
+        np.testing.assert_allclose(
+            small.predict(small_X) * 1e6, big.predict(X), rtol=1e-6
+        )
+        assert small.scale_unit_ == pytest.approx(big.scale_unit_ * 1e-6)
+
+
+def test_predictive_std_is_calibrated_on_held_out_series():
+    train, t_train = _exponential_cohort(80, 7, noise=0.02, seed=0)
+    test, t_test = _exponential_cohort(40, 7, noise=0.02, seed=1)
+    X, y = make_mdc_windows(train, times=t_train)
+    X_new, y_new = make_mdc_windows(test, times=t_test)
+    model = MDCForecaster(Ridge(1e-2)).fit(X, y)
+    assert model.shape_std_.shape == (21,)
+    mean, sd = model.predict(X_new, return_std=True)
+    np.testing.assert_array_equal(mean, model.predict(X_new))
+    coverage = np.mean(np.abs(mean - y_new) <= 1.645 * sd)
+    assert 0.85 <= coverage <= 0.97
+    v, v_sd = model.predict_scale(X_new, return_std=True)
+    assert np.all(v_sd > 0) and np.mean(np.abs(v - y_new.max(1)) <= 1.645 * v_sd) > 0.8
+
+
+def test_warm_scale_model_is_a_correction_of_the_previous_fit():
+    art, t_art = _exponential_cohort(40, 7, seed=0)
+    real, t_real = _exponential_cohort(2, 6, noise=0.02, seed=4)
+    X_art, y_art = make_mdc_windows(art, times=t_art)
+    X_real, y_real = make_mdc_windows(real, times=t_real)
+    model = MDCForecaster(Ridge(1e-3), warm_start=True).fit(X_art, y_art)
+    first = model.scale_estimator_
+    coef = first.coef_.copy()
+    model.fit(X_real, y_real)
+    assert model.scale_estimator_ is first
+    cold = MDCForecaster(Ridge(1e-3)).fit(X_real, y_real)
+    drift = np.abs(model.scale_estimator_.coef_ - coef).sum()
+    assert drift < np.abs(cold.scale_estimator_.coef_ - coef).sum()
+
+
+# ------------------------------------------------- the chapter's cohort (Table 5.4)
+@pytest.fixture(scope="module")
+def cohort():
+    from sklearn_predmodels._demo import _ch5_dbn as ch5
+
+    rng = np.random.default_rng(0)
+    curves, times = ch5.make_cohort(rng)
+    X_art, y_art, info = ch5.make_artificial_windows(2_000, rng, order=3)
+    return ch5, curves, times, X_art, y_art, info
+
+
+def test_surrogate_windows_are_on_irregular_schedules(cohort):
+    ch5, curves, times, X_art, y_art, info = cohort
+    assert X_art.shape == (2_000, 3 * 221 + 3) and y_art.shape == (2_000, 221)
+    gaps = X_art[:, -3:]
+    assert gaps.min() >= 0.1 and info["gap_range"][1] > 2.0
+    # Chichester-like: a third or more of the gaps are near 2 years, some < 0.5
+    assert np.mean(np.abs(gaps - 2.0) < 0.15) > 0.4 and np.mean(gaps < 0.5) > 0.05
+
+
+def test_forecaster_beats_persistence_and_mixed_effects_per_patient(cohort):
+    """Table 5.4's claim on a small setting: a ridge shape model, 2,000 windows."""
+    ch5, curves, times, X_art, y_art, _ = cohort
+    _, _, X_test, y_test = ch5.cohort_windows(curves, times)
+    model = MDCForecaster(Ridge(1.0), shape_target="curve").fit(X_art, y_art)
+    rmse = ch5.rmse_rows(model.predict(X_test), y_test)
+    persistence = ch5.rmse_rows(X_test[:, 442:663], y_test)
+    mixed = ch5.rmse_rows(ch5.mixed_effects_forecast(curves, "slope+quadratic"), y_test)
+    assert rmse.mean() < 0.8 * persistence.mean()
+    assert rmse.mean() < 0.9 * mixed.mean()
+    assert np.sum(rmse < persistence) >= 4 and np.sum(rmse < mixed) >= 4
+    # the 90% predictive interval on held-out simulated windows
+    mean, sd = model.predict(X_art[-300:], return_std=True)
+    coverage = np.mean(np.abs(mean - y_art[-300:]) <= 1.645 * sd)
+    assert 0.8 <= coverage <= 0.98
+
+
+@pytest.mark.slow
+def test_dbn_demo_beats_persistence_and_mixed_effects(capsys):
+    """The demo's DBN pipeline (5,000 surrogate windows; ~30 s of CPU)."""
+    pytest.importorskip("torch")
+    from sklearn_predmodels._demo import _ch5_dbn as ch5
+
+    results = ch5.run(quick=True)
+    dbn = results["rmse_dbn"]
+    assert results["n_artificial"] == 5_000
+    assert results["mean_dbn"] < results["mean_persistence"]
+    assert results["mean_dbn"] < results["mean_mixed_effects"]
+    assert np.sum(dbn < results["rmse_persistence"]) >= 4
+    assert np.sum(dbn < results["rmse_mixed_effects"]) >= 4
+    out = capsys.readouterr().out
+    assert out.count("wins") >= 6 and "last curve" in out
+
+
+def test_residual_target_starts_from_the_last_curve():
+    from sklearn.dummy import DummyRegressor
+
+    curves, times = _exponential_cohort(10, 6)
+    X, y = make_mdc_windows(curves, times=times)
+    zero = DummyRegressor(strategy="constant", constant=np.zeros(21))
+    model = MDCForecaster(zero, shape_target="residual").fit(X, y)
+    last = X[:, 42:63]
+    expected = last / last.max(axis=1, keepdims=True) * model.predict_scale(X)[:, None]
+    np.testing.assert_allclose(model.predict(X), expected, rtol=1e-12)
+    # a ridge on the change learns the growth of the shape too
+    ridge = MDCForecaster(Ridge(1e-4), shape_target="residual").fit(X, y)
+    assert np.sqrt(np.mean((ridge.predict(X) - y) ** 2)) < 0.5 * np.sqrt(
+        np.mean((model.predict(X) - y) ** 2)
+    )

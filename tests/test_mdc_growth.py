@@ -419,3 +419,93 @@ def test_damage_profile_bad_width_or_exponent():
     with pytest.raises(ValueError, match="alpha must be a positive"):
         elastin_damage(s, 0.5, 2.0, 11.0, alpha=0)
     np.testing.assert_allclose(elastin_damage(11.0, 0.5, 2.0, 11.0), 0.5)
+
+
+# ------------------------------------------------------- irregular schedules
+def test_per_set_schedules_match_direct_integration():
+    from sklearn_predmodels.datasets import make_scan_schedules
+
+    params = np.array([[0.8, 2.0, 11.0], [0.6, 1.5, 10.0], [0.0, 2.0, 11.0]])
+    times = make_scan_schedules(3, 5, start=[2.0, 4.0, 1.0], random_state=0)
+    assert np.all(np.diff(times, axis=1) > 0) and times.max() < 14
+    together = simulate_mdc_growth(params, times)
+    assert together.shape == (3, 5, 221)
+    for i in range(3):
+        direct = simulate_mdc_growth(params[i], times[i])
+        # the cubic spline through the dt = 0.25 states: within 2e-4 cm
+        np.testing.assert_allclose(together[i], direct, atol=2e-4)
+    np.testing.assert_array_equal(together[2], 2.0)
+    with pytest.raises(ValueError, match="schedules"):
+        simulate_mdc_growth(params, times[:2])
+
+
+def test_resample_mdc_times_is_exact_for_cubic_growth():
+    from sklearn_predmodels.datasets import resample_mdc_times
+
+    grid = np.linspace(0.0, 6.0, 13)
+    rng = np.random.default_rng(0)
+    a, b, c = rng.uniform(0.01, 0.3, size=(3, 4, 1, 1))  # one cubic per series
+    offset = 0.1 * np.arange(5)  # per site
+
+    def cubic(t):  # t of shape (4, n) -> (4, n, 5)
+        t = t[..., None]
+        return 2 + a * t + b * t**2 + c * t**3 + offset
+
+    curves = cubic(np.broadcast_to(grid, (4, grid.size)))
+    times = rng.uniform(0.0, 6.0, size=(4, 7))
+    out = resample_mdc_times(curves, grid, times)
+    # a not-a-knot cubic spline reproduces cubics exactly
+    np.testing.assert_allclose(out, cubic(times), rtol=1e-12)
+    with pytest.raises(ValueError, match="inside the grid"):
+        resample_mdc_times(curves, grid, times + 10)
+    with pytest.raises(ValueError, match="grid"):
+        resample_mdc_times(curves, grid[::-1], times)
+    with pytest.raises(ValueError, match="3-D"):
+        resample_mdc_times(curves[0], grid, times)
+
+
+def test_scan_intervals_follow_the_chichester_quantiles():
+    from sklearn_predmodels.datasets import draw_scan_intervals, make_scan_schedules
+    from sklearn_predmodels.datasets._scan_schedules import (
+        CHICHESTER_INTERVAL_QUANTILES as Q,
+    )
+
+    gaps = draw_scan_intervals(200_000, random_state=0)
+    probs = np.linspace(0, 1, Q.size)
+    np.testing.assert_allclose(np.quantile(gaps, probs[1:-1]), Q[1:-1], atol=0.02)
+    assert Q[0] <= gaps.min() and gaps.max() <= Q[-1]
+    # same seed, same draws; schedules add the draws to the start
+    times = make_scan_schedules(4, 6, start=1.5, random_state=3)
+    again = make_scan_schedules(4, 6, start=1.5, random_state=3)
+    np.testing.assert_array_equal(times, again)
+    np.testing.assert_allclose(
+        np.diff(times, axis=1).ravel(), draw_scan_intervals(20, random_state=3)
+    )
+    for bad, err in (
+        (dict(n_series=0, n_scans=3), ValueError),
+        (dict(n_series=2, n_scans=1.5), TypeError),
+        (dict(n_series=2, n_scans=3, start=[1.0, 2.0, 3.0]), ValueError),
+        (dict(n_series=2, n_scans=3, start=np.nan), ValueError),
+    ):
+        with pytest.raises(err):
+            make_scan_schedules(**bad)
+
+
+def test_chichester_quantiles_are_recomputed_from_the_trial():
+    import pandas as pd
+    from _paths import shared_data
+
+    from sklearn_predmodels.datasets._scan_schedules import (
+        CHICHESTER_INTERVAL_QUANTILES as Q,
+    )
+
+    frame = pd.read_csv(shared_data("aaa", "msm_aneur", "aneur.csv"))
+    frame = frame[frame["diam"] > 0].sort_values(["ptnum", "age"], kind="stable")
+    gaps = np.concatenate(
+        [np.diff(g["age"].to_numpy()[1:]) for _, g in frame.groupby("ptnum")]
+    )
+    gaps = gaps[(gaps >= 0.1) & (gaps <= 5)]
+    assert gaps.size == 2566
+    np.testing.assert_allclose(
+        np.quantile(gaps, np.linspace(0, 1, Q.size)), Q, atol=5e-4
+    )

@@ -1,76 +1,249 @@
-"""Chapter 5 demo: forecasting maximum diameter curves with a DBN (seed Fig. 5.2)."""
+"""Chapter 5 demo: forecasting maximum diameter curves with a DBN (seed Fig. 5.2).
+
+Also the simulated cohort and artificial-data pipeline shared with
+``examples/ch5_dbn_forecasting.py``: six patients with the scan times of seed
+Table 5.1, and surrogate training windows on irregular schedules drawn like the
+Chichester screening trial's (``make_scan_schedules``).
+"""
 
 import time
+import warnings
 
 import numpy as np
 
+N_SITES = 221
+NOISE_CM = 0.05  # measurement noise of a reconstructed diameter (cm)
+GRID = np.arange(0.0, 14.01, 0.25)  # simulator / surrogate time grid (years)
+
+# seed Table 5.1: scan times (years) of the six patients
+SCAN_TIMES = {
+    "P1": [0, 1.07, 5.76, 6.70, 7.68, 8.64, 9.10],
+    "P2": [0, 1.02, 2.04, 2.94, 3.94, 5.85],
+    "P3": [0, 1.06, 2.07, 3.07, 3.54],
+    "P4": [0, 0.27, 0.74, 1.57],
+    "P5": [0, 2.12, 2.58, 3.28, 3.99, 4.31],
+    "P6": [0, 1.11, 2.15, 3.20],
+}
+# (k_d, sigma_d, mu_d), years from damage onset to the first scan, optional second
+# enlargement (k_d, sigma_d, mu_d) merged into the distal half (seed 5.3.4, P2, P5)
+PATIENTS = {
+    "P1": ((0.70, 2.2, 10.5), 2.5, None),
+    "P2": ((0.78, 1.6, 9.5), 5.0, (0.72, 1.2, 14.0)),
+    "P3": ((0.85, 2.6, 11.5), 6.0, None),
+    "P4": ((0.88, 1.8, 12.0), 8.5, None),
+    "P5": ((0.75, 2.0, 10.0), 6.5, (0.80, 1.4, 14.5)),
+    "P6": ((0.82, 1.3, 11.0), 7.0, None),
+}
+
+
+def damage_distributions():
+    """Input PDFs of the damage parameters ``(k_d, sigma_d [cm], mu_d [cm])``."""
+    from scipy import stats
+
+    return [stats.uniform(0.6, 0.3), stats.uniform(1.0, 2.0), stats.uniform(9.0, 4.0)]
+
+
+def make_cohort(rng):
+    """The six patients: noisy curves ``(n_scans, 221)`` and scan times since onset."""
+    from ..datasets import merge_second_peak, simulate_mdc_growth
+
+    curves, times = {}, {}
+    for name, (params, onset, second) in PATIENTS.items():
+        t = onset + np.asarray(SCAN_TIMES[name], dtype=float)
+        c = simulate_mdc_growth(np.array([params]), t)[0]
+        if second is not None:
+            other = simulate_mdc_growth(np.array([second]), t)[0]
+            c = merge_second_peak(c, other, split=125, blend=20)
+        curves[name] = c + NOISE_CM * rng.standard_normal(c.shape)
+        times[name] = t
+    return curves, times
+
+
+def cohort_windows(curves, times):
+    """Windows with intervals; the last window of each patient is its test row."""
+    from ..datasets import make_mdc_windows
+
+    names = list(curves)
+    X, y, groups, t_index = make_mdc_windows(
+        [curves[n] for n in names], times=[times[n] for n in names], return_groups=True
+    )
+    last = np.array([t == t_index[groups == g].max() for g, t in zip(groups, t_index)])
+    return X[~last], y[~last], X[last], y[last]
+
+
+def make_artificial_windows(n_windows, rng, *, order=4, n_scans=8):
+    """Surrogate windows on irregular schedules (seed 5.3 and 5.3.4).
+
+    The simulator runs at the PCM collocation points on ``GRID``; the surrogate
+    then makes curves for random damage parameters, a third translated and a
+    third merged with a second enlargement (seed 5.3.4), read off at scan times
+    drawn like the Chichester trial's (first scan 1-8 years after onset, scans
+    after ``GRID[-1]`` dropped) and given the cohort's measurement noise.
+    """
+    from ..datasets import (
+        make_mdc_windows,
+        make_scan_schedules,
+        merge_second_peak,
+        resample_mdc_times,
+        simulate_mdc_growth,
+        translate_mdc,
+    )
+    from ..surrogate import PCMSurrogate
+
+    dists = damage_distributions()
+    pcm = PCMSurrogate(dists, order=order)
+    nodes = pcm.collocation_points()
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        # a few collocation points dilate past rupture sizes late in the grid
+        warnings.simplefilter("ignore", RuntimeWarning)
+        runs = simulate_mdc_growth(nodes, GRID)
+    t_sim = time.perf_counter() - start
+    pcm.fit(nodes, runs.reshape(len(nodes), -1))
+    n_sets = int(np.ceil(n_windows / 3.0)) + 20
+    gammas = np.column_stack([d.rvs(size=n_sets, random_state=rng) for d in dists])
+    curves = pcm.predict(gammas).reshape(n_sets, GRID.size, N_SITES)
+    kind = rng.integers(0, 3, size=n_sets)
+    shifted = kind == 1
+    shifts = rng.uniform(-25, 25, size=n_sets)
+    curves[shifted] = translate_mdc(curves[shifted], shifts[shifted, None])
+    merged = np.flatnonzero(kind == 2)
+    partners = rng.integers(0, n_sets, size=merged.size)
+    curves[merged] = merge_second_peak(
+        curves[merged],
+        curves[partners],
+        split=125,
+        blend=20,
+        shift=float(rng.uniform(20, 40)),
+    )
+    schedules = make_scan_schedules(
+        n_sets, n_scans, start=rng.uniform(1.0, 8.0, n_sets), random_state=rng
+    )
+    curves = resample_mdc_times(curves, GRID, np.minimum(schedules, GRID[-1]))
+    series, series_times = [], []
+    for c, t in zip(curves, schedules):
+        keep = t <= GRID[-1]
+        if keep.sum() >= 4:
+            series.append(c[keep] + NOISE_CM * rng.standard_normal(c[keep].shape))
+            series_times.append(t[keep])
+    X, y = make_mdc_windows(series, times=series_times)
+    gaps = np.concatenate([np.diff(t) for t in series_times])
+    info = dict(n_runs=len(nodes), t_sim=t_sim, gap_range=(gaps.min(), gaps.max()))
+    return X[:n_windows], y[:n_windows], info
+
+
+def mixed_effects_forecast(curves, random_effects):
+    """Per-site mixed-effects forecast of each patient's last curve (seed 5.5.1)."""
+    from ..linear_model import MixedEffectsGrowth
+
+    X_hist, y_hist, X_last = [], [], []
+    for g, name in enumerate(curves):
+        t = np.asarray(SCAN_TIMES[name], dtype=float)
+        X_hist += [[g, tj] for tj in t[:-1]]
+        y_hist.append(curves[name][:-1])
+        X_last.append([g, t[-1]])
+    X_hist, X_last = np.asarray(X_hist), np.asarray(X_last)
+    model = MixedEffectsGrowth(random_effects=random_effects)
+    model.fit(X_hist, np.vstack(y_hist))
+    return model.predict(X_last)
+
+
+def two_stage_forecaster(shape, artificial, real, real_epochs, *, real_batch=8):
+    """Fit MDCForecaster on the artificial windows, then fine-tune on the real ones."""
+    from ..neural_network import MDCForecaster
+
+    model = MDCForecaster(shape, shape_target="curve", warm_start=True)
+    start = time.perf_counter()
+    model.fit(*artificial)
+    t_art = time.perf_counter() - start
+    model.shape_estimator_.set_params(max_epochs=real_epochs, batch_size=real_batch)
+    model.fit(*real)
+    return model, t_art
+
+
+def rmse_rows(pred, true):
+    return np.sqrt(np.mean((pred - true) ** 2, axis=1))
+
 
 def run(quick=True):
-    """Fit the Fig. 5.2 pipeline on simulated aneurysms and forecast unseen ones.
+    """Forecast six simulated patients' last curves, beside persistence and mixed effects.
 
-    Simulates growing maximum-diameter curves, makes windows
-    ``[f_{t-2}, f_{t-1}, f_t] -> f_{t+1}``, fits ``MDCForecaster`` (a small
-    ``DBNRegressor`` for the shape, a Gaussian process for the scale) and compares
-    its forecasts on new parameter sets with the persistence forecast ``f_t``.
+    The Fig. 5.2 pipeline (``MDCForecaster``: a ``DBNRegressor`` shape model and
+    the time-aware scale model) is trained on surrogate windows on irregular
+    schedules (5,000 quick, 20,000 full) and fine-tuned on the cohort's earlier
+    windows; each patient's last scan (seed Table 5.1 times) is forecast and
+    compared with the last curve (persistence) and the seed's mixed-effects model.
 
     Parameters
     ----------
     quick : bool, default=True
-        Small network and few epochs (a few seconds).
+        A 256-128 network on 5,000 windows (about 30 s of CPU; more wall time
+        on a busy machine); False: 400-100 on 20,000.
 
     Returns
     -------
     results : dict
-        ``rmse_dbn`` and ``rmse_persistence`` (cm), ``pretrain_error`` (the first
-        RBM's reconstruction error after pre-training) and ``seconds``.
+        Per-patient ``rmse_dbn``, ``rmse_persistence``, ``rmse_mixed_effects``
+        (cm), their means ``mean_*``, ``coverage90`` (fraction of sites inside
+        the 90% predictive interval), ``n_artificial`` and ``seconds``.
     """
-    from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import (
-        RBF,
-        ConstantKernel,
-        DotProduct,
-        WhiteKernel,
-    )
-
-    from ..datasets import make_mdc_windows, simulate_mdc_growth
-    from ..neural_network import DBNRegressor, MDCForecaster
+    from ..neural_network import DBNRegressor
 
     start = time.perf_counter()
     rng = np.random.default_rng(0)
-    n_train, n_test = (16, 6) if quick else (200, 40)
-    params = np.column_stack(
-        [
-            rng.uniform(0.6, 0.9, n_train + n_test),
-            rng.uniform(1.0, 3.0, n_train + n_test),
-            rng.uniform(9.0, 13.0, n_train + n_test),
-        ]
-    )
-    curves = simulate_mdc_growth(params, np.arange(2.0, 10.0))
-    curves += 0.03 * rng.standard_normal(curves.shape)
-    X, y = make_mdc_windows(curves[:n_train])
-    X_new, y_new = make_mdc_windows(curves[n_train:])
+    curves, times = make_cohort(rng)
+    names = list(curves)
+    X_train, y_train, X_test, y_test = cohort_windows(curves, times)
+    n_art = 5_000 if quick else 20_000
+    X_art, y_art, _ = make_artificial_windows(n_art, rng, order=4 if quick else 6)
     dbn = DBNRegressor(
-        (32, 16) if quick else (400, 100),
-        max_epochs=40 if quick else 500,
-        learning_rate=1e-2 if quick else 3e-3,
-        pretrain_epochs=2,
+        (256, 128) if quick else (400, 100),
+        max_epochs=60 if quick else 100,  # DBNRegressor stops early on 10% held out
+        batch_size=32,
+        learning_rate=3e-3,
+        warm_start=True,
         random_state=0,
-        n_threads=1 if quick else None,
+        n_threads=1,
     )
-    kernel = ConstantKernel() * RBF(3.0) + DotProduct() + WhiteKernel(1e-2)
-    scale = GaussianProcessRegressor(kernel, normalize_y=True, random_state=0)
-    model = MDCForecaster(dbn, scale).fit(X, y)
-    rmse = float(np.sqrt(np.mean((model.predict(X_new) - y_new) ** 2)))
-    persistence = float(np.sqrt(np.mean((X_new[:, -y_new.shape[1] :] - y_new) ** 2)))
-    results = {
-        "rmse_dbn": rmse,
-        "rmse_persistence": persistence,
-        "pretrain_error": float(model.shape_estimator_.pretrain_errors_[0][-1]),
-        "seconds": time.perf_counter() - start,
+    model, _ = two_stage_forecaster(
+        dbn, (X_art, y_art), (X_train, y_train), 50 if quick else 200
+    )
+    pred, sd = model.predict(X_test, return_std=True)
+    last = X_test[:, 2 * N_SITES : 3 * N_SITES]
+    me = mixed_effects_forecast(curves, "slope+quadratic")
+    rmse = {
+        "dbn": rmse_rows(pred, y_test),
+        "persistence": rmse_rows(last, y_test),
+        "mixed_effects": rmse_rows(me, y_test),
     }
     print(
-        f"ch5 DBN forecast of the next maximum diameter curve ({len(X)} training "
-        f"windows, {len(X_new)} unseen): RMSE {rmse:.3f} cm vs persistence "
-        f"{persistence:.3f} cm ({results['seconds']:.1f} s)"
+        f"ch5 forecast of each patient's last maximum diameter curve (MDCForecaster, "
+        f"DBN shape + time-aware scale, {len(X_art):,} surrogate windows on "
+        "Chichester-like schedules, then the cohort's earlier windows):"
+    )
+    for i, name in enumerate(names):
+        row = {k: v[i] for k, v in rmse.items()}
+        winner = min(row, key=row.get)
+        gap = X_test[i, -1]
+        print(
+            f"  {name} (gap {gap:.2f} y): DBN {row['dbn']:.3f} cm, last curve "
+            f"{row['persistence']:.3f} cm, mixed effects {row['mixed_effects']:.3f} cm "
+            f"-> {winner.replace('_', ' ')} wins"
+        )
+    means = {k: float(v.mean()) for k, v in rmse.items()}
+    coverage = float(np.mean(np.abs(pred - y_test) <= 1.645 * sd))
+    results = {f"rmse_{k}": v for k, v in rmse.items()}
+    results.update({f"mean_{k}": v for k, v in means.items()})
+    results.update(
+        coverage90=coverage,
+        n_artificial=len(X_art),
+        seconds=time.perf_counter() - start,
+    )
+    print(
+        f"  mean: DBN {means['dbn']:.3f} cm vs last curve {means['persistence']:.3f} "
+        f"cm vs mixed effects {means['mixed_effects']:.3f} cm; DBN wins on "
+        f"{int(np.sum(rmse['dbn'] < np.minimum(rmse['persistence'], rmse['mixed_effects'])))}"
+        f"/{len(names)} patients; 90% interval covers {100 * coverage:.0f}% of sites "
+        f"({results['seconds']:.1f} s)"
     )
     return results

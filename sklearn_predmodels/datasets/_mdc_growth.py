@@ -3,6 +3,7 @@
 import warnings
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from ._gr_model import G_COLLAGEN, advance, coupled_equilibrium
 
@@ -11,6 +12,7 @@ __all__ = [
     "simulate_mdc_growth",
     "translate_mdc",
     "merge_second_peak",
+    "resample_mdc_times",
 ]
 
 # a site whose elastin damage is below this never leaves homeostasis by more than
@@ -115,8 +117,13 @@ def simulate_mdc_growth(
         ``sigma_d`` > 0 of the damaged region in cm (about 0.5-4 cm gives
         aneurysm-like curves) and its centre ``mu_d`` in cm along the centerline,
         in ``[0, centerline_length]``.
-    times : array-like of shape (n_times,)
-        Times in years since the onset of the damage (>= 0, any order).
+    times : array-like of shape (n_times,) or (n_sets, n_times)
+        Times in years since the onset of the damage (>= 0, any order). A 2-D
+        array gives every parameter set its own schedule (irregular scans, e.g.
+        from :func:`make_scan_schedules`): the sets are integrated together on
+        the grid ``0, dt, 2 dt, ...`` and each set's curves are read off a cubic
+        spline in time through its states there (:func:`resample_mdc_times`;
+        within about 1e-4 cm of direct integration for the default ``dt``).
     n_sites : int, default=221
         Number of sites, evenly spaced over the centerline (221 as in the seed).
     alpha : float, default=2
@@ -160,7 +167,7 @@ def simulate_mdc_growth(
     -------
     diameters : ndarray of shape (n_sets, n_times, n_sites)
         Maximum diameters in cm (``(n_times, n_sites)`` for a single parameter
-        set of shape (3,)).
+        set of shape (3,) with 1-D ``times``).
 
     See Also
     --------
@@ -243,10 +250,37 @@ def simulate_mdc_growth(
         raise ValueError(f"n_sites must be an integer >= 2; got {n_sites!r}.")
     P, single = _check_parameters(parameters, centerline_length)
     t_out = np.asarray(times, dtype=float)
-    if t_out.ndim != 1 or t_out.size == 0:
-        raise ValueError("times must be a non-empty 1-D array of years.")
+    if t_out.ndim not in (1, 2) or t_out.size == 0:
+        raise ValueError(
+            "times must be a non-empty 1-D array of years, or 2-D (n_sets, n_times) "
+            f"with one schedule per parameter set; got shape {t_out.shape}."
+        )
     if not np.all(np.isfinite(t_out)) or np.any(t_out < 0):
         raise ValueError("times must be finite and non-negative (years since onset).")
+    if t_out.ndim == 2:
+        if t_out.shape[0] != P.shape[0]:
+            raise ValueError(
+                f"2-D times has {t_out.shape[0]} schedules but parameters has "
+                f"{P.shape[0]} sets; give one row of times per set."
+            )
+        n_grid = max(int(np.ceil(t_out.max() / dt)), 1) + 1
+        grid = dt * np.arange(n_grid)
+        on_grid = simulate_mdc_growth(
+            P,
+            grid,
+            n_sites=n_sites,
+            alpha=alpha,
+            centerline_length=centerline_length,
+            healthy_diameter=healthy_diameter,
+            damage_time=damage_time,
+            turnover_time=turnover_time,
+            k_sigma=k_sigma,
+            axial_force=axial_force,
+            axial_coupling=axial_coupling,
+            dt=dt,
+            verbose=verbose,
+        )
+        return resample_mdc_times(on_grid, grid, t_out)
 
     s = np.linspace(0.0, centerline_length, n_sites)
     damage = elastin_damage(s[None, :], P[:, :1], P[:, 1:2], P[:, 2:3], alpha)
@@ -313,6 +347,72 @@ def simulate_mdc_growth(
         )
     diameters = healthy_diameter * np.transpose(x_at[inverse], (1, 0, 2))
     return diameters[0] if single else diameters
+
+
+def resample_mdc_times(curves, grid, times):
+    """Read series of curves off at other times by a cubic spline in time.
+
+    Turns curves simulated (or surrogate-predicted) on a common time grid into
+    curves on each series' own, irregular scan schedule.
+
+    Parameters
+    ----------
+    curves : array-like of shape (n_series, n_grid, n_sites)
+        Curves of every series at the times ``grid``.
+    grid : array-like of shape (n_grid,)
+        Strictly increasing times of the curves (>= 2 of them).
+    times : array-like of shape (n_series, n_times) or (n_times,)
+        Times to read off, per series (1-D: the same for all), inside
+        ``[grid[0], grid[-1]]``.
+
+    Returns
+    -------
+    resampled : ndarray of shape (n_series, n_times, n_sites)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.datasets import resample_mdc_times
+    >>> grid = np.arange(5.0)
+    >>> curves = (2.0 + 0.1 * grid**2)[None, :, None] * np.ones((1, 1, 3))
+    >>> resample_mdc_times(curves, grid, [[0.5, 2.5]])[0, :, 0].round(6)
+    array([2.025, 2.625])
+    """
+    C = np.asarray(curves, dtype=float)
+    grid = np.asarray(grid, dtype=float)
+    if C.ndim != 3:
+        raise ValueError(
+            f"curves must be 3-D (n_series, n_grid, n_sites); got shape {C.shape}."
+        )
+    if grid.shape != (C.shape[1],) or grid.size < 2:
+        raise ValueError(
+            f"grid must be 1-D with one time per curve ({C.shape[1]}, at least 2); "
+            f"got shape {grid.shape}."
+        )
+    if not np.all(np.isfinite(grid)) or np.any(np.diff(grid) <= 0):
+        raise ValueError("grid must be finite and strictly increasing.")
+    T = np.asarray(times, dtype=float)
+    if T.ndim == 1:
+        T = np.broadcast_to(T, (C.shape[0], T.size))
+    if T.ndim != 2 or T.shape[0] != C.shape[0]:
+        raise ValueError(
+            f"times must be 1-D or have shape ({C.shape[0]}, n_times); got "
+            f"{np.shape(times)}."
+        )
+    if not np.all(np.isfinite(T)) or T.min() < grid[0] or T.max() > grid[-1]:
+        raise ValueError(
+            f"times must be finite and inside the grid [{grid[0]}, {grid[-1]}]."
+        )
+    # not-a-knot cubic spline of every series and site; each series is evaluated
+    # at its own times only (piecewise-polynomial coefficients, Horner's rule)
+    coef = CubicSpline(grid, C, axis=1).c  # (4, n_grid - 1, n_series, n_sites)
+    k = np.clip(np.searchsorted(grid, T, side="right") - 1, 0, grid.size - 2)
+    dx = (T - grid[k])[..., None]
+    rows = np.arange(C.shape[0])[:, None]
+    out = coef[0, k, rows]
+    for m in range(1, 4):
+        out = out * dx + coef[m, k, rows]
+    return out
 
 
 def translate_mdc(curves, shift, *, offset=0.0):

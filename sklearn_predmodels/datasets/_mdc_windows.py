@@ -3,7 +3,7 @@
 import numpy as np
 
 
-def make_mdc_windows(curves, *, n_lags=3, horizon=1, return_groups=False):
+def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=False):
     """Turn time series of curves into regression rows ``x = [f_{t-2}, f_{t-1}, f_t]``.
 
     For each series (patient, or parameter set of the simulator) of curves
@@ -12,11 +12,30 @@ def make_mdc_windows(curves, *, n_lags=3, horizon=1, return_groups=False):
     ``y_i = f_{t+horizon}`` (seed section 5.2: with 221 sites, 663 inputs and 221
     outputs).
 
+    With scan ``times``, every row also carries the intervals between its scans,
+    so that irregular surveillance schedules are data (the seed's section 5.2
+    assumes yearly scans; its patients' intervals vary from 0.27 to 4.69 years,
+    Table 5.1). The column layout is then::
+
+        [f_{t-n_lags+1}, ..., f_t,                      n_lags * n_sites columns
+         tau_{t-n_lags+2} - tau_{t-n_lags+1}, ...,      n_lags - 1 input gaps
+         tau_t - tau_{t-1},
+         tau_{t+horizon} - tau_t]                       the forecast gap
+
+    i.e. ``n_lags * n_sites + n_lags`` columns, the last ``n_lags`` of them
+    intervals (in the units of ``times``), oldest first, the forecast gap last.
+    :class:`~sklearn_predmodels.neural_network.MDCForecaster` reads this layout.
+
     Parameters
     ----------
     curves : array-like of shape (n_series, n_times, n_sites) or list of array-like
         One array of shape ``(n_times_i, n_sites)`` per series (series may differ in
         length; all share ``n_sites``). A single 2-D array is one series.
+    times : array-like of shape (n_series, n_times), list of array-like or None, \
+            default=None
+        Scan times of each series (one strictly increasing 1-D array per series,
+        as long as its curves; a single 1-D array for a single series). None
+        gives curve-only rows (equally spaced scans).
     n_lags : int, default=3
         Curves per input row (the seed uses the three most recent).
     horizon : int, default=1
@@ -26,7 +45,9 @@ def make_mdc_windows(curves, *, n_lags=3, horizon=1, return_groups=False):
 
     Returns
     -------
-    X : ndarray of shape (n_windows, n_lags * n_sites)
+    X : ndarray of shape (n_windows, n_lags * n_sites) or \
+            (n_windows, n_lags * (n_sites + 1))
+        The second shape when ``times`` is given (intervals last, see above).
     y : ndarray of shape (n_windows, n_sites)
     groups : ndarray of shape (n_windows,), only if ``return_groups``
         Index of the series each row comes from (for group-wise splits).
@@ -37,7 +58,8 @@ def make_mdc_windows(curves, *, n_lags=3, horizon=1, return_groups=False):
     ------
     ValueError
         If ``n_lags`` or ``horizon`` is not a positive int, the curves are not
-        finite numbers, or series disagree in ``n_sites``. A series shorter than
+        finite numbers, series disagree in ``n_sites``, or ``times`` does not
+        match the curves or is not finite and strictly increasing. A series shorter than
         ``n_lags + horizon`` gives no rows; if none gives any, ValueError.
 
     References
@@ -54,6 +76,10 @@ def make_mdc_windows(curves, *, n_lags=3, horizon=1, return_groups=False):
     ((4, 12), (4, 4), [0, 0, 1, 1], [2, 3, 2, 3])
     >>> bool(np.array_equal(X[0], curves[0, :3].ravel()))
     True
+    >>> times = [[0.0, 1.0, 1.5, 3.5, 4.0], [0.0, 2.0, 4.0, 6.0, 8.0]]
+    >>> X, y = make_mdc_windows(curves, times=times)
+    >>> X.shape, X[0, -3:].tolist()  # gaps [tau_1 - tau_0, tau_2 - tau_1, tau_3 - tau_2]
+    ((4, 15), [1.0, 0.5, 2.0])
     """
     for name, value in (("n_lags", n_lags), ("horizon", horizon)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -91,8 +117,9 @@ def make_mdc_windows(curves, *, n_lags=3, horizon=1, return_groups=False):
         if not np.all(np.isfinite(c)):
             raise ValueError(f"series {i} contains NaN or infinite values.")
 
+    schedules = None if times is None else _check_times(times, series)
     span = n_lags + horizon
-    X_parts, y_parts, groups, times = [], [], [], []
+    X_parts, y_parts, groups, t_index = [], [], [], []
     for i, c in enumerate(series):
         n_windows = c.shape[0] - span + 1
         if n_windows <= 0:
@@ -100,10 +127,13 @@ def make_mdc_windows(curves, *, n_lags=3, horizon=1, return_groups=False):
         windows = np.lib.stride_tricks.sliding_window_view(c, span, axis=0)
         # windows: (n_windows, n_sites, span) -> lagged inputs, oldest first
         windows = np.moveaxis(windows, 2, 1)
-        X_parts.append(windows[:, :n_lags].reshape(n_windows, n_lags * n_sites))
+        rows = windows[:, :n_lags].reshape(n_windows, n_lags * n_sites)
+        if schedules is not None:
+            rows = np.hstack([rows, _window_gaps(schedules[i], n_lags, horizon)])
+        X_parts.append(rows)
         y_parts.append(windows[:, -1])
         groups.append(np.full(n_windows, i))
-        times.append(np.arange(n_lags - 1, n_lags - 1 + n_windows))
+        t_index.append(np.arange(n_lags - 1, n_lags - 1 + n_windows))
     if not X_parts:
         raise ValueError(
             f"no series has n_lags + horizon = {span} curves; no window can be made."
@@ -111,5 +141,52 @@ def make_mdc_windows(curves, *, n_lags=3, horizon=1, return_groups=False):
     X = np.ascontiguousarray(np.concatenate(X_parts))
     y = np.ascontiguousarray(np.concatenate(y_parts))
     if return_groups:
-        return X, y, np.concatenate(groups), np.concatenate(times)
+        return X, y, np.concatenate(groups), np.concatenate(t_index)
     return X, y
+
+
+def _check_times(times, series):
+    """One strictly increasing, finite 1-D float array per series."""
+    if isinstance(times, np.ndarray) or not isinstance(times, (list, tuple)):
+        array = np.asarray(times, dtype=float)
+        if array.ndim == 1 and len(series) == 1:
+            schedules = [array]
+        elif array.ndim == 2:
+            schedules = list(array)
+        else:
+            raise ValueError(
+                "times must be 2-D (n_series, n_times), a list of 1-D arrays (one "
+                f"per series) or 1-D for a single series; got ndim={array.ndim}."
+            )
+    else:
+        try:
+            schedules = [np.asarray(t, dtype=float) for t in times]
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"times must hold numbers: {exc}") from exc
+        if len(schedules) != len(series) and len(series) == 1:
+            schedules = [np.asarray(times, dtype=float)]
+    if len(schedules) != len(series):
+        raise ValueError(
+            f"times has {len(schedules)} schedules but curves has {len(series)} series."
+        )
+    for i, (t, c) in enumerate(zip(schedules, series)):
+        if t.shape != (c.shape[0],):
+            raise ValueError(
+                f"times of series {i} must have shape ({c.shape[0]},), one time per "
+                f"curve; got shape {t.shape}."
+            )
+        if not np.all(np.isfinite(t)):
+            raise ValueError(f"times of series {i} contains NaN or infinite values.")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError(f"times of series {i} must be strictly increasing.")
+    return schedules
+
+
+def _window_gaps(t, n_lags, horizon):
+    """Per window: the ``n_lags - 1`` input gaps, then the forecast gap."""
+    n_windows = t.size - n_lags - horizon + 1
+    start = np.arange(n_windows)
+    last = start + n_lags - 1
+    gaps = [t[start + k + 1] - t[start + k] for k in range(n_lags - 1)]
+    gaps.append(t[last + horizon] - t[last])
+    return np.column_stack(gaps)
