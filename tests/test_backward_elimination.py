@@ -185,12 +185,29 @@ def test_pipeline_last_step_and_pickle():
     np.testing.assert_array_equal(restored.predict(Z), pred)
 
 
-def test_verbose_progress(capsys):
+def test_verbose_progress(caplog):
+    """One line per elimination step through the "sklearn_predmodels" logger."""
+    import logging
+
+    caplog.set_level(logging.INFO, logger="sklearn_predmodels")
     Z, S = _data(seed=9)
-    BackwardElimination(GPFieldLocalizer(grid_resolution=7), verbose=1).fit(Z, S)
-    out = capsys.readouterr().out
-    assert out.count("[BackwardElimination]") == Z.shape[1]
-    assert "removed" in out
+    BackwardElimination(GPFieldLocalizer(grid_resolution=7)).fit(Z, S)
+    assert caplog.records == []
+    sel = BackwardElimination(GPFieldLocalizer(grid_resolution=7), verbose=1)
+    sel.fit(Z, S)
+    lines = [
+        r.getMessage()
+        for r in caplog.records
+        if r.getMessage().startswith("[BackwardElimination]")
+    ]
+    assert len(lines) == Z.shape[1]
+    assert lines[0].startswith(f"[BackwardElimination] step 0: {Z.shape[1]} features")
+    for step, line in enumerate(lines[1:], start=1):
+        assert (
+            f"step {step}: removed feature {sel.elimination_order_[step - 1]}," in line
+        )
+        size = Z.shape[1] - step
+        assert f"validation RMSE {sel.rmse_path_[size]:.6g}" in line
 
 
 def test_bad_input_messages():

@@ -567,19 +567,39 @@ def test_bic_with_singular_covariance_raises():
         ).fit(np.vstack([Z, Z[:10] + 0.5]), np.vstack([S, S[:10]]))
 
 
-def test_verbose_levels(capsys):
-    """0 is silent; 1 reports the fit stages; 2 also every batched evaluation."""
+def test_verbose_levels(caplog):
+    """0 is silent; 1 reports the fit stages; 2 every Newton iteration; 3 evaluations.
+
+    The lines go through the "sklearn_predmodels" logger.
+    """
+    import logging
+
     Z, S = make_gp_field_data(0, n_samples=20)
+    caplog.set_level(logging.INFO, logger="sklearn_predmodels")
     GPFieldLocalizer(grid_resolution=5).fit(Z, S).predict(Z)
-    assert capsys.readouterr().out == ""
-    GPFieldLocalizer(grid_resolution=5, verbose=1).fit(Z, S)
-    lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 2
-    assert "fitting 4 GPs on 20 positions" in lines[0]
-    assert "25 candidate positions" in lines[1]
+    assert caplog.records == []
+    model = GPFieldLocalizer(grid_resolution=5, verbose=1).fit(Z, S)
+    lines = [r.getMessage() for r in caplog.records]
+    assert {r.name for r in caplog.records} == {"sklearn_predmodels"}
+    assert len(lines) == 3
+    assert "[GPFieldLocalizer] fitting 4 GPs on 20 positions" in lines[0]
+    assert "4 of 4 GPs converged" in lines[1]
+    assert f"{model.n_iter_.max()} iterations at most" in lines[1]
+    assert "25 candidate positions" in lines[2]
+    caplog.clear()
     GPFieldLocalizer(grid_resolution=5, verbose=2).fit(Z, S)
-    lines = capsys.readouterr().out.splitlines()
-    assert len(lines) > 3 and "evaluation 1: 4 GPs running" in lines[1]
+    lines = [r.getMessage() for r in caplog.records]
+    iterations = [line for line in lines if ": iteration " in line]
+    assert len(iterations) == model.n_iter_.max()
+    assert "all features: iteration 1, " in iterations[0]
+    assert lines[-3].endswith(
+        f"all features: done after {model.n_iter_.max()} iterations, "
+        "4 of 4 GPs converged"
+    )
+    caplog.clear()
+    GPFieldLocalizer(grid_resolution=5, verbose=3).fit(Z, S)
+    lines = [r.getMessage() for r in caplog.records]
+    assert "all features: evaluation 1, 4 GPs evaluated" in lines[1]
 
 
 def test_array_parameters_are_not_modified_or_aliased():

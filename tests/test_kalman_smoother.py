@@ -597,14 +597,36 @@ def test_layout_errors_name_the_column_and_row():
     np.testing.assert_allclose(fitted.predict(no_obs)[0], [1.0, -2.0])
 
 
-def test_verbose_reports_maximum_likelihood_progress(capsys):
+def test_verbose_reports_maximum_likelihood_progress(caplog):
+    """Progress lines go through the "sklearn_predmodels" logger, silent at 0."""
+    import logging
+
+    caplog.set_level(logging.INFO, logger="sklearn_predmodels")
     X, states = _data(n=80)
     KalmanSmoother().fit(X, states[:, :2])
-    assert capsys.readouterr().out == ""
-    KalmanSmoother(verbose=1).fit(X, states[:, :2])
-    out = capsys.readouterr().out
-    assert "maximum likelihood (true track): EKF pass 20, log-likelihood" in out
-    assert "sigma_e=" in out
+    KalmanSmoother(method="pf", n_particles=50).fit(X, states[:, :2]).predict(X)
+    assert caplog.records == []
+    model = KalmanSmoother(verbose=1).fit(X, states[:, :2])
+    out = [r.getMessage() for r in caplog.records]
+    assert {r.name for r in caplog.records} == {"sklearn_predmodels"}
+    assert (
+        "[KalmanSmoother] maximum likelihood (true track): EKF pass 20, log-likelihood"
+        in out[0]
+    )
+    assert out[-1].startswith(
+        f"[KalmanSmoother] sigma_e={model.observation_noise_:.4g} "
+    )
+    caplog.clear()
+    pf = KalmanSmoother(method="pf", n_particles=50, n_runs=3, verbose=1)
+    pf.fit(X, states[:, :2])
+    caplog.clear()
+    pf.predict(X)
+    out = [r.getMessage() for r in caplog.records]
+    assert out[0] == (
+        f"[KalmanSmoother] particle filter: 3 run(s) x 50 particles over {len(X)} "
+        f"rows ({int(np.isfinite(X[:, 0]).sum())} observed), systematic resampling"
+    )
+    assert out[1].startswith("[KalmanSmoother] particle filter: done in ")
 
 
 def test_run_rmse_is_mean_and_std_over_the_particle_filter_runs():

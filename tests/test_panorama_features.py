@@ -76,7 +76,9 @@ def test_uint8_images_are_on_the_255_scale():
     pf = PanoramaFeatures(features=("hist", "fft"), fft_size=32, n_fft=8)
     a = pf.fit_transform(img8)
     b = pf.fit_transform(img8 / 255.0)
-    np.testing.assert_allclose(a, b, atol=1e-12)
+    # uint8 images give float32 features (computed in float64, then cast)
+    assert a.dtype == np.float32 and b.dtype == np.float64
+    np.testing.assert_array_equal(a, b.astype(np.float32))
 
 
 def test_sp_features_are_thirds_of_the_pyramid_bands():
@@ -148,7 +150,9 @@ def test_bow_codebook_is_learned_and_reproducible(world):
     pf = PanoramaFeatures(features=("bow",), n_words=12, random_state=0, **geo)
     a = pf.fit_transform(world.images)
     assert pf.codebook_.shape == (12, 256)
-    np.testing.assert_allclose(a.sum(axis=1), 1.0)
+    # uint8 images: float32 histograms of visual words
+    assert a.dtype == np.float32
+    np.testing.assert_allclose(a.sum(axis=1), 1.0, rtol=1e-6)
     b = PanoramaFeatures(features=("bow",), n_words=12, random_state=0, **geo)
     np.testing.assert_array_equal(b.fit_transform(world.images), a)
     restored = pickle.loads(pickle.dumps(pf))

@@ -192,6 +192,10 @@ class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstima
     LAPACK ``gesdd``, the call of ``PCA(svd_solver="full")`` (``gesvd`` if
     ``gesdd`` does not converge).
 
+    **Sample weights.** ``fit`` takes no ``sample_weight``. A weighted mean
+    and covariance in (2.1) are well defined (rows scaled by ``sqrt(w_i)`` after
+    weighted centring, then the same SVD), but not implemented.
+
     References
     ----------
     .. [1] Seed dissertation, chapter 2, section 2.2, eq. (2.1).

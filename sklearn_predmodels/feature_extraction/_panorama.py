@@ -5,7 +5,7 @@ from numbers import Integral, Real
 
 import cv2
 import numpy as np
-from joblib import Parallel, delayed
+from joblib import Parallel, delayed, effective_n_jobs
 from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
@@ -261,7 +261,10 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
     n_words : int, default=50
         Size of the visual-word codebook.
     n_jobs : int or None, default=None
-        Parallel jobs over chunks of images (joblib threads).
+        Parallel jobs over chunks of ``batch_size`` images, through
+        ``joblib.Parallel(prefer="threads")``, so the active joblib backend
+        receives them; None is serial unless a ``joblib.parallel_backend``
+        context sets the number of workers.
     batch_size : int, default=256
         Images per chunk: bounds the memory of a transform.
     random_state : int, RandomState instance or None, default=None
@@ -312,6 +315,12 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
     (``|F(rho, 0)|``), ``fft_col_1`` .. (``|F(0, l)|``), ``hist_1`` ..
     ``hist_{n_bins}``, ``sp_s{scale}_o{orientation}_{top|mid|bot}``,
     ``bow_1`` .. ``bow_{n_words}``.
+
+    *Sample weights.* ``fit`` takes no ``sample_weight``: the features of an
+    image do not depend on the other images; only the ``"bow"`` codebook is
+    learned, by k-means on the descriptors pooled over the images, where image
+    weights could weight each image's descriptors (``KMeans`` accepts
+    ``sample_weight``); not implemented.
 
     References
     ----------
@@ -574,7 +583,7 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
         n = images.shape[0]
         starts = range(0, n, self.batch_size)
         chunks = [images[s : s + self.batch_size] for s in starts]
-        if self.n_jobs in (None, 1) or len(chunks) == 1:
+        if len(chunks) == 1 or effective_n_jobs(self.n_jobs) == 1:
             return [func(c, features, geometry, scale) for c in chunks]
         return Parallel(n_jobs=self.n_jobs, prefer="threads")(
             delayed(func)(c, features, geometry, scale) for c in chunks
@@ -583,6 +592,17 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
     @staticmethod
     def _scale(X):
         return 1.0 / 255.0 if np.issubdtype(X.dtype, np.integer) else 1.0
+
+    @staticmethod
+    def _output_dtype(X):
+        """float32 for float32 (or float16) and 8-bit images, else float64.
+
+        As scikit-learn's transformers preserve float32; 8-bit images carry
+        under 8 significant bits, which float32 features hold with room to
+        spare. The features are computed in float64 and cast at the end.
+        """
+        small = (np.float16, np.float32, np.uint8, np.int8, np.bool_)
+        return np.float32 if X.dtype.type in small else np.float64
 
     # -- public API ---------------------------------------------------------- #
 
@@ -647,6 +667,8 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
         Returns
         -------
         features : ndarray of shape (n, `n_features_out_`)
+            float32 for float32, float16 and 8-bit (``uint8``, ``int8``, bool)
+            images, float64 otherwise (computed in float64 either way).
         """
         check_is_fitted(self)
         features, geometry = self._check_settings()
@@ -675,7 +697,7 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
         parts = self._run(
             images, features, geometry, self._scale(X), self._chunk_features
         )
-        return np.vstack(parts)
+        return np.vstack(parts).astype(self._output_dtype(X), copy=False)
 
     def _names(self, features):
         names = []
@@ -715,4 +737,5 @@ class PanoramaFeatures(TransformerMixin, BaseEstimator):
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
         tags.input_tags.three_d_array = True
+        tags.transformer_tags.preserves_dtype = ["float64", "float32"]
         return tags

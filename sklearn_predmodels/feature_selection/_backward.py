@@ -13,6 +13,7 @@ from sklearn.utils.metaestimators import available_if
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 from ..metrics._localization import localization_rmse
+from ..utils._progress import VerboseReporter
 
 # scratch memory for one block of candidate log-likelihood maps
 _BLOCK_BYTES = 64 * 2**20
@@ -151,7 +152,9 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
     random_state : int, RandomState instance or None, default=None
         Draws the ``validation_fraction`` split.
     verbose : int, default=0
-        Print one line per elimination step.
+        One line per elimination step (removed feature, validation RMSE)
+        through the ``"sklearn_predmodels"`` logger, printed when logging is
+        not configured (:mod:`sklearn_predmodels.utils._progress`). 0 is silent.
 
     Attributes
     ----------
@@ -198,6 +201,12 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
     subset. The refit path with ``cv`` and RMSE scoring equals
     ``SequentialFeatureSelector(direction="backward",
     scoring=make_scorer(localization_rmse, greater_is_better=False))``.
+
+    *Sample weights.* ``fit`` takes no ``sample_weight``. A weighted
+    validation RMSE in (2.12)-(2.14) is well defined, but the subsets would also
+    have to be fitted with the weights, and the localizers of the seed
+    (``GPFieldLocalizer``, ``GroupLassoLocalizer``) take none; not
+    implemented.
 
     References
     ----------
@@ -385,8 +394,8 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
             path[m] = float(np.mean([c.rmse(ll_f) for c, ll_f in zip(cache, ll)]))
         else:
             path[m] = _subset_rmse(estimator, folds, current)
-        if self.verbose:
-            print(f"[BackwardElimination] {m} features: validation RMSE {path[m]:.6g}")
+        report = VerboseReporter("BackwardElimination", self.verbose)
+        report(f"step 0: {m} features, validation RMSE {path[m]:.6g}")
         while current.size > stop:
             if use_no_refit:
                 scores = np.mean(
@@ -407,11 +416,10 @@ class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
             path[current.size] = float(scores[best])
             if use_no_refit and current.size:
                 ll = [c.drop(ll_f, removed, current) for c, ll_f in zip(cache, ll)]
-            if self.verbose:
-                print(
-                    f"[BackwardElimination] {current.size} features: removed {removed}, "
-                    f"validation RMSE {scores[best]:.6g}"
-                )
+            report(
+                f"step {len(order)}: removed feature {removed}, {current.size} "
+                f"features left, validation RMSE {scores[best]:.6g}"
+            )
         filled = np.r_[0, np.arange(stop, m + 1)]
         if not np.all(np.isfinite(path[filled])):
             bad = filled[~np.isfinite(path[filled])]

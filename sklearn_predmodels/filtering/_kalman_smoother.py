@@ -1,6 +1,7 @@
 """KalmanSmoother: vehicle-kinematics filtering of noisy positions (seed ch. 3.4-3.5)."""
 
 import math
+import time
 from numbers import Integral, Real
 
 import numpy as np
@@ -12,6 +13,7 @@ from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..utils._memory import check_memory
+from ..utils._progress import VerboseReporter
 from ._ekf import (
     block_layout,
     block_loglik,
@@ -20,7 +22,7 @@ from ._ekf import (
     vehicle_ekf_filter,
 )
 from ._motion_models import MOTION_MODELS, dead_reckoning
-from ._particle_filter import particle_filter
+from ._particle_filter import RESAMPLING_SCHEMES, particle_filter
 
 __all__ = ["KalmanSmoother"]
 
@@ -227,11 +229,27 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         Independent particle-filter runs; ``predict`` averages them,
         ``predict_runs`` returns each and ``run_rmse`` the mean and standard
         deviation of their RMSEs (seed Table 3.1, "(mu, sigma)").
+    resampling : {"systematic", "stratified", "residual", "multinomial"} or callable, \
+            default="systematic"
+        Resampling scheme of ``method="pf"``: the schemes of
+        ``filterpy.monte_carlo``, batched over runs and drawn from the
+        generator seeded by ``random_state`` (equal to filterpy's functions on
+        the same uniform draws; ``"residual"`` forms the residuals as
+        ``N w - floor(N w)``, see
+        :func:`~sklearn_predmodels.filtering._particle_filter.residual_resample`).
+        A callable ``f(weights) -> indexes`` is applied to each run's weights,
+        e.g. ``filterpy.monte_carlo.systematic_resample`` itself; filterpy's
+        functions draw from NumPy's global generator, which ``random_state``
+        does not seed.
     random_state : int, RandomState instance or None, default=None
         Seeds the particle filter and the composed-mode folds.
     verbose : int, default=0
-        Report the estimated noises and likelihood; while noises are fitted
-        by maximum likelihood, also every 20th EKF pass (long sequences).
+        Progress lines through the ``"sklearn_predmodels"`` logger (printed
+        when logging is not configured; see
+        :mod:`sklearn_predmodels.utils._progress`): the estimated noises and
+        likelihood; while noises are fitted by maximum likelihood, also every
+        20th EKF pass (long sequences); each particle-filter run (particles,
+        rows, scheme, seconds). 0 is silent.
 
     Attributes
     ----------
@@ -259,8 +277,8 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
     sequences with varying sampling periods, or missing rows, share one
     ``process_noise``. The EKF updates with ``P = P^- - K S K^T``, which equals
     (3.14). The extended RTS smoother reuses the forward Jacobians. The
-    particle filter is a bootstrap filter with systematic resampling at every
-    observed row; rows without observations keep uniform weights (seed 3.5.1).
+    particle filter is a bootstrap filter that resamples (``resampling``,
+    systematic by default) at every observed row; rows without observations keep uniform weights (seed 3.5.1).
 
     Noise estimation. ``sigma_e`` follows the seed (the RMS error of the
     observations against ``y``). The seed leaves ``Sigma_omega`` open; here it
@@ -303,6 +321,12 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
     (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default, about
     2.4 million rows) refuses larger inputs before any pass.
 
+    *Sample weights.* ``fit`` takes no ``sample_weight``. The rows are the
+    time steps of one sequence linked by the motion model (3.9); a weight per
+    row can only mean a scaled observation noise ``sigma_e^2 / w_i`` in the
+    update (3.13)-(3.15), which is possible but not implemented. A missing
+    observation (NaN) is the supported way to leave a row out of the update.
+
     References
     ----------
     Seed dissertation, chapter 3, eqs. (3.9)-(3.15), section 3.5, Table 3.1,
@@ -338,6 +362,7 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         "initial_covariance": ["array-like", None],
         "n_particles": [Interval(Integral, 1, None, closed="left")],
         "n_runs": [Interval(Integral, 1, None, closed="left")],
+        "resampling": [StrOptions(set(RESAMPLING_SCHEMES)), callable],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -356,6 +381,7 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         initial_covariance=None,
         n_particles=800,
         n_runs=1,
+        resampling="systematic",
         random_state=None,
         verbose=0,
     ):
@@ -370,6 +396,7 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         self.initial_covariance = initial_covariance
         self.n_particles = n_particles
         self.n_runs = n_runs
+        self.resampling = resampling
         self.random_state = random_state
         self.verbose = verbose
 
@@ -622,8 +649,8 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
         def report(ll):
             n_passes[0] += 1
             if self.verbose and n_passes[0] % 20 == 0:
-                print(
-                    f"[KalmanSmoother] maximum likelihood ({what}): EKF pass "
+                self._report(
+                    f"maximum likelihood ({what}): EKF pass "
                     f"{n_passes[0]}, log-likelihood {ll:.4f}"
                 )
             return -ll if np.isfinite(ll) else np.inf
@@ -657,11 +684,10 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             res, n_fev = self._blocked_search(
                 obs, C, start, unpack, prior0, sequential, report, nelder_mead
             )
-        if self.verbose:
-            print(
-                f"[KalmanSmoother] maximum likelihood: {res.nit} iterations, "
-                f"{n_fev} EKF passes" + (" (blocked)" if blocked else "")
-            )
+        self._report(
+            f"maximum likelihood: {res.nit} iterations, "
+            f"{n_fev} EKF passes" + (" (blocked)" if blocked else "")
+        )
         return unpack(res.x)
 
     def _blocked_search(
@@ -831,12 +857,11 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             self._run_ekf(obs, C, sigma_e, q, train_prior, keep=())["log_likelihood"]
         ) - float(np.isfinite(obs).sum()) * math.log(unit)
         self._pf_seed = int(rng.randint(2**31 - 1))
-        if self.verbose:
-            print(
-                f"[KalmanSmoother] sigma_e={self.observation_noise_:.4g} "
-                f"q_position={self.process_noise_[0]:.4g} "
-                f"q_heading={q[1]:.4g} log-likelihood={self.log_likelihood_:.4f}"
-            )
+        self._report(
+            f"sigma_e={self.observation_noise_:.4g} "
+            f"q_position={self.process_noise_[0]:.4g} "
+            f"q_heading={q[1]:.4g} log-likelihood={self.log_likelihood_:.4f}"
+        )
         return self
 
     # ------------------------------------------------------------ prediction
@@ -860,10 +885,20 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             return states
         return states, covariances * np.outer(d, d)
 
+    def _report(self, message, level=1):
+        VerboseReporter("KalmanSmoother", self.verbose)(message, level)
+
     def _run_pf(self, obs, C, snapshot_steps=()):
         x0, P0 = self._prior(obs, C, self._sigma)
         m = obs.shape[1]
-        return particle_filter(
+        scheme = getattr(self.resampling, "__name__", self.resampling)
+        self._report(
+            f"particle filter: {self.n_runs} run(s) x {self.n_particles} particles "
+            f"over {len(obs)} rows ({int(np.isfinite(obs).any(axis=1).sum())} "
+            f"observed), {scheme} resampling"
+        )
+        start = time.perf_counter()
+        result = particle_filter(
             x0,
             P0,
             C,
@@ -877,7 +912,10 @@ class KalmanSmoother(RegressorMixin, BaseEstimator):
             n_runs=self.n_runs,
             rng=np.random.default_rng(self._pf_seed),
             snapshot_steps=snapshot_steps,
+            resampling=self.resampling,
         )
+        self._report(f"particle filter: done in {time.perf_counter() - start:.2f} s")
+        return result
 
     def predict_states(self, X):
         """States and covariances ``P_i`` of every row (seed Figure 3.3).

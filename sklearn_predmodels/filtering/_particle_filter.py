@@ -10,6 +10,25 @@ import numpy as np
 
 from ._motion_models import transition
 
+#: the resampling schemes of ``filterpy.monte_carlo``, batched over runs
+RESAMPLING_SCHEMES = ("systematic", "stratified", "residual", "multinomial")
+
+
+def _batched_searchsorted(cumsum, values, side):
+    """``searchsorted(cumsum[r], values[r], side)`` for every row ``r`` at once.
+
+    ``cumsum`` rows lie in ``[0, 1]`` and ``values`` in ``[0, 1)``: shifting
+    row ``r`` of both by ``2 r`` makes one sorted array of all rows.
+    """
+    n_runs, n = cumsum.shape
+    if n_runs == 1:
+        return np.searchsorted(cumsum[0], values[0], side=side)[None]
+    shift = 2.0 * np.arange(n_runs)[:, None]
+    flat = np.searchsorted(
+        (cumsum + shift).ravel(), (values + shift).ravel(), side=side
+    )
+    return flat.reshape(values.shape) - n * np.arange(n_runs)[:, None]
+
 
 def systematic_resample(weights, offsets):
     """Systematic resampling of each row of ``weights``.
@@ -31,20 +50,141 @@ def systematic_resample(weights, offsets):
     """
     weights = np.atleast_2d(np.asarray(weights, dtype=float))
     offsets = np.asarray(offsets, dtype=float).reshape(-1)
-    n_runs, n = weights.shape
-    positions = (offsets[:, None] + np.arange(n)) / n
+    n = weights.shape[1]
+    return _stratified_positions(weights, (offsets[:, None] + np.arange(n)) / n)
+
+
+def _stratified_positions(weights, positions):
+    """First ``j`` with ``position < cumsum(w)[j]`` (filterpy's loop), per row."""
+    n = weights.shape[1]
     cumsum = np.cumsum(weights, axis=1)
     cumsum[:, -1] = np.maximum(cumsum[:, -1], 1.0)
-    if n_runs == 1:
-        idx = np.searchsorted(cumsum[0], positions[0], side="right")[None]
-    else:
-        # one searchsorted for every run: shift run r by 2 r
-        shift = 2.0 * np.arange(n_runs)[:, None]
-        flat = np.searchsorted(
-            (cumsum + shift).ravel(), (positions + shift).ravel(), side="right"
-        )
-        idx = flat.reshape(n_runs, n) - n * np.arange(n_runs)[:, None]
+    idx = _batched_searchsorted(cumsum, positions, "right")
     return np.clip(idx, 0, n - 1)
+
+
+def stratified_resample(weights, uniforms):
+    """Stratified resampling of each row: one uniform draw per stratum.
+
+    Equals ``filterpy.monte_carlo.stratified_resample`` for one row when
+    ``uniforms`` holds its ``N`` draws: position ``i`` is ``(u_i + i) / N``.
+
+    Parameters
+    ----------
+    weights : ndarray of shape (n_runs, n_particles)
+    uniforms : ndarray of shape (n_runs, n_particles)
+        Uniform draws in [0, 1).
+
+    Returns
+    -------
+    indexes : ndarray of int of shape (n_runs, n_particles)
+    """
+    weights = np.atleast_2d(np.asarray(weights, dtype=float))
+    uniforms = np.atleast_2d(np.asarray(uniforms, dtype=float))
+    n = weights.shape[1]
+    return _stratified_positions(weights, (uniforms + np.arange(n)) / n)
+
+
+def multinomial_resample(weights, uniforms):
+    """Multinomial resampling of each row: ``N`` independent draws.
+
+    Equals ``filterpy.monte_carlo.multinomial_resample`` for one row when
+    ``uniforms`` holds its ``N`` draws (``searchsorted`` on the cumulative
+    weights, the last set to one).
+
+    Parameters
+    ----------
+    weights : ndarray of shape (n_runs, n_particles)
+    uniforms : ndarray of shape (n_runs, n_particles)
+        Uniform draws in [0, 1).
+
+    Returns
+    -------
+    indexes : ndarray of int of shape (n_runs, n_particles)
+    """
+    weights = np.atleast_2d(np.asarray(weights, dtype=float))
+    uniforms = np.atleast_2d(np.asarray(uniforms, dtype=float))
+    cumsum = np.cumsum(weights, axis=1)
+    cumsum[:, -1] = 1.0
+    idx = _batched_searchsorted(cumsum, uniforms, "left")
+    return np.clip(idx, 0, weights.shape[1] - 1)
+
+
+def residual_resample(weights, uniforms):
+    """Residual resampling of each row (Liu & Chen, 1998).
+
+    Particle ``j`` first gets ``floor(N w_j)`` copies; the remaining
+    ``N - k`` particles are drawn multinomially from the residual weights
+    ``N w_j - floor(N w_j)``, from the first ``N - k`` entries of the row of
+    ``uniforms``. filterpy's ``residual_resample`` (1.4.5 to 2.0.0) forms the
+    residuals as ``w_j - floor(N w_j)``, negative wherever a particle got a
+    copy, which biases the draw (with ``w = (0.05, 0.45, 0.3, 0.2)`` it never
+    picks the last particle's residual 0.8); the deterministic copies and the
+    search on the residuals are the same here and there.
+
+    Parameters
+    ----------
+    weights : ndarray of shape (n_runs, n_particles)
+    uniforms : ndarray of shape (n_runs, n_particles)
+        Uniform draws in [0, 1); row ``r`` uses its first ``N - k_r``.
+
+    Returns
+    -------
+    indexes : ndarray of int of shape (n_runs, n_particles)
+    """
+    weights = np.atleast_2d(np.asarray(weights, dtype=float))
+    uniforms = np.atleast_2d(np.asarray(uniforms, dtype=float))
+    n_runs, n = weights.shape
+    scaled = n * weights
+    copies = np.floor(scaled).astype(np.int64)
+    k = copies.sum(axis=1)
+    cols = np.arange(n)
+    indexes = np.empty((n_runs, n), dtype=np.int64)
+    deterministic = cols < k[:, None]
+    indexes[deterministic] = np.repeat(np.tile(cols, n_runs), copies.ravel())
+    residual = scaled - copies
+    total = residual.sum(axis=1, keepdims=True)
+    residual /= np.where(total > 0, total, 1.0)
+    cumsum = np.cumsum(residual, axis=1)
+    cumsum[:, -1] = 1.0
+    drawn = np.clip(_batched_searchsorted(cumsum, uniforms, "left"), 0, n - 1)
+    indexes[~deterministic] = drawn[cols < (n - k)[:, None]]
+    return indexes
+
+
+def resample(weights, scheme, rng):
+    """Indexes of the resampled particles of every run, by ``scheme``.
+
+    Parameters
+    ----------
+    weights : ndarray of shape (n_runs, n_particles)
+        Normalised weights.
+    scheme : str or callable
+        One of :data:`RESAMPLING_SCHEMES` (batched, draws from ``rng``), or a
+        callable ``scheme(w) -> indexes`` applied to each run's weights, e.g.
+        ``filterpy.monte_carlo.systematic_resample`` (which draws from
+        NumPy's global generator).
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    indexes : ndarray of int of shape (n_runs, n_particles)
+    """
+    n_runs, n = weights.shape
+    if callable(scheme):
+        return np.stack([np.asarray(scheme(w), dtype=np.int64) for w in weights])
+    if scheme == "systematic":
+        return systematic_resample(weights, rng.random(n_runs))
+    uniforms = rng.random((n_runs, n))
+    if scheme == "stratified":
+        return stratified_resample(weights, uniforms)
+    if scheme == "multinomial":
+        return multinomial_resample(weights, uniforms)
+    if scheme == "residual":
+        return residual_resample(weights, uniforms)
+    raise ValueError(
+        f"resampling must be one of {RESAMPLING_SCHEMES} or a callable; got {scheme!r}."
+    )
 
 
 def _noise_factors(Q, n):
@@ -84,6 +224,7 @@ def particle_filter(
     n_runs=1,
     rng=None,
     snapshot_steps=(),
+    resampling="systematic",
 ):
     """Bootstrap (sampling-importance-resampling) particle filter.
 
@@ -108,6 +249,8 @@ def particle_filter(
     snapshot_steps : iterable of int
         Rows at which to return run 0's particles and (pre-resampling) weights
         (seed Figure 3.10).
+    resampling : str or callable, default="systematic"
+        See :func:`resample`.
 
     Returns
     -------
@@ -145,7 +288,7 @@ def particle_filter(
             estimates[:, i] = np.einsum("rp,rpk->rk", w, particles)
             if i in snapshot_steps:
                 snapshots[i] = (particles[0].copy(), w[0].copy())
-            idx = systematic_resample(w, rng.random(n_runs))
+            idx = resample(w, resampling, rng)
             particles = np.take_along_axis(particles, idx[..., None], axis=1)
         else:
             estimates[:, i] = particles.mean(axis=1)

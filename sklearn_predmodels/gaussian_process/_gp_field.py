@@ -12,9 +12,9 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
-from threadpoolctl import threadpool_limits
 
 from ..utils._memory import check_memory
+from ..utils._progress import VerboseReporter
 from ._se_ard import (
     LOG_2PI,
     batched_minimize,
@@ -25,6 +25,7 @@ from ._se_ard import (
     inverse_covariances,
     se_ard_log_marginal_likelihood,
     se_ard_predict,
+    single_threaded_blas,
 )
 
 _JITTER = 1e-10  # scikit-learn's default ``alpha`` of GaussianProcessRegressor
@@ -170,13 +171,25 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         fit also stops when its relative decrease falls below ``1e-10``, or when
         its line search finds no decrease left at working precision).
     n_jobs : int or None, default=None
-        Threads for the hyperparameter search, each optimising a group of
-        features (None means 1, -1 all cores; 0 is refused). The result does
-        not depend on it.
+        Workers for the hyperparameter search and the predictive maps, each
+        handling a contiguous group of features, through
+        ``joblib.Parallel(n_jobs=n_jobs, prefer="threads")``: the active joblib
+        backend (``joblib.parallel_backend``: threading, loky, dask, ...)
+        receives the work. None means 1 (serial, in the calling thread) unless
+        a backend context sets the number of workers; -1 all cores; 0 is
+        refused. The result does not depend on it (the features' problems are
+        independent). BLAS runs single-threaded during the fit (a
+        ``threadpoolctl.threadpool_limits`` block shared by concurrent fits:
+        the last one to return restores the limits the first one found).
     random_state : int, RandomState instance or None, default=None
         Draws the restarts.
     verbose : int, default=0
-        Progress messages (1: per fit stage; 2: per batched evaluation).
+        Progress lines through the ``"sklearn_predmodels"`` logger (printed
+        when logging is not configured; see
+        :mod:`sklearn_predmodels.utils._progress`): 1 per fit stage (with the
+        number of GPs converged), 2 also per Newton iteration of the
+        hyperparameter search (GPs converged and running), 3 also per batched
+        evaluation. 0 is silent.
 
     Attributes
     ----------
@@ -262,6 +275,13 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
     raises a ``ValueError``, as it does when a feature's covariance is not
     positive definite at any start (duplicate positions with a noise bound
     near zero).
+
+    *Sample weights.* ``fit`` takes no ``sample_weight``. In the likelihood
+    (2.4) a weight has one consistent reading, a per-position noise scaling
+    (``sigma_eps^2 / w_i`` on the diagonal of ``R``, heteroscedastic noise, as
+    an array ``alpha`` does in scikit-learn's ``GaussianProcessRegressor``). That
+    is possible but not implemented; a ``TypeError`` is raised rather than the
+    weights being ignored.
 
     References
     ----------
@@ -460,10 +480,8 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         starts = [np.clip(start, lower, upper)]
         for _ in range(self.n_restarts):
             starts.append(rng.uniform(lower, upper))
-        if self.verbose:
-            print(
-                f"[GPFieldLocalizer] fitting {m} GPs on {n} positions ({len(starts)} start(s) each)"
-            )
+        report = VerboseReporter("GPFieldLocalizer", self.verbose)
+        report(f"fitting {m} GPs on {n} positions ({len(starts)} start(s) each)")
         try:
             theta, lml, n_iter, converged = fit_se_ard(
                 S,
@@ -494,6 +512,11 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
                 ConvergenceWarning,
                 stacklevel=2,
             )
+        report(
+            f"hyperparameter search: {int(converged.sum())} of {m} GPs converged, "
+            f"{int(n_iter.max())} iterations at most, total log marginal "
+            f"likelihood {float(lml.sum()):.6g}"
+        )
         self.hyperparameters_ = np.exp(theta)
         self.log_marginal_likelihood_ = lml
         self.n_iter_ = n_iter
@@ -506,10 +529,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
                 "fitted hyperparameters; raise the lower bound of noise_std_bounds."
             )
         self.grid_ = grid
-        if self.verbose:
-            print(
-                f"[GPFieldLocalizer] predictive maps on {self.grid_.shape[0]} candidate positions"
-            )
+        report(f"predictive maps on {self.grid_.shape[0]} candidate positions")
         # the regular grid is a Cartesian product: factorised kernel evaluation
         self.mean_map_, self.variance_map_ = se_ard_predict(
             theta,
@@ -653,7 +673,7 @@ class GPFieldLocalizer(RegressorMixin, BaseEstimator):
         S_hat = self.grid_[best].copy()
         if self.refine and Z.shape[0]:
             # many small products: BLAS threads would only spin between them
-            with threadpool_limits(limits=1, user_api="blas"):
+            with single_threaded_blas():
                 S_hat = self._refine(Z[:, subset], subset, S_hat)
         return S_hat[:, 0] if self._y_1d else S_hat
 

@@ -17,12 +17,15 @@ The covariance of the noisy observations is
 (seed eqs. (2.2)-(2.3)); ``jitter`` plays the role of scikit-learn's ``alpha``.
 """
 
-from concurrent.futures import ThreadPoolExecutor
+import threading
+from contextlib import contextmanager
 
 import numpy as np
-from joblib import effective_n_jobs
+from joblib import Parallel, delayed, effective_n_jobs
 from scipy.linalg import lapack
 from threadpoolctl import threadpool_limits
+
+from ..utils._progress import VerboseReporter
 
 LOG_2PI = np.log(2.0 * np.pi)
 # bytes of scratch memory one block of work (features or positions) may use.
@@ -202,6 +205,65 @@ class _SEARDEvaluator:
         return lml, grad, 0.5 * (H + H.T)
 
 
+_BLAS_LOCK = threading.Lock()
+_BLAS_STATE = {"users": 0, "limiter": None}
+
+
+@contextmanager
+def single_threaded_blas():
+    """BLAS limited to one thread while any caller is inside; restored after the last.
+
+    ``threadpool_limits`` is process-wide and restores what it saw on entry,
+    so two threads fitting at once (e.g. under ``BackwardElimination`` or
+    ``GridSearchCV`` with a threading backend) would, with one block each,
+    leave whichever limit the later exit restores: 1 for good if the first to
+    enter leaves first. Here the first caller in sets the limit and the last
+    one out restores the limits found by the first.
+    """
+    with _BLAS_LOCK:
+        if _BLAS_STATE["users"] == 0:
+            _BLAS_STATE["limiter"] = threadpool_limits(limits=1, user_api="blas")
+        _BLAS_STATE["users"] += 1
+    try:
+        yield
+    finally:
+        with _BLAS_LOCK:
+            _BLAS_STATE["users"] -= 1
+            if _BLAS_STATE["users"] == 0:
+                _BLAS_STATE["limiter"].restore_original_limits()
+                _BLAS_STATE["limiter"] = None
+
+
+def _feature_groups(m, n_jobs):
+    """Contiguous groups of the ``m`` features, one per worker of the active backend.
+
+    ``effective_n_jobs`` reads the active joblib backend (``parallel_backend``
+    / ``parallel_config``), so ``n_jobs=None`` is one group (serial) outside
+    such a context and the context's worker count inside it.
+    """
+    n_groups = max(1, min(effective_n_jobs(n_jobs), m))
+    return np.array_split(np.arange(m), n_groups)
+
+
+def _run_groups(function, groups, n_jobs):
+    """``[function(g) for g in groups]`` through ``joblib.Parallel`` (threads preferred).
+
+    The work goes to the active joblib backend (threading, loky, dask, or a
+    registered custom one); a single group runs in the calling thread. BLAS is
+    limited to one thread inside :func:`single_threaded_blas`, which restores
+    the previous limits on exit (the many small dense products of these fits gain
+    nothing from BLAS threads, which spin and thrash when the cores are
+    shared); parallelism comes from the feature groups, whose NumPy and LAPACK
+    calls release the GIL.
+    """
+    with single_threaded_blas():
+        if len(groups) == 1:
+            return [function(groups[0])]
+        return Parallel(n_jobs=n_jobs, prefer="threads")(
+            delayed(function)(group) for group in groups
+        )
+
+
 def se_ard_log_marginal_likelihood(
     theta, S, Z, *, jitter=1e-10, eval_gradient=False, eval_hessian=False
 ):
@@ -268,6 +330,7 @@ def batched_minimize(
     max_step=2.0,
     max_backtracks=30,
     value=None,
+    callback=None,
 ):
     """Minimise ``b`` independent smooth problems with box bounds in lockstep.
 
@@ -301,6 +364,9 @@ def batched_minimize(
         search evaluates only ``f`` at the trial points after the first (a
         full step is usually accepted, so the first trial is evaluated with
         ``fun``), and calls ``fun`` once at each point accepted that way.
+    callback : callable or None, default=None
+        ``callback(iteration, n_running, n_converged)`` after every iteration
+        (progress reports).
 
     Returns
     -------
@@ -440,6 +506,8 @@ def batched_minimize(
         flat = np.abs(descent) <= 1e-10 * np.maximum(np.abs(f[idx]), 1.0)
         converged[idx[(rel & accepted) | (stalled & flat)]] = True
         running[idx[finished]] = False
+        if callback is not None:
+            callback(int(n_iter.max()), int(running.sum()), int(converged.sum()))
     # final gradient test for problems stopped by ftol/stalling
     span = upper - lower
     at_lower = x <= lower + 1e-10 * np.maximum(span, 1.0)
@@ -473,9 +541,13 @@ def fit_se_ard(
     lower, upper : ndarray of shape (m, d + 2)
         Bounds on the log hyperparameters.
     n_jobs : int or None, default=None
-        Threads, each optimising one contiguous group of features (joblib's
-        convention: None is 1, -1 all cores). The features' problems are
-        independent, so the result does not depend on ``n_jobs``.
+        Workers of ``joblib.Parallel(prefer="threads")``, each optimising one
+        contiguous group of features (joblib's convention: None is 1 unless a
+        ``parallel_backend`` context sets it, -1 all cores). The features'
+        problems are independent, so the result does not depend on ``n_jobs``.
+    verbose : int, default=0
+        Progress through the ``"sklearn_predmodels"`` logger (see
+        :mod:`sklearn_predmodels.utils._progress`).
 
     Returns
     -------
@@ -488,8 +560,7 @@ def fit_se_ard(
     """
     theta0 = np.asarray(theta0, dtype=float)
     m = theta0.shape[1]
-    n_groups = max(1, min(effective_n_jobs(n_jobs), m))
-    groups = np.array_split(np.arange(m), n_groups)
+    groups = _feature_groups(m, n_jobs)
 
     def fit_group(cols):
         return _fit_se_ard_group(
@@ -502,23 +573,24 @@ def fit_se_ard(
             max_iter=max_iter,
             gtol=gtol,
             verbose=verbose,
+            label=(
+                f"features {cols[0]}-{cols[-1]}" if len(groups) > 1 else "all features"
+            ),
         )
 
-    # many small dense problems: BLAS threads only add synchronisation overhead
-    # here (and thrash when the cores are shared), so BLAS runs single-threaded
-    # and the cores are used by optimising groups of features in parallel
-    # threads (NumPy and LAPACK release the GIL)
-    with threadpool_limits(limits=1, user_api="blas"):
-        if n_groups == 1:
-            results = [fit_group(groups[0])]
-        else:
-            with ThreadPoolExecutor(max_workers=n_groups) as pool:
-                results = list(pool.map(fit_group, groups))
+    results = _run_groups(fit_group, groups, n_jobs)
     return tuple(np.concatenate(parts) for parts in zip(*results))
 
 
-def _fit_se_ard_group(S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, verbose):
-    """:func:`fit_se_ard` for one group of features, in the calling thread."""
+def _fit_se_ard_group(
+    S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, verbose, label
+):
+    """:func:`fit_se_ard` for one group of features, in the calling thread.
+
+    Progress (``"sklearn_predmodels"`` logger): ``verbose >= 2`` one line per
+    Newton iteration (GPs converged and still running) and one when the group
+    is done, ``verbose >= 3`` also one per batched evaluation.
+    """
     r, m, p = theta0.shape
     # the batch is (start, feature) pairs flattened; feature of row i is i % m
     feat = np.tile(np.arange(m), r)
@@ -527,6 +599,15 @@ def _fit_se_ard_group(S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, ver
     Zt = np.ascontiguousarray(Z.T)
     evaluator = _SEARDEvaluator(S, jitter)
     calls = [0]
+    report = VerboseReporter("GPFieldLocalizer", verbose)
+    n_problems = r * m
+
+    def progress(iteration, n_running, n_converged):
+        report(
+            f"{label}: iteration {iteration}, {n_converged} of {n_problems} "
+            f"GPs converged, {n_running} running",
+            2,
+        )
 
     def fun(x, index, need_hessian):
         calls[0] += 1
@@ -538,8 +619,8 @@ def _fit_se_ard_group(S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, ver
             f[i], g[i] = -lml, -grad
             if need_hessian:
                 Hs[i] = -H
-        if verbose > 1:
-            print(f"[GPFieldLocalizer] evaluation {calls[0]}: {index.size} GPs running")
+        if report.enabled(3):
+            report(f"{label}: evaluation {calls[0]}, {index.size} GPs evaluated", 3)
         return f, g, Hs
 
     def value(x, index):
@@ -559,6 +640,12 @@ def _fit_se_ard_group(S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, ver
         # relative decrease is negligible; L-BFGS-B's default is 2.2e-9
         ftol=1e-10,
         value=value,
+        callback=progress if report.enabled(2) else None,
+    )
+    report(
+        f"{label}: done after {int(n_iter.max())} iterations, "
+        f"{int(conv.sum())} of {n_problems} GPs converged",
+        2,
     )
     f = np.where(np.isfinite(f), f, np.inf).reshape(r, m)
     best = np.argmin(f, axis=0)
@@ -622,16 +709,19 @@ def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
         blocks = [(start, min(start + step, q)) for start in range(0, q, step)]
         D_new = np.moveaxis((S[:, None, :] - S_new[None, :, :]) ** 2, -1, 0)  # (d,n,q)
     width = max(hi - lo for lo, hi in blocks)
-    mean = np.empty((m, q))
-    var = np.empty((m, q))
 
     def maps_of(features):
+        """Mean and variance maps of ``features``, returned (not written in
+        place) so that a backend running tasks in other processes works."""
         Ct_buffer = np.empty(n * width)
         V_buffer = np.empty(n * width)
-        for j in features:
-            feature_maps(j, Ct_buffer, V_buffer)
+        mean = np.empty((len(features), q))
+        var = np.empty((len(features), q))
+        for i, j in enumerate(features):
+            feature_maps(j, Ct_buffer, V_buffer, mean[i], var[i])
+        return mean, var
 
-    def feature_maps(j, Ct_buffer, V_buffer):
+    def feature_maps(j, Ct_buffer, V_buffer, mean_j, var_j):
         sf2 = np.exp(2.0 * theta[j, 0])
         coef = -0.5 * np.exp(-2.0 * theta[j, 2:])
         L_inv, _ = lapack.dtrtri(L[j].T, lower=0)  # (L^T)^-1, F-order upper
@@ -659,20 +749,16 @@ def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
                 np.dot(coef, D_new[:, :, lo:hi].reshape(d, -1), out=Ct.reshape(-1))
                 np.exp(Ct, out=Ct)
                 Ct *= sf2
-            np.dot(alpha[j], Ct, out=mean[j, lo:hi])
+            np.dot(alpha[j], Ct, out=mean_j[lo:hi])
             np.matmul(L_inv, Ct, out=V)
-            var[j, lo:hi] = sf2 - np.einsum("nq,nq->q", V, V)
+            var_j[lo:hi] = sf2 - np.einsum("nq,nq->q", V, V)
 
-    # as in fit_se_ard: threads over groups of features, BLAS single-threaded
+    # as in fit_se_ard: groups of features through joblib, BLAS single-threaded
     # (many mid-sized products; OpenBLAS threads spinning between calls cost
     # more than they gain on few cores)
-    groups = np.array_split(np.arange(m), max(1, min(effective_n_jobs(n_jobs), m)))
-    with threadpool_limits(limits=1, user_api="blas"):
-        if len(groups) == 1:
-            maps_of(groups[0])
-        else:
-            with ThreadPoolExecutor(max_workers=len(groups)) as pool:
-                list(pool.map(maps_of, groups))
+    parts = _run_groups(maps_of, _feature_groups(m, n_jobs), n_jobs)
+    mean = np.concatenate([part[0] for part in parts])
+    var = np.concatenate([part[1] for part in parts])
     np.maximum(var, 0.0, out=var)
     return mean, var
 
@@ -695,7 +781,8 @@ def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, n_jobs=None):
         products of ``d`` small factors: ``sum(len(a))`` exponentials per
         training point instead of ``prod(len(a))``.
     n_jobs : int or None, default=None
-        Threads over groups of features (joblib's convention).
+        Workers over groups of features (``joblib.Parallel``, threads
+        preferred; joblib's convention).
 
     Returns
     -------

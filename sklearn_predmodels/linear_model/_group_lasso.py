@@ -249,6 +249,14 @@ class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
     (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default) refuses a
     larger ``alphas`` before fitting.
 
+    Sample weights: ``fit`` takes no ``sample_weight``. Weighted least
+    squares in (3.6) is well defined (rows scaled by ``sqrt(w_i)`` after a
+    weighted standardisation, and a weighted validation RMSE). scikit-learn 1.9's
+    ``MultiTaskLasso.fit`` accepts ``sample_weight``, but the regularisation
+    path is computed with ``enet_path``, which does not, and the
+    standardisation and the selection of ``alpha`` would need the weights too;
+    not implemented.
+
     References
     ----------
     Seed dissertation, chapter 3, eqs. (3.3)-(3.6), Figures 3.1, 3.4, Table 3.1.
