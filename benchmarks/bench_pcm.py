@@ -6,11 +6,22 @@ and the Gauss design; chaospy projects by quadrature (``fit_quadrature``), we
 solve (5.11) axis by axis. At the Gauss design the two are the same expansion,
 so predictions must agree to ~1e-8.
 
-Run: python benchmarks/bench_pcm.py
+Part 2 (``--scale``): the least-squares fit with 8 inputs (order 3: 6,561 terms,
+13,122 samples) by the blocked normal equations, against the previous solver
+(LAPACK ``gelsd`` on the whole design) and chaospy's ``fit_regression`` (at 5
+inputs: its tensor basis of 8 inputs cannot be evaluated in minutes); and the
+peak memory (tracemalloc) of a collocation fit and a predict with 4^7 = 16,384
+terms x 221 outputs, against the unblocked code of an earlier commit
+(``--old REV``, read with ``git show``).
+
+Run: python benchmarks/bench_pcm.py [--scale [--old REV]]
 """
 
 import os
 import platform
+import sys
+import time
+import tracemalloc
 
 import numpy as np
 from _timing import best_of
@@ -142,5 +153,119 @@ def main():
     )
 
 
+def _peak(fn, *args):
+    tracemalloc.start()
+    try:
+        start = time.perf_counter()
+        out = fn(*args)
+        return time.perf_counter() - start, tracemalloc.get_traced_memory()[1], out
+    finally:
+        tracemalloc.stop()
+
+
+def _old_lstsq(X, Y, pcm):
+    """The previous least-squares solver: gelsd on the whole design matrix."""
+    from scipy import linalg
+
+    from sklearn_predmodels.surrogate._pcm import design_matrix
+
+    return linalg.lstsq(
+        design_matrix(X, pcm.bases_, pcm.orders_), Y, lapack_driver="gelsd"
+    )[0]
+
+
+def scale():
+    import chaospy
+
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores,"
+        f" load {os.getloadavg()[0]:.2f}"
+    )
+    rng = np.random.default_rng(0)
+    print("least squares (uniform inputs on [-1, 1], 2 samples per term, 2 outputs);")
+    print("gelsd: the previous solver alone, on the bases of our fit")
+    print(
+        f"{'inputs':>6} {'terms':>6} {'samples':>8} {'ours':>8} {'gelsd':>8} {'chaospy':>8} {'max |dcoef|':>11}"
+    )
+    for d in (5, 8):
+        order = 3
+        n_terms = order**d
+        X = rng.uniform(-1, 1, (2 * n_terms, d))
+        Y = np.column_stack([np.sin(X.sum(axis=1)), np.prod(1 + 0.1 * X, axis=1)])
+        pcm = PCMSurrogate([stats.uniform(-1, 2)] * d, order=order)
+        t_ours, _ = best_of(pcm.fit, X, Y, repeat=1)
+        print(f"       ours (whole fit, bases included): {t_ours:.2f} s", flush=True)
+        t_old = time.perf_counter()
+        old = _old_lstsq(X, Y, pcm)
+        t_old = time.perf_counter() - t_old
+        diff = float(np.max(np.abs(old - pcm.coef_)))
+        t_cp = float("nan")
+        if d <= 5:
+            cp_dists = [chaospy.Uniform(-1, 1) for _ in range(d)]
+            t_cp = time.perf_counter()
+            expansion = chaospy.generate_expansion(
+                order - 1, chaospy.J(*cp_dists), cross_truncation=float("inf")
+            )
+            chaospy.fit_regression(expansion, X.T, Y)
+            t_cp = time.perf_counter() - t_cp
+        print(
+            f"{d:>6} {n_terms:>6} {2 * n_terms:>8} {t_ours:7.2f}s {t_old:7.2f}s {t_cp:7.2f}s {diff:11.1e}"
+        )
+        print(f"       load {os.getloadavg()[0]:.2f}")
+
+    print(
+        "memory: 4^7 = 16,384 terms x 221 outputs (Y: 29 MB), collocation fit, predict 5,000 rows"
+    )
+    dists = [stats.uniform(-1, 2)] * 7
+    pcm = PCMSurrogate(dists, order=4)
+    X = pcm.collocation_points()
+    s = np.linspace(0, 1, N_SITES)
+    Y = 1 + X[:, :1] * s + 0.5 * X[:, 1:2] * X[:, 6:7] ** 3 * s**2
+    Xt = rng.uniform(-1, 1, (5000, 7))
+    models = [("ours", PCMSurrogate)]
+    if "--old" in sys.argv:
+        import importlib.util
+        import pathlib
+        import subprocess
+
+        source = subprocess.run(
+            [
+                "git",
+                "show",
+                f"{sys.argv[sys.argv.index('--old') + 1]}:sklearn_predmodels/surrogate/_pcm.py",
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        path = (
+            pathlib.Path(__file__).resolve().parents[1]
+            / "sklearn_predmodels"
+            / "surrogate"
+            / "_pcm_old.py"
+        )
+        path.write_text(source)
+        try:
+            spec = importlib.util.spec_from_file_location(
+                "sklearn_predmodels.surrogate._pcm_old", path
+            )
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+        finally:
+            path.unlink()
+        models.append(("previous", module.PCMSurrogate))
+    for name, cls in models:
+        model = cls(dists, order=4)
+        t_fit, m_fit, _ = _peak(model.fit, X, Y)
+        t_pred, m_pred, P = _peak(model.predict, Xt)
+        print(
+            f"  {name:>8}: fit {t_fit:6.2f}s peak {m_fit / 2**20:7.1f} MiB; "
+            f"predict {t_pred:6.2f}s peak {m_pred / 2**20:7.1f} MiB (output {P.nbytes / 2**20:.1f} MiB)"
+        )
+
+
 if __name__ == "__main__":
-    main()
+    if "--scale" in sys.argv:
+        scale()
+    else:
+        main()

@@ -133,3 +133,34 @@ def test_units_scale_with_spacing_and_smoothing():
     # millimetre defaults on a micrometre mesh: refused before sampling ~3e10 points
     with pytest.raises(ValueError, match="spacing=0.3 would sample about"):
         maximum_diameter_curve((v * 1e3, f), n_points=11)
+
+
+@pytest.mark.parametrize("seeded", [False, True])
+def test_exact_trimesh_cylinder_is_not_zigzagged(seeded):
+    """A trimesh cylinder of radius 5: co-circular rings used to break the Voronoi step.
+
+    Without the internal joggle the centerline zigzagged to the wall (median 5.95,
+    seeded samples down to 5.13). The inscribed diameter of the 32-gon is
+    10 cos(pi / 32) = 9.952.
+    """
+    h = 40.0
+    tube = trimesh.creation.cylinder(radius=5.0, height=h)
+    kw = {"source": [0, 0, -h / 2], "target": [0, 0, h / 2]} if seeded else {}
+    d, points, _ = maximum_diameter_curve(tube, return_centerline=True, **kw)
+    interior = np.abs(points[:, 2]) < h / 2 - 6
+    assert interior.sum() > 140
+    np.testing.assert_allclose(d[interior], 10.0, rtol=0.02)
+    assert np.median(d[interior]) == pytest.approx(10 * np.cos(np.pi / 32), abs=0.01)
+    np.testing.assert_allclose(points[interior, :2], 0, atol=0.2)  # on the axis
+
+
+def test_open_mesh_is_refused():
+    tube = trimesh.creation.cylinder(radius=5.0, height=40.0)
+    top = tube.triangles_center[:, 2] > 19.9  # drop the top cap
+    open_tube = (tube.vertices, tube.faces[~top])
+    with pytest.raises(ValueError, match="not a closed.*one face only"):
+        maximum_diameter_curve(open_tube)
+    with pytest.raises(ValueError, match="not a closed"):
+        maximum_diameter_curve(trimesh.Trimesh(tube.vertices, tube.faces[~top]))
+    with pytest.raises(ValueError, match="faces: a closed surface needs"):
+        maximum_diameter_curve((tube.vertices, tube.faces[:3]))

@@ -327,3 +327,89 @@ def test_collocation_points_follow_set_params_after_fit():
     auto.set_params(order=3)
     expected = 2.0 + 2.0 * np.polynomial.legendre.leggauss(3)[0]
     np.testing.assert_allclose(auto.collocation_points().ravel(), expected, atol=1e-12)
+
+
+def _traced_peak(fn):
+    """Peak bytes traced (numpy reports its buffers to tracemalloc) while fn runs."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        out = fn()
+        return tracemalloc.get_traced_memory()[1], out
+    finally:
+        tracemalloc.stop()
+
+
+def test_memory_is_bounded_by_blocks_not_by_the_number_of_terms():
+    """4^6 = 4,096 terms x 1,000 outputs: fit and predict stay near the data's size.
+
+    Before the blocked design, predict evaluated 4,096 rows x 4,096 terms at once
+    (128 MiB, more in the row-wise Kronecker product), and fit held four to six
+    copies of the outputs (float copy, permuted, transformed, squared).
+    """
+    dists = [stats.uniform(-1, 2)] * 6
+    pcm = PCMSurrogate(dists, order=4)
+    X = pcm.collocation_points()
+    s = np.linspace(0, 1, 1000)
+    Y = 1 + X[:, :1] * s + 0.5 * X[:, 1:2] * X[:, 5:6] ** 3 * s**2  # 33 MB
+    peak, _ = _traced_peak(lambda: pcm.fit(X, Y))
+    assert pcm.fit_method_ == "collocation"
+    assert peak < Y.nbytes + 96 * 2**20  # coef_ (as large as Y) + blocks
+    Xt = np.random.default_rng(0).uniform(-1, 1, (5000, 6))
+    peak, P = _traced_peak(lambda: pcm.predict(Xt))
+    assert peak < P.nbytes + 96 * 2**20
+    truth = 1 + Xt[:, :1] * s + 0.5 * Xt[:, 1:2] * Xt[:, 5:6] ** 3 * s**2
+    np.testing.assert_allclose(P, truth, atol=1e-11)
+    np.testing.assert_allclose(pcm.mean_, 1.0, atol=1e-12)
+    # variance: x0 s (var 1/3) and 0.5 x1 x6^3 s^2 (var 0.25 / 3 / 7)
+    np.testing.assert_allclose(pcm.variance_, s**2 / 3 + 0.25 * s**4 / 21, rtol=1e-10)
+
+
+def test_memory_guard_names_what_to_change():
+    from sklearn_predmodels.utils import MemoryBudgetError, memory_budget
+
+    pcm = PCMSurrogate([stats.uniform(-1, 2)] * 6, order=4)  # 4,096 terms
+    X = np.random.default_rng(0).uniform(-1, 1, (5000, 6))
+    with memory_budget(64 * 2**20):
+        with pytest.raises(
+            MemoryBudgetError, match=r"\(4096, 4096\) Gram matrix.*order"
+        ):
+            pcm.fit(X, X[:, 0])
+        with pytest.raises(MemoryBudgetError, match=r"coefficient matrix.*outputs"):
+            pcm.fit(X[:10], np.zeros((10, 3000)))
+
+
+@pytest.mark.parametrize("n_outputs", [1, 3])
+def test_blocked_normal_equations_equal_the_svd_solution(n_outputs):
+    """The Gram (semi-normal equation) path against LAPACK gelsd on the whole design."""
+    from scipy import linalg
+
+    from sklearn_predmodels.surrogate._pcm import _GRAM_ROWS, design_matrix
+
+    rng = np.random.default_rng(3)
+    n = _GRAM_ROWS + 17  # two blocks, a ragged last one
+    X = np.column_stack(
+        [rng.uniform(-1, 2, n), rng.normal(0.5, 2, n), rng.beta(2, 3, n)]
+    )
+    Y = np.column_stack([np.sin(X.sum(axis=1) + k) for k in range(n_outputs)])
+    pcm = PCMSurrogate(MIXED, order=[5, 6, 4]).fit(X, Y[:, 0] if n_outputs == 1 else Y)
+    K = design_matrix(X, pcm.bases_, pcm.orders_)
+    ref = linalg.lstsq(K, Y, lapack_driver="gelsd")[0]
+    np.testing.assert_allclose(pcm.coef_, ref, rtol=1e-9, atol=1e-11)
+
+
+def test_rank_deficient_tall_design_falls_back_to_the_minimum_norm_solution():
+    """Many samples but only 3 distinct x values for 5 terms: Cholesky fails, SVD is used."""
+    from scipy import linalg
+
+    from sklearn_predmodels.surrogate._pcm import design_matrix
+
+    X = np.repeat([[-0.5], [0.1], [0.7]], 200, axis=0)
+    y = X[:, 0] ** 2
+    pcm = PCMSurrogate([stats.uniform(-1, 2)], order=5)
+    with pytest.warns(UnderdeterminedFitWarning, match="< 5 polynomial terms"):
+        pcm.fit(X, y)
+    K = design_matrix(X, pcm.bases_, pcm.orders_)
+    np.testing.assert_allclose(pcm.coef_[:, 0], linalg.lstsq(K, y)[0], atol=1e-10)
+    np.testing.assert_allclose(pcm.predict(X), y, atol=1e-10)

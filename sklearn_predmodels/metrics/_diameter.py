@@ -19,6 +19,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
+from ..utils._memory import check_memory
+
 __all__ = ["maximum_diameter_curve"]
 
 # the dense surface sampling is refused beyond this many lattice points (memory)
@@ -50,11 +52,44 @@ def _as_mesh(mesh):
         raise ValueError(
             f"mesh faces must be integers of shape (n_faces, 3); got {faces.shape}."
         )
+    if len(faces) < 4:
+        raise ValueError(f"mesh has {len(faces)} faces: a closed surface needs >= 4.")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise ValueError("mesh faces index vertices that do not exist.")
     if not np.all(np.isfinite(vertices)):
         raise ValueError("mesh vertices contain NaN or infinity.")
-    return vertices, faces.astype(np.int64)
+    faces = faces.astype(np.int64)
+    _check_closed(faces)
+    return vertices, faces
+
+
+def _check_closed(faces):
+    """Raise unless every edge is shared by exactly two faces (a closed surface).
+
+    An open surface has no inside: the inscribed spheres and the centerline would
+    leak out of its open ends.
+    """
+    if len(faces) < 4:
+        raise ValueError(f"mesh has {len(faces)} faces: a closed surface needs >= 4.")
+    # faces with a repeated vertex (zero area, as marching cubes makes) bound nothing
+    faces = faces[
+        (faces[:, 0] != faces[:, 1])
+        & (faces[:, 1] != faces[:, 2])
+        & (faces[:, 0] != faces[:, 2])
+    ]
+    edges = np.sort(
+        np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1
+    )
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    if np.any(counts != 2):
+        n_open = int(np.sum(counts == 1))
+        n_over = int(np.sum(counts > 2))
+        raise ValueError(
+            "mesh is not a closed (watertight) surface: "
+            f"{n_open} edges belong to one face only (open boundary) and {n_over} "
+            "to more than two; cap the open ends (e.g. trimesh's fill_holes or "
+            "vmtk's capping) before computing the maximum diameter curve."
+        )
 
 
 def _vertex_normals(vertices, faces):
@@ -100,6 +135,13 @@ def _interior_voronoi(vertices, normals, surface_tree):
     tetrahedron's four vertices and its ball is (nearly) empty of surface points,
     i.e. it is the centre of an inscribed sphere.
     """
+    # a tiny deterministic joggle (1e-7 of the bounding-box diagonal) breaks the
+    # co-spherical ties of symmetric meshes (every ring of a trimesh cylinder is
+    # co-circular with the next), whose degenerate Delaunay tetrahedra otherwise
+    # give spurious circumcentres near the wall and a zigzag centerline
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    jitter = np.random.default_rng(0).normal(scale=1e-7 * diagonal, size=vertices.shape)
+    vertices = vertices + jitter
     try:
         tri = Delaunay(vertices)
     except QhullError as exc:
@@ -166,7 +208,9 @@ def maximum_diameter_curve(
     ----------
     mesh : trimesh.Trimesh or (vertices, faces)
         A closed triangulated surface (e.g. a capped vessel), in any length unit;
-        the diameters come back in that unit.
+        the diameters come back in that unit. Every edge must be shared by exactly
+        two faces (faces with a repeated vertex are ignored); an open surface
+        raises a ValueError.
     n_points : int, default=221
         Number of arclength samples (221 in the seed).
     source, target : array-like of shape (3,), default=None
@@ -204,7 +248,10 @@ def maximum_diameter_curve(
     Notes
     -----
     The method is vmtk's (Antiga et al. 2003, the tool that produced the
-    reference diameters): the Delaunay tetrahedra of the mesh vertices give the
+    reference diameters): the Delaunay tetrahedra of the mesh vertices (joggled
+    by 1e-7 of the bounding-box diagonal, deterministically, so that co-spherical
+    vertices, as on every ring of an exact cylinder, give no degenerate
+    tetrahedra) give the
     Voronoi vertices (circumcentres); those inside the surface (behind the outward
     normals of their four vertices, and whose ball holds no surface point) are
     centres of inscribed spheres. The centerline is the Dijkstra minimal path on
@@ -218,7 +265,17 @@ def maximum_diameter_curve(
 
     On the real vmtk test aorta (``shared/data/aaa/vmtk_aorta``) with vmtk's own
     end points as seeds, the median absolute difference to vmtk's diameters is
-    about 0.1 mm on both branches (diameters of 10-15 mm).
+    about 0.1 mm on both branches (diameters of 10-15 mm). On
+    ``trimesh.creation.cylinder(radius=5, height=40)`` the interior diameters are
+    9.84-9.96 (median 9.952, the inscribed 32-gon's ``10 cos(pi / 32)``), with or
+    without seeds; without the joggle the path zigzagged to the wall (median
+    5.5-7.7, samples down to 4.0).
+
+    Memory: the surface sampling is capped at 10 million points, and the
+    subdivision (from ``max_edge``) and the resampling (from ``n_points``) are
+    estimated first and refused above the memory budget
+    (:func:`sklearn_predmodels.utils.memory_budget`) with a
+    :class:`~sklearn_predmodels.utils.MemoryBudgetError`.
 
     References
     ----------
@@ -246,6 +303,12 @@ def maximum_diameter_curve(
         or n_points < 2
     ):
         raise ValueError(f"n_points must be an integer >= 2; got {n_points!r}.")
+    # the path is resampled on ~4 n_points steps (3 coordinates, smoothed copies)
+    check_memory(
+        8.0 * 48 * n_points,
+        f"the centerline resampling for n_points={n_points}",
+        "ask for fewer n_points (the seed uses 221)",
+    )
     for name, value in (("spacing", spacing), ("smoothing", smoothing)):
         if not isinstance(value, numbers.Real) or isinstance(value, bool):
             raise TypeError(
@@ -265,6 +328,14 @@ def maximum_diameter_curve(
         raise ValueError(f"max_edge must be > 0; got {max_edge}.")
     if edges.max() > max_edge:
         from trimesh.remesh import subdivide_to_size
+
+        # each face splits into about (longest edge / max_edge)^2 faces
+        n_faces = float(np.sum(np.ceil(edges.max(axis=1) / max_edge) ** 2))
+        check_memory(
+            8.0 * 40 * n_faces,
+            f"the subdivision to max_edge={max_edge} (about {n_faces:.3g} faces)",
+            "pass a larger max_edge (it is in mesh units)",
+        )
 
         vertices, faces = subdivide_to_size(vertices, faces, max_edge=max_edge)
     normals = _vertex_normals(vertices, faces)

@@ -5,11 +5,13 @@ from numbers import Integral
 
 import numpy as np
 from scipy import linalg, stats
+from scipy.linalg import blas, lapack
 from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._memory import check_memory
 from ._orthopoly import (
     eval_orthonormal,
     golub_welsch,
@@ -24,8 +26,19 @@ __all__ = ["PCMSurrogate", "UnderdeterminedFitWarning"]
 # rows of X farther than this (in standardised units) from every collocation node
 # are not the collocation design
 _DESIGN_TOL = 1e-9
-# rows of the design matrix evaluated per block in predict (bounds the memory)
-_PREDICT_BLOCK = 4096
+# bytes of one block of the design matrix (or of one block of output columns)
+# evaluated at a time in fit, predict and the moments: bounds the working memory
+# whatever the number of terms
+_BLOCK_BYTES = 32 * 1024**2
+# a Jacobi-scaled Gram matrix with a reciprocal condition number below this
+# (cond(K) above ~1e6) is not solved by the normal equations but by an SVD of K
+_MIN_RCOND = 1e-12
+# rows per Gram update at least (dsyrk runs at ~5 GFLOP/s on 300 rows, ~35 on 2,000)
+_GRAM_ROWS = 2048
+# y must lie within this magnitude (per output): the variance, the square of
+# its scale, must be a normal float64
+_Y_MAX_ABS = 1e150
+_Y_MIN_ABS = 1e-150
 # a tensor expansion with more terms than this is refused (memory and time)
 _MAX_TERMS = 1_000_000
 # share of a moment carried by the outermost quadrature nodes above which the
@@ -136,7 +149,8 @@ def collocation_coefficients(Y_design, bases):
 
     At Gauss nodes the one-dimensional matrices ``V_j[i, k] = g_k(x_i)`` satisfy
     ``V_j^T diag(w_j) V_j = I``, so ``V_j^{-1} = V_j^T diag(w_j)`` and the inverse
-    of the Kronecker product ``K`` is applied one axis at a time.
+    of the Kronecker product ``K`` is applied one axis at a time, on blocks of
+    output columns (the working memory stays about 32 MiB besides ``coef``).
 
     Parameters
     ----------
@@ -150,15 +164,130 @@ def collocation_coefficients(Y_design, bases):
     coef : ndarray of shape (prod(N_j), n_outputs)
     """
     sizes = [b["nodes"].size for b in bases]
-    T = Y_design.reshape(*sizes, Y_design.shape[1])
-    for j, b in enumerate(bases):
-        n = sizes[j]
+    n_terms, n_outputs = Y_design.shape
+    inverses = []
+    for b, n in zip(bases, sizes):
         V = eval_orthonormal(
             (b["nodes"] - b["center"]) / b["scale"], b["alpha"], b["beta"], n
         )
-        inverse = V.T * b["weights"][None, :]
-        T = np.moveaxis(np.tensordot(inverse, T, axes=([1], [j])), 0, j)
-    return T.reshape(-1, Y_design.shape[1])
+        inverses.append(V.T * b["weights"][None, :])
+    coef = np.empty((n_terms, n_outputs))
+    # blocks of output columns: ~32 MiB of work, or a sixteenth of coef when larger
+    step = max(_block_size(2 * n_terms, n_outputs), -(-n_outputs // 16))
+    for start in range(0, n_outputs, step):
+        cols = slice(start, start + step)
+        T = np.asarray(Y_design[:, cols], dtype=float)
+        width = T.shape[1]
+        before = 1
+        for j, inverse in enumerate(inverses):
+            # axis j of the (before, N_j, after) view, as one batched matmul
+            T = np.matmul(inverse, T.reshape(before, sizes[j], -1))
+            before *= sizes[j]
+        coef[:, cols] = T.reshape(n_terms, width)
+    return coef
+
+
+def _block_size(bytes_per_item, n_items, itemsize=8):
+    """Items per block so that a block holds at most ``_BLOCK_BYTES`` (at least 1)."""
+    return int(max(1, min(n_items, _BLOCK_BYTES // max(itemsize * bytes_per_item, 1))))
+
+
+def _design_blocks(X, bases, orders, min_rows=1):
+    """Yield ``(rows, K[rows])``: the design matrix in blocks of ~32 MiB.
+
+    ``min_rows`` raises the block height (BLAS-3 updates need a few thousand rows
+    to run at full speed).
+    """
+    n_terms = int(np.prod(orders))
+    step = max(_block_size(2 * n_terms, X.shape[0]), min(min_rows, X.shape[0]))
+    for start in range(0, X.shape[0], step):
+        rows = slice(start, start + step)
+        yield rows, design_matrix(X[rows], bases, orders)
+
+
+def least_squares_coefficients(X, Y, bases, orders):
+    """Least-squares coefficients (5.5) from a design built block by block.
+
+    With more samples than terms the Gram matrix ``K^T K`` and ``K^T Y`` are
+    accumulated over blocks of rows (``K`` is never held whole), the Jacobi-scaled
+    normal equations are solved by Cholesky and refined once with the residual
+    (semi-normal equations: accurate to about ``cond(K) * eps`` while
+    ``cond(K) < 1e6``; the basis is orthonormal for the input PDF, so samples
+    drawn from it give ``K^T K / n ~ I``). With fewer samples than terms, or a
+    Gram matrix too ill-conditioned for that, ``K`` is formed and solved by an
+    SVD (LAPACK ``gelsd``, the minimum-norm solution).
+
+    Returns
+    -------
+    coef : ndarray of shape (n_terms, n_outputs)
+    rank : int
+        Numerical rank of ``K`` (``n_terms`` on the normal-equation path).
+    """
+    n_samples = X.shape[0]
+    n_terms = int(np.prod(orders))
+    if n_samples > n_terms:
+        coef = _normal_equations(X, Y, bases, orders)
+        if coef is not None:
+            return coef, n_terms
+    check_memory(
+        8.0 * n_samples * n_terms * 2,
+        f"the ({n_samples}, {n_terms}) design matrix of the least-squares SVD fit",
+        "lower the order or give fewer samples (or fit at collocation_points())",
+    )
+    K = design_matrix(X, bases, orders)
+    coef, _, rank, _ = linalg.lstsq(K, Y, lapack_driver="gelsd")
+    return coef, int(rank)
+
+
+def _upper_one_norm(upper):
+    """1-norm of the symmetric matrix whose upper triangle ``upper`` holds (lower: 0)."""
+    n = upper.shape[0]
+    col = np.empty(n)
+    row = np.zeros(n)
+    step = _block_size(n, n)
+    for start in range(0, n, step):
+        block = np.abs(upper[:, start : start + step])
+        col[start : start + step] = block.sum(axis=0)
+        row += block.sum(axis=1)
+    return float(np.max(col + row - np.abs(np.diag(upper))))
+
+
+def _normal_equations(X, Y, bases, orders):
+    """Chunked, refined normal-equation solution, or None when ill-conditioned."""
+    n_terms = int(np.prod(orders))
+    check_memory(
+        8.0 * n_terms * (n_terms + 2 * Y.shape[1]),
+        f"the ({n_terms}, {n_terms}) Gram matrix of the least-squares fit",
+        "lower the order or the number of inputs, or fit at collocation_points() "
+        "(which needs no Gram matrix)",
+    )
+    gram = np.zeros((n_terms, n_terms), order="F")
+    rhs = np.zeros((n_terms, Y.shape[1]))
+    for rows, K in _design_blocks(X, bases, orders, _GRAM_ROWS):
+        # upper triangle of gram += K^T K (K.T is Fortran-ordered: no copy)
+        gram = blas.dsyrk(1.0, K.T, beta=1.0, c=gram, trans=0, lower=0, overwrite_c=1)
+        rhs += K.T @ Y[rows]
+    diag = np.sqrt(np.diag(gram).copy())
+    if not np.all(diag > 0):
+        return None
+    gram /= diag[:, None]
+    gram /= diag[None, :]
+    anorm = _upper_one_norm(gram)
+    chol, info = lapack.dpotrf(gram, lower=0, clean=0, overwrite_a=1)
+    if info != 0:
+        return None
+    rcond, info = lapack.dpocon(chol, anorm)
+    if info != 0 or not rcond > _MIN_RCOND:
+        return None
+
+    def solve(b):
+        return lapack.dpotrs(chol, b / diag[:, None], lower=0)[0] / diag[:, None]
+
+    coef = solve(rhs)
+    residual_rhs = np.zeros_like(rhs)
+    for rows, K in _design_blocks(X, bases, orders, _GRAM_ROWS):
+        residual_rhs += K.T @ (Y[rows] - K @ coef)
+    return coef + solve(residual_rhs)
 
 
 def multi_indices(orders):
@@ -174,6 +303,8 @@ def sobol_from_coefficients(coef, indices):
     squared non-constant coefficients; the part that depends on input ``i`` only is
     the sum over the terms whose only non-zero degree is ``i`` (first order), and
     every term with a non-zero degree in ``i`` contributes to the total index.
+    The sums run on each output's coefficients divided by their largest magnitude
+    (no underflow or overflow in the squares) and on blocks of outputs.
 
     Returns
     -------
@@ -182,17 +313,55 @@ def sobol_from_coefficients(coef, indices):
         NaN for an output with zero variance (below ``1e-24`` times the sum of its
         squared coefficients, i.e. rounding noise of a constant output).
     """
-    sq = coef**2
+    n_terms, n_outputs = coef.shape
     nonconst = indices.sum(axis=1) > 0
-    variance = sq[nonconst].sum(axis=0)
-    variance = np.where(variance > _ZERO_VARIANCE * sq.sum(axis=0), variance, 0.0)
     active = indices > 0
-    only = active & (active.sum(axis=1, keepdims=True) == 1)
-    first = only.T.astype(float) @ sq
-    total = active.T.astype(float) @ sq
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(variance > 0, 1.0 / variance, np.nan)
-    return variance, first * scale, total * scale
+    only = (active & (active.sum(axis=1, keepdims=True) == 1)).T.astype(float)
+    active = active.T.astype(float)
+    variance = np.empty(n_outputs)
+    first = np.empty((indices.shape[1], n_outputs))
+    total = np.empty((indices.shape[1], n_outputs))
+    step = _block_size(2 * n_terms, n_outputs)
+    for start in range(0, n_outputs, step):
+        cols = slice(start, start + step)
+        c = coef[:, cols]
+        top = np.max(np.abs(c), axis=0)
+        top = np.where(top > 0, top, 1.0)
+        sq = (c / top) ** 2
+        var = sq[nonconst].sum(axis=0)
+        var = np.where(var > _ZERO_VARIANCE * sq.sum(axis=0), var, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(var > 0, 1.0 / var, np.nan)
+        first[:, cols] = (only @ sq) * scale
+        total[:, cols] = (active @ sq) * scale
+        variance[cols] = var * top**2
+    return variance, first, total
+
+
+class _RowsOf:
+    """``Y[perm]`` read one block of columns at a time (no full permuted copy)."""
+
+    def __init__(self, Y, perm):
+        self.Y, self.perm = Y, perm
+        self.shape = (perm.size, Y.shape[1])
+
+    def __getitem__(self, key):
+        _, cols = key
+        return self.Y[self.perm, cols]
+
+
+def _check_y_scale(Y):
+    """Refuse outputs whose variance (the square of their scale) float64 cannot hold."""
+    top = np.max(np.abs(Y), axis=0) if Y.size else np.zeros(Y.shape[1])
+    bad = (top > _Y_MAX_ABS) | ((top > 0) & (top < _Y_MIN_ABS))
+    if np.any(bad):
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"y (output {j}) has magnitude {top[j]:.3g}, outside [{_Y_MIN_ABS:g}, "
+            f"{_Y_MAX_ABS:g}]: the variance of the expansion (the square of that "
+            "scale) would overflow or underflow float64. Rescale y (e.g. divide it "
+            "by a power of ten) and scale the predictions back."
+        )
 
 
 class PCMSurrogate(RegressorMixin, BaseEstimator):
@@ -273,9 +442,31 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
     one-dimensional matrices whose inverses are ``V_j^T diag(w_j)`` (discrete
     orthonormality at Gauss nodes), so (5.11) costs ``O(prod(N) sum(N) n_outputs)``
     and ``K`` is never formed or inverted. Anywhere else the coefficients solve
-    the least-squares problem by an SVD; with fewer independent samples than terms
-    an :class:`UnderdeterminedFitWarning` is raised and the minimum-norm solution
+    the least-squares problem (5.5): with more samples than terms by the
+    Jacobi-scaled normal equations, ``K^T K`` and ``K^T y`` accumulated over
+    blocks of rows of ``K`` (never formed whole), Cholesky and one step of
+    refinement with the residual (agreeing with an SVD solution to ~1e-10; 8
+    inputs at order 3, 6,561 terms and 13,122 samples, in ~15 s on 2 cores,
+    against minutes for an SVD of ``K``); with fewer samples than terms, or a
+    Gram matrix with a reciprocal condition number below 1e-12, by an SVD of
+    ``K`` (LAPACK ``gelsd``), and with fewer independent samples than terms an
+    :class:`UnderdeterminedFitWarning` is raised and the minimum-norm solution
     kept.
+
+    **Limits.** At most 1,000,000 tensor terms. Working memory is bounded by
+    blocks of ~32 MiB (of design rows, or of output columns; at least 32 rows
+    per predict block): besides ``X``, ``y`` and the output, fitting needs the
+    ``(n_terms, n_outputs)`` coefficients and, for least squares with more
+    samples than terms, the ``(n_terms, n_terms)`` Gram matrix. Both are
+    estimated first and refused above the memory budget
+    (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default) with a
+    :class:`~sklearn_predmodels.utils.MemoryBudgetError`; e.g. 781,250 terms x
+    221 outputs fits at the collocation design in ~3.1 GB peak resident memory,
+    the 1.4 GB of ``y`` included. The fit is scale-free in ``X`` (every input is
+    standardised; columns at 1e-300 or 1e300 give the same expansion) and in
+    ``y`` within ``1e-150 <= max |y| <= 1e150`` per output, outside which the
+    variance (the square of that scale) is not a normal float64 and a
+    ValueError naming ``y`` is raised.
 
     **Moments and sensitivity.** Orthonormality makes the mean the constant
     coefficient, the variance the sum of the other squared coefficients, and the
@@ -365,6 +556,25 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
             )
         return int(n_terms)
 
+    def _fit_distributions(self, X):
+        """The input PDFs: ``distributions``, or uniform over each column's range."""
+        if self.distributions is not None:
+            return self._checked_distributions(X.shape[1])
+        dists = []
+        for j in range(X.shape[1]):
+            lo, hi = float(X[:, j].min()), float(X[:, j].max())
+            if not hi > lo:
+                half = 0.5 * max(1.0, abs(lo) * 1e-8)
+                lo, hi = lo - half, lo + half
+            if not np.isfinite(hi - lo):
+                raise ValueError(
+                    f"column {j} of X spans [{lo:.3g}, {hi:.3g}], a range beyond "
+                    "float64 (distributions=None fits a uniform PDF over it): rescale "
+                    "X or pass distributions."
+                )
+            dists.append(stats.uniform(lo, hi - lo))
+        return dists
+
     def _bases(self, dists, orders):
         return [univariate_basis(d, int(n)) for d, n in zip(dists, orders)]
 
@@ -429,28 +639,26 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
             Fitted estimator.
         """
         X, y = validate_data(self, X, y, multi_output=True, y_numeric=True)
-        Y = y.reshape(y.shape[0], -1).astype(float)
+        Y = np.asarray(y.reshape(y.shape[0], -1), dtype=float)
+        _check_y_scale(Y)
         n_samples, n_features = X.shape
-        if self.distributions is None:
-            dists = []
-            for j in range(n_features):
-                lo, hi = float(X[:, j].min()), float(X[:, j].max())
-                if not hi > lo:
-                    lo, hi = lo - 0.5, lo + 0.5
-                dists.append(stats.uniform(lo, hi - lo))
-        else:
-            dists = self._checked_distributions(n_features)
+        dists = self._fit_distributions(X)
         orders = self._checked_orders(n_features)
         n_terms = self._check_size(orders)
+        check_memory(
+            8.0 * n_terms * Y.shape[1],
+            f"the ({n_terms}, {Y.shape[1]}) coefficient matrix "
+            f"(order={self.order!r}, {Y.shape[1]} outputs)",
+            "lower the order or the number of outputs (e.g. fit the outputs in groups)",
+        )
         bases = self._bases(dists, orders)
 
         perm = match_collocation_design(X, bases)
         if perm is not None:
-            coef = collocation_coefficients(Y[perm], bases)
+            coef = collocation_coefficients(_RowsOf(Y, perm), bases)
             method = "collocation"
         else:
-            K = design_matrix(X, bases, orders)
-            coef, _, rank, _ = linalg.lstsq(K, Y, lapack_driver="gelsd")
+            coef, rank = least_squares_coefficients(X, Y, bases, orders)
             if rank < n_terms:
                 warnings.warn(
                     f"PCMSurrogate.fit: {n_samples} samples give rank {rank} < "
@@ -489,10 +697,18 @@ class PCMSurrogate(RegressorMixin, BaseEstimator):
         """
         check_is_fitted(self)
         X = validate_data(self, X, reset=False)
-        out = np.empty((X.shape[0], self.coef_.shape[1]))
-        for start in range(0, X.shape[0], _PREDICT_BLOCK):
-            rows = slice(start, start + _PREDICT_BLOCK)
-            out[rows] = design_matrix(X[rows], self.bases_, self.orders_) @ self.coef_
+        n_outputs = self.coef_.shape[1]
+        check_memory(
+            8.0 * X.shape[0] * n_outputs,
+            f"the ({X.shape[0]}, {n_outputs}) prediction",
+            "predict fewer rows at a time",
+        )
+        out = np.empty((X.shape[0], n_outputs))
+        # at least 32 rows per block: each block reads all of coef_ once
+        for rows, K in _design_blocks(X, self.bases_, self.orders_, 32):
+            # as coef^T K^T: OpenBLAS runs this 2-20x faster than K @ coef for
+            # short, wide blocks (32 x 156,250 times 156,250 x 221: 0.22 s vs 0.50 s)
+            out[rows] = (self.coef_.T @ K.T).T
         return out[:, 0] if self._y_1d else out
 
     def sobol_indices(self):
