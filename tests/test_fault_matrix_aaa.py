@@ -524,18 +524,10 @@ def _guarded(fn, budget):
 
 # known failures in files this suite does not own: (input class, case id) -> reason
 KNOWN = {
-    ("nan", "windows curves"): "make_mdc_windows: 'series 0 contains NaN or infinite "
-    "values.' does not name the argument curves",
-    ("inf", "windows curves"): "make_mdc_windows: 'series 1 contains NaN or infinite "
-    "values.' does not name the argument curves",
     ("wrong dtype", "aaa scan_times"): "make_aaa_scans(['a', 'b']): numpy's 'could not "
     "convert string to float' without the argument's name",
     ("absurd sizes", "aaa n_points"): "make_aaa_scans(n_points=10**11): numpy "
     "_ArrayMemoryError (745 GiB), no memory guard on n_points",
-    ("absurd sizes", "sim n_sites"): "simulate_mdc_growth(n_sites=10**10): numpy "
-    "_ArrayMemoryError (74.5 GiB), no memory guard on n_sites",
-    ("absurd sizes", "sim times"): "simulate_mdc_growth(times=[0, 1e9]): 'singular "
-    "matrix' instead of an error naming times (4e9 steps of dt=0.25)",
 }
 
 

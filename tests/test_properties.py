@@ -244,11 +244,9 @@ _CLASSES = dict(all_estimators())
 
 
 # real, reproducible failures in estimators this suite does not own (reported)
-KNOWN_FAILURES = {
-    "MixedEffectsGrowth": "MixedEffectsGrowth.fit raises numpy's LinAlgError "
-    "'Singular matrix' on 3 groups of 1-2 rows with one time at 6e4 (see "
-    "test_known_failure_mixed_effects_singular_matrix)",
-}
+# estimators with a known, reproducible failure on some input (strict xfail, with the
+# reason); empty when none is known
+KNOWN_FAILURES = {}
 
 
 def _estimator_params():
@@ -263,9 +261,8 @@ def _estimator_params():
     ]
 
 
-@pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES["MixedEffectsGrowth"])
-def test_known_failure_mixed_effects_singular_matrix():
-    """The shrunk hypothesis example: a clear ValueError or a finite forecast."""
+def test_mixed_effects_singular_design_is_a_named_error():
+    """A shrunk hypothesis example: a clear ValueError, never numpy's LinAlgError."""
     X = np.array(
         [
             [511.821625, 1.55915726],
@@ -275,8 +272,9 @@ def test_known_failure_mixed_effects_singular_matrix():
         ]
     )
     y = np.array([40.78104284, 42.42939774, 46.48755462, 45.32731889])
-    est = _CLASSES["MixedEffectsGrowth"]()
-    _outcome(est, X, y, "predict")
+    with pytest.raises(ValueError, match="fixed-effect design is singular") as info:
+        _CLASSES["MixedEffectsGrowth"]().fit(X, y)
+    assert not isinstance(info.value, np.linalg.LinAlgError)
 
 
 @pytest.mark.slow

@@ -5,6 +5,7 @@ import warnings
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from ..utils._memory import check_memory
 from ._gr_model import G_COLLAGEN, advance, coupled_equilibrium
 
 __all__ = [
@@ -21,6 +22,11 @@ _DAMAGE_FLOOR = 1e-13
 # diameters beyond this multiple of the healthy one (10 cm by default) are far past
 # rupture sizes: a warning says the model is outside its range
 _RUPTURE_RATIO = 5.0
+
+
+# integration steps of `dt` that simulate_mdc_growth takes at most (1e6 = 250,000 years
+# at the default dt)
+_MAX_STEPS = 1e6
 
 
 def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
@@ -257,6 +263,21 @@ def simulate_mdc_growth(
         )
     if not np.all(np.isfinite(t_out)) or np.any(t_out < 0):
         raise ValueError("times must be finite and non-negative (years since onset).")
+    n_steps = float(np.ceil(t_out.max() / dt))
+    if n_steps > _MAX_STEPS:
+        raise ValueError(
+            f"times reach {t_out.max():.4g} years, {n_steps:.3g} integration steps of "
+            f"dt={dt}; at most {_MAX_STEPS:.0e} steps are integrated (the model "
+            "describes decades of growth: give times in years since the damage onset)."
+        )
+    n_stored = n_steps + 1 if t_out.ndim == 2 else float(np.unique(t_out).size)
+    check_memory(
+        8.0 * n_stored * P.shape[0] * (n_sites + 5),
+        f"the (n_times={n_stored:.0f}, n_sets={P.shape[0]}, n_sites={n_sites}) "
+        "diameters of simulate_mdc_growth",
+        "lower n_sites, the number of parameter sets or of distinct times, or "
+        "simulate in batches of parameter sets",
+    )
     if t_out.ndim == 2:
         if t_out.shape[0] != P.shape[0]:
             raise ValueError(

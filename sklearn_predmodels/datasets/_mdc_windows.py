@@ -115,7 +115,7 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
                 f"series {i} has {c.shape[1]} sites, series 0 has {n_sites}."
             )
         if not np.all(np.isfinite(c)):
-            raise ValueError(f"series {i} contains NaN or infinite values.")
+            raise ValueError(f"curves: series {i} contains NaN or infinite values.")
 
     schedules = None if times is None else _check_times(times, series)
     span = n_lags + horizon

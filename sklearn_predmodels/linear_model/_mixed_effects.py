@@ -254,17 +254,26 @@ def fit_mixed_effects(
             value = intermediate_result.fun * n
             print(f"[MixedEffectsGrowth] iteration {n_iter[0]}: deviance {value:.6f}")
 
-    result = scipy.optimize.minimize(
-        objective,
-        theta0.ravel(),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=bounds,
-        callback=callback,
-        options={"maxiter": max_iter, "ftol": tol, "gtol": 1e-9, "maxcor": 20},
-    )
-    theta = result.x.reshape(S, m)
-    dev, extras = profiled_deviance(theta, stats, reml=reml, gradient=False)
+    try:
+        result = scipy.optimize.minimize(
+            objective,
+            theta0.ravel(),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            callback=callback,
+            options={"maxiter": max_iter, "ftol": tol, "gtol": 1e-9, "maxcor": 20},
+        )
+        theta = result.x.reshape(S, m)
+        dev, extras = profiled_deviance(theta, stats, reml=reml, gradient=False)
+    except np.linalg.LinAlgError:
+        raise ValueError(
+            "the fixed-effect design is singular or too ill-conditioned to fit "
+            f"({n} rows, {p} fixed effects, {n_groups} patients): the times in X are "
+            "collinear or far apart relative to their spread (e.g. one time far from "
+            "the others with a quadratic degree); lower degree, use fewer random "
+            "effects, or check the times' units"
+        ) from None
     n_eff = n - p if reml else n
     sigma2 = extras["r2"] / n_eff
     lam = _theta_to_lambda(theta, q)
