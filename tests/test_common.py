@@ -186,3 +186,15 @@ def test_clone_and_pickle_round_trip(estimator):
     assert before, "estimator has none of " + ", ".join(OUTPUT_METHODS)
     for method in before:
         np.testing.assert_array_equal(after[method], before[method], err_msg=method)
+
+
+@pytest.mark.parametrize("estimator", INSTANCES, ids=ESTIMATOR_IDS)
+def test_html_repr_links_to_the_api_page(estimator):
+    cls = type(estimator)
+    public_module = cls.__module__.rsplit("._", 1)[0]
+    page = f"generated/{public_module}.{cls.__name__}.html"
+    assert estimator._get_doc_link().endswith(page)
+    assert page in estimator._repr_html_()
+    api = (sklearn_predmodels.__path__[0] + "/../docs/api.rst").replace("\\", "/")
+    with open(api) as fh:
+        assert f"   {cls.__name__}\n" in fh.read()

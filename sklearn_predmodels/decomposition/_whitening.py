@@ -14,6 +14,8 @@ from sklearn.utils import check_array
 from sklearn.utils._param_validation import Interval, RealNotInt
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._repr import DocLinkMixin
+
 
 def _thin_svd(centred):
     """Thin SVD by LAPACK ``gesdd`` (what ``PCA(svd_solver="full")`` calls).
@@ -120,7 +122,9 @@ def select_n_components(n_components, variances, total_variance):
     return int(min(np.searchsorted(ratio, n_components - 1e-12) + 1, rank))
 
 
-class WhiteningSVD(ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstimator):
+class WhiteningSVD(
+    DocLinkMixin, ClassNamePrefixFeaturesOutMixin, TransformerMixin, BaseEstimator
+):
     """Whiten feature vectors with the SVD of their sample covariance.
 
     Maps each feature vector ``y`` to ``z = S^{-1/2} U^T (y - mu_y)`` (seed eq.

@@ -16,6 +16,7 @@ from sklearn.utils.validation import (
 )
 
 from ..utils._memory import check_memory
+from ..utils._repr import DocLinkMixin
 from ._steerable_pyramid import _analysis, check_pyramid_memory
 from ._unwrap import _as_int, _check_geometry, _check_shape2, _unwrap_maps
 
@@ -205,7 +206,7 @@ def _input_shape(X):
     return np.shape(X) if hasattr(X, "shape") else None
 
 
-class PanoramaFeatures(TransformerMixin, BaseEstimator):
+class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
     """Unwrap omnidirectional images and extract global appearance features.
 
     The image front end of the seed's chapters 2 and 3: an optional inverse

@@ -14,6 +14,7 @@ from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 from ..metrics._localization import localization_rmse
 from ..utils._progress import VerboseReporter
+from ..utils._repr import DocLinkMixin
 
 # scratch memory for one block of candidate log-likelihood maps
 _BLOCK_BYTES = 64 * 2**20
@@ -116,7 +117,9 @@ class _SeparableFold:
         return out
 
 
-class BackwardElimination(SelectorMixin, MetaEstimatorMixin, BaseEstimator):
+class BackwardElimination(
+    DocLinkMixin, SelectorMixin, MetaEstimatorMixin, BaseEstimator
+):
     """Backward sequential elimination of features by validation RMSE (seed section 2.3).
 
     Starting from all features, each step removes the feature whose removal

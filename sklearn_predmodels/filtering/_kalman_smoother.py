@@ -14,6 +14,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
+from ..utils._repr import DocLinkMixin
 from ._ekf import (
     block_layout,
     block_loglik,
@@ -169,7 +170,7 @@ def initial_pose(observations, controls, model, wheelbase, beacons, scale):
 # --------------------------------------------------------------------------- #
 
 
-class KalmanSmoother(RegressorMixin, BaseEstimator):
+class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Filter or smooth noisy positions with unicycle or bicycle kinematics.
 
     Post-processes a time-ordered sequence of noisy position observations (or

@@ -15,6 +15,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
+from ..utils._repr import DocLinkMixin
 from ._se_ard import (
     LOG_2PI,
     batched_minimize,
@@ -123,7 +124,7 @@ def _as_subset(feature_subset, n_features):
     return subset
 
 
-class GPFieldLocalizer(RegressorMixin, BaseEstimator):
+class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Localize from features by per-feature Gaussian-process maps (seed ch. 2).
 
     Each of the ``m`` features (typically whitened by

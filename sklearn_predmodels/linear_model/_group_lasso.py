@@ -11,6 +11,7 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 from ..utils._memory import check_memory
+from ..utils._repr import DocLinkMixin
 
 __all__ = ["GroupLassoLocalizer"]
 
@@ -144,7 +145,7 @@ def _check_splits(splits, cv):
 # --------------------------------------------------------------------------- #
 
 
-class GroupLassoLocalizer(RegressorMixin, BaseEstimator):
+class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Group lasso localization: l1/l2-penalised linear map from features to positions.
 
     Fits seed eq. (3.6) on standardised inputs and targets, with scikit-learn's

@@ -30,6 +30,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._repr import DocLinkMixin
 from ._growth_increments import (
     conditional_columns,
     last_before,
@@ -414,7 +415,7 @@ def _normal_sf(z):
 # --------------------------------------------------------------------------- #
 
 
-class MixedEffectsGrowth(RegressorMixin, BaseEstimator):
+class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Growth model with per-group random effects (linear mixed model).
 
     Two designs share one (RE)ML fitter and one interface:

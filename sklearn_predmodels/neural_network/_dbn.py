@@ -10,6 +10,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._repr import DocLinkMixin
 from . import _dbn_torch as _dt
 from ._progress import log_progress, verbose_logging
 from ._rbm_torch import pretrain_stack
@@ -103,7 +104,7 @@ def _reject_bools(estimator):
         )
 
 
-class DBNRegressor(RegressorMixin, BaseEstimator):
+class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Deep belief network regressor with a sigmoid regression output layer.
 
     Greedy layer-wise pre-training of a stack of restricted Boltzmann machines by

@@ -10,6 +10,7 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._repr import DocLinkMixin
 from ._mdc_scale import _LogGrowthRidge
 
 # fewest held-out windows (and fewest left to train on) for the calibration split
@@ -94,7 +95,7 @@ def _accepts_return_std(estimator):
         return False
 
 
-class MDCForecaster(RegressorMixin, BaseEstimator):
+class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Forecast the next maximum diameter curve from the previous ones (seed Fig. 5.2).
 
     Each row of ``X`` holds ``n_lags`` consecutive curves ``[f_{t-2}, f_{t-1}, f_t]``

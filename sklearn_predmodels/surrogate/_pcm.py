@@ -12,6 +12,7 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..utils._memory import check_memory
+from ..utils._repr import DocLinkMixin
 from ._orthopoly import (
     eval_orthonormal,
     golub_welsch,
@@ -364,7 +365,7 @@ def _check_y_scale(Y):
         )
 
 
-class PCMSurrogate(RegressorMixin, BaseEstimator):
+class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Probabilistic collocation (polynomial chaos) surrogate of a simulator.
 
     Approximates a costly model ``y = eta(gamma)`` (seed eq. (5.2)) by a
