@@ -1,8 +1,12 @@
 """DGPIS (seed ch. 4) timings: ours against pykalman, side by side.
 
-1. Full pipeline, 7 scans x 2,000 points, 40^3 grid: fit + predict_field +
-   predict_mesh, diagonal and block (8^3 blocks of 5^3 sites) covariance; wall
-   time and peak traced memory (numpy allocations, via tracemalloc).
+1. Full pipeline, seed P1's 7 scans x 2,000 points (6 for training), 40^3
+   grid, the example's settings (``max_points=600``): fit +
+   ``predict_point_cloud`` (the forecast of the held-out scan), diagonal and
+   block (8^3 blocks of 5^3 sites) covariance; and the seed's unsigned
+   pipeline (``field="unsigned"``, ``max_points=1000``) side by side; wall time
+   and peak traced memory (numpy allocations, via tracemalloc). One BLAS
+   thread (two oversubscribe a shared 2-core machine).
 2. EM on the grid: our vectorised em_diagonal over all 64,000 sites against
    pykalman's EM on independent 1-D filters (timed on a subset, scaled).
 3. EM on one 125-site block with full covariance: em_block vs pykalman.
@@ -17,6 +21,7 @@ import time
 import tracemalloc
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from sklearn_predmodels.datasets import make_aaa_scans
 from sklearn_predmodels.filtering import em_block, em_diagonal
@@ -37,22 +42,30 @@ def timed(fn):
     return out, elapsed, peak
 
 
-def pipeline(covariance):
+def pipeline(covariance, field="signed"):
     data = make_aaa_scans(TIMES, n_points=2000, random_state=0)
     train = data.points[data.scan_index < len(TIMES) - 1]
+    extra = (
+        dict(max_points=600)
+        if field == "signed"
+        else dict(field="unsigned", growth="em", forecast_origin="smoothed")
+    )
 
     def run():
         model = DGPISRegressor(
-            grid_shape=GRID, covariance=covariance, block_size=5, random_state=0
+            grid_shape=GRID,
+            covariance=covariance,
+            block_size=5,
+            random_state=0,
+            **extra,
         ).fit(train)
-        model.predict_field(TIMES[-1])
-        mesh = model.predict_mesh(TIMES[-1])
-        return model, mesh
+        pts = model.predict_point_cloud(TIMES[-1])
+        return model, pts
 
-    (model, mesh), elapsed, peak = timed(run)
+    (model, pts), elapsed, peak = timed(run)
     print(
-        f"pipeline {covariance:5s}: {elapsed:7.1f} s, peak traced memory {peak:.2f} GiB, "
-        f"{model.n_iter_} EM iterations, mesh {len(mesh.faces)} faces"
+        f"pipeline {field:8s} {covariance:5s}: {elapsed:7.1f} s, peak traced memory "
+        f"{peak:.2f} GiB, {model.n_iter_} EM iterations, {len(pts)} surface points"
     )
     return elapsed
 
@@ -145,8 +158,11 @@ if __name__ == "__main__":
         f"machine: {platform.platform()}, {os.cpu_count()} CPUs, python {platform.python_version()}"
     )
     print(f"load average before: {os.getloadavg()}")
-    em_grid()
-    em_one_block()
-    pipeline("diag")
-    pipeline("block")
+    with threadpool_limits(limits=1, user_api="blas"):
+        em_grid()
+        em_one_block()
+        pipeline("diag")
+        pipeline("diag", field="unsigned")
+        if "--block" in sys.argv:
+            pipeline("block")
     print(f"load average after: {os.getloadavg()}")

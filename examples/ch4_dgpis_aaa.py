@@ -1,15 +1,18 @@
-"""Chapter 4: predicting the 3-D shape of a growing AAA with DGPIS (seed Table 4.2).
+"""Chapter 4: forecasting the 3-D shape of a growing AAA with DGPIS (seed Table 4.2).
+==================================================================================
 
-A simulated 7-patient cohort with the seed's scan times (Table 4.1): maximal
-diameters grow as the MASS model with patient random effects, the surface is the
-real CT aorta of ``shared/data/aaa/vmtk_aorta`` deformed by a growing bulge (or a
-parametric aorta when that file is absent). For each patient the last scan is
-held out; the model is trained on the previous ones ("Full") or on the last
-three of them ("Last-3", patients with 5 scans or more, as in the seed) and
-predicts the held-out surface. The error is the Hausdorff distance (Appendix B
-eq. (6)) between the predicted and the true point cloud. Two baselines the seed
-argues against: "no growth" (the last training scan as the prediction) and the
-spatio-temporal GP alone extrapolated to the test time (section 4.2.5).
+A simulated 7-patient cohort with the seed's scan times (Table 4.1): a
+parametric infrarenal aorta (trunk, fusiform bulge, iliac bifurcation, capped)
+whose maximal diameter grows as the MASS model with patient random effects.
+For each patient the last scan is held out and forecast from the previous
+ones; :func:`~sklearn_predmodels.gaussian_process.evaluate_surface_forecast`
+scores the forecast beside reusing the last scan, the same model with
+``A = 0`` and the spatio-temporal GP alone extrapolated (section 4.2.5):
+mean surface distance, Hausdorff distance (Appendix B eq. (6)) and the error
+of the maximum diameter. Two cohorts: MASS growth (realistic: the bulge
+radius grows 0.15-3 mm over the last gap) and fast growth (the last four
+scans, the growth rate scaled so the bulge radius grows 3.5 mm over the last
+gap). Fitted sigma_t is printed in days as in Table 4.2.
 
 Figures: field cross-sections over time (Fig. 4.2), predicted vs true surface
 (Fig. 4.5), sampled surfaces as a confidence region (Fig. 4.6) and the growth
@@ -18,166 +21,199 @@ rate field A(x) (Fig. 4.9).
 
 import os
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+from threadpoolctl import threadpool_limits
 
 from sklearn_predmodels.datasets import make_aaa_cohort
-from sklearn_predmodels.datasets._aaa_scans import SEED_SCAN_TIMES
-from sklearn_predmodels.gaussian_process import DGPISRegressor
-from sklearn_predmodels.metrics import hausdorff_distance
+from sklearn_predmodels.datasets._aaa_scans import (
+    SEED_SCAN_TIMES,
+    _diameters,
+    _draw_effects,
+    _growth_parameters,
+)
+from sklearn_predmodels.gaussian_process import (
+    DGPISRegressor,
+    evaluate_surface_forecast,
+)
 
 QUICK = os.environ.get("SKLEARN_PREDMODELS_QUICK") == "1"
 FIGURES = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
-CT = (
-    Path(__file__).resolve().parents[1].parent
-    / "shared/data/aaa/vmtk_aorta/aorta-surface.stl"
-)
+# small dense factorisations: one BLAS thread (two oversubscribe a shared machine)
+threadpool_limits(limits=1, user_api="blas")
 
 if QUICK:
-    schedule = {pid: SEED_SCAN_TIMES[pid] for pid in ("P5", "P3")}
-    settings = dict(grid_shape=20, n_subsample=150, max_points=250, max_iter=5)
+    pids = ("P7",)
+    settings = dict(grid_shape=16, n_subsample=150, max_points=200, max_iter=5)
     n_points, n_draws = 300, 5
 else:
-    schedule = dict(SEED_SCAN_TIMES)
-    settings = dict(grid_shape=40, n_subsample=400, max_points=1000, max_iter=20)
+    pids = tuple(SEED_SCAN_TIMES)
+    settings = dict(grid_shape=40, n_subsample=400, max_points=600, max_iter=20)
     n_points, n_draws = 2000, 100
 
-geometry = CT if CT.exists() else "parametric"
-print(f"geometry: {geometry if geometry == 'parametric' else geometry.name}")
-cohort = make_aaa_cohort(schedule, geometry=geometry, n_points=n_points, random_state=0)
+
+def fast_growth_scales(schedule, radial_mm=3.5, random_state=0):
+    """growth_scale per patient: the bulge radius grows radial_mm over the last gap.
+
+    Replays make_aaa_cohort's draws of the patients' random effects.
+    """
+    rng = check_random_state(random_state)
+    params = _growth_parameters(None)
+    out = {}
+    for pid, times in schedule.items():
+        effects = _draw_effects(
+            params, check_random_state(rng.randint(np.iinfo(np.int32).max))
+        )
+        lo, hi = 0.1, 200.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            d = _diameters(params, effects, times, mid)
+            lo, hi = (lo, mid) if (d[-1] - d[-2]) / 2 >= radial_mm else (mid, hi)
+        out[pid] = hi
+    return out
 
 
-def split(data, last_k=None):
-    n = len(data.times)
-    train = data.scan_index < n - 1
-    test = data.points[data.scan_index == n - 1, :3]
-    prev = data.points[data.scan_index == n - 2, :3]
-    return data.points[train], test, prev, data.times[-1]
-
-
-rows = []
-fitted = {}
-start = time.perf_counter()
-for pid, data in cohort.items():
-    X_train, test_pts, last_pts, t_test = split(data)
-    row = {"pid": pid, "n_scans": len(data.times)}
-    for label, last_k in (("Full", None), ("Last-3", 3)):
-        if last_k is not None and len(data.times) < 5:
-            row[label] = np.nan
-            continue
-        model = DGPISRegressor(last_k_scans=last_k, random_state=0, **settings)
-        model.fit(X_train)
-        pred = model.predict_point_cloud(t_test)
-        row[label] = hausdorff_distance(pred, test_pts)
-        if label == "Full":
-            fitted[pid] = model
-            hp = model.hyperparameters_
-            # (sigma_f, sigma_t, sigma_1..3, sigma_eps)
-            row["sigma_t_days"] = hp[1] * 365.25
-            row["length_scales"] = hp[2:-1]
-            # the seed's Jaccard-matched test threshold (Appendix B), for contrast
-            model.set_params(test_threshold="jaccard")
-            row["Jaccard"] = hausdorff_distance(
-                model.predict_point_cloud(t_test), test_pts
-            )
-            # the GP alone extrapolated to t_test; the Jaccard rule gives it a
-            # surface even where its mean has relaxed towards the prior
-            gp_mean, _ = model.predict_gp_field(t_test)
-            gp_pred = model.predict_point_cloud(field=gp_mean)
-            row["GP"] = (
-                hausdorff_distance(gp_pred, test_pts) if len(gp_pred) else np.inf
-            )
-            model.set_params(test_threshold="train")
-            row["no growth"] = hausdorff_distance(last_pts, test_pts)
-            # no growth at the same grid resolution: the last training field
-            last_field, _ = model.predict_field(model.scan_times_[-1])
-            row["last field"] = hausdorff_distance(
-                model.predict_point_cloud(field=last_field), test_pts
-            )
-            row["D_last_mm"] = data.max_diameters[-1]
-    rows.append(row)
-    print(
-        f"{pid}: {row['n_scans']} scans, Hausdorff Full {row['Full']:.2f} mm, "
-        f"Last-3 {row['Last-3']:.2f} mm, Jaccard {row['Jaccard']:.2f} mm, "
-        f"GP {row['GP']:.2f} mm, last field {row['last field']:.2f} mm, "
-        f"no growth {row['no growth']:.2f} mm"
+def run_cohort(label, schedule, growth_scale):
+    cohort = make_aaa_cohort(
+        schedule, n_points=n_points, growth_scale=growth_scale, random_state=0
     )
-elapsed = time.perf_counter() - start
+    rows, models = [], {}
+    for pid, data in cohort.items():
+        start = time.perf_counter()
+        n = len(data.times)
+        train = data.points[data.scan_index < n - 1]
+        test = data.points[data.scan_index == n - 1, :3]
+        last = data.points[data.scan_index == n - 2, :3]
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model = DGPISRegressor(random_state=0, **settings).fit(train)
+        scores = evaluate_surface_forecast(model, data.times[-1], test, last)
+        row = {
+            "pid": pid,
+            "growth_mm": (data.max_diameters[-1] - data.max_diameters[-2]) / 2,
+            "sigma_t_days": model.hyperparameters_[1] * 365.25,
+            "length_scales": model.hyperparameters_[2:-1],
+            "at_bound": sorted(
+                {
+                    str(w.message).split()[4]
+                    for w in caught
+                    if issubclass(w.category, ConvergenceWarning)
+                }
+            ),
+            "seconds": time.perf_counter() - start,
+            **scores,
+        }
+        rows.append(row)
+        models[pid] = (model, data)
+        print(
+            f"{label} {pid}: bulge +{row['growth_mm']:.2f} mm; mean surface distance "
+            f"DGPIS {scores['dgpis']['mean_distance']:.3f} mm, last scan "
+            f"{scores['last_scan']['mean_distance']:.3f}, A=0 "
+            f"{scores['zero_growth']['mean_distance']:.3f}, ST-GP "
+            f"{scores['st_gp']['mean_distance']:.3f}; Hausdorff DGPIS "
+            f"{scores['dgpis']['hausdorff']:.2f}, last {scores['last_scan']['hausdorff']:.2f}; "
+            f"max-diameter error DGPIS {scores['dgpis']['max_diameter_error']:.2f}, last "
+            f"{scores['last_scan']['max_diameter_error']:.2f}; coverage "
+            f"{scores['dgpis']['coverage']:.3f}; sigma_t {row['sigma_t_days']:.0f} days; "
+            f"{row['seconds']:.0f} s",
+            flush=True,
+        )
+    return rows, models
 
-print("\nTable 4.2 (simulated cohort; seed: 10.30 +- 3.64 mm over 7 patients)")
-print(
-    f"{'ID':4s} {'scans':>5s} {'sigma_t (days)':>14s} {'sigma_1..3 (mm)':>24s} "
-    f"{'Full':>7s} {'Last-3':>7s} {'Jaccard':>7s} {'GP':>7s} {'lastfld':>7s} "
-    f"{'no grow':>8s}"
-)
-for r in rows:
-    ls = ", ".join(f"{v:.2f}" for v in r["length_scales"])
+
+def summary(label, rows):
+    def col(method, metric):
+        return np.array([r[method][metric] for r in rows])
+
+    dg, ls = col("dgpis", "mean_distance"), col("last_scan", "mean_distance")
     print(
-        f"{r['pid']:4s} {r['n_scans']:5d} {r['sigma_t_days']:14.1f} {ls:>24s} "
-        f"{r['Full']:7.2f} {r['Last-3']:7.2f} {r['Jaccard']:7.2f} {r['GP']:7.2f} "
-        f"{r['last field']:7.2f} {r['no growth']:8.2f}"
+        f"\n{label}: {'method':12s} {'mean dist':>9s} {'Hausdorff':>9s} {'D error':>8s}"
     )
-full = np.array([r["Full"] for r in rows])
-last3 = np.array([r["Last-3"] for r in rows])
-gp = np.array([r["GP"] for r in rows])
-nog = np.array([r["no growth"] for r in rows])
-print(
-    f"Full:      mean {full.mean():.2f} mm, std {full.std(ddof=1) if len(full) > 1 else 0:.2f} mm"
-)
-if np.any(np.isfinite(last3)):
+    for m in ("dgpis", "last_scan", "zero_growth", "st_gp"):
+        print(
+            f"{label}: {m:12s} {col(m, 'mean_distance').mean():9.3f} "
+            f"{col(m, 'hausdorff').mean():9.2f} {col(m, 'max_diameter_error').mean():8.2f}"
+        )
+    wins = int(np.sum(dg < ls))
     print(
-        f"Last-3:    mean {np.nanmean(last3):.2f} mm over {np.sum(np.isfinite(last3))} patients"
+        f"{label}: DGPIS beats the last scan on {wins}/{len(rows)} patients; cohort mean "
+        f"surface distance {dg.mean():.3f} vs {ls.mean():.3f} mm "
+        f"({100 * (1 - dg.mean() / ls.mean()):.1f}% lower); worst ratio "
+        f"{np.max(dg / ls):.3f}; coverage {col('dgpis', 'coverage').mean():.3f}; "
+        f"slowest patient {max(r['seconds'] for r in rows):.0f} s"
     )
+    return dg, ls, wins
+
+
+schedule = {pid: SEED_SCAN_TIMES[pid] for pid in pids}
+real_rows, fitted = run_cohort("MASS", schedule, 1.0)
+dg, ls, _ = summary("MASS", real_rows)
+holds = np.all(dg <= 1.05 * ls) and dg.mean() < ls.mean()
 print(
-    f"Jaccard:   mean {np.mean([r['Jaccard'] for r in rows]):.2f} mm (seed's test threshold)"
+    f"claim 'MASS growth: <= 1.05x the last scan on every patient, lower on average': "
+    f"{'holds' if holds else 'does NOT hold'}"
 )
-print(f"GP alone:  mean {np.mean(gp):.2f} mm")
-lastf = np.array([r["last field"] for r in rows])
-print(f"last field (no growth, same grid): mean {lastf.mean():.2f} mm")
-print(f"no growth (last scan's points): mean {nog.mean():.2f} mm")
+for r in real_rows:
+    ls_txt = ", ".join(f"{v:.1f}" for v in r["length_scales"])
+    print(
+        f"  {r['pid']}: sigma_t {r['sigma_t_days']:.0f} days, sigma_1..3 [{ls_txt}] mm, "
+        f"at a bound: {r['at_bound'] or 'none'}"
+    )
+
+# fast growth: the last four scans of each patient (shifted to start at 0),
+# the growth rate scaled so that the bulge radius grows 3.5 mm over the last gap
+fast_schedule = {p: list(np.subtract(v[-4:], v[-4])) for p, v in schedule.items()}
+fast_rows, _ = run_cohort("fast", fast_schedule, fast_growth_scales(fast_schedule))
+dg, ls, wins = summary("fast", fast_rows)
+d_dg = np.mean([r["dgpis"]["max_diameter_error"] for r in fast_rows])
+d_ls = np.mean([r["last_scan"]["max_diameter_error"] for r in fast_rows])
+need = int(np.ceil(6 / 7 * len(fast_rows)))
+holds = wins >= need and dg.mean() <= 0.8 * ls.mean() and d_dg < d_ls
 print(
-    f"DGPIS beats no-growth (points) for {np.sum(full < nog)}/{len(rows)} patients, "
-    f"no-growth on the same grid for {np.sum(full < lastf)}/{len(rows)}, and the "
-    f"GP extrapolation for {np.sum(full < gp)}/{len(rows)}."
+    f"claim 'fast growth: DGPIS beats the last scan on >= {need}/{len(fast_rows)}, "
+    f"mean distance >= 20% lower, max-diameter error lower': "
+    f"{'holds' if holds else 'does NOT hold'}"
 )
-for name, base in (
-    ("no growth (points)", nog),
-    ("no growth (grid)", lastf),
-    ("GP", gp),
-):
-    verdict = "holds" if full.mean() < base.mean() else "does NOT hold"
-    print(f"claim 'DGPIS beats {name} on average': {verdict}")
-print(f"fit + predict time: {elapsed:.1f} s for {len(rows)} patients")
 
 # uncertainty (4.4.2): the predictive variance grows with the horizon, the GP's does not
-pid0 = rows[0]["pid"]
-model = fitted[pid0]
+pid0 = real_rows[0]["pid"]
+model, data = fitted[pid0]
 t_last = model.scan_times_[-1]
 for h in (0.5, 1.0, 2.0):
     v_dyn = model.predict_field(t_last + h)[1].mean()
-    v_gp = model.predict_gp_field(t_last + h)[1].mean()
-    print(f"{pid0}: horizon {h:.1f} y: mean variance DGPIS {v_dyn:.4f}, GP {v_gp:.4f}")
+    print(f"{pid0}: horizon {h:.1f} y: mean variance DGPIS {v_dyn:.4f}")
+v_gp = model.predict_gp_field(t_last + 2.0)[1].mean()
+print(f"{pid0}: horizon 2.0 y: mean variance of the GP alone {v_gp:.4f} (bounded)")
 
 try:
     import matplotlib.pyplot as plt
+
+    from sklearn_predmodels.plotting import SurfaceSectionDisplay
 except ImportError:  # pragma: no cover
     plt = None
 if plt is not None:
     FIGURES.mkdir(parents=True, exist_ok=True)
-    data = cohort[pid0]
-    axis = int(np.argmax(model._extent))
-    mid = model._shape[axis] // 2
-    # Fig. 4.2: cross-sections of the field over time
-    fig, axes = plt.subplots(1, 3, figsize=(10, 3.4))
+    axis = int(np.argmax([np.ptp(g) for g in model.grid_]))  # the long axis
+    mid = len(model.grid_[axis]) // 2
+    true_last = data.points[data.scan_index == len(data.times) - 1, :3]
+    # Fig. 4.2: cross-sections of the field over time, with the +-2 sd band and,
+    # at the predicted time, the true points of that scan
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), layout="constrained")
     for ax, t in zip(
         axes, (model.scan_times_[0], model.scan_times_[-1], data.times[-1])
     ):
-        mean, _ = model.predict_field(t)
-        im = ax.imshow(np.take(mean, mid, axis=axis).T, origin="lower", cmap="viridis")
-        ax.contour(np.take(mean, mid, axis=axis).T, [model.threshold_], colors="w")
-        ax.set_title(f"t = {t:.2f} y")
-    fig.colorbar(im, ax=axes.tolist())
+        SurfaceSectionDisplay.from_estimator(
+            model,
+            t,
+            slice_axis=axis,
+            slice_value=float(model.grid_[axis][mid]),
+            points=true_last if t == data.times[-1] else None,
+            ax=ax,
+        )
     fig.savefig(FIGURES / "ch4_field_sections.png", dpi=80)
     plt.close(fig)
     # Fig. 4.5: predicted vs true point cloud

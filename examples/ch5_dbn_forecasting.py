@@ -1,4 +1,5 @@
 """Forecasting maximum diameter curves with a deep belief network (seed chapter 5).
+================================================================================
 
 Reproduces, on a simulated six-patient cohort, the experiment of seed section 5.5:
 

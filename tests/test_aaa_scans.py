@@ -107,3 +107,31 @@ def test_growth_parameters_out_of_range_are_rejected():
         params = {**MASS_GROWTH_MEN, key: value}
         with pytest.raises(ValueError, match=match):
             make_aaa_scans([0.0, 1.0], n_points=10, growth_parameters=params)
+
+
+def test_far_future_scan_times_raise_before_allocating():
+    """A 100-year scan (typical growth: a 12 m aneurysm): the grid is refused first."""
+    from sklearn_predmodels.datasets._aaa_scans import _parametric_grid_bytes
+    from sklearn_predmodels.utils import MemoryBudgetError
+
+    with pytest.raises(MemoryBudgetError, match="parametric surface grid"):
+        make_aaa_scans(scan_times=[0, 100], n_points=100, random_state=0)
+    # the estimate for an ordinary 50 mm aneurysm is small (tens of MB)
+    assert _parametric_grid_bytes(50.0, 1.5) < 2e8
+
+
+def test_growth_scale_multiplies_the_growth_rate():
+    kw = dict(n_points=50, noise=0.0, random_state=3)
+    base = make_aaa_scans([0.0, 2.0], **kw)
+    fast = make_aaa_scans([0.0, 2.0], growth_scale=4.0, **kw)
+    np.testing.assert_allclose(fast.max_diameters[0], base.max_diameters[0])
+    slope = np.log(base.max_diameters[1] / base.max_diameters[0])
+    np.testing.assert_allclose(
+        np.log(fast.max_diameters[1] / fast.max_diameters[0]), 4.0 * slope
+    )
+    cohort = make_aaa_cohort(
+        {"A": [0, 1], "B": [0, 1]}, n_points=20, growth_scale={"A": 3.0}, random_state=0
+    )
+    assert set(cohort) == {"A", "B"}
+    with pytest.raises(ValueError, match="growth_scale"):
+        make_aaa_scans([0.0, 1.0], growth_scale="fast")

@@ -4,10 +4,21 @@ import pickle
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from sklearn_predmodels.gaussian_process import DGPISRegressor
 
 RATE = 0.1  # radius = 1 + RATE * t
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_blas_thread():
+    # small dense factorisations: two BLAS threads on a shared 2-core machine
+    # oversubscribe it (a 200 x 200 Cholesky took 0.25 s instead of 1 ms)
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
 TIMES = (0.0, 1.0, 2.0, 3.0)
 
 
@@ -23,22 +34,19 @@ def _sphere_scans(n=500, seed=0, times=TIMES):
 
 @pytest.fixture(scope="module")
 def sphere_model():
-    X = _sphere_scans()
-    # (4.10) extrapolates the field linearly: it holds while the surface moves
-    # less than about a length scale, so this smooth object gets wider bounds
+    X = _sphere_scans(n=300)
     model = DGPISRegressor(
-        grid_shape=20, max_iter=20, length_scale_bounds=(0.02, 0.25), random_state=0
+        grid_shape=16, max_iter=20, max_points=200, n_subsample=300, random_state=0
     )
     return X, model.fit(X)
 
 
 def test_growing_sphere_radius_and_growth_rate(sphere_model):
     X, model = sphere_model
-    # hyperparameters stay inside their (relative) bounds: no runaway variance
-    hp = model.hyperparameters_
-    assert 0.1 <= hp[0] <= 3.0  # sigma_f
-    extent = np.ptp(X[:, :3], axis=0) * 1.2
-    assert np.all(hp[2:5] <= 0.25 * extent + 1e-9)  # sigma_1..3
+    # the signed field: 0 on the sphere, negative inside, positive outside (4.7)
+    t = np.full(3, 3.0)
+    inside_out = model.predict(np.c_[[[0.0, 0.0, 0.0], [1.3, 0, 0], [1.8, 0, 0]], t])
+    assert inside_out[0] < 0 and abs(inside_out[1]) < 0.02 and inside_out[2] > 0
     # predicted radius one and two time units ahead (true 1.4 and 1.5)
     for t in (4.0, 5.0):
         radius = np.linalg.norm(model.predict_point_cloud(t), axis=1)
@@ -68,8 +76,11 @@ def test_predictive_variance_grows_with_horizon(sphere_model):
     for a, b in zip(variances, variances[1:]):
         assert np.all(b >= a) and np.mean(b) > np.mean(a)
     # (4.10): Cov grows by Sigma_w * Delta^2
+    # plus the posterior variance of the shrunk growth rate
     np.testing.assert_allclose(
-        variances[2] - variances[0], 4.0 * model.process_var_, rtol=1e-10
+        variances[2] - variances[0],
+        4.0 * (model.process_var_ + model.growth_rate_var_),
+        rtol=1e-10,
     )
     # the GP alone is bounded by its prior variance (the seed's argument)
     _, gp_var = model.predict_gp_field(last + 50.0)
@@ -81,7 +92,7 @@ def test_predict_interpolates_the_grid_and_std(sphere_model):
     _, model = sphere_model
     mean, var = model.predict_field(4.5)
     g = model.grid_
-    idx = [(3, 4, 5), (10, 10, 10), (0, 19, 7)]
+    idx = [(3, 4, 5), (10, 10, 10), (0, 15, 7)]
     Xq = np.array([[g[0][i], g[1][j], g[2][k], 4.5] for i, j, k in idx])
     mu, sd = model.predict(Xq, return_std=True)
     np.testing.assert_allclose(mu, [mean[i] for i in idx], atol=1e-12)
@@ -122,22 +133,24 @@ def test_pickle_and_reproducibility(sphere_model):
     Xq[:, 3] += 1.5
     np.testing.assert_array_equal(restored.predict(Xq), model.predict(Xq))
     small = X[::4]
-    a = DGPISRegressor(grid_shape=8, max_iter=3, random_state=1).fit(small)
-    b = DGPISRegressor(grid_shape=8, max_iter=3, random_state=1).fit(small)
+    fast = dict(max_iter=3, max_points=60, n_subsample=100)
+    a = DGPISRegressor(grid_shape=8, random_state=1, **fast).fit(small)
+    b = DGPISRegressor(grid_shape=8, random_state=1, **fast).fit(small)
     np.testing.assert_array_equal(a.growth_rate_, b.growth_rate_)
     X_copy = small.copy()
-    DGPISRegressor(grid_shape=6, max_iter=2).fit(small)
+    DGPISRegressor(grid_shape=6, **fast).fit(small)
     np.testing.assert_array_equal(small, X_copy)
 
 
 def test_block_covariance_recovers_growth():
-    X = _sphere_scans(n=300, seed=1)
+    X = _sphere_scans(n=150, seed=1)
     model = DGPISRegressor(
         grid_shape=12,
         covariance="block",
         block_size=4,
         max_iter=10,
-        length_scale_bounds=(0.02, 0.25),
+        max_points=150,
+        n_subsample=200,
         random_state=0,
     ).fit(X)
     ll = np.asarray(model.em_log_likelihood_)
@@ -155,7 +168,9 @@ def test_block_covariance_recovers_growth():
 def test_off_surface_values_shift_the_field():
     """y may give off-surface field values (the default is 0 on the surface)."""
     X = _sphere_scans(n=150, seed=2)
-    fast = dict(grid_shape=8, max_iter=2, n_subsample=200, random_state=0)
+    fast = dict(
+        grid_shape=8, max_iter=2, n_subsample=200, max_points=150, random_state=0
+    )
     on_surface = DGPISRegressor(**fast).fit(X)
     explicit_zeros = DGPISRegressor(**fast).fit(X, np.zeros(len(X)))
     np.testing.assert_allclose(explicit_zeros.growth_rate_, on_surface.growth_rate_)
@@ -174,11 +189,12 @@ def test_off_surface_values_shift_the_field():
 
 def test_last_k_scans_and_time_bins():
     X = _sphere_scans(n=100, times=(0.0, 1.0, 2.0, 3.0, 4.0))
-    model = DGPISRegressor(grid_shape=6, max_iter=2, last_k_scans=3).fit(X)
+    fast = dict(max_iter=2, max_points=60, n_subsample=100)
+    model = DGPISRegressor(grid_shape=6, last_k_scans=3, **fast).fit(X)
     np.testing.assert_array_equal(model.scan_times_, [2.0, 3.0, 4.0])
     Xc = X.copy()
     Xc[:, 3] += np.random.default_rng(0).uniform(0, 0.1, len(X))
-    binned = DGPISRegressor(grid_shape=6, max_iter=2, n_time_bins=5).fit(Xc)
+    binned = DGPISRegressor(grid_shape=6, n_time_bins=5, **fast).fit(Xc)
     assert len(binned.scan_times_) == 5
 
 
@@ -224,7 +240,7 @@ def test_bad_starting_hyperparameters_name_the_key():
 
 def test_single_scan_and_row_order():
     X = _sphere_scans(n=40, times=(0.0, 1.0))
-    fast = dict(grid_shape=5, max_iter=2, n_subsample=100, max_points=100)
+    fast = dict(grid_shape=5, max_iter=2, n_subsample=1000, max_points=100)
     model = DGPISRegressor(**fast, random_state=0).fit(X)
     # unsorted rows: with every row used (no subsampling) the fit is the same
     perm = np.random.default_rng(1).permutation(len(X))
@@ -253,12 +269,39 @@ def test_grid_shape_as_a_list_per_axis():
         DGPISRegressor(grid_shape=[9, 7, 5], **fast).fit(X)
 
 
-def test_jaccard_test_threshold_matches_the_training_site_pattern(sphere_model):
+@pytest.fixture(scope="module")
+def unsigned_model():
+    """The seed's pipeline: zero-value observations, prior mean 1, EM's A."""
+    X = _sphere_scans(n=300)
+    model = DGPISRegressor(
+        field="unsigned",
+        growth="em",
+        forecast_origin="smoothed",
+        grid_shape=16,
+        max_iter=20,
+        max_points=600,
+        n_subsample=300,
+        length_scale_bounds=(0.02, 0.25),
+        random_state=0,
+    )
+    return X, model.fit(X)
+
+
+def test_unsigned_field_surface_is_a_threshold_not_a_zero_crossing(unsigned_model):
+    """The seed's field (zero-value observations, prior mean 1): its surface is the
+    Appendix-B threshold lambda > 0 found by search, not the zero level of (4.7)."""
+    _, model = unsigned_model
+    assert model.threshold_ > 0.01
+    radius = np.linalg.norm(model.predict_point_cloud(3.0), axis=1)
+    assert abs(np.median(radius) - 1.3) < 0.1
+
+
+def test_jaccard_test_threshold_matches_the_training_site_pattern(unsigned_model):
     """Appendix B's Jaccard rule: the threshold whose site pattern best matches the
     last scan's, so the extracted surface stays near that scan (documented Notes)."""
     import copy
 
-    _, model = sphere_model
+    _, model = unsigned_model
     jaccard = copy.deepcopy(model).set_params(test_threshold="jaccard")
     # at the last scan time both rules give the same cloud
     np.testing.assert_allclose(

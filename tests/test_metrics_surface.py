@@ -43,3 +43,24 @@ def test_bad_input():
         hausdorff_distance(np.zeros((0, 2)), U)
     with pytest.raises(ValueError, match="finite"):
         hausdorff_distance(np.array([[np.nan, 0.0]]), U)
+
+
+def test_mean_surface_distance_reference_example():
+    """REFERENCE.md: u -> v nearest (1, 1, 1, sqrt 5), v -> u (1, 1, 1, 3)."""
+    from sklearn_predmodels.metrics import mean_surface_distance
+
+    expected = 0.5 * ((3.0 + np.sqrt(5.0)) / 4.0 + 6.0 / 4.0)
+    assert expected == pytest.approx(1.404508, abs=1e-6)
+    assert mean_surface_distance(U, V) == pytest.approx(expected, abs=1e-12)
+    assert mean_surface_distance(V, U) == pytest.approx(expected, abs=1e-12)
+    assert mean_surface_distance(U, U) == 0.0
+    # brute force on random clouds
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(70, 3))
+    d = np.linalg.norm(a[:, None] - b[None], axis=-1)
+    brute = 0.5 * (d.min(1).mean() + d.min(0).mean())
+    assert mean_surface_distance(a, b) == pytest.approx(brute, rel=1e-12)
+    with pytest.raises(ValueError, match="same number of dimensions"):
+        mean_surface_distance(U, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="non-empty"):
+        mean_surface_distance(np.zeros((0, 2)), U)

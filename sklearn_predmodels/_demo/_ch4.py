@@ -4,57 +4,77 @@ import time
 
 
 def run(quick=True):
-    """Fit DGPIS to a simulated patient and predict the held-out last scan.
+    """Fit DGPIS to a simulated patient and forecast the held-out last scan.
 
-    A parametric aorta whose bulge grows as the MASS model, with the scan
-    times of the seed's patient P3 (Table 4.1); the last scan is held out.
+    A parametric aorta with the scan times of the seed's patient P7 (Table
+    4.1) whose bulge grows fast (the MASS growth rate times 4: its radius
+    grows about 4 mm over the year to the held-out scan), and the same
+    patient with MASS growth. DGPIS is scored beside reusing the last scan
+    (mean surface distance and Hausdorff distance, Appendix B eq. (6)).
 
     Returns
     -------
     results : dict
-        ``hausdorff_dgpis_mm``, ``hausdorff_no_growth_mm`` (Appendix B eq.
-        (6)), ``sigma_t_days``, ``true_diameter_mm``, ``variance_ratio_2y``
-        (mean predictive variance 2 years ahead over that at the last scan),
-        ``seconds``.
+        Per case (``"fast"``, ``"mass"``): ``msd_dgpis_mm``, ``msd_last_mm``,
+        ``hausdorff_dgpis_mm``, ``hausdorff_last_mm``, ``winner``; and
+        ``sigma_t_days``, ``variance_ratio_2y`` (mean predictive variance 2
+        years ahead over that at the last scan), ``seconds``.
     """
+    from threadpoolctl import threadpool_limits
+
     from ..datasets import make_aaa_scans
     from ..gaussian_process import DGPISRegressor
-    from ..metrics import hausdorff_distance
+    from ..metrics import hausdorff_distance, mean_surface_distance
 
     start = time.perf_counter()
-    n_points, grid = (400, (14, 14, 36)) if quick else (2000, (24, 24, 60))
-    data = make_aaa_scans(
-        [0, 1.06, 2.07, 3.07, 3.54], n_points=n_points, resolution=2.0, random_state=0
-    )
-    last = len(data.times) - 1
-    train = data.points[data.scan_index < last]
-    test = data.points[data.scan_index == last, :3]
-    model = DGPISRegressor(
-        grid_shape=grid, n_subsample=200, max_points=400, max_iter=10, random_state=0
-    ).fit(train)
-    pred = model.predict_point_cloud(data.times[-1])
-    h_dgpis = hausdorff_distance(pred, test)
-    h_none = hausdorff_distance(data.points[data.scan_index == last - 1, :3], test)
-    t_last = model.scan_times_[-1]
-    ratio = (
-        model.predict_field(t_last + 2.0)[1].mean()
-        / model.predict_field(t_last)[1].mean()
-    )
-    results = {
-        "hausdorff_dgpis_mm": float(h_dgpis),
-        "hausdorff_no_growth_mm": float(h_none),
-        "sigma_t_days": float(model.hyperparameters_[1] * 365.25),
-        "true_diameter_mm": float(data.max_diameters[-1]),
-        "variance_ratio_2y": float(ratio),
-        "seconds": time.perf_counter() - start,
-    }
-    print(
-        f"  AAA of {results['true_diameter_mm']:.1f} mm, last scan held out: Hausdorff "
-        f"DGPIS {h_dgpis:.2f} mm, no-growth baseline {h_none:.2f} mm"
-    )
+    n_points, grid = (1000, 24) if quick else (2000, 40)
+    times = [0.0, 1.11, 2.15, 3.2]
+    results = {}
+    with threadpool_limits(limits=1, user_api="blas"):
+        for case, scale in (("fast", 4.0), ("mass", 1.0)):
+            data = make_aaa_scans(
+                times, n_points=n_points, growth_scale=scale, random_state=3
+            )
+            last = len(times) - 1
+            train = data.points[data.scan_index < last]
+            test = data.points[data.scan_index == last, :3]
+            prev = data.points[data.scan_index == last - 1, :3]
+            model = DGPISRegressor(
+                grid_shape=grid,
+                max_points=min(n_points, 600),
+                n_subsample=300,
+                max_iter=10,
+                random_state=0,
+            ).fit(train)
+            pred = model.predict_point_cloud(times[-1])
+            r = {
+                "msd_dgpis_mm": mean_surface_distance(pred, test),
+                "msd_last_mm": mean_surface_distance(prev, test),
+                "hausdorff_dgpis_mm": hausdorff_distance(pred, test),
+                "hausdorff_last_mm": hausdorff_distance(prev, test),
+                "growth_mm": (data.max_diameters[-1] - data.max_diameters[-2]) / 2,
+            }
+            r["winner"] = (
+                "DGPIS" if r["msd_dgpis_mm"] < r["msd_last_mm"] else "last scan"
+            )
+            results[case] = r
+            print(
+                f"  {case} growth (bulge +{r['growth_mm']:.1f} mm): mean surface distance "
+                f"DGPIS {r['msd_dgpis_mm']:.2f} mm vs last scan {r['msd_last_mm']:.2f} mm "
+                f"(Hausdorff {r['hausdorff_dgpis_mm']:.2f} vs {r['hausdorff_last_mm']:.2f}) "
+                f"-> {r['winner']} wins"
+            )
+        t_last = model.scan_times_[-1]
+        ratio = (
+            model.predict_field(t_last + 2.0)[1].mean()
+            / model.predict_field(t_last)[1].mean()
+        )
+    results["sigma_t_days"] = float(model.hyperparameters_[1] * 365.25)
+    results["variance_ratio_2y"] = float(ratio)
+    results["seconds"] = time.perf_counter() - start
     print(
         f"  sigma_t {results['sigma_t_days']:.0f} days; predictive variance 2 years "
-        f"ahead x{ratio:.1f} (grows with the horizon, eq. (4.10))"
+        f"ahead x{ratio:.1f} (grows with the horizon, eq. (4.10)); "
+        f"{results['seconds']:.1f} s"
     )
-    print(f"  {results['seconds']:.1f} s on a {grid} grid")
     return results

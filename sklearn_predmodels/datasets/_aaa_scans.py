@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 from sklearn.utils import Bunch, check_random_state
 
+from ..utils._memory import check_memory
+
 __all__ = ["make_aaa_scans", "make_aaa_cohort", "MASS_GROWTH_MEN", "SEED_SCAN_TIMES"]
 
 #: MASS trial log-linear growth model for men, ``log(D_cm) = beta0 + b0 +
@@ -79,11 +81,20 @@ def _draw_effects(params, rng):
     return rng.multivariate_normal(np.zeros(2), cov)
 
 
-def _diameters(params, effects, times):
+def _diameters(params, effects, times, growth_scale=1.0):
     """Maximal diameter in mm at ``times`` (years) from the MASS model (no eps)."""
     b0, b1 = effects
-    log_d = params["beta0"] + b0 + (params["beta1_per_year"] + b1) * np.asarray(times)
+    slope = growth_scale * (params["beta1_per_year"] + b1)
+    log_d = params["beta0"] + b0 + slope * np.asarray(times)
     return 10.0 * np.exp(log_d)
+
+
+def _parametric_grid_bytes(max_diameter, resolution):
+    """Bytes of the work arrays of :func:`_parametric_mesh` (about 12 float64 grids)."""
+    half = max(max_diameter / 2.0, 40.0) + 6.0
+    n_xy = 2.0 * half / resolution + 2.0
+    n_z = (105.0 + 50.0) / resolution + 6.0
+    return 12.0 * 8.0 * n_xy * n_xy * n_z
 
 
 def _parametric_mesh(max_diameter, resolution):
@@ -183,6 +194,7 @@ def make_aaa_scans(
     noise=0.5,
     growth_parameters=None,
     resolution=1.5,
+    growth_scale=1.0,
     random_state=None,
 ):
     """Longitudinal surface point clouds of one simulated AAA patient (seed ch. 4).
@@ -207,6 +219,10 @@ def make_aaa_scans(
         published values embedded in :data:`MASS_GROWTH_MEN`.
     resolution : float, default=1.5
         Grid step (mm) of the parametric surface's marching cubes.
+    growth_scale : float, default=1.0
+        Factor on the patient's log-diameter growth rate ``beta1 + b1``: 1 is
+        the MASS model; larger values simulate fast-growing aneurysms (e.g.
+        to test whether a forecast extrapolates growth at all).
     random_state : int, RandomState instance or None, default=None
         Seeds the patient's random effects, the sampling and the noise.
 
@@ -224,6 +240,12 @@ def make_aaa_scans(
     The MASS model describes the maximal diameter measured by ultrasound; its
     measurement error ``sigmaW`` is not added to the geometry (the scans'
     error is the point noise).
+
+    The parametric surface is built on a grid whose size grows with the
+    largest diameter (far-future scan times give huge aneurysms); its memory
+    is estimated first and a
+    :class:`~sklearn_predmodels.utils.MemoryBudgetError` is raised above the
+    budget of :func:`sklearn_predmodels.utils.check_memory`.
 
     References
     ----------
@@ -246,12 +268,22 @@ def make_aaa_scans(
         raise ValueError(f"noise must be a non-negative float; got {noise!r}.")
     if not isinstance(resolution, Real) or resolution <= 0:
         raise ValueError(f"resolution must be positive; got {resolution!r}.")
+    if not isinstance(growth_scale, Real) or not np.isfinite(growth_scale):
+        raise ValueError(f"growth_scale must be a finite float; got {growth_scale!r}.")
     rng = check_random_state(random_state)
     params = _growth_parameters(growth_parameters)
     effects = _draw_effects(params, rng)
-    diameters = _diameters(params, effects, times)
+    diameters = _diameters(params, effects, times, growth_scale)
 
     if isinstance(geometry, str) and geometry == "parametric":
+        check_memory(
+            _parametric_grid_bytes(float(np.max(diameters)), float(resolution)),
+            f"the parametric surface grid for a {np.max(diameters):.4g} mm aneurysm "
+            f"(scan time {times[int(np.argmax(diameters))]:.4g} y, "
+            f"resolution={resolution})",
+            "use scan times within a few decades, a coarser resolution or a "
+            "smaller growth_scale",
+        )
         meshes = [_parametric_mesh(d, resolution) for d in diameters]
         descr = "parametric infrarenal aorta with a fusiform bulge"
     elif isinstance(geometry, (str, Path)):
@@ -305,6 +337,7 @@ def make_aaa_cohort(
     noise=0.5,
     growth_parameters=None,
     resolution=1.5,
+    growth_scale=1.0,
     random_state=None,
 ):
     """A cohort of simulated patients, by default the seed's 7 (Table 4.1).
@@ -315,6 +348,8 @@ def make_aaa_cohort(
         Patient id to scan times (years); None uses seed Table 4.1 (P1..P7).
     geometry, n_points, noise, growth_parameters, resolution
         As in :func:`make_aaa_scans`.
+    growth_scale : float or dict of str to float, default=1.0
+        As in :func:`make_aaa_scans`, for every patient or per patient id.
     random_state : int, RandomState instance or None, default=None
         Seeds every patient (each draws its own random effects).
 
@@ -335,6 +370,7 @@ def make_aaa_cohort(
     if not isinstance(schedule, dict) or not schedule:
         raise TypeError("scan_times must be a non-empty dict of patient id to times.")
     rng = check_random_state(random_state)
+    scales = growth_scale if isinstance(growth_scale, dict) else {}
     return {
         pid: make_aaa_scans(
             times,
@@ -343,6 +379,7 @@ def make_aaa_cohort(
             noise=noise,
             growth_parameters=growth_parameters,
             resolution=resolution,
+            growth_scale=scales.get(pid, 1.0) if scales else growth_scale,
             random_state=rng.randint(np.iinfo(np.int32).max),
         )
         for pid, times in schedule.items()

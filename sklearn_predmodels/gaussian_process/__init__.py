@@ -7,5 +7,6 @@ __getattr__, __dir__, __all__ = attach(
     submod_attrs={
         "_gp_field": ["GPFieldLocalizer"],
         "_dgpis": ["DGPISRegressor"],
+        "_dgpis_evaluation": ["evaluate_surface_forecast", "point_cloud_max_diameter"],
     },
 )

@@ -1,16 +1,22 @@
 """Dynamic Gaussian-process implicit surfaces (seed chapter 4, Appendices A and B)."""
 
 import itertools
+import warnings
 from numbers import Integral, Real
 
 import numpy as np
 from joblib import Parallel, delayed
+from scipy.spatial import cKDTree
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..filtering._linear_gaussian import em_block, em_diagonal, kalman_smooth_diagonal
+from ..utils._repr import DocLinkMixin
+from ._dgpis_field import ScanField, ScanFields, median_spacing, signed_observations
+from ._dgpis_growth import drift_statistics, shrunk_growth_rate
 from ._spatiotemporal import (
     SpatioTemporalGP,
     fit_hyperparameters,
@@ -20,7 +26,9 @@ from ._spatiotemporal import (
 from ._surface_extraction import (
     boundary_mask,
     candidate_thresholds,
+    extract_level_set,
     matching_threshold,
+    multilinear,
     postprocess_slices,
     training_threshold,
 )
@@ -28,6 +36,51 @@ from ._surface_extraction import (
 __all__ = ["DGPISRegressor"]
 
 _MAX_SITES = 5_000_000
+# the grid chosen from the data has at most about this many sites (40^3)
+_AUTO_SITES = 64_000
+
+#: default hyperparameter bounds per field: sigma_f and sigma_eps in field
+#: units, sigma_t in median scan gaps, length scales in fractions of the
+#: padded extent. The signed field's are wide (the optimum is interior on the
+#: simulated cohort); the unsigned field's are the narrow ones it needs.
+_DEFAULT_BOUNDS = {
+    "signed": {
+        "signal_std_bounds": (1e-2, 1e3),
+        "time_scale_bounds": (1e-2, 1e3),
+        "length_scale_bounds": (1e-3, 2.0),
+        "noise_std_bounds": (1e-4, 1e2),
+    },
+    "unsigned": {
+        "signal_std_bounds": (0.1, 3.0),
+        "time_scale_bounds": (0.05, 0.5),
+        "length_scale_bounds": (0.01, 0.1),
+        "noise_std_bounds": (1e-3, 0.3),
+    },
+}
+
+
+def _warn_at_bounds(theta, log_bounds, n_dims):
+    """ConvergenceWarning naming each hyperparameter that ends at a bound."""
+    names = (
+        ["signal_std", "time_scale"]
+        + [f"length_scales[{r}]" for r in range(n_dims)]
+        + ["noise_std"]
+    )
+    bound_names = (
+        ["signal_std_bounds", "time_scale_bounds"]
+        + ["length_scale_bounds"] * n_dims
+        + ["noise_std_bounds"]
+    )
+    for name, bname, value, (lo, hi) in zip(names, bound_names, theta, log_bounds):
+        for side, edge in (("lower", lo), ("upper", hi)):
+            if abs(value - edge) < 1e-2 and hi > lo:
+                warnings.warn(
+                    f"The optimal value of {name} is close to its {side} bound "
+                    f"(log value {value:.3g}); the likelihood optimum lies beyond "
+                    f"it. Widen {bname}.",
+                    ConvergenceWarning,
+                    stacklevel=4,
+                )
 
 
 def _is_numeric(value):
@@ -110,27 +163,52 @@ def _fit_block_batch(gp, axes, blocks, taus, times, prior_mean, factor, options)
     )
 
 
-class DGPISRegressor(RegressorMixin, BaseEstimator):
+class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Dynamic Gaussian-process implicit surfaces for shape growth (seed chapter 4).
 
-    Surface points ``(x_1..x_d, t)`` are zero-value observations of an implicit
-    field ``f(x, t)``. The field is reconstructed by a spatio-temporal GP with the
-    separable kernel (4.6) and prior mean 1 on a grid at every scan time (4.5);
-    its evolution follows the linear growth model (4.8)-(4.9) whose growth-rate
-    field ``A(x)`` and process noise ``Sigma_w`` are fitted by a Kalman smoother
-    with EM (Appendix A, Algorithm 4); a future field is predicted by (4.10),
-    and surfaces are extracted as in Appendix B.
+    Surface points ``(x_1..x_d, t)`` observe an implicit field ``f(x, t)``:
+    zero on the surface, and (``field="signed"``, the default) ``+-offset`` at
+    pseudo-points along the outward normals, so that ``f`` is negative inside
+    and positive outside as eq. (4.7) states. Each scan's field is the GP
+    posterior (4.5) given its own points with kernel (4.6), whose
+    hyperparameters are fitted by maximum likelihood; its evolution on a grid
+    follows the linear growth model (4.8)-(4.9), fitted by a Kalman smoother
+    with EM (Appendix A, Algorithm 4), with the growth rate ``A(x)`` shrunk
+    by its posterior uncertainty (prior variance chosen by likelihood); a
+    future field is predicted by (4.10) and its zero level set is extracted
+    to sub-voxel precision. ``field="unsigned", growth="em",
+    forecast_origin="smoothed"`` is the seed's pipeline as written (prior mean
+    1, zero-value observations only, Appendix B extraction).
 
     Parameters
     ----------
-    grid_shape : int or tuple of int, default=40
-        Grid sites per spatial axis: one int for every axis (40 gives the
-        seed's 40 x 40 x 40 grid for 3-D points), or one int per axis (a tuple
-        or a list).
+    field : {"signed", "unsigned"}, default="signed"
+        ``"signed"``: on-surface zeros plus off-surface pseudo-observations
+        (eq. (4.7)), prior mean 0, sub-voxel zero level set. ``"unsigned"``:
+        the seed's zero-value observations with prior mean 1 and Appendix B's
+        threshold extraction.
+    growth : {"shrunk", "em", "none"}, default="shrunk"
+        Growth rate used by the forecast: ``"shrunk"``, the posterior mean of
+        ``A`` under a prior ``N(0, tau^2)`` with ``tau^2`` chosen per site by
+        the marginal likelihood pooled over neighbouring sites (see Notes);
+        ``"em"``, the EM estimate of Appendix A; ``"none"``, ``A = 0``.
+    forecast_origin : {"scan", "smoothed"}, default="scan"
+        State that (4.10) extrapolates from: ``"scan"``, each scan's own GP
+        field (the last one for forecasts); ``"smoothed"``, the Kalman
+        smoothed states (the seed).
+    offset : float or None, default=None
+        Distance (data units) of the pseudo-observations along the normals
+        (``field="signed"``); None uses twice the median nearest-neighbour
+        spacing of the scans' points.
+    grid_shape : int, tuple of int or None, default=None
+        Grid sites per spatial axis: one int for every axis, or one per axis
+        (a tuple or a list). None chooses the spacing from the data: half the
+        shortest fitted length scale, with at most about 64,000 sites.
     padding : float, default=0.1
         Fraction of the data extent added on each side of the bounding box.
-    prior_mean : float, default=1.0
-        Constant prior mean of the field (section 4.2.2).
+    prior_mean : float or None, default=None
+        Constant prior mean of the field (section 4.2.2); None gives 0 for
+        the signed field and the seed's 1 for the unsigned one.
     covariance : {"diag", "block"}, default="diag"
         ``"diag"``: independent sites, one vectorised smoother over the whole
         grid; ``"block"``: full covariances inside contiguous sub-grid blocks
@@ -149,8 +227,11 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     n_subsample : int, default=400
         Observations used to fit the hyperparameters by maximum likelihood.
     max_points : int, default=1000
-        Observations conditioned on for the posterior on the grid (a random
-        subsample when there are more).
+        Signed field: on-surface points per scan conditioned on (a random
+        subsample when there are more; with their pseudo-observations up to
+        three times as many observations). Both fields: observations of the
+        joint spatio-temporal GP (all scans; :meth:`predict_gp_field`, and the
+        grid fields of the unsigned pipeline).
     hyperparameters : dict or None, default=None
         Starting hyperparameters in data units: ``signal_std``, ``time_scale``,
         ``length_scales`` (one per spatial axis) and ``noise_std``; missing keys
@@ -160,15 +241,21 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         starting hyperparameters.
     n_restarts_optimizer : int, default=0
         Extra random starts of the optimiser.
-    signal_std_bounds : tuple of float, default=(0.1, 3.0)
-        Bounds on ``sigma_f`` (field units).
-    time_scale_bounds : tuple of float, default=(0.05, 0.5)
-        Bounds on ``sigma_t`` as multiples of the median gap between scans
-        (so that each scan's field is mostly its own; see Notes).
-    length_scale_bounds : tuple of float, default=(0.01, 0.1)
-        Bounds on ``sigma_1..sigma_d`` as fractions of the padded extent per axis.
-    noise_std_bounds : tuple of float, default=(1e-3, 0.3)
-        Bounds on ``sigma_eps`` (field units).
+    signal_std_bounds : tuple of float or None, default=None
+        Bounds on ``sigma_f`` (field units). None: ``(1e-2, 1e3)`` (signed),
+        ``(0.1, 3.0)`` (unsigned).
+    time_scale_bounds : tuple of float or None, default=None
+        Bounds on ``sigma_t`` as multiples of the median gap between scans.
+        None: ``(1e-2, 1e3)`` (signed), ``(0.05, 0.5)`` (unsigned, so that
+        each scan's field is mostly its own).
+    length_scale_bounds : tuple of float or None, default=None
+        Bounds on ``sigma_1..sigma_d`` as fractions of the padded extent per
+        axis. None: ``(1e-3, 2.0)`` (signed), ``(0.01, 0.1)`` (unsigned).
+    noise_std_bounds : tuple of float or None, default=None
+        Bounds on ``sigma_eps`` (field units). None: ``(1e-4, 1e2)``
+        (signed), ``(1e-3, 0.3)`` (unsigned). A hyperparameter that ends at a
+        bound raises a :class:`~sklearn.exceptions.ConvergenceWarning` naming
+        it.
     max_iter : int, default=20
         EM iterations (the seed's Fig. 4.3 converges in about 10).
     tol : float, default=1e-6
@@ -213,7 +300,15 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     scan_variances_ : ndarray of shape (n_scans, ``*grid_shape``)
         GP posterior variances: ``Sigma_v(t)`` (diagonal).
     growth_rate_ : ndarray of shape grid_shape
-        The growth-rate field ``A(x)`` (4.8), field units per time unit.
+        The growth-rate field ``A(x)`` (4.8) used by the forecasts, field
+        units per time unit (the posterior mean with ``growth="shrunk"``).
+    growth_rate_var_ : ndarray of shape grid_shape
+        Posterior variance of ``A`` (0 unless ``growth="shrunk"``); added to
+        the predictive variance after the last scan.
+    em_growth_rate_ : ndarray of shape grid_shape
+        The EM estimate of ``A`` (Appendix A).
+    offset_ : float or None
+        Distance of the pseudo-observations (None for the unsigned field).
     process_var_ : ndarray of shape grid_shape
         Diagonal of ``Sigma_w``.
     em_log_likelihood_ : list of float
@@ -222,7 +317,8 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     n_iter_ : int
         EM iterations run.
     threshold_ : float
-        Training threshold ``lambda`` of Appendix B at the last scan.
+        Surface level: 0 for the signed field; Appendix B's training
+        threshold ``lambda`` at the last scan for the unsigned one.
     n_features_in_ : int
         Number of columns of ``X`` (spatial axes + time).
 
@@ -234,7 +330,20 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
 
     Notes
     -----
-    * Hyperparameters are fitted on ``n_subsample`` points with bounds relative
+    * Signed field (default): each scan's field is conditioned on that scan
+      alone (the observation errors of (4.9) must be independent across
+      scans); its mean is continuous, and surfaces, ``predict`` and the
+      forecast use it plus the growth model's multilinear grid correction.
+      Surfaces are points on the zero level set reached by Newton steps
+      along the gradient, within reach of the nearest scan's points and where
+      the gradient agrees with its outward normals.
+    * ``growth="shrunk"``: with the differences ``d_k = y_k - y_{k-1}``,
+      ``d = Delta A + e``; ``a = Delta' C^-1 Delta`` and ``b = Delta' C^-1 d``
+      per site (pooled over 1.5 sites), ``A | d ~ N(tau^2 b / (1 + tau^2 a),
+      tau^2 / (1 + tau^2 a))`` and ``tau^2`` maximises the pooled marginal
+      likelihood ``-(log(1 + tau^2 a) - tau^2 b^2 / (1 + tau^2 a)) / 2``.
+      ``tau^2 -> inf`` is the EM/GLS rate, ``tau^2 = 0`` no growth.
+    * Unsigned field: hyperparameters are fitted on ``n_subsample`` points with bounds relative
       to the data extent: with zero-value observations and free bounds the
       signal variance and the length scales run away and spurious surfaces
       appear; the prior mean 1 and bounded length scales prevent it.
@@ -298,9 +407,13 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     """
 
     _parameter_constraints: dict = {
-        "grid_shape": [Interval(Integral, 2, None, closed="left"), tuple, list],
+        "field": [StrOptions({"signed", "unsigned"})],
+        "growth": [StrOptions({"shrunk", "em", "none"})],
+        "forecast_origin": [StrOptions({"scan", "smoothed"})],
+        "offset": [Interval(Real, 0, None, closed="neither"), None],
+        "grid_shape": [Interval(Integral, 2, None, closed="left"), tuple, list, None],
         "padding": [Interval(Real, 0, None, closed="left")],
-        "prior_mean": [Real],
+        "prior_mean": [Real, None],
         "covariance": [StrOptions({"diag", "block"})],
         "block_size": [Interval(Integral, 1, None, closed="left"), tuple, list],
         "n_jobs": [Integral, None],
@@ -311,10 +424,10 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         "hyperparameters": [dict, None],
         "optimizer": [StrOptions({"fmin_l_bfgs_b"}), None],
         "n_restarts_optimizer": [Interval(Integral, 0, None, closed="left")],
-        "signal_std_bounds": [tuple],
-        "time_scale_bounds": [tuple],
-        "length_scale_bounds": [tuple],
-        "noise_std_bounds": [tuple],
+        "signal_std_bounds": [tuple, None],
+        "time_scale_bounds": [tuple, None],
+        "length_scale_bounds": [tuple, None],
+        "noise_std_bounds": [tuple, None],
         "max_iter": [Interval(Integral, 0, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
         "n_thresholds": [Interval(Integral, 1, None, closed="left")],
@@ -329,9 +442,13 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     def __init__(
         self,
         *,
-        grid_shape=40,
+        field="signed",
+        growth="shrunk",
+        forecast_origin="scan",
+        offset=None,
+        grid_shape=None,
         padding=0.1,
-        prior_mean=1.0,
+        prior_mean=None,
         covariance="diag",
         block_size=5,
         n_jobs=None,
@@ -342,10 +459,10 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         hyperparameters=None,
         optimizer="fmin_l_bfgs_b",
         n_restarts_optimizer=0,
-        signal_std_bounds=(0.1, 3.0),
-        time_scale_bounds=(0.05, 0.5),
-        length_scale_bounds=(0.01, 0.1),
-        noise_std_bounds=(1e-3, 0.3),
+        signal_std_bounds=None,
+        time_scale_bounds=None,
+        length_scale_bounds=None,
+        noise_std_bounds=None,
         max_iter=20,
         tol=1e-6,
         n_thresholds=40,
@@ -356,6 +473,10 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         random_state=None,
         verbose=0,
     ):
+        self.field = field
+        self.growth = growth
+        self.forecast_origin = forecast_origin
+        self.offset = offset
         self.grid_shape = grid_shape
         self.padding = padding
         self.prior_mean = prior_mean
@@ -431,7 +552,8 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
             (the last column); ``n_features >= 2``.
         y : array-like of shape (n_samples,) or None, default=None
             Field values; None means every row is on the surface (zero-value
-            observations, section 4.2.4).
+            observations, section 4.2.4). With ``field="signed"`` the rows with
+            value 0 get off-surface pseudo-observations along their normals.
 
         Returns
         -------
@@ -448,22 +570,123 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
             y = np.asarray(y, dtype=float)
         rng = check_random_state(self.random_state)
         n_dims = X.shape[1] - 1
-        shape = self._per_axis(self.grid_shape, "grid_shape", n_dims, 2)
-        n_sites = int(np.prod(shape, dtype=float))
-        if n_sites > _MAX_SITES:
-            raise ValueError(
-                f"the grid has {n_sites} sites (grid_shape={shape}); reduce "
-                f"grid_shape to at most {_MAX_SITES} sites."
+        self._signed = self.field == "signed"
+        self._prior = self._prior_mean()
+        log_bounds = self._log_bounds(n_dims)
+        if self.grid_shape is not None:
+            shape = self._per_axis(self.grid_shape, "grid_shape", n_dims, 2)
+            n_sites = int(np.prod(shape, dtype=float))
+            if n_sites > _MAX_SITES:
+                raise ValueError(
+                    f"the grid has {n_sites} sites (grid_shape={shape}); reduce "
+                    f"grid_shape to at most {_MAX_SITES} sites."
+                )
+        space, time, y, scan_times, scan_of_row = self._select_scans(X, y)
+        n_scans = len(scan_times)
+        self.scan_times_ = scan_times
+        self._set_box(space, scan_times)
+        self._log(f"{len(y)} observations, {n_scans} scans")
+        obs = self._observations(space, time, y, scan_of_row, rng)
+
+        # 1. hyperparameters by bounded maximum likelihood on a subsample
+        theta = self._fit_theta(obs, log_bounds, n_dims, rng)
+        sf, st, ls, sn = unpack(theta, n_dims)
+        self._log(f"hyperparameters {self.hyperparameters_}")
+        shape = self._grid(n_dims, ls)
+        n_sites = int(np.prod(shape))
+
+        # 2. the joint spatio-temporal GP (4.5)-(4.6) on max_points observations
+        post = rng.choice(len(obs[2]), min(len(obs[2]), self.max_points), replace=False)
+        gp = SpatioTemporalGP(
+            obs[0][post], obs[1][post], obs[2][post], theta, self._prior
+        )
+        self._gp = gp
+        taus = (scan_times - self._t0) / self._span
+        if self._signed:
+            fields = ScanFields(
+                ScanField(obs[0][obs[3] == k], obs[2][obs[3] == k], sf, ls, sn, 0.0)
+                for k in range(n_scans)
             )
-        log_bounds = np.vstack(
-            [
-                self._bounds(self.signal_std_bounds, "signal_std_bounds"),
-                self._bounds(self.time_scale_bounds, "time_scale_bounds"),
-            ]
-            + [self._bounds(self.length_scale_bounds, "length_scale_bounds")] * n_dims
-            + [self._bounds(self.noise_std_bounds, "noise_std_bounds")]
+            self._scan_gp = fields.fields
+        else:
+            fields, self._scan_gp = gp, None
+
+        # 3. growth model (4.8)-(4.9) by Kalman smoother + EM (Appendix A)
+        em_options = dict(n_iter=self.max_iter, tol=self.tol)
+        if self.covariance == "diag":
+            gp_means, gp_vars = self._scan_moments(fields, taus)
+            self._log("fields on the grid done; EM ...")
+            growth, qvar, sm, sv, pair, history, n_iter = self._em_diag(
+                gp_means, gp_vars, scan_times, sf, em_options
+            )
+            self._block_index, self._block_cov = None, None
+        else:
+            gp_means, gp_vars, growth, qvar, sm, sv, pair, history, n_iter = (
+                self._fit_blocks(fields, taus, scan_times, em_options, n_sites)
+            )
+        self.scan_fields_ = gp_means.reshape((n_scans,) + shape)
+        self.scan_variances_ = gp_vars.reshape((n_scans,) + shape)
+        self.em_log_likelihood_ = [float(v) for v in history]
+        self.n_iter_ = int(n_iter)
+        self._log(f"EM: {self.n_iter_} iterations")
+
+        # 4. the growth rate used for forecasts
+        self.em_growth_rate_ = growth.reshape(shape)
+        growth, gvar, sm, sv, pair = self._growth(
+            gp_means, gp_vars, scan_times, growth, qvar, sm, sv, pair, sf
+        )
+        self.growth_rate_ = growth.reshape(shape)
+        self.growth_rate_var_ = gvar.reshape(shape)
+        self.process_var_ = qvar.reshape(shape)
+        if self.forecast_origin == "scan":
+            # each scan's own field is the state: (4.10) starts from the last
+            # scan's reconstruction, not from the smoothed state (see Notes)
+            sm, sv, pair = gp_means, gp_vars, np.zeros_like(gp_vars)
+        self._sm, self._sv, self._pair = sm, sv, pair
+
+        # 5. surface level: 0 for the signed field, Appendix B's threshold otherwise
+        last = scan_of_row == n_scans - 1
+        on_surface = last & (y == 0)
+        pts = space[on_surface] if np.any(on_surface) else space[last]
+        if self._signed:
+            self.threshold_ = 0.0
+        else:
+            field_last = sm[-1]
+            cands = candidate_thresholds(field_last, self._prior, self.n_thresholds)
+            self.threshold_, _ = training_threshold(
+                field_last,
+                self._sites(),
+                shape,
+                pts,
+                cands,
+                rng=np.random.default_rng(0),
+            )
+        self._seed = int(rng.randint(np.iinfo(np.int32).max))
+        return self
+
+    # ------------------------------------------------------------------ #
+    # fit steps                                                            #
+    # ------------------------------------------------------------------ #
+
+    def _prior_mean(self):
+        if self.prior_mean is not None:
+            return float(self.prior_mean)
+        return 0.0 if self.field == "signed" else 1.0
+
+    def _log_bounds(self, n_dims):
+        defaults = _DEFAULT_BOUNDS[self.field]
+
+        def get(name):
+            value = getattr(self, name)
+            return self._bounds(defaults[name] if value is None else value, name)
+
+        return np.vstack(
+            [get("signal_std_bounds"), get("time_scale_bounds")]
+            + [get("length_scale_bounds")] * n_dims
+            + [get("noise_std_bounds")]
         )
 
+    def _select_scans(self, X, y):
         space, time = X[:, :-1], X[:, -1]
         scan_times, scan_of_row = _assign_scans(time, self.n_time_bins)
         if self.last_k_scans is not None and len(scan_times) > self.last_k_scans:
@@ -472,29 +695,80 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
             space, time, y = space[keep], time[keep], y[keep]
             scan_of_row = scan_of_row[keep] - first
             scan_times = scan_times[first:]
-        n_scans = len(scan_times)
-        self.scan_times_ = scan_times
-        self._log(f"{len(y)} observations, {n_scans} scans, grid {shape}")
+        return space, time, y, scan_times, scan_of_row
 
-        # grid over the padded bounding box; scaled coordinates live in [0, 1]
+    def _set_box(self, space, scan_times):
+        """Padded bounding box (scaled coordinates live in [0, 1]) and time unit."""
         lo, hi = space.min(axis=0), space.max(axis=0)
         extent = np.where(hi - lo > 0, hi - lo, 1.0)
         self._lo = lo - self.padding * extent
         self._extent = extent * (1.0 + 2.0 * self.padding)
-        self._shape = shape
         self._t0 = scan_times[0]
         # time unit of the scaled GP: the median gap between scans
-        span = float(np.median(np.diff(scan_times))) if n_scans > 1 else 1.0
+        gaps = np.diff(scan_times)
+        span = float(np.median(gaps)) if len(gaps) else 1.0
         self._span = span if span > 0 else 1.0
-        self._axes_unit = [np.linspace(0.0, 1.0, n) for n in shape]
-        self.grid_ = tuple(
-            self._lo[r] + self._axes_unit[r] * self._extent[r] for r in range(n_dims)
-        )
-        u = (space - self._lo) / self._extent
-        tau = (time - self._t0) / self._span
-        taus = (scan_times - self._t0) / self._span
 
-        # 1. hyperparameters by bounded maximum likelihood on a subsample
+    def _observations(self, space, time, y, scan_of_row, rng):
+        """Scaled positions, times, values and scan of the GP observations.
+
+        ``field="signed"``: per scan, at most ``max_points`` on-surface rows
+        (value 0) with their two pseudo-observations ``+-offset`` along the
+        outward normals (eq. (4.7)), plus the rows with given non-zero values.
+        """
+        n_scans = int(scan_of_row.max()) + 1
+        counts = np.bincount(scan_of_row, minlength=n_scans)
+        self._n_points = int(np.median(counts))
+        self._scan_points, self._scan_normals = [], []
+        if not self._signed:
+            for k in range(n_scans):
+                on = (scan_of_row == k) & (y == 0)
+                self._scan_points.append(
+                    space[on] if on.any() else space[scan_of_row == k]
+                )
+            self.offset_ = None
+            u = (space - self._lo) / self._extent
+            return u, (time - self._t0) / self._span, y, scan_of_row
+        offsets = [
+            median_spacing(space[(scan_of_row == k) & (y == 0)]) for k in range(n_scans)
+        ]
+        positive = [o for o in offsets if o > 0]
+        if self.offset is not None:
+            self.offset_ = float(self.offset)
+        else:
+            base = float(np.median(positive)) if positive else 0.0
+            self.offset_ = (
+                2.0 * base if base > 0 else 0.05 * float(np.max(self._extent))
+            )
+        xs, ts, ys, ks = [], [], [], []
+        scan_times = self.scan_times_
+        for k in range(n_scans):
+            rows = scan_of_row == k
+            on = np.flatnonzero(rows & (y == 0))
+            off = np.flatnonzero(rows & (y != 0))
+            sub = on
+            if len(on) > self.max_points:
+                sub = np.sort(rng.choice(on, self.max_points, replace=False))
+            self._scan_points.append(space[sub] if len(sub) else space[rows])
+            # normals from every on-surface point of the scan, then the subsample
+            pts, vals, src, normals = signed_observations(space[on], self.offset_)
+            self._scan_normals.append(
+                None if normals is None else normals[np.searchsorted(on, sub)]
+            )
+            if len(sub) < len(on):
+                keep = np.zeros(len(on), dtype=bool)
+                keep[np.searchsorted(on, sub)] = True
+                pts, vals = pts[keep[src]], vals[keep[src]]
+            pts = np.vstack([pts, space[off]])
+            vals = np.concatenate([vals, y[off]])
+            xs.append((pts - self._lo) / self._extent)
+            ts.append(np.full(len(vals), (scan_times[k] - self._t0) / self._span))
+            ys.append(vals)
+            ks.append(np.full(len(vals), k))
+        return np.vstack(xs), np.concatenate(ts), np.concatenate(ys), np.concatenate(ks)
+
+    def _fit_theta(self, obs, log_bounds, n_dims, rng):
+        u, tau, y, _ = obs
         theta0 = self._initial_theta(log_bounds, n_dims)
         sub = rng.choice(len(y), min(len(y), self.n_subsample), replace=False)
         if self.optimizer is None:
@@ -504,14 +778,15 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
                 u[sub],
                 tau[sub],
                 y[sub],
-                self.prior_mean,
+                self._prior,
                 theta0,
                 log_bounds,
                 self.n_restarts_optimizer,
                 rng,
             )
+            _warn_at_bounds(theta, log_bounds, n_dims)
         self.log_marginal_likelihood_value_ = float(
-            log_marginal_likelihood(theta, u[sub], tau[sub], y[sub], self.prior_mean)
+            log_marginal_likelihood(theta, u[sub], tau[sub], y[sub], self._prior)
         )
         sf, st, ls, sn = unpack(theta, n_dims)
         self._theta = theta
@@ -519,64 +794,98 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         self.hyperparameters_ = np.r_[
             float(sf), float(st * self._span), ls * self._extent, float(sn)
         ]
-        self._log(f"hyperparameters {self.hyperparameters_}")
+        return theta
 
-        # 2. GP posterior (4.5) on the grid at each scan time
-        post = rng.choice(len(y), min(len(y), self.max_points), replace=False)
-        gp = SpatioTemporalGP(u[post], tau[post], y[post], theta, self.prior_mean)
-        self._gp = gp
-
-        # 3. growth model (4.8)-(4.9) by Kalman smoother + EM (Appendix A)
-        em_options = dict(n_iter=self.max_iter, tol=self.tol)
-        if self.covariance == "diag":
-            gp_means, gp_vars = gp.grid_moments(self._axes_unit, taus, self.chunk_size)
-            self._log("GP field on the grid done; EM ...")
-            if n_scans >= 2:
-                res = em_diagonal(
-                    gp_means,
-                    gp_vars,
-                    scan_times,
-                    initial_mean=self.prior_mean,
-                    initial_var=self.initial_var_factor * sf**2,
-                    verbose=max(self.verbose - 1, 0),
-                    **em_options,
-                )
-                s = res.smoother
-                growth, qvar = res.growth_rate, res.process_var
-                sm, sv, pair = s.smoothed_means, s.smoothed_vars, s.pairwise_covs
-                history, n_iter = res.log_likelihood, res.n_iter
-            else:
-                growth, qvar = np.zeros(n_sites), np.full(n_sites, sf**2)
-                s = kalman_smooth_diagonal(
-                    gp_means, gp_vars, scan_times, 0.0, qvar, self.prior_mean, sf**2
-                )
-                sm, sv, pair = s.smoothed_means, s.smoothed_vars, s.pairwise_covs
-                history, n_iter = [float(s.log_likelihood.sum())], 0
-            self._block_index, self._block_cov = None, None
+    def _grid(self, n_dims, length_scales):
+        """Grid shape: ``grid_shape``, or spacing half the shortest length scale."""
+        if self.grid_shape is not None:
+            shape = self._per_axis(self.grid_shape, "grid_shape", n_dims, 2)
         else:
-            gp_means, gp_vars, growth, qvar, sm, sv, pair, history, n_iter = (
-                self._fit_blocks(gp, taus, scan_times, em_options, n_sites)
-            )
-        self.scan_fields_ = gp_means.reshape((n_scans,) + shape)
-        self.scan_variances_ = gp_vars.reshape((n_scans,) + shape)
-        self.growth_rate_ = growth.reshape(shape)
-        self.process_var_ = qvar.reshape(shape)
-        self._sm, self._sv, self._pair = sm, sv, pair
-        self.em_log_likelihood_ = [float(v) for v in history]
-        self.n_iter_ = int(n_iter)
-        self._log(f"EM: {self.n_iter_} iterations")
-
-        # 4. training threshold of Appendix B at the last scan
-        last = scan_of_row == n_scans - 1
-        on_surface = last & (y == 0)
-        pts = space[on_surface] if np.any(on_surface) else space[last]
-        field_last = sm[-1]
-        cands = candidate_thresholds(field_last, self.prior_mean, self.n_thresholds)
-        self.threshold_, _ = training_threshold(
-            field_last, self._sites(), shape, pts, cands, rng=np.random.default_rng(0)
+            h = 0.5 * float(np.min(length_scales * self._extent))
+            h = max(h, float(np.prod(self._extent) / _AUTO_SITES) ** (1.0 / n_dims))
+            shape = tuple(int(max(4, np.ceil(e / h) + 1)) for e in self._extent)
+        self._shape = shape
+        self._axes_unit = [np.linspace(0.0, 1.0, n) for n in shape]
+        self.grid_ = tuple(
+            self._lo[r] + self._axes_unit[r] * self._extent[r] for r in range(n_dims)
         )
-        self._seed = int(rng.randint(np.iinfo(np.int32).max))
-        return self
+        return shape
+
+    def _scan_moments(self, fields, taus):
+        """Field means and variances on the grid at every scan, shape (T, n_sites)."""
+        if not self._signed:
+            return fields.grid_moments(self._axes_unit, taus, self.chunk_size)
+        means = np.array([f.grid_mean(self._axes_unit) for f in fields.fields])
+        # the variance varies on the length scales: computed on a grid twice
+        # as coarse per axis (where that has >= 4 sites) and interpolated
+        coarse = [
+            np.linspace(0.0, 1.0, (n + 1) // 2) if n >= 8 else ax
+            for n, ax in zip(self._shape, self._axes_unit)
+        ]
+        mesh = np.meshgrid(*coarse, indexing="ij")
+        sites_c = np.column_stack([g.ravel() for g in mesh])
+        shape_c = tuple(len(a) for a in coarse)
+        sites = self._sites_unit()
+        variances = np.array(
+            [
+                multilinear(f.local_variance(sites_c).reshape(shape_c), sites)
+                for f in fields.fields
+            ]
+        )
+        return means, variances
+
+    def _em_diag(self, gp_means, gp_vars, scan_times, sf, em_options):
+        n_sites = gp_means.shape[1]
+        if len(scan_times) >= 2:
+            res = em_diagonal(
+                gp_means,
+                gp_vars,
+                scan_times,
+                initial_mean=self._prior,
+                initial_var=self.initial_var_factor * sf**2,
+                verbose=max(self.verbose - 1, 0),
+                **em_options,
+            )
+            s = res.smoother
+            return (
+                res.growth_rate,
+                res.process_var,
+                s.smoothed_means,
+                s.smoothed_vars,
+                s.pairwise_covs,
+                res.log_likelihood,
+                res.n_iter,
+            )
+        qvar = np.full(n_sites, sf**2)
+        s = kalman_smooth_diagonal(
+            gp_means, gp_vars, scan_times, 0.0, qvar, self._prior, sf**2
+        )
+        return (
+            np.zeros(n_sites),
+            qvar,
+            s.smoothed_means,
+            s.smoothed_vars,
+            s.pairwise_covs,
+            [float(s.log_likelihood.sum())],
+            0,
+        )
+
+    def _growth(self, y, r, times, growth, qvar, sm, sv, pair, sf):
+        """``A`` for the forecasts: EM's, shrunk by its posterior, or 0."""
+        zero = np.zeros_like(growth)
+        if self.growth == "em" or len(times) < 2:
+            return growth, zero, sm, sv, pair
+        if self.growth == "shrunk":
+            a, b = drift_statistics(y, r, times, qvar)
+            growth, gvar, _ = shrunk_growth_rate(a, b, self._shape)
+        else:  # "none"
+            growth, gvar = zero, zero
+        if self.covariance == "diag":
+            s = kalman_smooth_diagonal(
+                y, r, times, growth, qvar, self._prior, self.initial_var_factor * sf**2
+            )
+            sm, sv, pair = s.smoothed_means, s.smoothed_vars, s.pairwise_covs
+        return growth, gvar, sm, sv, pair
 
     def _initial_theta(self, log_bounds, n_dims):
         init = dict(self.hyperparameters or {})
@@ -638,7 +947,7 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
                 batch,
                 taus,
                 scan_times,
-                self.prior_mean,
+                self._prior,
                 self.initial_var_factor,
                 em_options,
             )
@@ -673,6 +982,10 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         mesh = np.meshgrid(*self.grid_, indexing="ij")
         return np.column_stack([g.ravel() for g in mesh])
 
+    def _sites_unit(self):
+        mesh = np.meshgrid(*self._axes_unit, indexing="ij")
+        return np.column_stack([g.ravel() for g in mesh])
+
     def _spacing(self):
         return np.array([ax[1] - ax[0] for ax in self.grid_])
 
@@ -690,12 +1003,15 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
             d = t[after] - times[-1]
             s = sites[after]
             mean[after] = self._sm[-1, s] + d * a[after]
-            var[after] = self._sv[-1, s] + d**2 * q[after]
+            # (4.10), plus the posterior variance of the (shrunk) growth rate
+            qa = q[after] + self.growth_rate_var_.ravel()[s]
+            var[after] = self._sv[-1, s] + d**2 * qa
         if np.any(before):
             d = times[0] - t[before]
             s = sites[before]
             mean[before] = self._sm[0, s] - d * a[before]
-            var[before] = self._sv[0, s] + d**2 * q[before]
+            qb = q[before] + self.growth_rate_var_.ravel()[s]
+            var[before] = self._sv[0, s] + d**2 * qb
         if np.any(inside):
             s, ti = sites[inside], t[inside]
             k = np.clip(np.searchsorted(times, ti, side="right") - 1, 0, len(times) - 2)
@@ -747,6 +1063,14 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         mean, var = self._gp.grid_moments(self._axes_unit, tau, self.chunk_size)
         return mean.reshape(self._shape), var.reshape(self._shape)
 
+    def _gp_grid_mean(self, t):
+        """Mean of :meth:`predict_gp_field` alone (no grid variance)."""
+        check_is_fitted(self)
+        tau = (self._check_time(t) - self._t0) / self._span
+        return self._gp.grid_mean(self._axes_unit, tau, self.chunk_size).reshape(
+            self._shape
+        )
+
     def predict(self, X, return_std=False):
         """Field mean at rows ``(x_1..x_d, t)`` (multilinear on the grid).
 
@@ -766,12 +1090,29 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         check_is_fitted(self)
         X = validate_data(self, X, reset=False, dtype=np.float64)
         space, t = X[:, :-1], X[:, -1]
+        u = np.clip((space - self._lo) / self._extent, 0.0, 1.0)
+        mean, var = self._grid_interp(u, t)
+        if self._signed:
+            # the continuous GP mean of the nearest scan plus the grid
+            # correction of the growth model (sub-voxel detail of that scan)
+            ref = self._ref_scan(t)
+            for k in np.unique(ref):
+                rows = ref == k
+                base = self._scan_gp[k].mean(u[rows])
+                grid_base = multilinear(self.scan_fields_[k], u[rows])
+                mean[rows] += base - grid_base
+        if return_std:
+            return mean, np.sqrt(var)
+        return mean
+
+    def _grid_interp(self, u, t):
+        """Multilinear interpolation of the field moments at rows ``u`` and times ``t``."""
         shape = np.array(self._shape)
-        g = np.clip((space - self._lo) / self._extent, 0.0, 1.0) * (shape - 1)
+        g = u * (shape - 1)
         i0 = np.minimum(np.floor(g).astype(np.int64), shape - 2)
         w = g - i0
-        mean = np.zeros(len(X))
-        var = np.zeros(len(X))
+        mean = np.zeros(len(u))
+        var = np.zeros(len(u))
         for corner in itertools.product((0, 1), repeat=len(shape)):
             c = np.array(corner)
             weight = np.prod(np.where(c == 1, w, 1.0 - w), axis=1)
@@ -779,9 +1120,12 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
             m, v = self._moments(flat, t)
             mean += weight * m
             var += weight * v
-        if return_std:
-            return mean, np.sqrt(var)
-        return mean
+        return mean, var
+
+    def _ref_scan(self, t):
+        """Index of the training scan nearest to each time."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.argmin(np.abs(t[:, None] - self.scan_times_[None, :]), axis=1)
 
     # ------------------------------------------------------------------ #
     # surfaces                                                             #
@@ -790,7 +1134,7 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
     def _test_threshold(self, field_flat):
         if self.test_threshold == "train":
             return self.threshold_
-        cands = candidate_thresholds(field_flat, self.prior_mean, self.n_thresholds)
+        cands = candidate_thresholds(field_flat, self._prior, self.n_thresholds)
         lam, _ = matching_threshold(self._sm[-1], self.threshold_, field_flat, cands)
         return lam
 
@@ -809,38 +1153,112 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
             pts = postprocess_slices(pts, axis, self._spacing(), self._seed)
         return pts
 
+    def _level_set(self, grid_field, t, n_points, level, *, base=True):
+        """Sub-voxel zero level set of ``grid_field - level`` (signed field).
+
+        With ``base`` the field is the continuous GP mean of the scan nearest
+        to ``t`` plus the multilinear grid correction ``grid_field - y_k``;
+        otherwise ``grid_field`` interpolated alone. Only points within reach
+        of that scan's points are kept (``4 * offset_`` plus the largest
+        displacement ``|A| * |t - t_k|``): far from the data the field relaxes
+        to its prior and its sign carries no information.
+        """
+        k = int(self._ref_scan(t)[0]) if t is not None else len(self.scan_times_) - 1
+        t_ref = self.scan_times_[k] if t is None else t
+        corr = grid_field - (self.scan_fields_[k] if base else 0.0)
+        scan_gp = self._scan_gp[k]
+
+        def value_fn(u):
+            c, gc = multilinear(corr, u, return_grad=True)
+            if not base:
+                return c - level, gc
+            m, g = scan_gp.mean(u, return_grad=True)
+            return m + c - level, g + gc
+
+        tree = cKDTree(self._scan_points[k])
+        # the largest field speed near the wall (within 2 offsets of the scan)
+        near = tree.query(self._sites(), k=1)[0] <= 2.0 * self.offset_
+        rate = np.abs(self.growth_rate_.ravel())
+        speed = float(np.percentile(rate[near] if near.any() else rate, 99.0))
+        reach = 1.5 * self.offset_ + speed * abs(t_ref - self.scan_times_[k])
+        normals = self._scan_normals[k]
+
+        def valid(pts, grad):
+            # near the scan, and the field rising outwards (not a spurious
+            # crossing where the field rings back beyond the data)
+            dist, j = tree.query(pts + self._lo, k=1)
+            ok = dist <= reach
+            if normals is not None:
+                ok &= np.einsum("ij,ij->i", grad, normals[j]) > 0
+            return ok
+
+        pts, grad = extract_level_set(
+            grid_field - level,
+            value_fn,
+            n_points,
+            scale=self._extent,
+            valid=valid,
+            rng=np.random.default_rng(self._seed),
+        )
+        return pts + self._lo, grad
+
+    def _check_n_points(self, n_points):
+        if n_points is None:
+            return self._n_points
+        if not isinstance(n_points, Integral) or n_points < 1:
+            raise ValueError(f"n_points must be a positive int; got {n_points!r}.")
+        return int(n_points)
+
     def predict_point_cloud(
-        self, t=None, *, threshold=None, postprocess=True, field=None
+        self, t=None, *, n_points=None, threshold=None, postprocess=True, field=None
     ):
         """Predicted surface points at time ``t`` (seed section 4.3, Appendix B).
+
+        ``field="signed"``: ``n_points`` points on the zero level set of the
+        predicted field, found to sub-voxel precision by Newton projection
+        along the gradient of the continuous field (the nearest scan's GP
+        mean plus the growth model's grid correction) from seeds in the grid
+        cells where the field changes sign, then spread evenly over the
+        surface. ``field="unsigned"``: the boundary sites of Appendix B.
 
         Parameters
         ----------
         t : float or None, default=None
-            Time; ignored when ``field`` is given.
+            Time; with ``field`` given, only picks the scan whose points bound
+            the search (None: the last one).
+        n_points : int or None, default=None
+            Number of points (signed field); None gives the median number of
+            points per training scan.
         threshold : float or None, default=None
-            On-surface threshold ``lambda``; None uses the ``test_threshold``
-            rule.
+            On-surface level ``lambda``; None uses 0 (signed field) or the
+            ``test_threshold`` rule (unsigned).
         postprocess : bool, default=True
-            Per-slice k-means + convex hull to drop inner points (3-D only).
+            Per-slice k-means + convex hull to drop inner points (unsigned
+            field, 3-D only; the signed field's level set has none).
         field : ndarray of shape grid_shape or None, default=None
-            Extract from this field instead (e.g. :meth:`predict_gp_field`'s
-            mean or one of :meth:`sample_fields`).
+            Extract from this grid field instead (e.g. :meth:`predict_gp_field`'s
+            mean or one of :meth:`sample_fields`), interpolated multilinearly.
 
         Returns
         -------
         points : ndarray of shape (n_points, n_features - 1)
         """
         check_is_fitted(self)
-        if field is None:
+        given = field is not None
+        if not given:
             if t is None:
                 raise TypeError("give a time t or a field.")
+            t = self._check_time(t)
             field, _ = self.predict_field(t)
         field = np.asarray(field, dtype=float)
         if field.shape != self._shape:
             raise ValueError(
                 f"field must have the grid's shape {self._shape}; got {field.shape}."
             )
+        if self._signed:
+            n_points = self._check_n_points(n_points)
+            level = 0.0 if threshold is None else float(threshold)
+            return self._level_set(field, t, n_points, level, base=not given)[0]
         return self._extract(field.ravel(), threshold, postprocess)
 
     def predict_mesh(self, t, *, level=None):
@@ -871,7 +1289,12 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
         if len(self._shape) != 3:
             raise ValueError("predict_mesh needs 3 spatial axes (X with 4 columns).")
         mean, _ = self.predict_field(t)
-        lam = self._test_threshold(mean.ravel()) if level is None else float(level)
+        if level is None:
+            lam = (
+                self.threshold_ if self._signed else self._test_threshold(mean.ravel())
+            )
+        else:
+            lam = float(level)
         if not mean.min() < lam < mean.max():
             raise ValueError(
                 f"level {lam} is outside the field's range [{mean.min()}, {mean.max()}]."
@@ -921,8 +1344,15 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
             z = np.moveaxis(np.tensordot(root, z, axes=([1], [r + 1])), 0, r + 1)
         return mean + np.sqrt(var) * z
 
-    def sample_surfaces(self, t, n_samples=100, *, random_state=None, postprocess=True):
+    def sample_surfaces(
+        self, t, n_samples=100, *, n_points=None, random_state=None, postprocess=True
+    ):
         """Surface point clouds of sampled fields: the confidence region of Fig. 4.6.
+
+        Signed field: the points of the mean surface at ``t`` moved along the
+        field's gradient by each draw's deviation from the mean field there
+        (one Newton step from the mean surface, the linearisation of the
+        level set). Unsigned field: Appendix B's extraction of each draw.
 
         Parameters
         ----------
@@ -930,17 +1360,29 @@ class DGPISRegressor(RegressorMixin, BaseEstimator):
             Time.
         n_samples : int, default=100
             Number of realisations.
+        n_points : int or None, default=None
+            Points per surface (signed field), as in :meth:`predict_point_cloud`.
         random_state : int, RandomState instance or None, default=None
             Seed of the draws.
         postprocess : bool, default=True
-            Apply the per-slice post-processing of Appendix B.
+            Apply the per-slice post-processing of Appendix B (unsigned field).
 
         Returns
         -------
         surfaces : list of ndarray of shape (n_points_i, n_features - 1)
         """
         fields = self.sample_fields(t, n_samples, random_state=random_state)
-        return [self._extract(f.ravel(), None, postprocess) for f in fields]
+        if not self._signed:
+            return [self._extract(f.ravel(), None, postprocess) for f in fields]
+        mean, _ = self.predict_field(t)
+        pts, grad = self._level_set(mean, t, self._check_n_points(n_points), 0.0)
+        u = (pts - self._lo) / self._extent
+        g2 = np.maximum(np.sum(grad**2, axis=1), 1e-300)
+        out = []
+        for f in fields:
+            delta = multilinear(f - mean, u)
+            out.append(pts - (delta / g2)[:, None] * grad)
+        return out
 
     def surface_velocity(self, t, *, eps=1e-3):
         """Velocity of the moving surface ``dx/dt`` on the grid by (4.11).

@@ -68,7 +68,14 @@ def fit_hyperparameters(x, t, y, prior_mean, theta0, bounds, n_restarts, rng):
         starts.append(rng.uniform(bounds[:, 0], bounds[:, 1]))
     best = None
     for start in starts:
-        res = minimize(obj, start, jac=True, method="L-BFGS-B", bounds=bounds)
+        res = minimize(
+            obj,
+            start,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxiter": 500},
+        )
         if best is None or res.fun < best.fun:
             best = res
     return best.x, -best.fun
@@ -138,6 +145,19 @@ class SpatioTemporalGP:
                 variances[s, idx] = sf2 - np.einsum("ij,ij->i", v, v)
         np.maximum(variances, 1e-8 * sf2, out=variances)
         return means, variances
+
+    def grid_mean(self, axes, tau, chunk_size=4096):
+        """Posterior mean (4.5) alone on a tensor grid at one scaled time."""
+        shape = tuple(len(a) for a in axes)
+        n_sites = int(np.prod(shape))
+        factors = self._axis_factors(axes)
+        out = np.empty(n_sites)
+        for start in range(0, n_sites, chunk_size):
+            idx = np.arange(start, min(start + chunk_size, n_sites))
+            out[idx] = (
+                self.prior_mean + self._cross(factors, idx, shape, tau) @ self.alpha
+            )
+        return out
 
     def block_moments(self, axes, flat_idx, taus):
         """Posterior mean (T, m) and full covariance (T, m, m) on a block of sites."""

@@ -11,7 +11,11 @@ __getattr__, __dir__, __all__ = attach(
             "max_error",
             "compression_ratio",
         ],
-        "_surface": ["hausdorff_distance", "directed_hausdorff_distance"],
+        "_surface": [
+            "hausdorff_distance",
+            "directed_hausdorff_distance",
+            "mean_surface_distance",
+        ],
         "_diameter": ["maximum_diameter_curve"],
     },
 )

@@ -3,7 +3,7 @@
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["directed_hausdorff_distance", "hausdorff_distance"]
+__all__ = ["directed_hausdorff_distance", "hausdorff_distance", "mean_surface_distance"]
 
 
 def _as_points(P, name):
@@ -96,3 +96,46 @@ def hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
     3.0
     """
     return max(directed_hausdorff_distance(P, O), directed_hausdorff_distance(O, P))
+
+
+def mean_surface_distance(P, O):  # noqa: E741 (the seed's names)
+    """Symmetric mean nearest-neighbour distance between two point clouds.
+
+    ``0.5 * (mean_{p in P} min_{o in O} ||p - o|| + mean_{o in O} min_{p in P} ||p - o||)``
+    (the symmetric chamfer distance with unsquared distances). Unlike the
+    Hausdorff distance (seed Appendix B eq. (6)), which is the worst point,
+    it scores the whole surface; a fresh sample of the same surface sets its
+    floor (both shrink like ``n^(-1/2)`` in 3-D for a fixed area).
+
+    Parameters
+    ----------
+    P : array-like of shape (n_points, n_dims) or trimesh.Trimesh
+        Predicted points (a mesh contributes its vertices).
+    O : array-like of shape (m_points, n_dims) or trimesh.Trimesh
+        Observed (true) points.
+
+    Returns
+    -------
+    distance : float
+
+    See Also
+    --------
+    hausdorff_distance : The largest nearest-neighbour distance.
+
+    Examples
+    --------
+    >>> from sklearn_predmodels.metrics import mean_surface_distance
+    >>> u = [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)]
+    >>> v = [(2.0, 0.0), (0.0, 2.0), (-2.0, 0.0), (0.0, -4.0)]
+    >>> round(mean_surface_distance(u, v), 6)
+    1.404508
+    """
+    P, O = _as_points(P, "P"), _as_points(O, "O")  # noqa: E741
+    if P.shape[1] != O.shape[1]:
+        raise ValueError(
+            f"P and O must have the same number of dimensions; got {P.shape[1]} "
+            f"and {O.shape[1]}."
+        )
+    d_po = cKDTree(O).query(P, k=1)[0]
+    d_op = cKDTree(P).query(O, k=1)[0]
+    return float(0.5 * (d_po.mean() + d_op.mean()))

@@ -34,6 +34,9 @@ SPECS = {
             "max_points": 60,
             "max_iter": 3,
             "n_thresholds": 5,
+            # maximum likelihood is tested in tests/test_dgpis*.py; here it
+            # would be 40x the cost of the rest of a fit
+            "optimizer": None,
             "random_state": 0,
         },
         expected_failed_checks={},

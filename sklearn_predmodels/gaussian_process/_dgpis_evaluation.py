@@ -1,0 +1,174 @@
+"""Scoring a DGPIS surface forecast against the true scan and the baselines."""
+
+import numpy as np
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from sklearn.utils.validation import check_is_fitted
+
+from ..metrics import hausdorff_distance, mean_surface_distance
+
+__all__ = ["evaluate_surface_forecast", "point_cloud_max_diameter"]
+
+
+def _circle_diameter(xy, max_misfit=0.08):
+    """Diameter of the algebraic (Kasa) least-squares circle through 2-D points.
+
+    0 when the part is not round (radial misfit above ``max_misfit`` of the
+    radius: a branching cross-section, a cap).
+    """
+    a = np.column_stack([xy, np.ones(len(xy))])
+    rhs = -np.sum(xy**2, axis=1)
+    (d, e, f), *_ = np.linalg.lstsq(a, rhs, rcond=None)
+    r2 = (d**2 + e**2) / 4.0 - f
+    if not r2 > 0:
+        return 0.0
+    r = float(np.sqrt(r2))
+    misfit = np.std(np.linalg.norm(xy + 0.5 * np.array([d, e]), axis=1) - r)
+    return 2.0 * r if misfit <= max_misfit * r else 0.0
+
+
+def point_cloud_max_diameter(points, axis=None, slab=3.0, min_points=12):
+    """Largest cross-section diameter of a tubular point cloud.
+
+    The cloud is cut into slabs of width ``slab`` perpendicular to ``axis``;
+    in each slab the points are split into connected parts (links shorter
+    than 5 times the cloud's median nearest-neighbour spacing), so that two
+    iliac branches are two parts, and a part's diameter is that of its
+    least-squares (Kasa) circle, counted only where the part is round
+    (radial misfit under 8% of the radius). Returns the largest over slabs
+    and parts.
+
+    Parameters
+    ----------
+    points : array-like of shape (n, 3)
+        Surface points.
+    axis : int or None, default=None
+        The vessel's long axis; None takes the axis of largest extent.
+    slab : float, default=3.0
+        Slab width (data units).
+    min_points : int, default=12
+        Parts with fewer points are ignored.
+
+    Returns
+    -------
+    diameter : float
+    """
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < min_points:
+        raise ValueError(
+            f"points must have shape (n >= {min_points}, 3); got {points.shape}."
+        )
+    axis = int(np.argmax(np.ptp(points, axis=0))) if axis is None else int(axis)
+    other = [r for r in range(3) if r != axis]
+    link = 5.0 * float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+    s = points[:, axis]
+    keys = np.floor((s - s.min()) / slab).astype(np.int64)
+    best = 0.0
+    for key in np.unique(keys):
+        xy = points[keys == key][:, other]
+        if len(xy) < min_points:
+            continue
+        tree = cKDTree(xy)
+        graph = tree.sparse_distance_matrix(tree, max(link, 1e-9))
+        _, labels = connected_components(graph, directed=False)
+        for lab in np.unique(labels):
+            part = xy[labels == lab]
+            if len(part) >= min_points:
+                best = max(best, _circle_diameter(part))
+    return best
+
+
+def _scores(pred, true, d_true, axis):
+    if len(pred) == 0:
+        return {
+            "hausdorff": np.inf,
+            "mean_distance": np.inf,
+            "max_diameter_error": np.inf,
+        }
+    d_pred = point_cloud_max_diameter(pred, axis) if len(pred) >= 12 else np.nan
+    return {
+        "hausdorff": hausdorff_distance(pred, true),
+        "mean_distance": mean_surface_distance(pred, true),
+        "max_diameter_error": abs(d_pred - d_true),
+    }
+
+
+def evaluate_surface_forecast(
+    model, t, true_points, last_points, *, n_points=None, baselines=True
+):
+    """Score a fitted DGPIS forecast at time ``t`` beside the trivial baselines.
+
+    Methods scored against ``true_points`` (the scan at ``t``):
+
+    * ``"dgpis"``: ``model.predict_point_cloud(t)``;
+    * ``"last_scan"``: ``last_points``, reusing the last scan unchanged;
+    * ``"zero_growth"``: the model's field with ``A = 0`` (its smoothed
+      field at the last training scan, same extraction);
+    * ``"st_gp"``: the spatio-temporal GP (4.6) alone extrapolated to ``t``
+      (section 4.2.5), same extraction from its grid mean.
+
+    Each gets the Hausdorff distance (seed Appendix B eq. (6)), the mean
+    surface distance and the absolute error of the maximum diameter
+    (:func:`point_cloud_max_diameter`, the true one from ``true_points``).
+    For ``"dgpis"`` also ``"coverage"``: the fraction of true points where the
+    predicted field is within ``1.96`` predictive standard deviations of 0
+    (field variance plus the fitted noise variance, as for a new observation).
+
+    Parameters
+    ----------
+    model : DGPISRegressor
+        Fitted on the scans before ``t``.
+    t : float
+        Time of the true scan.
+    true_points : array-like of shape (n, 3)
+        The true scan.
+    last_points : array-like of shape (m, 3)
+        The last training scan's points.
+    n_points : int or None, default=None
+        Points of the predicted clouds; None uses the number of true points.
+    baselines : bool, default=True
+        Also score ``"zero_growth"`` and ``"st_gp"`` (``"last_scan"`` always).
+
+    Returns
+    -------
+    scores : dict of str to dict
+        ``scores[method][metric]``; ``scores["true_max_diameter"]`` too.
+
+    Examples
+    --------
+    >>> from sklearn_predmodels.datasets import make_aaa_scans  # doctest: +SKIP
+    >>> from sklearn_predmodels.gaussian_process import (  # doctest: +SKIP
+    ...     DGPISRegressor, evaluate_surface_forecast)
+    >>> data = make_aaa_scans([0, 1, 2, 3], n_points=600, random_state=0)  # doctest: +SKIP
+    >>> train = data.points[data.scan_index < 3]  # doctest: +SKIP
+    >>> model = DGPISRegressor(random_state=0).fit(train)  # doctest: +SKIP
+    >>> test = data.points[data.scan_index == 3, :3]  # doctest: +SKIP
+    >>> last = data.points[data.scan_index == 2, :3]  # doctest: +SKIP
+    >>> scores = evaluate_surface_forecast(model, 3.0, test, last)  # doctest: +SKIP
+    """
+    check_is_fitted(model)
+    true = np.asarray(true_points, dtype=float)
+    last = np.asarray(last_points, dtype=float)
+    for name, arr in (("true_points", true), ("last_points", last)):
+        if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) < 12:
+            raise ValueError(f"{name} must have shape (n >= 12, 3); got {arr.shape}.")
+    n_points = len(true) if n_points is None else n_points
+    axis = int(np.argmax(np.ptp(true, axis=0)))
+    d_true = point_cloud_max_diameter(true, axis)
+    pred = model.predict_point_cloud(float(t), n_points=n_points)
+    out = {"true_max_diameter": d_true}
+    out["dgpis"] = _scores(pred, true, d_true, axis)
+    mean, std = model.predict(
+        np.column_stack([true, np.full(len(true), float(t))]), return_std=True
+    )
+    sd = np.sqrt(std**2 + model.hyperparameters_[-1] ** 2)
+    out["dgpis"]["coverage"] = float(np.mean(np.abs(mean) <= 1.96 * sd))
+    out["last_scan"] = _scores(last, true, d_true, axis)
+    if baselines:
+        t_last = float(model.scan_times_[-1])
+        still = model.predict_point_cloud(t_last, n_points=n_points)
+        out["zero_growth"] = _scores(still, true, d_true, axis)
+        gp_mean = model._gp_grid_mean(float(t))
+        gp_pred = model.predict_point_cloud(t_last, n_points=n_points, field=gp_mean)
+        out["st_gp"] = _scores(gp_pred, true, d_true, axis)
+    return out
