@@ -22,7 +22,12 @@ extensions = [
     "sphinx_gallery.gen_gallery",
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
-exclude_patterns = ["_build", "_benchmarks", "auto_examples/*.ipynb", "auto_examples/*.py"]
+exclude_patterns = [
+    "_build",
+    "_benchmarks",
+    "auto_examples/*.ipynb",
+    "auto_examples/*.py",
+]
 autosummary_generate = True
 templates_path = ["_templates"]
 # The build is offline (no intersphinx): references into other projects cannot resolve,
