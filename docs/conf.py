@@ -39,6 +39,9 @@ nitpick_ignore_regex = [
         r"|joblib|pandas|filterpy|chaospy|cv2|skimage|dask|distributed)(\..*)?",
     ),
     (r"py:.*", r"(array-like|ndarray|callable|optional|default)"),
+    # private helpers named in docstrings (base classes, progress, resampling) are not
+    # part of the API reference
+    (r"py:.*", r"sklearn_predmodels(\.\w+)*\._\w+(\.\w+)*"),
 ]
 autodoc_default_options = {
     "members": True,

@@ -12,10 +12,10 @@ histogram (156) and steerable-pyramid responses (72). It claims that
 
 This script:
 
-1. renders the seed's Case 1 with :func:`make_panoramic_world` (207 positions,
+1. renders the seed's Case 1 with :func:`~sklearn_predmodels.datasets.make_panoramic_world` (207 positions,
    480 x 480 donuts) and shows a donut, its panorama and the three feature
    families (Fig. ``ch2_panoramic_world.png``);
-2. extracts the features with :class:`PanoramaFeatures` and checks the yaw
+2. extracts the features with :class:`~sklearn_predmodels.feature_extraction.PanoramaFeatures` and checks the yaw
    invariance of the FFT family on rotated panoramas;
 3. shows that the feature distance grows with the spatial distance, and
    localises held-out images by k-nearest neighbours in each feature space

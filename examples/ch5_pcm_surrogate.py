@@ -10,9 +10,9 @@ sets of parameters, while PCM takes 20 seconds to produce the same results".
 This script:
 
 1. builds the order-8 tensor collocation design in the three parameters (512
-   sets, Algorithm 3) and runs :func:`simulate_mdc_growth` at it (MDCs at
+   sets, Algorithm 3) and runs :func:`~sklearn_predmodels.datasets.simulate_mdc_growth` at it (MDCs at
    years 1-10, 221 sites each);
-2. fits :class:`PCMSurrogate` (5.11) to the 512 x 2,210 outputs and measures
+2. fits :class:`~sklearn_predmodels.surrogate.PCMSurrogate` (5.11) to the 512 x 2,210 outputs and measures
    its RMSE against fresh simulator runs at random parameter sets;
 3. times 512 simulator runs against the surrogate's 512 predictions and
    generates 51,200 artificial curves;

@@ -213,10 +213,10 @@ def make_aaa_scans(
     noise : float, default=0.5
         Standard deviation (mm) of isotropic Gaussian noise on the points.
     growth_parameters : dict, path-like or None, default=None
-        MASS log-linear growth parameters (keys of :data:`MASS_GROWTH_MEN`), or
+        MASS log-linear growth parameters (keys of ``sklearn_predmodels.datasets.MASS_GROWTH_MEN``), or
         a path to a json file with a ``"mass_log_linear_growth_men"`` entry
         (like ``shared/data/aaa/growth_parameters.json``). None uses the
-        published values embedded in :data:`MASS_GROWTH_MEN`.
+        published values embedded in ``sklearn_predmodels.datasets.MASS_GROWTH_MEN``.
     resolution : float, default=1.5
         Grid step (mm) of the parametric surface's marching cubes.
     growth_scale : float, default=1.0

@@ -170,7 +170,7 @@ class WhiteningSVD(
     --------
     sklearn.decomposition.PCA : ``PCA(whiten=True)`` computes the same map on
         full-rank data, up to the sign of each component.
-    GPFieldLocalizer : fits one GP per whitened feature.
+    sklearn_predmodels.gaussian_process.GPFieldLocalizer : fits one GP per whitened feature.
 
     Notes
     -----

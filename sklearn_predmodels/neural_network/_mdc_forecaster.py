@@ -122,7 +122,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         regression of the log growth ``log(v / u_t)`` on growth rates and the
         intervals, its penalty chosen by leave-one-out cross-validation (linear
         time and memory in the windows, with a predictive standard deviation).
-        The seed's GP is :func:`seed_scale_estimator`. Cloned in :meth:`fit`.
+        The seed's GP is ``seed_scale_estimator()`` (``sklearn_predmodels.neural_network._mdc_scale``). Cloned in :meth:`fit`.
     n_intervals : "auto" or int, default="auto"
         Interval columns at the end of ``X``. "auto": none when the width of
         ``X`` is a multiple of ``n_sites``, else ``n_lags`` (the layout of
@@ -393,7 +393,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : array-like of shape (n_samples, n_features_in_)
+        X : array-like of shape (n_samples, ``n_features_in_``)
         return_std : bool, default=False
             Also return the scale model's predictive SD.
 
@@ -413,7 +413,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
 
         Parameters
         ----------
-        X : array-like of shape (n_samples, n_features_in_)
+        X : array-like of shape (n_samples, ``n_features_in_``)
         return_std : bool, default=False
             Also return the predictive SD at every site (see Notes).
 

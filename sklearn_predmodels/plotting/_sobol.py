@@ -159,7 +159,7 @@ class SobolDisplay:
         output : int or None, default=None
             For several outputs (a diameter curve), the output whose indices
             are drawn; None draws the variance-weighted indices of the whole
-            output vector (:func:`aggregate_sobol`). Ignored for one output.
+            output vector (``aggregate_sobol``). Ignored for one output.
         feature_names : list of str or None, default=None
             None uses the estimator's ``feature_names_in_`` when it has them.
         ax : matplotlib Axes or None, default=None

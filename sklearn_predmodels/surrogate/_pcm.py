@@ -451,7 +451,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     against minutes for an SVD of ``K``); with fewer samples than terms, or a
     Gram matrix with a reciprocal condition number below 1e-12, by an SVD of
     ``K`` (LAPACK ``gelsd``), and with fewer independent samples than terms an
-    :class:`UnderdeterminedFitWarning` is raised and the minimum-norm solution
+    ``UnderdeterminedFitWarning`` (a ``UserWarning``) is raised and the minimum-norm solution
     kept.
 
     **Limits.** At most 1,000,000 tensor terms. Working memory is bounded by

@@ -57,7 +57,7 @@ def get_memory_budget():
     -------
     budget : int or None
         The innermost :func:`memory_budget` value, else ``SKLEARN_PREDMODELS_MEMORY_BUDGET``,
-        else :data:`DEFAULT_MEMORY_BUDGET` (4 GiB).
+        else ``DEFAULT_MEMORY_BUDGET`` (4 GiB).
     """
     stack = getattr(_local, "stack", None)
     if stack:
