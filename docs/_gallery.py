@@ -14,6 +14,11 @@ FIGURE_DIR = Path(tempfile.mkdtemp(prefix="sklearn_predmodels_gallery_"))
 os.environ["SKLEARN_PREDMODELS_QUICK"] = "1"
 os.environ["SKLEARN_PREDMODELS_FIGURE_DIR"] = str(FIGURE_DIR)
 os.environ["MPLBACKEND"] = "Agg"
+# sphinx-gallery runs the examples without __file__: tell them where the real data is
+os.environ.setdefault(
+    "SKLEARN_PREDMODELS_DATA",
+    str(Path(__file__).resolve().parents[2] / "shared" / "data"),
+)
 
 _seen = set()
 

@@ -52,7 +52,14 @@ from sklearn_predmodels.feature_extraction._unwrap import read_ocam_calib
 
 QUICK = os.environ.get("SKLEARN_PREDMODELS_QUICK") == "1"
 FIGURES = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
-OMNI = Path(__file__).resolve().parents[2] / "shared" / "data" / "localization"
+# the real data folder: SKLEARN_PREDMODELS_DATA, else ../shared/data beside the checkout
+OMNI = (
+    Path(
+        os.environ.get("SKLEARN_PREDMODELS_DATA")
+        or Path(__file__).resolve().parents[2] / "shared" / "data"
+    )
+    / "localization"
+)
 OMNI = OMNI / "omni_example"
 
 GRID = (12, 5) if QUICK else (23, 9)

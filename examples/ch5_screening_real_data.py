@@ -51,7 +51,14 @@ from sklearn_predmodels.metrics import maximum_diameter_curve
 
 # quick mode (SKLEARN_PREDMODELS_QUICK=1) runs everything: the whole script takes ~25 s
 FIGURES = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "aaa"
+# the real data folder: SKLEARN_PREDMODELS_DATA, else ../shared/data beside the checkout
+DATA = (
+    Path(
+        os.environ.get("SKLEARN_PREDMODELS_DATA")
+        or Path(__file__).resolve().parents[2] / "shared" / "data"
+    )
+    / "aaa"
+)
 N_SPLITS = 5
 THRESHOLD = 55.0  # mm, the repair threshold
 Z90 = 1.6448536269514722  # 90% central normal interval: mean +- Z90 sd

@@ -312,3 +312,19 @@ def test_jaccard_test_threshold_matches_the_training_site_pattern(unsigned_model
         assert abs(radius - (1.0 + RATE * 3.0)) < 0.05  # the last scan's sphere
         grown = np.median(np.linalg.norm(model.predict_point_cloud(t), axis=1))
         assert grown > radius + 0.05  # the training threshold follows the growth
+
+
+@pytest.mark.parametrize(
+    "params, error, match",
+    [
+        ({"prior_mean": float("nan")}, ValueError, "prior_mean"),
+        ({"n_subsample": True}, TypeError, "n_subsample"),
+        ({"max_points": True}, TypeError, "max_points"),
+    ],
+)
+def test_scalar_parameters_are_named_in_errors(params, error, match):
+    from sklearn_predmodels.datasets import make_aaa_scans
+
+    X = make_aaa_scans([0.0, 1.0], n_points=60, random_state=0).points
+    with pytest.raises(error, match=match):
+        DGPISRegressor(grid_shape=6, optimizer=None, **params).fit(X)

@@ -523,12 +523,8 @@ def _guarded(fn, budget):
 
 
 # known failures in files this suite does not own: (input class, case id) -> reason
-KNOWN = {
-    ("wrong dtype", "aaa scan_times"): "make_aaa_scans(['a', 'b']): numpy's 'could not "
-    "convert string to float' without the argument's name",
-    ("absurd sizes", "aaa n_points"): "make_aaa_scans(n_points=10**11): numpy "
-    "_ArrayMemoryError (745 GiB), no memory guard on n_points",
-}
+# known failures (input class, case id) -> reason, strict xfails; empty when none
+KNOWN = {}
 
 
 def _params(kind):
@@ -652,14 +648,7 @@ def test_extreme_input_scales_are_scale_free():
     [
         1e-300,
         1.0,
-        pytest.param(
-            1e300,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="hausdorff_distance: points 5e300 apart give inf (the KD-tree "
-                "squares the differences); in metrics/_surface.py",
-            ),
-        ),
+        1e300,
     ],
 )
 def test_hausdorff_distance_at_extreme_scales(scale):

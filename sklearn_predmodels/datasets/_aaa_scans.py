@@ -178,7 +178,12 @@ def _real_geometry(path):
 
 
 def _check_times(scan_times):
-    times = np.asarray(scan_times, dtype=float)
+    try:
+        times = np.asarray(scan_times, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"scan_times must be numbers (years); got {scan_times!r}."
+        ) from None
     if times.ndim != 1 or len(times) < 1 or not np.all(np.isfinite(times)):
         raise ValueError("scan_times must be a non-empty 1-D array of finite times.")
     if np.any(np.diff(times) <= 0):
@@ -262,8 +267,14 @@ def make_aaa_scans(
     True
     """
     times = _check_times(SEED_SCAN_TIMES["P1"] if scan_times is None else scan_times)
-    if not isinstance(n_points, Integral) or n_points < 1:
+    if isinstance(n_points, bool) or not isinstance(n_points, Integral) or n_points < 1:
         raise ValueError(f"n_points must be a positive int; got {n_points!r}.")
+    check_memory(
+        8.0 * 4 * float(n_points) * len(times),
+        f"the (n_scans * n_points, 4) point array for n_points={n_points} and "
+        f"{len(times)} scans",
+        "lower n_points",
+    )
     if not isinstance(noise, Real) or noise < 0:
         raise ValueError(f"noise must be a non-negative float; got {noise!r}.")
     if not isinstance(resolution, Real) or resolution <= 0:

@@ -542,6 +542,16 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     # ------------------------------------------------------------------ #
 
     @_fit_context(prefer_skip_nested_validation=True)
+    def _check_scalar_parameters(self):
+        """Errors naming the parameter for values the constraints let through."""
+        for name in ("n_subsample", "max_points"):
+            if isinstance(getattr(self, name), bool):
+                raise TypeError(f"{name} must be an int, got {getattr(self, name)!r}.")
+        if self.prior_mean is not None and not np.isfinite(self.prior_mean):
+            raise ValueError(
+                f"prior_mean must be finite or None, got {self.prior_mean!r}."
+            )
+
     def fit(self, X, y=None):
         """Fit the GP, reconstruct the field at each scan and fit the growth model.
 
@@ -560,6 +570,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         self : object
             The fitted estimator.
         """
+        self._check_scalar_parameters()
         if y is None:
             X = validate_data(self, X, ensure_min_features=2, dtype=np.float64)
             y = np.zeros(X.shape[0])

@@ -20,6 +20,24 @@ def _as_points(P, name):
     return P
 
 
+def _common_scale(a, b):
+    """A power of two that brings both clouds' coordinates near 1 (exact rescaling).
+
+    The k-d tree squares coordinate differences, which overflow beyond ~1e154 and
+    underflow below ~1e-154; dividing by a power of two first and multiplying the
+    distances back is exact, so any finite coordinates work.
+    """
+    top = max(float(np.max(np.abs(a))), float(np.max(np.abs(b))))
+    if top == 0.0:
+        return 1.0
+    return float(2.0 ** np.frexp(top)[1])
+
+
+def _nearest_distances(source, target):
+    scale = _common_scale(source, target)
+    return cKDTree(target / scale).query(source / scale, k=1)[0] * scale
+
+
 def directed_hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
     """Directed Hausdorff distance ``h(P, O) = max_{p in P} min_{o in O} ||p - o||``.
 
@@ -61,8 +79,7 @@ def directed_hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
             f"P and O must have the same number of dimensions; got {P.shape[1]} "
             f"and {O.shape[1]}."
         )
-    dist, _ = cKDTree(O).query(P, k=1)
-    return float(np.max(dist))
+    return float(np.max(_nearest_distances(P, O)))
 
 
 def hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
@@ -136,6 +153,6 @@ def mean_surface_distance(P, O):  # noqa: E741 (the seed's names)
             f"P and O must have the same number of dimensions; got {P.shape[1]} "
             f"and {O.shape[1]}."
         )
-    d_po = cKDTree(O).query(P, k=1)[0]
-    d_op = cKDTree(P).query(O, k=1)[0]
+    d_po = _nearest_distances(P, O)
+    d_op = _nearest_distances(O, P)
     return float(0.5 * (d_po.mean() + d_op.mean()))
