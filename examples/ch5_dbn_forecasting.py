@@ -257,6 +257,8 @@ def main():
 
     try:
         import matplotlib.pyplot as plt
+
+        from sklearn_predmodels.plotting import DiameterForecastDisplay
     except ImportError:  # pragma: no cover
         plt = None
     if plt is not None:
@@ -276,15 +278,20 @@ def main():
         fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
         s = np.linspace(0, 22, N_SITES)
         for ax, i in zip(axes.ravel(), range(len(names))):
-            ax.plot(s, y_test[i], "k-", label="true")
-            ax.plot(s, dbn_pred[i], "b--", label="DL prediction")
-            ax.fill_between(
+            # the forecaster's mean with its 90% interval (1.645 sd) and the true curve
+            DiameterForecastDisplay.from_predictions(
                 s,
-                mean[i] - 1.645 * sd[i],
-                mean[i] + 1.645 * sd[i],
+                mean[i],
+                y_std=sd[i],
+                n_std=1.645,
+                y_true=y_test[i],
+                name="DL prediction (90% interval)",
+                true_kwargs={"color": "k", "linestyle": "-", "label": "true"},
+                xlabel="",
+                ylabel="",
+                ax=ax,
+                linestyle="--",
                 color="b",
-                alpha=0.15,
-                label="90% interval",
             )
             ax.plot(s, me_pred[i], "r-.", label="ME prediction")
             ax.set_title(names[i])

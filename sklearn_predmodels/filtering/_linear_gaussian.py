@@ -25,6 +25,8 @@ from scipy.linalg import cho_factor, cho_solve
 from sklearn.utils import Bunch
 from threadpoolctl import threadpool_limits
 
+from ..utils._progress import log_progress
+
 __all__ = ["kalman_smooth_diagonal", "em_diagonal", "kalman_smooth_block", "em_block"]
 
 _LOG_2PI = np.log(2.0 * np.pi)
@@ -318,7 +320,9 @@ def em_diagonal(
         history.append(float(res.log_likelihood.sum()))
         done = it + 1
         if verbose:
-            print(f"[em_diagonal] iteration {done}: log-likelihood {history[-1]:.6f}")
+            log_progress(
+                f"[em_diagonal] iteration {done}: log-likelihood {history[-1]:.6f}"
+            )
         if tol is not None and (history[-1] - history[-2]) / n_sites < tol:
             break
     return Bunch(
@@ -614,7 +618,9 @@ def em_block(
         history.append(float(res.log_likelihood.sum()))
         done = it + 1
         if verbose:
-            print(f"[em_block] iteration {done}: log-likelihood {history[-1]:.6f}")
+            log_progress(
+                f"[em_block] iteration {done}: log-likelihood {history[-1]:.6f}"
+            )
         if tol is not None and (history[-1] - history[-2]) / (n_blocks * m) < tol:
             break
     return Bunch(

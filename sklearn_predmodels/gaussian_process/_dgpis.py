@@ -14,6 +14,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..filtering._linear_gaussian import em_block, em_diagonal, kalman_smooth_diagonal
+from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ._dgpis_field import ScanField, ScanFields, median_spacing, signed_observations
 from ._dgpis_growth import drift_statistics, shrunk_growth_rate
@@ -380,6 +381,11 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
       its Kronecker structure); in ``"block"`` mode after the last scan it
       draws from the full block covariances.
 
+    Sample weights: ``fit`` takes no ``sample_weight``. Per-point weights would
+    enter the GP as per-observation noise variances ``sigma_eps^2 / w_i`` (eq. (4.1)),
+    and the off-surface pseudo-observations and the subsampling would have to carry
+    them; not implemented.
+
     References
     ----------
     Seed dissertation, chapter 4: eqs. (4.5), (4.6), (4.8)-(4.11), Fig. 4.1,
@@ -534,14 +540,13 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         return np.log(np.asarray(value, dtype=float))
 
     def _log(self, msg):
-        if self.verbose:
-            print(f"[DGPISRegressor] {msg}")
+        """Progress through the ``"sklearn_predmodels"`` logger (see ``utils._progress``)."""
+        VerboseReporter("DGPISRegressor", self.verbose)(msg)
 
     # ------------------------------------------------------------------ #
     # fit                                                                  #
     # ------------------------------------------------------------------ #
 
-    @_fit_context(prefer_skip_nested_validation=True)
     def _check_scalar_parameters(self):
         """Errors naming the parameter for values the constraints let through."""
         for name in ("n_subsample", "max_points"):
@@ -552,6 +557,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 f"prior_mean must be finite or None, got {self.prior_mean!r}."
             )
 
+    @_fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y=None):
         """Fit the GP, reconstruct the field at each scan and fit the growth model.
 

@@ -568,6 +568,11 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
     effects is neglected). :meth:`forecast_proba` turns it into the normal
     probability of exceeding a threshold (55 mm: the repair threshold).
 
+    Sample weights: ``fit`` takes no ``sample_weight``. Weights would scale the
+    residual variance per scan (``sigma_w^2 / w_i``) in the profiled likelihood;
+    not implemented. Patients are given by ``groups`` (metadata routing) or by
+    column 0 of ``X``.
+
     References
     ----------
     Seed dissertation, chapter 5, section 5.5.1 ("Mixed-effect model").

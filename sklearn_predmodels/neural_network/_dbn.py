@@ -277,6 +277,10 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     when the saved device is an unavailable GPU. For ``skops.io.load`` the one type
     to trust is ``sklearn_predmodels.neural_network._dbn.DBNRegressor``.
 
+    Sample weights: ``fit`` takes no ``sample_weight``. A weighted fine-tuning
+    loss is possible with skorch, but CD-k pre-training has no weighted counterpart
+    here; not implemented.
+
     References
     ----------
     Seed dissertation, chapter 5: section 5.2 (prediction set-up), section 5.4 and

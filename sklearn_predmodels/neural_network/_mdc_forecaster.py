@@ -1,6 +1,7 @@
 """Forecasting the next maximum diameter curve: scale and shape models (seed Fig. 5.2)."""
 
 import inspect
+import time
 from numbers import Integral, Real
 
 import numpy as np
@@ -10,6 +11,7 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ._mdc_scale import _LogGrowthRidge
 
@@ -146,6 +148,11 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         windows and leaves at least 10; otherwise the shape model trains on every
         window and its error comes from the training residuals (optimistic),
         or, in a warm fit, stays that of the previous fit.
+    verbose : int, default=0
+        ``1``: one line per stage of :meth:`fit` (scale model, shape model,
+        calibration) with its time, through the ``"sklearn_predmodels"`` logger
+        (printed when logging is not configured). The shape model reports on its own
+        ``verbose`` (e.g. ``DBNRegressor(verbose=1)``: pre-training and epochs).
     warm_start : bool, default=False
         If True and already fitted, :meth:`fit` fits the existing ``shape_estimator_``
         again instead of a fresh clone (a ``DBNRegressor(warm_start=True)`` then
@@ -206,6 +213,10 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     are heavier-tailed than normal: curves differ in where they grow). The seed names this
     combination as future work (chapter 6).
 
+    Sample weights: ``fit`` takes no ``sample_weight``: the scale and the shape
+    models would both need them, and the calibration of the predictive SD;
+    not implemented.
+
     References
     ----------
     Seed dissertation, section 5.2 (regression set-up, normalisation, GP scale
@@ -241,6 +252,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         "shape_target": [StrOptions({"residual", "curve"})],
         "calibration_fraction": [Interval(Real, 0, 0.5, closed="left")],
         "warm_start": ["boolean"],
+        "verbose": ["verbose"],
     }
 
     def __init__(
@@ -252,6 +264,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         shape_target="curve",
         calibration_fraction=0.1,
         warm_start=False,
+        verbose=0,
     ):
         self.shape_estimator = shape_estimator
         self.scale_estimator = scale_estimator
@@ -259,6 +272,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.shape_target = shape_target
         self.calibration_fraction = calibration_fraction
         self.warm_start = warm_start
+        self.verbose = verbose
 
     # ------------------------------------------------------------------ helpers
     def _inputs(self, X):
@@ -375,8 +389,19 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
             self.shape_estimator_ = clone(
                 _default_shape_estimator() if shape is None else shape
             )
+        report = VerboseReporter("MDCForecaster", self.verbose)
+        start = time.perf_counter()
         self._fit_scale(scale_in, target_scale / self.scale_unit_, warm)
+        report(
+            f"scale model fitted on {len(X)} windows "
+            f"({time.perf_counter() - start:.2f} s)"
+        )
+        start = time.perf_counter()
         self._fit_shape((scale_in, shape_in, last_shape), target_shape, Y, warm)
+        report(
+            f"shape model {type(self.shape_estimator_).__name__} fitted and calibrated "
+            f"({time.perf_counter() - start:.2f} s)"
+        )
         return self
 
     def _predict_scale(self, scale_in, return_std):

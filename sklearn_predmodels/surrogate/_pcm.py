@@ -12,6 +12,7 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..utils._memory import check_memory
+from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ._orthopoly import (
     eval_orthonormal,
@@ -395,6 +396,9 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
         Number ``N`` of collocation points per input (the same for all, or one per
         input); the expansion uses degrees ``0 .. N - 1`` in each input, so it has
         ``prod(N)`` terms and the collocation design has ``prod(N)`` points.
+    verbose : int, default=0
+        ``1``: one line per fit stage (the design, the solver, the moments) through
+        the ``"sklearn_predmodels"`` logger (printed when logging is not configured).
 
     Attributes
     ----------
@@ -474,6 +478,11 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     first-order and total Sobol indices sums of squared coefficients over the
     corresponding terms (:meth:`sobol_indices`); no sampling is needed.
 
+    Sample weights: ``fit`` takes no ``sample_weight``. A collocation fit is
+    exact at the quadrature nodes, whose weights are set by the input
+    distributions (seed 5.3); least-squares designs could weight the normal
+    equations; not implemented.
+
     References
     ----------
     Seed dissertation, chapter 5, section 5.3 (eqs. (5.2)-(5.12), Theorem 1,
@@ -501,11 +510,13 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     _parameter_constraints: dict = {
         "distributions": [list, tuple, None],
         "order": [Interval(Integral, 1, None, closed="left"), list, tuple, np.ndarray],
+        "verbose": ["verbose"],
     }
 
-    def __init__(self, distributions=None, *, order=3):
+    def __init__(self, distributions=None, *, order=3, verbose=0):
         self.distributions = distributions
         self.order = order
+        self.verbose = verbose
 
     # ------------------------------------------------------------------ #
     # set-up                                                               #
@@ -653,6 +664,11 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
             "lower the order or the number of outputs (e.g. fit the outputs in groups)",
         )
         bases = self._bases(dists, orders)
+        report = VerboseReporter("PCMSurrogate", self.verbose)
+        report(
+            f"{n_samples} samples x {Y.shape[1]} outputs, {n_features} inputs, "
+            f"{n_terms} polynomial terms (orders {orders.tolist()})"
+        )
 
         perm = match_collocation_design(X, bases)
         if perm is not None:
@@ -671,6 +687,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
                     stacklevel=3,  # past sklearn's _fit_context wrapper
                 )
             method = "least_squares"
+        report(f"coefficients by {method.replace('_', ' ')}")
 
         indices = multi_indices(orders)
         variance, _, _ = sobol_from_coefficients(coef, indices)
