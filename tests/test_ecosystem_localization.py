@@ -396,3 +396,20 @@ def test_blas_limit_shared_by_overlapping_fits_is_restored_by_the_last():
             delayed(GPFieldLocalizer(grid_resolution=5).fit)(Z, S) for _ in range(3)
         )
         assert _blas_limits() == before
+
+
+def test_panorama_features_verbose_logs_chunks(caplog):
+    import logging
+
+    from sklearn_predmodels.feature_extraction import PanoramaFeatures
+
+    X = np.random.default_rng(0).random((5, 16, 32))
+    pf = PanoramaFeatures(features=("fft", "hist"), fft_size=16, n_fft=4, batch_size=2)
+    with caplog.at_level(logging.INFO, logger="sklearn_predmodels"):
+        quiet = pf.fit_transform(X)
+        assert not caplog.records
+        loud = pf.set_params(verbose=2).fit_transform(X)
+    lines = [r.getMessage() for r in caplog.records]
+    assert sum(m.startswith("[PanoramaFeatures] chunk") for m in lines) == 3
+    assert any("5 images in 3 chunks" in m for m in lines)
+    np.testing.assert_array_equal(quiet, loud)

@@ -1,6 +1,7 @@
 """Global appearance features of panoramic images (seed secs. 2.1 and 3.1)."""
 
 import math
+import time
 from numbers import Integral, Real
 
 import cv2
@@ -16,6 +17,7 @@ from sklearn.utils.validation import (
 )
 
 from ..utils._memory import check_memory
+from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ._steerable_pyramid import _analysis, check_pyramid_memory
 from ._unwrap import _as_int, _check_geometry, _check_shape2, _unwrap_maps
@@ -270,6 +272,10 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         Images per chunk: bounds the memory of a transform.
     random_state : int, RandomState instance or None, default=None
         Seeds the k-means codebook of ``"bow"`` (the only randomness).
+    verbose : int, default=0
+        ``1``: one line per call with the images, chunks and time; ``2``: one line
+        per chunk, through the ``"sklearn_predmodels"`` logger (printed when logging
+        is not configured).
 
     Attributes
     ----------
@@ -359,6 +365,7 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         "n_jobs": [None, Integral],
         "batch_size": [Interval(Integral, 1, None, closed="left")],
         "random_state": ["random_state"],
+        "verbose": ["verbose"],
     }
 
     def __init__(
@@ -381,6 +388,7 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         n_jobs=None,
         batch_size=256,
         random_state=None,
+        verbose=0,
     ):
         self.features = features
         self.image_shape = image_shape
@@ -398,6 +406,7 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         self.n_words = n_words
         self.n_jobs = n_jobs
         self.batch_size = batch_size
+        self.verbose = verbose
         self.random_state = random_state
 
     # -- validation ---------------------------------------------------------- #
@@ -584,11 +593,25 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         n = images.shape[0]
         starts = range(0, n, self.batch_size)
         chunks = [images[s : s + self.batch_size] for s in starts]
+        report = VerboseReporter("PanoramaFeatures", self.verbose)
+        start = time.perf_counter()
+
+        def run_chunk(k, chunk):
+            out = func(chunk, features, geometry, scale)
+            report(f"chunk {k + 1}/{len(chunks)}: {len(chunk)} images", level=2)
+            return out
+
         if len(chunks) == 1 or effective_n_jobs(self.n_jobs) == 1:
-            return [func(c, features, geometry, scale) for c in chunks]
-        return Parallel(n_jobs=self.n_jobs, prefer="threads")(
-            delayed(func)(c, features, geometry, scale) for c in chunks
+            out = [run_chunk(k, c) for k, c in enumerate(chunks)]
+        else:
+            out = Parallel(n_jobs=self.n_jobs, prefer="threads")(
+                delayed(run_chunk)(k, c) for k, c in enumerate(chunks)
+            )
+        report(
+            f"{n} images in {len(chunks)} chunks ({', '.join(features)}): "
+            f"{time.perf_counter() - start:.2f} s"
         )
+        return out
 
     @staticmethod
     def _scale(X):
