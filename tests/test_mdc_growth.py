@@ -310,9 +310,12 @@ def test_runaway_growth_warns():
     assert np.isfinite(D).all() and D[0].max() > 10.0 > D[1].max()
 
 
-def test_verbose_prints(capsys):
-    simulate_mdc_growth([[0.5, 2.0, 11.0]], [2.0], verbose=1)
-    assert "simulate_mdc_growth" in capsys.readouterr().out
+def test_verbose_logs_progress(caplog):
+    import logging
+
+    with caplog.at_level(logging.INFO, logger="sklearn_predmodels"):
+        simulate_mdc_growth([[0.5, 2.0, 11.0]], [2.0], verbose=1)
+    assert any("[simulate_mdc_growth]" in r.getMessage() for r in caplog.records)
 
 
 def test_simulator_bad_input():

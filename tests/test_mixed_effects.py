@@ -191,10 +191,13 @@ def test_bad_input():
         MixedEffectsGrowth(random_effects="bogus").fit(X, y)
 
 
-def test_verbose_prints_progress(dietox, capsys):
+def test_verbose_logs_progress(dietox, caplog):
+    import logging
+
     X, y = _xy(dietox)
-    MixedEffectsGrowth(verbose=1).fit(X, y)
-    assert "deviance" in capsys.readouterr().out
+    with caplog.at_level(logging.INFO, logger="sklearn_predmodels"):
+        MixedEffectsGrowth(verbose=1).fit(X, y)
+    assert any("deviance" in r.getMessage() for r in caplog.records)
 
 
 def test_chichester_quadratic_growth_reference():

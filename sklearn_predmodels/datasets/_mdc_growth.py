@@ -6,6 +6,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..utils._memory import check_memory
+from ..utils._progress import log_progress
 from ._gr_model import G_COLLAGEN, advance, coupled_equilibrium
 
 __all__ = [
@@ -352,7 +353,7 @@ def simulate_mdc_growth(
             t = t_next if h == t_next - t else t + h
             n_done += 1
             if verbose and n_done % max(n_total // 10, 1) == 0:
-                print(
+                log_progress(
                     f"[simulate_mdc_growth] t = {t:.2f} / {unique_t[-1]:.2f} years, "
                     f"max diameter {healthy_diameter * x.max():.3f} cm"
                 )

@@ -11,6 +11,7 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 from ..utils._memory import check_memory
+from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
 
 __all__ = ["GroupLassoLocalizer"]
@@ -450,7 +451,7 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
             rmse_path = rmse.mean(axis=0)
             best = int(np.argmin(rmse_path))
             if self.verbose:
-                print(
+                log_progress(
                     f"[GroupLassoLocalizer] alpha={alphas[best]:.4g} "
                     f"validation RMSE={rmse_path[best]:.4g} "
                     f"over {len(alphas)} penalties, {len(splits)} split(s)"

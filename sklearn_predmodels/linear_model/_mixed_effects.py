@@ -30,6 +30,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
 from ._growth_increments import (
     conditional_columns,
@@ -253,7 +254,9 @@ def fit_mixed_effects(
         n_iter[0] += 1
         if verbose:
             value = intermediate_result.fun * n
-            print(f"[MixedEffectsGrowth] iteration {n_iter[0]}: deviance {value:.6f}")
+            log_progress(
+                f"[MixedEffectsGrowth] iteration {n_iter[0]}: deviance {value:.6f}"
+            )
 
     try:
         result = scipy.optimize.minimize(

@@ -22,6 +22,8 @@ import time
 import numpy as np
 from scipy.special import expit, logsumexp
 
+from ..utils._progress import log_progress
+
 VISIBLE_TYPES = ("gaussian", "bernoulli")
 
 
@@ -236,7 +238,7 @@ def fit_rbm(
                 f"{name} pre-training diverged; lower pretrain_learning_rate."
             )
         if verbose:
-            print(
+            log_progress(
                 f"[{name}] epoch {epoch + 1}/{n_epochs}: reconstruction error "
                 f"{errors[-1]:.5f} ({time.perf_counter() - start:.2f} s)"
             )
