@@ -81,7 +81,7 @@ class Report:
             script = script.relative_to(ROOT)
         except ValueError:
             pass
-        args = [a for a in sys.argv[1:] if a != "--write"]
+        args = [a for a in sys.argv[1:] if a != "--write"]  # the command to reproduce
         self.command = " ".join(["python", str(script), *args])
         print(f"machine: {machine_description()}; load {self.load_start:.2f}")
 

@@ -9,7 +9,7 @@ the default fit's total and per-feature log marginal likelihood against the skle
 Then 2,000 positions x 128 features (ours only), and localizing 500 queries on a 100 x 100
 grid.
 
-Run: python benchmarks/bench_gp_field.py [--quick] [--write]
+Run: python benchmarks/bench_gp_field.py [--quick] [--write] [--part fit,family,large,localization]
 """
 
 import sys
@@ -201,11 +201,24 @@ def localization(report, Z, S, quick):
 def main():
     quick = "--quick" in sys.argv
     report = Report("gp_field", "GPFieldLocalizer against a loop of sklearn GP fits")
+    parts = {"fit", "family", "large", "localization"}
+    if "--part" in sys.argv:
+        parts = set(sys.argv[sys.argv.index("--part") + 1].split(","))
     n, m = (100, 16) if quick else (200, 128)
-    Z, S = fit_128(report, n, m)
-    field_family(report, quick)
-    large(report, quick)
-    localization(report, Z, S, quick)
+    if "fit" in parts:
+        Z, S = fit_128(report, n, m)
+    else:
+        Z, S = smooth_fields(n, m)
+    if "family" in parts:
+        field_family(report, quick)
+    if "large" in parts:
+        large(report, quick)
+    else:
+        report.text(
+            "2,000 positions x 128 features: not run (`--part` without `large`)."
+        )
+    if "localization" in parts:
+        localization(report, Z, S, quick)
     report.finish()
 
 

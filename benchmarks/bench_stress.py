@@ -23,6 +23,7 @@ import sys
 import time
 
 LIMIT_S = 120
+TRACE_LIMIT_S = 20
 
 
 def _cases():
@@ -164,25 +165,40 @@ def _cases():
 
 
 def run_one(name, size):
-    """Child process: build, fit and predict one case; print a JSON line."""
+    """Child process: build, fit and predict one case; print a JSON line.
+
+    Times come from an untraced pass: tracemalloc hooks every Python allocation
+    and slows Python-level loops (the EKF's row loop) by up to 100x. The traced
+    peak comes from a second pass on a fresh clone, run only when the first took
+    under ``TRACE_LIMIT_S`` (so the table stays within its time budget).
+    """
     import resource
     import tracemalloc
     import warnings
 
     import numpy as np
+    from sklearn.base import clone
 
     warnings.simplefilter("ignore")
     _, _, build = _cases()[name]
     estimator, X, y, method = build(size)
-    tracemalloc.start()
-    start = time.perf_counter()
-    estimator.fit(X) if y is None else estimator.fit(X, y)
-    t_fit = time.perf_counter() - start
-    start = time.perf_counter()
-    out = np.asarray(getattr(estimator, method)(X))
-    t_predict = time.perf_counter() - start
-    traced = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
+    fresh = clone(estimator)
+
+    def fit_predict(model):
+        start = time.perf_counter()
+        model.fit(X) if y is None else model.fit(X, y)
+        t_fit = time.perf_counter() - start
+        start = time.perf_counter()
+        out = np.asarray(getattr(model, method)(X))
+        return t_fit, time.perf_counter() - start, out
+
+    t_fit, t_predict, out = fit_predict(estimator)
+    traced = None
+    if t_fit + t_predict < TRACE_LIMIT_S:
+        tracemalloc.start()
+        fit_predict(fresh)
+        traced = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(
         json.dumps(
@@ -241,8 +257,14 @@ def _fmt_row(row):
         return f"| {name} | {settings} | {size:,} | {r['error']} | | | |"
     return (
         f"| {name} | {settings} | {size:,} ({r['rows']:,} rows) | {r['fit']:.2f} s | "
-        f"{r['predict']:.2f} s | {r['traced'] / 2**20:.0f} MiB | {r['rss'] / 2**30:.2f} GiB |"
+        f"{r['predict']:.2f} s | {_traced(r)} | {r['rss'] / 2**30:.2f} GiB |"
     )
+
+
+def _traced(result):
+    if result.get("traced") is None:
+        return f"not traced (> {TRACE_LIMIT_S} s)"
+    return f"{result['traced'] / 2**20:.0f} MiB"
 
 
 def _print_row(row):
@@ -255,11 +277,11 @@ def _write(path, rows, started, load_start, load_end, quick):
         "",
         f"Command: `python benchmarks/bench_stress.py{' --quick' if quick else ''} --out {path}`; "
         f"{started:%Y-%m-%d %H:%M} UTC; machine: {platform.machine()}, {os.cpu_count()} cores, "
-        f"load average {load_start:.1f} at the start and {load_end:.1f} at the end (the machine "
-        "was shared, so times are upper bounds and noisy). Each case runs in a fresh "
-        f"process with a {LIMIT_S} s limit. *traced*: peak of tracemalloc (numpy buffers, not "
-        "torch's allocator) during fit + predict; *RSS*: peak resident set size of the process, "
-        "imports included.",
+        f"load average {load_start:.1f} at the start and {load_end:.1f} at the end. Each case "
+        f"runs in a fresh process with a {LIMIT_S} s limit; fit and predict are timed "
+        "without tracing. *traced*: peak of tracemalloc (numpy buffers, not torch's "
+        f"allocator) during a second fit + predict, run when the first took under "
+        f"{TRACE_LIMIT_S} s; *RSS*: peak resident set size of the process, imports included.",
         "",
         "| estimator | settings | size | fit | predict | traced peak | RSS peak |",
         "|---|---|---|---|---|---|---|",

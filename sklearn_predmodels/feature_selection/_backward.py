@@ -211,6 +211,11 @@ class BackwardElimination(
     (``GPFieldLocalizer``, ``GroupLassoLocalizer``) take none; not
     implemented.
 
+    **Limits.** The refit path costs ``m (m + 1) / 2 - 1`` fits of the wrapped
+    estimator for ``m`` features (8,255 for 128); the no-refit path over a
+    ``GPFieldLocalizer`` fits once and ran 128 -> 1 features with 100 validation
+    points on a 50 x 50 grid in 18 s (``benchmarks/bench_backward_elimination.py``).
+
     References
     ----------
     Seed dissertation, chapter 2, eqs. (2.12)-(2.14), Algorithm 1 step 5.

@@ -386,6 +386,12 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     and the off-surface pseudo-observations and the subsampling would have to carry
     them; not implemented.
 
+    **Limits.** The cost is set by ``max_points`` (each scan's field factorises at
+    most that many observations: cubic in it) and by the grid. Measured on 2 cores
+    (``docs/benchmarks.md``): 3 scans x 1,000 points with the defaults about 2 s; a
+    patient of 6 scans x 2,000 points on a 40^3 grid with ``max_points=600`` 16 s;
+    the seed's pipeline on the same data 66 s.
+
     References
     ----------
     Seed dissertation, chapter 4: eqs. (4.5), (4.6), (4.8)-(4.11), Fig. 4.1,

@@ -576,6 +576,11 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
     not implemented. Patients are given by ``groups`` (metadata routing) or by
     column 0 of ``X``.
 
+    **Limits.** The profiled likelihood needs only per-patient moment sums, so the
+    cost is linear in the scans: 5,000 scans of 1,000 patients fit in well under a
+    second, 221 curve sites in one vectorised fit (0.3 s on dietox's 861 rows), 30-60x
+    faster than statsmodels' ``MixedLM`` (``benchmarks/bench_mixed_effects.py``).
+
     References
     ----------
     Seed dissertation, chapter 5, section 5.5.1 ("Mixed-effect model").

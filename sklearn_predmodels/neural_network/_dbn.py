@@ -281,6 +281,10 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     loss is possible with skorch, but CD-k pre-training has no weighted counterpart
     here; not implemented.
 
+    **Limits.** Measured on 2 cores (``benchmarks/bench_dbn.py``): 663 -> 400 -> 100
+    -> 221 on 10,000 windows 39 s with early stopping; pre-training on 51,200 x 663
+    windows 24 s. Memory is the windows as float32 tensors plus the network.
+
     References
     ----------
     Seed dissertation, chapter 5: section 5.2 (prediction set-up), section 5.4 and

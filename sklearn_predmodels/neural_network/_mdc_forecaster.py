@@ -217,6 +217,11 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     models would both need them, and the calibration of the predictive SD;
     not implemented.
 
+    **Limits.** The default scale model (a ridge on a few columns per window) fits
+    10,000 windows in about 6 s with 27 MB and 100,000 in 39 s with 272 MB
+    (``benchmarks/bench_mdc_scale.py``); the seed's GP scale model is cubic in the
+    windows (about 35 s at 500). The shape model's cost is its own (``DBNRegressor``).
+
     References
     ----------
     Seed dissertation, section 5.2 (regression set-up, normalisation, GP scale
