@@ -18,6 +18,7 @@ import datetime
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
 import time
@@ -170,7 +171,8 @@ def run_one(name, size):
     Times come from an untraced pass: tracemalloc hooks every Python allocation
     and slows Python-level loops (the EKF's row loop) by up to 100x. The traced
     peak comes from a second pass on a fresh clone, run only when the first took
-    under ``TRACE_LIMIT_S`` (so the table stays within its time budget).
+    under ``TRACE_LIMIT_S`` and given that long itself (so the table stays within
+    its time budget).
     """
     import resource
     import tracemalloc
@@ -195,10 +197,21 @@ def run_one(name, size):
     t_fit, t_predict, out = fit_predict(estimator)
     traced = None
     if t_fit + t_predict < TRACE_LIMIT_S:
+        # the traced pass gets its own budget (SIGALRM interrupts Python-level loops)
+        def give_up(signum, frame):
+            raise TimeoutError
+
+        signal.signal(signal.SIGALRM, give_up)
+        signal.setitimer(signal.ITIMER_REAL, TRACE_LIMIT_S)
         tracemalloc.start()
-        fit_predict(fresh)
-        traced = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
+        try:
+            fit_predict(fresh)
+            traced = tracemalloc.get_traced_memory()[1]
+        except TimeoutError:
+            traced = None
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            tracemalloc.stop()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(
         json.dumps(
@@ -263,7 +276,7 @@ def _fmt_row(row):
 
 def _traced(result):
     if result.get("traced") is None:
-        return f"not traced (> {TRACE_LIMIT_S} s)"
+        return f"not traced (> {TRACE_LIMIT_S} s under tracing)"
     return f"{result['traced'] / 2**20:.0f} MiB"
 
 
@@ -280,8 +293,9 @@ def _write(path, rows, started, load_start, load_end, quick):
         f"load average {load_start:.1f} at the start and {load_end:.1f} at the end. Each case "
         f"runs in a fresh process with a {LIMIT_S} s limit; fit and predict are timed "
         "without tracing. *traced*: peak of tracemalloc (numpy buffers, not torch's "
-        f"allocator) during a second fit + predict, run when the first took under "
-        f"{TRACE_LIMIT_S} s; *RSS*: peak resident set size of the process, imports included.",
+        f"allocator) during a second fit + predict, given {TRACE_LIMIT_S} s (tracing slows "
+        "Python-level loops up to 100x); *RSS*: peak resident set size of the process, "
+        "imports included.",
         "",
         "| estimator | settings | size | fit | predict | traced peak | RSS peak |",
         "|---|---|---|---|---|---|---|",
