@@ -20,6 +20,16 @@ def _as_points(P, name):
     return P
 
 
+def _as_point_pair(P, O):  # noqa: E741 (the seed's names)
+    P, O = _as_points(P, "P"), _as_points(O, "O")  # noqa: E741
+    if P.shape[1] != O.shape[1]:
+        raise ValueError(
+            f"P and O must have the same number of dimensions; got {P.shape[1]} "
+            f"and {O.shape[1]}."
+        )
+    return P, O
+
+
 def _common_scale(a, b):
     """A power of two that brings both clouds' coordinates near 1 (exact rescaling).
 
@@ -73,12 +83,7 @@ def directed_hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
     >>> round(directed_hausdorff_distance(u, v), 6)
     2.236068
     """
-    P, O = _as_points(P, "P"), _as_points(O, "O")  # noqa: E741
-    if P.shape[1] != O.shape[1]:
-        raise ValueError(
-            f"P and O must have the same number of dimensions; got {P.shape[1]} "
-            f"and {O.shape[1]}."
-        )
+    P, O = _as_point_pair(P, O)  # noqa: E741
     return float(np.max(_nearest_distances(P, O)))
 
 
@@ -147,12 +152,7 @@ def mean_surface_distance(P, O):  # noqa: E741 (the seed's names)
     >>> round(mean_surface_distance(u, v), 6)
     1.404508
     """
-    P, O = _as_points(P, "P"), _as_points(O, "O")  # noqa: E741
-    if P.shape[1] != O.shape[1]:
-        raise ValueError(
-            f"P and O must have the same number of dimensions; got {P.shape[1]} "
-            f"and {O.shape[1]}."
-        )
+    P, O = _as_point_pair(P, O)  # noqa: E741
     d_po = _nearest_distances(P, O)
     d_op = _nearest_distances(O, P)
     return float(0.5 * (d_po.mean() + d_op.mean()))
