@@ -17,6 +17,8 @@ def test_default_budget_is_4_gib(monkeypatch):
     monkeypatch.delenv("SKLEARN_PREDMODELS_MEMORY_BUDGET", raising=False)
     assert get_memory_budget() == DEFAULT_MEMORY_BUDGET == 4 * 1024**3
     check_memory(4 * 1024**3, "exactly the budget")  # at the budget: allowed
+    with pytest.raises(MemoryBudgetError, match="4 GiB"):
+        check_memory(4 * 1024**3 + 1, "one byte more")
 
 
 def test_above_budget_raises_a_value_error_that_says_what_to_change(monkeypatch):
@@ -57,6 +59,11 @@ def test_context_manager_nests_restores_and_is_per_thread():
     with memory_budget(1000):
         with pytest.raises(MemoryBudgetError):
             check_memory(1001, "x")
+        with pytest.raises(MemoryBudgetError) as info:
+            check_memory(8e3, "an (n, 1000) work array for n=1", "lower n")
+        message = str(info.value)
+        assert "an (n, 1000) work array for n=1 needs about 8000 bytes" in message
+        assert "lower n" in message and "memory_budget(n_bytes)" in message
         with memory_budget(None):
             check_memory(1e30, "x")
             assert get_memory_budget() is None
