@@ -6,7 +6,7 @@
 2. Particle filter, 800 particles x 100 Monte Carlo runs on 400 steps (target
    < 10 s) against a per-run loop with numpy particles and filterpy's
    ``systematic_resample`` (timed on 5 runs, scaled to 100).
-3. Noise estimation on long sequences (issue 16: 1e6 steps < 60 s, linear in
+3. Noise estimation on long sequences (target: 1e6 steps < 60 s, linear in
    the steps): ``KalmanSmoother.fit`` with and without ``y`` at 1e5 and 1e6
    steps, the former sequential Nelder-Mead search at 1e5 (forced by raising
    the blocked-search threshold), the extended RTS smoother at 1e6 against

@@ -142,7 +142,7 @@ def cv_rmse(model, X, y, groups):
 
 def main():
     warnings.filterwarnings("ignore", module="sklearn.gaussian_process")
-    report = Report("mdc_scale", "MDCForecaster scale model (issue 16)")
+    report = Report("mdc_scale", "MDCForecaster scale model")
     sizes = [1_000, 10_000] if QUICK else [1_000, 10_000, 100_000]
     gp_sizes = [500] if QUICK else [500, 1_000]
     rows = []
@@ -161,7 +161,7 @@ def main():
         "Fit + predict of the scale model alone (inputs `[u, intervals]`, 6 columns); "
         "peak memory traced by tracemalloc. The seed's GP is O(n^3) time and O(n^2) "
         "memory (its gradient holds n x n x n_hyperparameters); at 10,000 windows it "
-        "was killed at 7.2 GB (issue 16), so it runs here at the sizes it survives."
+        "was killed at 7.2 GB, so it runs here at the sizes it survives."
     )
     report.table(["scale model", "windows", "time (s)", "peak memory (MB)"], rows)
 

@@ -1,6 +1,6 @@
 """Panoramic world renderer, PanoramaFeatures throughput, steerable pyramid vs pyrtools.
 
-Targets (issue 3): >= 50 rendered 480 x 480 donuts per second; >= 300 images/s
+Targets: >= 50 rendered 480 x 480 donuts per second; >= 300 images/s
 for 480 x 480 donut -> panorama -> fft + hist + sp features on 2 cores; the
 steerable pyramid against ``pyrtools.pyramids.SteerablePyramidFreq`` (the
 anchor, bench extra only) on the same image, as a time ratio, with the largest

@@ -173,7 +173,7 @@ def main():
     print_table("Table 2.1: Case 1 (lattice, 7 x 2.7 m)", rows1)
     # ---------------------------------------------------------------- Case 2
     route_figure = maps_figure = None
-    # the seed's two yaw settings, plus (as the issue asks) the route with
+    # the seed's two yaw settings, plus the route with
     # noisy recorded positions (0.3048 m, as in Case 1)
     for yaw, noisy in (("heading", False), ("fixed", False), ("heading", True)):
         world = make_panoramic_world(
