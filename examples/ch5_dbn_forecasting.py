@@ -15,12 +15,17 @@ Reproduces, on a simulated six-patient cohort, the experiment of seed section 5.
    measurement noise; each patient's last scan is forecast from the three before;
 3. the Fig. 5.2 pipeline (``MDCForecaster``: a DBN shape model and a scale model
    that knows the scan intervals, both given the intervals), pre-trained and
-   fine-tuned on the artificial windows, then fine-tuned on the 8 patient windows
-   that do not contain a last scan;
+   fine-tuned on the artificial windows. The forecaster (``shape_blend="ridge"``)
+   blends the DBN with a ridge shape model; the 8 patient windows that do not
+   contain a last scan choose the blend and re-scale the predictive interval
+   (held out of both shape models) and correct the scale model. The seed's
+   design (``shape_blend=None``) fine-tunes the DBN on those 8 windows instead;
 4. Table 5.2 (number of layers), Table 5.3 (nodes per layer), Fig. 5.5 (epochs of
-   real fine-tuning) and Table 5.4 (per-patient RMSE and normalised error of DBN,
-   DBN with dropout, the same network without pre-training, the mixed-effects
-   growth model and persistence), plus the 90% predictive-interval coverage.
+   real fine-tuning), all for the seed's design, and Table 5.4 (per-patient RMSE
+   and normalised error of the forecaster with a DBN, with dropout, without
+   pre-training, the seed's fine-tuned DBN, the mixed-effects growth model with
+   the seed's random effects and with a random intercept, and persistence), plus
+   the 90% predictive-interval coverage.
 
 The normalised error is the RMSE divided by the RMSE of the persistence forecast
 (the last observed curve), so values below 1 beat "no growth"; the seed does not
@@ -40,6 +45,7 @@ from sklearn.linear_model import Ridge
 from sklearn_predmodels._demo._ch5_dbn import (
     N_SITES,
     cohort_windows,
+    fine_tune_cv,
     make_artificial_windows,
     make_cohort,
     mixed_effects_forecast,
@@ -52,6 +58,7 @@ from sklearn_predmodels.neural_network._mdc_forecaster import seed_scale_estimat
 QUICK = os.environ.get("SKLEARN_PREDMODELS_QUICK") == "1"
 FIGURE_DIR = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
 SEED = 0
+OTHER_SEEDS = [1, 2]  # further cohorts (noise and surrogate draws) for the claims
 
 # ----------------------------------------------------------------------------
 # settings (full: the seed's sizes; quick: about a minute of CPU). DBNRegressor
@@ -73,8 +80,14 @@ else:
     EPOCH_CHECKPOINTS = [1, 10, 50, 100, 200, 300, 400, 500, 600, 700, 800, 900]
 
 
-def run_dbn(hidden, data, *, dropout=0.0, pretrain=True, checkpoints=None):
-    """Train the Fig. 5.2 pipeline in the seed's two stages; RMSE at checkpoints."""
+def run_dbn(
+    hidden, data, *, dropout=0.0, pretrain=True, checkpoints=None, shape_blend=None
+):
+    """Train the Fig. 5.2 pipeline in two stages; RMSE at fine-tuning checkpoints.
+
+    ``shape_blend="ridge"``: the forecaster (the real windows select the blend;
+    no fine-tuning, so no checkpoints); None: the seed's fine-tuned DBN.
+    """
     X_art, y_art, X_train, y_train, X_test, y_test = data
     dbn = DBNRegressor(
         hidden,
@@ -87,9 +100,14 @@ def run_dbn(hidden, data, *, dropout=0.0, pretrain=True, checkpoints=None):
         random_state=SEED,
         n_threads=1,  # small nets: one torch thread is fastest on a shared CPU
     )
-    checkpoints = checkpoints or [REAL_EPOCHS]
-    model, t_stage1 = two_stage_forecaster(
-        dbn, (X_art, y_art), (X_train, y_train), checkpoints[0]
+    checkpoints = [REAL_EPOCHS] if shape_blend or not checkpoints else checkpoints
+    model, t_stage1, first = two_stage_forecaster(
+        dbn,
+        (X_art, y_art),
+        (X_train, y_train),
+        checkpoints[0],
+        shape_blend=shape_blend,
+        return_first_stage=True,
     )
     pred = model.predict(X_test)
     rows = [(checkpoints[0], 0.0, rmse_rows(pred, y_test), pred)]
@@ -103,7 +121,35 @@ def run_dbn(hidden, data, *, dropout=0.0, pretrain=True, checkpoints=None):
         pred = model.predict(X_test)
         rows.append((epochs, t_stage2, rmse_rows(pred, y_test), pred))
     n_weights = sum(p.numel() for p in model.shape_estimator_.net_.module_.parameters())
-    return dict(model=model, t_stage1=t_stage1, rows=rows, n_weights=n_weights)
+    return dict(
+        model=model, first=first, t_stage1=t_stage1, rows=rows, n_weights=n_weights
+    )
+
+
+def check_seed(seed):
+    """The forecaster against the baselines on the cohort of another seed."""
+    rng = np.random.default_rng(seed)
+    cohort, scan_times = make_cohort(rng)
+    X_train, y_train, X_test, y_test = cohort_windows(cohort, scan_times)
+    X_art, y_art, _ = make_artificial_windows(N_ARTIFICIAL, rng, order=PCM_ORDER)
+    data = (X_art, y_art, X_train, y_train, X_test, y_test)
+    res = run_dbn(BEST, data, shape_blend="ridge")
+    rmse = res["rows"][-1][2]
+    mean, sd = res["model"].predict(X_test, return_std=True)
+    coverage = np.mean(np.abs(mean - y_test) <= 1.645 * sd)
+    cells = [f"forecaster {rmse.mean():.3f} cm"]
+    baselines = {
+        "last curve": X_test[:, 2 * N_SITES : 3 * N_SITES],
+        "ME": mixed_effects_forecast(cohort, "slope+quadratic"),
+        "ME+int": mixed_effects_forecast(cohort, "intercept+slope"),
+    }
+    for name, pred in baselines.items():
+        other = rmse_rows(pred, y_test)
+        cells.append(f"{name} {other.mean():.3f} ({int(np.sum(rmse < other))}/6)")
+    return (
+        f"seed {seed}: " + ", ".join(cells) + f"; DBN weight "
+        f"{res['model'].blend_weight_:g}; 90% interval covers {100 * coverage:.0f}%"
+    )
 
 
 def main():
@@ -113,7 +159,9 @@ def main():
     t0 = time.perf_counter()
     cohort, scan_times = make_cohort(rng)
     names = list(cohort)
-    X_train, y_train, X_test, y_test = cohort_windows(cohort, scan_times)
+    X_train, y_train, X_test, y_test, train_groups = cohort_windows(
+        cohort, scan_times, return_groups=True
+    )
     last_curve = X_test[:, 2 * N_SITES : 3 * N_SITES]
     persistence = rmse_rows(last_curve, y_test)
     start = time.perf_counter()
@@ -170,11 +218,15 @@ def main():
         print(f"{epochs:>6} {t2:>9.1f} {rmse.mean():>10.3f}")
     best_epochs = min(best["rows"], key=lambda r: r[2].mean())[0]
 
-    # ---------------- Table 5.4: DBN, DBN+DO, plain NN, mixed effects
-    dbn_rmse, dbn_pred = next((r[2], r[3]) for r in best["rows"] if r[0] == REAL_EPOCHS)
-    model = best["model"]
-    do_rmse = run_dbn(BEST, data, dropout=0.1)["rows"][-1][2]
-    nn_rmse = run_dbn(BEST, data, pretrain=False)["rows"][-1][2]
+    # ---------------- Table 5.4: the forecaster (DBN, DBN+DO, plain NN), the
+    # seed's fine-tuned DBN, mixed effects
+    seed_rmse = next(r[2] for r in best["rows"] if r[0] == REAL_EPOCHS)
+    ours = run_dbn(BEST, data, shape_blend="ridge")
+    model = ours["model"]
+    dbn_rmse = ours["rows"][-1][2]
+    do_rmse = run_dbn(BEST, data, dropout=0.1, shape_blend="ridge")["rows"][-1][2]
+    nn = run_dbn(BEST, data, pretrain=False, shape_blend="ridge")
+    nn_rmse = nn["rows"][-1][2]
     me_pred = mixed_effects_forecast(cohort, "slope+quadratic")
     me_rmse = {
         "seed": rmse_rows(me_pred, y_test),
@@ -184,14 +236,25 @@ def main():
     }
 
     print("\nTable 5.4  RMSE (cm) and normalised error (RMSE / persistence RMSE)")
-    header = ["DBN", "DBN+DO", "NN", "ME", "ME+int", "last"]
+    print(
+        "  DBN, DBN+DO, NN: the forecaster (blend of the network and a ridge, chosen "
+        "on the 8 patient windows); seed: the seed's design (DBN fine-tuned on them)"
+    )
+    header = ["DBN", "DBN+DO", "NN", "seed", "ME", "ME+int", "last"]
     print(
         f"{'':>4} "
         + " ".join(f"{h:>7}" for h in header)
         + "   |  "
-        + " ".join(f"{h:>7}" for h in header[:5])
+        + " ".join(f"{h:>7}" for h in header[:6])
     )
-    cols = [dbn_rmse, do_rmse, nn_rmse, me_rmse["seed"], me_rmse["+intercept"]]
+    cols = [
+        dbn_rmse,
+        do_rmse,
+        nn_rmse,
+        seed_rmse,
+        me_rmse["seed"],
+        me_rmse["+intercept"],
+    ]
     for i, name in enumerate(names):
         values = [c[i] for c in cols] + [persistence[i]]
         normalised = [c[i] / persistence[i] for c in cols]
@@ -203,7 +266,22 @@ def main():
         )
     means = [c.mean() for c in cols] + [persistence.mean()]
     print(f"{'mean':>4} " + " ".join(f"{v:>7.3f}" for v in means))
+    print(
+        f"Blend chosen on the 8 patient windows: ridge penalty {model.blend_alpha_:g}, "
+        f"DBN weight {model.blend_weight_:g} (without pre-training: "
+        f"{nn['model'].blend_weight_:g})."
+    )
 
+    mean, sd = model.predict(X_test, return_std=True)
+    coverage = np.mean(np.abs(mean - y_test) <= 1.645 * sd)
+
+    # the second stage chosen on the patient windows alone (no last scan)
+    cv = fine_tune_cv(ours["first"], X_train, y_train, train_groups)
+    print(
+        "\nSecond stage, leave-one-patient-out RMSE (cm) over the 8 patient windows: "
+        f"blend selected on the other patients {cv['blend']:.3f}; DBN alone "
+        + ", ".join(f"{e} epochs {v:.3f}" for e, v in cv.items() if e != "blend")
+    )
     # scale model: with the intervals (ours) against the seed's GP on 8 windows
     gp = MDCForecaster(Ridge(1.0), seed_scale_estimator(), shape_target="curve")
     gp.fit(X_train[:, :-3], y_train)
@@ -220,40 +298,52 @@ def main():
         f"  mean absolute error: ours {np.abs(ours_scale - true_scale).mean():.3f} cm, "
         f"seed GP {np.abs(gp_scale - true_scale).mean():.3f} cm"
     )
-    mean, sd = model.predict(X_test, return_std=True)
-    coverage = np.mean(np.abs(mean - y_test) <= 1.645 * sd)
     X_check, y_check = X_art[-500:], y_art[-500:]
     mean_a, sd_a = model.predict(X_check, return_std=True)
     coverage_art = np.mean(np.abs(mean_a - y_check) <= 1.645 * sd_a)
     print(
         f"90% predictive interval: covers {100 * coverage:.0f}% of the patients' "
-        f"last-scan sites, {100 * coverage_art:.0f}% on 500 held-out artificial windows."
+        f"last-scan sites, {100 * coverage_art:.0f}% on the last 500 artificial "
+        "windows (held out of the shape models' training)."
     )
 
     wins_last = int(np.sum(dbn_rmse < persistence))
     wins_me = int(np.sum(dbn_rmse < me_rmse["seed"]))
+    wins_int = int(np.sum(dbn_rmse < me_rmse["+intercept"]))
     reduction = 1.0 - dbn_rmse / me_rmse["seed"]
     print(
-        f"\nDBN vs mixed effects (seed model): mean per-patient RMSE reduction "
-        f"{100 * reduction.mean():.0f}% (seed: 45%); DBN better for "
+        f"\nForecaster vs mixed effects (seed model): mean per-patient RMSE reduction "
+        f"{100 * reduction.mean():.0f}% (seed: 45%); better for "
         f"{wins_me}/{len(names)} patients; better than the last curve for "
         f"{wins_last}/{len(names)}."
     )
     print(
-        f"DBN vs mixed effects with a random intercept: "
-        f"{100 * (1 - dbn_rmse / me_rmse['+intercept']).mean():.0f}% reduction."
+        f"Forecaster vs mixed effects with a random intercept: "
+        f"{100 * (1 - dbn_rmse / me_rmse['+intercept']).mean():.0f}% reduction; "
+        f"better for {wins_int}/{len(names)} patients. The seed's fine-tuned DBN: "
+        f"{seed_rmse.mean():.3f} cm."
     )
+    baselines = [persistence, me_rmse["seed"], me_rmse["+intercept"]]
+    beats_mean = all(dbn_rmse.mean() < b.mean() for b in baselines)
     print(
-        f"Claims: DBN beats persistence and mixed effects on average: "
-        f"{'holds' if dbn_rmse.mean() < min(persistence.mean(), me_rmse['seed'].mean()) else 'does not hold'}; "
-        f"on >= 4 of 6 patients: "
-        f"{'holds' if min(wins_last, wins_me) >= 4 else 'does not hold'}; "
+        f"Claims: the forecaster beats persistence and both mixed-effects models on "
+        f"average: {'holds' if beats_mean else 'does not hold'}; "
+        f"on >= 4 of 6 patients each: "
+        f"{'holds' if min(wins_last, wins_me, wins_int) >= 4 else 'does not hold'}; "
+        f"its 90% interval covers 85-95% of the sites: "
+        f"{'holds' if 0.85 <= coverage <= 0.95 else 'does not hold'}; "
         f"{BEST} is the best node layout (Table 5.3): "
         f"{'holds' if best_by_nodes == BEST else f'does not hold ({best_by_nodes} is)'}; "
         f"RMSE is lowest near {REAL_EPOCHS} epochs (Fig. 5.5): best at {best_epochs}; "
-        f"pre-training helps (DBN {dbn_rmse.mean():.3f} vs NN {nn_rmse.mean():.3f} cm): "
+        f"pre-training helps the forecaster (DBN {dbn_rmse.mean():.3f} vs NN "
+        f"{nn_rmse.mean():.3f} cm): "
         f"{'holds' if dbn_rmse.mean() < nn_rmse.mean() else 'does not hold'}."
     )
+
+    # ---------------- the same claims on other cohort seeds
+    print("\nOther cohort seeds (new noise and surrogate windows; same settings):")
+    for seed in OTHER_SEEDS:
+        print("  " + check_seed(seed))
 
     try:
         import matplotlib.pyplot as plt
@@ -285,7 +375,7 @@ def main():
                 y_std=sd[i],
                 n_std=1.645,
                 y_true=y_test[i],
-                name="DL prediction (90% interval)",
+                name="forecast (90% interval)",
                 true_kwargs={"color": "k", "linestyle": "-", "label": "true"},
                 xlabel="",
                 ylabel="",

@@ -130,7 +130,9 @@ def test_warm_start_continues_the_shape_estimator():
     dbn = DBNRegressor(
         (16,), max_epochs=10, warm_start=True, random_state=0, n_threads=1
     )
-    model = MDCForecaster(dbn, LinearRegression(), warm_start=True).fit(X_art, y_art)
+    model = MDCForecaster(
+        dbn, LinearRegression(), shape_blend=None, warm_start=True
+    ).fit(X_art, y_art)
     first = model.shape_estimator_
     model.fit(X_real, y_real)
     assert model.shape_estimator_ is first and first.n_epochs_ == 20
@@ -173,6 +175,14 @@ def _exponential_cohort(n_series=30, n_scans=7, noise=0.0, seed=0):
         c = 1.0 + height[:, None] * bump
         curves.append(c + noise * rng.standard_normal(c.shape))
     return np.array(curves), times
+
+
+def _train_test_windows(n_train, n_test, noise):
+    """Windows with intervals from two independent exponential cohorts."""
+    train, t_train = _exponential_cohort(n_train, 7, noise=noise, seed=0)
+    test, t_test = _exponential_cohort(n_test, 7, noise=noise, seed=1)
+    X, y = make_mdc_windows(train, times=t_train)
+    return (X, y) + make_mdc_windows(test, times=t_test)
 
 
 def test_windows_carry_the_scan_intervals():
@@ -253,10 +263,7 @@ def test_forecaster_is_scale_free():
 
 
 def test_predictive_std_is_calibrated_on_held_out_series():
-    train, t_train = _exponential_cohort(80, 7, noise=0.02, seed=0)
-    test, t_test = _exponential_cohort(40, 7, noise=0.02, seed=1)
-    X, y = make_mdc_windows(train, times=t_train)
-    X_new, y_new = make_mdc_windows(test, times=t_test)
+    X, y, X_new, y_new = _train_test_windows(80, 40, noise=0.02)
     model = MDCForecaster(Ridge(1e-2)).fit(X, y)
     assert model.shape_std_.shape == (21,)
     mean, sd = model.predict(X_new, return_std=True)
@@ -306,7 +313,8 @@ def test_forecaster_beats_persistence_and_mixed_effects_per_patient(cohort):
     """Table 5.4's claim on a small setting: a ridge shape model, 2,000 windows."""
     ch5, curves, times, X_art, y_art, _ = cohort
     _, _, X_test, y_test = ch5.cohort_windows(curves, times)
-    model = MDCForecaster(Ridge(1.0), shape_target="curve").fit(X_art, y_art)
+    model = MDCForecaster(Ridge(1.0), shape_target="curve", shape_blend=None)
+    model.fit(X_art, y_art)
     rmse = ch5.rmse_rows(model.predict(X_test), y_test)
     persistence = ch5.rmse_rows(X_test[:, 442:663], y_test)
     mixed = ch5.rmse_rows(ch5.mixed_effects_forecast(curves, "slope+quadratic"), y_test)
@@ -321,7 +329,7 @@ def test_forecaster_beats_persistence_and_mixed_effects_per_patient(cohort):
 
 @pytest.mark.slow
 def test_dbn_demo_beats_persistence_and_mixed_effects(capsys):
-    """The demo's DBN pipeline (5,000 surrogate windows; ~30 s of CPU)."""
+    """The demo's forecaster (5,000 surrogate windows; ~30 s of CPU)."""
     pytest.importorskip("torch")
     from sklearn_predmodels._demo import _ch5_dbn as ch5
 
@@ -330,10 +338,13 @@ def test_dbn_demo_beats_persistence_and_mixed_effects(capsys):
     assert results["n_artificial"] == 5_000
     assert results["mean_dbn"] < results["mean_persistence"]
     assert results["mean_dbn"] < results["mean_mixed_effects"]
+    assert results["mean_dbn"] < results["mean_mixed_effects_intercept"]
     assert np.sum(dbn < results["rmse_persistence"]) >= 4
     assert np.sum(dbn < results["rmse_mixed_effects"]) >= 4
+    assert np.sum(dbn < results["rmse_mixed_effects_intercept"]) >= 4
+    assert 0.85 <= results["coverage90"] <= 0.95
     out = capsys.readouterr().out
-    assert out.count("wins") >= 6 and "last curve" in out
+    assert out.count("wins") >= 6 and "last curve" in out and "ME + intercept" in out
 
 
 def test_residual_target_starts_from_the_last_curve():
@@ -342,12 +353,225 @@ def test_residual_target_starts_from_the_last_curve():
     curves, times = _exponential_cohort(10, 6)
     X, y = make_mdc_windows(curves, times=times)
     zero = DummyRegressor(strategy="constant", constant=np.zeros(21))
-    model = MDCForecaster(zero, shape_target="residual").fit(X, y)
+    model = MDCForecaster(zero, shape_target="residual", shape_blend=None).fit(X, y)
     last = X[:, 42:63]
     expected = last / last.max(axis=1, keepdims=True) * model.predict_scale(X)[:, None]
     np.testing.assert_allclose(model.predict(X), expected, rtol=1e-12)
     # a ridge on the change learns the growth of the shape too
-    ridge = MDCForecaster(Ridge(1e-4), shape_target="residual").fit(X, y)
+    ridge = MDCForecaster(Ridge(1e-4), shape_target="residual", shape_blend=None)
+    ridge.fit(X, y)
     assert np.sqrt(np.mean((ridge.predict(X) - y) ** 2)) < 0.5 * np.sqrt(
         np.mean((model.predict(X) - y) ** 2)
     )
+
+
+# ------------------------------------------------- blend of a ridge and the network
+def test_ridge_path_matches_sklearn_ridge():
+    from sklearn_predmodels.neural_network._mdc_forecaster import (
+        ridge_path_coef,
+        ridge_path_factors,
+        ridge_path_gcv,
+    )
+
+    rng = np.random.default_rng(0)
+    Z, Y = rng.normal(size=(40, 7)) + 3.0, rng.normal(size=(40, 3))
+    Z_copy = Z.copy()
+    factors = ridge_path_factors(Z, Y)
+    np.testing.assert_array_equal(Z, Z_copy)
+    for alpha in (0.01, 1.0, 100.0):
+        coef, intercept = ridge_path_coef(factors, alpha)
+        ref = Ridge(alpha).fit(Z, Y)
+        np.testing.assert_allclose(coef, ref.coef_.T, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(intercept, ref.intercept_, rtol=1e-8, atol=1e-12)
+    # GCV = n RSS / (n - df - 1)^2, by brute force at one penalty
+    coef, intercept = ridge_path_coef(factors, 1.0)
+    rss = np.sum((Y - Z @ coef - intercept) ** 2)
+    Zc = Z - Z.mean(0)
+    df = np.trace(Zc @ np.linalg.solve(Zc.T @ Zc + np.eye(7), Zc.T))
+    gcv = ridge_path_gcv(factors, Y, [1.0])[0]
+    assert gcv == pytest.approx(40 * rss / (40 - df - 1) ** 2, rel=1e-10)
+
+
+def test_one_standard_error_rule_and_conformal_factor():
+    from sklearn_predmodels.neural_network._mdc_forecaster import (
+        _Z90,
+        conformal_factor,
+        select_blend,
+    )
+
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0, 1.0, size=8)
+    # weight 2 is best on average, weight 1 within one SE of it, weight 0 not
+    errors = np.stack([10 + noise + d for d in (3.0, 0.05, 0.0, 1.0)])[None]
+    assert select_blend(errors) == (0, 1)
+    assert select_blend(np.stack([errors[0] + 5, errors[0]])) == (1, 1)
+    # many windows: the SE vanishes and the best weight wins
+    tight = np.stack([np.full(8, 10 + d) for d in (3.0, 0.05, 0.0, 1.0)])[None]
+    assert select_blend(tight) == (0, 2)
+    z = np.abs(rng.standard_normal(999)) * 2.0
+    c = conformal_factor(z)
+    assert np.mean(z <= c * _Z90) == pytest.approx(0.9, abs=1e-3)
+    assert c == pytest.approx(2.0, rel=0.1)
+    assert conformal_factor([]) == 1.0
+
+
+def test_blend_falls_back_to_the_ridge_for_a_useless_network():
+    from sklearn.dummy import DummyRegressor
+
+    curves, times = _exponential_cohort(60, 7, noise=0.02, seed=0)
+    X, y = make_mdc_windows(curves, times=times)
+    useless = DummyRegressor(strategy="constant", constant=np.full(21, 0.5))
+    model = MDCForecaster(useless, shape_blend="ridge").fit(X, y)
+    assert model.blend_weight_ == 0.0
+    assert model.blend_errors_.shape == (9, 11)
+    # the forecast is then the ridge's shape (fitted on the 90% not held out)
+    # times the predicted scale
+    shape_in = model._inputs(X)[1]
+    n_train = len(X) - int(0.1 * len(X))
+    target = y / y.max(axis=1, keepdims=True)
+    ridge = Ridge(model.blend_alpha_).fit(shape_in[:n_train], target[:n_train])
+    expected = ridge.predict(shape_in) * model.predict_scale(X)[:, None]
+    np.testing.assert_allclose(model.predict(X), expected, rtol=1e-8)
+    # a good network gets weight: a Ridge "network" that equals the linear model
+    same = MDCForecaster(Ridge(1e-3), shape_blend="ridge").fit(X, y)
+    assert same.blend_weight_ >= 0.0 and np.isfinite(same.blend_errors_).all()
+    with pytest.raises(ValueError, match="shape_blend"):
+        MDCForecaster(Ridge(), shape_blend="mean").fit(X, y)
+
+
+def test_blend_passes_the_estimator_checks():
+    from sklearn.utils.estimator_checks import check_estimator
+
+    check_estimator(MDCForecaster(Ridge(1e-3), shape_blend="ridge"))
+
+
+def test_warm_blend_selects_on_the_new_windows_without_refitting():
+    pickle = pytest.importorskip("pickle")
+    art, t_art = _exponential_cohort(60, 7, noise=0.02, seed=0)
+    real, t_real = _exponential_cohort(4, 6, noise=0.02, seed=4)
+    X_art, y_art = make_mdc_windows(art, times=t_art)
+    X_real, y_real = make_mdc_windows(real, times=t_real)
+    model = MDCForecaster(Ridge(1e-2), shape_blend="ridge", warm_start=True)
+    model.fit(X_art, y_art)
+    net_coef = model.shape_estimator_.coef_.copy()
+    ridge_coef = model.ridge_coef_.copy()
+    model.fit(X_real, y_real)
+    np.testing.assert_array_equal(model.shape_estimator_.coef_, net_coef)
+    assert model.ridge_coef_.shape == ridge_coef.shape
+    # the new windows re-scale the interval: about 90% of their sites covered
+    mean, sd = model.predict(X_real, return_std=True)
+    coverage = np.mean(np.abs(mean - y_real) <= 1.645 * sd)
+    assert 0.85 <= coverage <= 0.97
+    restored = pickle.loads(pickle.dumps(model))
+    np.testing.assert_array_equal(restored.predict(X_real), model.predict(X_real))
+    cold = MDCForecaster(Ridge(), shape_blend=None, warm_start=True).fit(X_art, y_art)
+    cold.set_params(shape_blend="ridge")
+    with pytest.raises(ValueError, match="same shape_blend"):
+        cold.fit(X_real, y_real)
+
+
+@pytest.fixture(scope="module")
+def blend_first_stage():
+    """A blended forecaster fitted on 3,000 surrogate windows (a 32-unit DBN)."""
+    pytest.importorskip("torch")
+    from sklearn_predmodels._demo import _ch5_dbn as ch5
+    from sklearn_predmodels.neural_network import DBNRegressor
+
+    rng = np.random.default_rng(0)
+    ch5.make_cohort(rng)  # the demo's draws: cohort first, then the surrogate
+    X_art, y_art, _ = ch5.make_artificial_windows(3_000, rng, order=3)
+    dbn = DBNRegressor(
+        (32,),
+        max_epochs=15,
+        batch_size=32,
+        learning_rate=3e-3,
+        warm_start=True,
+        random_state=0,
+        n_threads=1,
+    )
+    return MDCForecaster(dbn, shape_blend="ridge", warm_start=True).fit(X_art, y_art)
+
+
+def test_blended_forecaster_beats_every_baseline_with_calibrated_intervals(
+    blend_first_stage,
+):
+    """Table 5.4's claim, small setting, on two cohorts (noise seeds 0 and 1).
+
+    Each cohort's 8 earlier windows choose the blend and re-scale the
+    interval; the last scans are never used.
+    """
+    import copy
+
+    from sklearn_predmodels._demo import _ch5_dbn as ch5
+
+    epochs = blend_first_stage.shape_estimator_.n_epochs_
+    for seed in (0, 1):
+        curves, times = ch5.make_cohort(np.random.default_rng(seed))
+        X_train, y_train, X_test, y_test = ch5.cohort_windows(curves, times)
+        model = copy.deepcopy(blend_first_stage).fit(X_train, y_train)
+        assert model.shape_estimator_.n_epochs_ == epochs  # selected, not refitted
+        mean, sd = model.predict(X_test, return_std=True)
+        rmse = ch5.rmse_rows(mean, y_test)
+        baselines = {
+            "persistence": X_test[:, 442:663],
+            "seed ME": ch5.mixed_effects_forecast(curves, "slope+quadratic"),
+            "ME + intercept": ch5.mixed_effects_forecast(curves, "intercept+slope"),
+        }
+        for name, pred in baselines.items():
+            other = ch5.rmse_rows(pred, y_test)
+            assert rmse.mean() < other.mean(), (seed, name)
+            assert np.sum(rmse < other) >= 4, (seed, name)
+        coverage = np.mean(np.abs(mean - y_test) <= 1.645 * sd)
+        assert 0.85 <= coverage <= 0.95, seed
+
+
+def test_seed_design_fine_tunes_and_loses_to_the_blend(blend_first_stage):
+    """The seed's second stage (the DBN fine-tuned on the 8 windows) stays available."""
+    import copy
+
+    from sklearn_predmodels._demo import _ch5_dbn as ch5
+
+    curves, times = ch5.make_cohort(np.random.default_rng(0))
+    X_train, y_train, X_test, y_test, groups = ch5.cohort_windows(
+        curves, times, return_groups=True
+    )
+    assert np.unique(groups).tolist() == [0, 1, 2, 4] and len(X_train) == 8
+    blend = copy.deepcopy(blend_first_stage).fit(X_train, y_train)
+    seed = copy.deepcopy(blend_first_stage).set_params(shape_blend=None)
+    seed.shape_estimator_.set_params(max_epochs=20, batch_size=8)
+    seed.fit(X_train, y_train)
+    assert seed.shape_estimator_.n_epochs_ > blend.shape_estimator_.n_epochs_
+    rmse = {
+        name: ch5.rmse_rows(m.predict(X_test), y_test).mean()
+        for name, m in (("blend", blend), ("seed", seed))
+    }
+    assert rmse["blend"] < rmse["seed"]
+    # the same choice by leave-one-patient-out CV on the 8 windows alone
+    cv = ch5.fine_tune_cv(blend_first_stage, X_train, y_train, groups, epochs=(0, 20))
+    assert set(cv) == {"blend", 0, 20}
+    assert cv["blend"] < cv[0] < cv[20]
+
+
+def test_exceedance_probability_beats_the_last_maximum():
+    """P(next maximum > threshold): Brier score far below the last value's 0/1 call."""
+    X, y, X_test, y_test = _train_test_windows(200, 200, noise=0.05)
+    model = MDCForecaster(Ridge(1e-2)).fit(X, y)
+    threshold = float(np.median(y_test.max(axis=1)))
+    proba = model.predict_exceedance(X_test, threshold)
+    observed = (y_test.max(axis=1) > threshold).astype(float)
+    last = (X_test[:, 42:63].max(axis=1) > threshold).astype(float)
+    brier = np.mean((proba - observed) ** 2)
+    assert brier < 0.25 * np.mean((last - observed) ** 2)
+    assert brier < 0.1 * np.mean((observed.mean() - observed) ** 2)
+    # probabilities are calibrated where they are confident
+    sure = proba > 0.8
+    assert sure.sum() > 50 and abs(observed[sure].mean() - proba[sure].mean()) < 0.05
+    # monotone in the threshold, one threshold per row accepted
+    higher = model.predict_exceedance(X_test, threshold + 0.5)
+    assert np.all(higher <= proba + 1e-12)
+    per_row = model.predict_exceedance(X_test, np.full(len(X_test), threshold))
+    np.testing.assert_array_equal(per_row, proba)
+    with pytest.raises(ValueError, match="threshold"):
+        model.predict_exceedance(X_test, [1.0, 2.0])
+    with pytest.raises(ValueError, match="finite"):
+        model.predict_exceedance(X_test, np.nan)

@@ -59,8 +59,11 @@ def make_cohort(rng):
     return curves, times
 
 
-def cohort_windows(curves, times):
-    """Windows with intervals; the last window of each patient is its test row."""
+def cohort_windows(curves, times, *, return_groups=False):
+    """Windows with intervals; the last window of each patient is its test row.
+
+    ``return_groups=True`` also returns the patient index of each training row.
+    """
     from ..datasets import make_mdc_windows
 
     names = list(curves)
@@ -68,7 +71,38 @@ def cohort_windows(curves, times):
         [curves[n] for n in names], times=[times[n] for n in names], return_groups=True
     )
     last = np.array([t == t_index[groups == g].max() for g, t in zip(groups, t_index)])
+    if return_groups:
+        return X[~last], y[~last], X[last], y[last], groups[~last]
     return X[~last], y[~last], X[last], y[last]
+
+
+def fine_tune_cv(stage1, X, y, groups, epochs=(0, 5, 20, 50), *, batch_size=8):
+    """Leave-one-patient-out RMSE of the second stage on the patient windows.
+
+    ``stage1`` is an ``MDCForecaster(..., shape_blend="ridge", warm_start=True)``
+    fitted on the artificial windows. For each patient, the other patients'
+    windows either select the blend (``"blend"``) or fine-tune the network
+    alone for ``e`` epochs (the seed's design; 0: the first-stage network
+    unchanged), and the held-out patient's windows are forecast. Returns
+    ``{design: RMSE over the held-out windows}``.
+    """
+    import copy
+
+    errors = {d: [] for d in ("blend", *epochs)}
+    for g in np.unique(groups):
+        train, test = groups != g, groups == g
+        for design in errors:
+            model = copy.deepcopy(stage1)
+            if design != "blend":
+                model.set_params(shape_blend=None)
+            if design == "blend" or design > 0:
+                if design != "blend":
+                    model.shape_estimator_.set_params(
+                        max_epochs=design, batch_size=batch_size
+                    )
+                model.fit(X[train], y[train])
+            errors[design].append((model.predict(X[test]) - y[test]) ** 2)
+    return {d: float(np.sqrt(np.mean(np.vstack(e)))) for d, e in errors.items()}
 
 
 def make_artificial_windows(n_windows, rng, *, order=4, n_scans=8):
@@ -148,17 +182,39 @@ def mixed_effects_forecast(curves, random_effects):
     return model.predict(X_last)
 
 
-def two_stage_forecaster(shape, artificial, real, real_epochs, *, real_batch=8):
-    """Fit MDCForecaster on the artificial windows, then fine-tune on the real ones."""
+def two_stage_forecaster(
+    shape,
+    artificial,
+    real,
+    real_epochs,
+    *,
+    real_batch=8,
+    shape_blend="ridge",
+    return_first_stage=False,
+):
+    """Fit MDCForecaster on the artificial windows, then on the real ones.
+
+    ``shape_blend="ridge"``: the real windows select the blend of a ridge and
+    the network and re-scale the interval (the network is not refitted);
+    None: the seed's design, the network is fine-tuned on them for
+    ``real_epochs`` epochs in batches of ``real_batch``. Returns the model and
+    the first stage's seconds, and with ``return_first_stage`` a copy of the
+    model after the first stage.
+    """
+    import copy
+
     from ..neural_network import MDCForecaster
 
-    model = MDCForecaster(shape, shape_target="curve", warm_start=True)
+    model = MDCForecaster(
+        shape, shape_target="curve", shape_blend=shape_blend, warm_start=True
+    )
     start = time.perf_counter()
     model.fit(*artificial)
     t_art = time.perf_counter() - start
+    first = copy.deepcopy(model) if return_first_stage else None
     model.shape_estimator_.set_params(max_epochs=real_epochs, batch_size=real_batch)
     model.fit(*real)
-    return model, t_art
+    return (model, t_art, first) if return_first_stage else (model, t_art)
 
 
 def rmse_rows(pred, true):
@@ -168,11 +224,14 @@ def rmse_rows(pred, true):
 def run(quick=True):
     """Forecast six simulated patients' last curves, beside persistence and mixed effects.
 
-    The Fig. 5.2 pipeline (``MDCForecaster``: a ``DBNRegressor`` shape model and
-    the time-aware scale model) is trained on surrogate windows on irregular
-    schedules (5,000 quick, 20,000 full) and fine-tuned on the cohort's earlier
-    windows; each patient's last scan (seed Table 5.1 times) is forecast and
-    compared with the last curve (persistence) and the seed's mixed-effects model.
+    The Fig. 5.2 pipeline (``MDCForecaster``: a ``DBNRegressor`` blended with a
+    ridge shape model, and the time-aware scale model) is trained on surrogate
+    windows on irregular schedules (5,000 quick, 20,000 full); the cohort's
+    earlier windows select the blend, re-scale the interval and correct the
+    scale model. Each patient's last scan (seed Table 5.1 times) is forecast and
+    compared with the last curve (persistence), the seed's mixed-effects model
+    (random slope + quadratic) and the mixed-effects model with a random
+    intercept (and slope).
 
     Parameters
     ----------
@@ -183,9 +242,11 @@ def run(quick=True):
     Returns
     -------
     results : dict
-        Per-patient ``rmse_dbn``, ``rmse_persistence``, ``rmse_mixed_effects``
-        (cm), their means ``mean_*``, ``coverage90`` (fraction of sites inside
-        the 90% predictive interval), ``n_artificial`` and ``seconds``.
+        Per-patient ``rmse_dbn``, ``rmse_persistence``, ``rmse_mixed_effects``,
+        ``rmse_mixed_effects_intercept`` (cm), their means ``mean_*``,
+        ``coverage90`` (fraction of sites inside the 90% predictive interval),
+        ``blend_weight`` (the network's weight), ``n_artificial`` and
+        ``seconds``.
     """
     from ..neural_network import DBNRegressor
 
@@ -210,39 +271,48 @@ def run(quick=True):
     )
     pred, sd = model.predict(X_test, return_std=True)
     last = X_test[:, 2 * N_SITES : 3 * N_SITES]
-    me = mixed_effects_forecast(curves, "slope+quadratic")
     rmse = {
         "dbn": rmse_rows(pred, y_test),
         "persistence": rmse_rows(last, y_test),
-        "mixed_effects": rmse_rows(me, y_test),
+        "mixed_effects": rmse_rows(
+            mixed_effects_forecast(curves, "slope+quadratic"), y_test
+        ),
+        "mixed_effects_intercept": rmse_rows(
+            mixed_effects_forecast(curves, "intercept+slope"), y_test
+        ),
+    }
+    labels = {
+        "dbn": "forecaster",
+        "persistence": "last curve",
+        "mixed_effects": "mixed effects",
+        "mixed_effects_intercept": "ME + intercept",
     }
     print(
-        f"ch5 forecast of each patient's last maximum diameter curve (MDCForecaster, "
-        f"DBN shape + time-aware scale, {len(X_art):,} surrogate windows on "
-        "Chichester-like schedules, then the cohort's earlier windows):"
+        f"ch5 forecast of each patient's last maximum diameter curve (MDCForecaster: "
+        f"DBN blended with a ridge (network weight {model.blend_weight_:g}, chosen on "
+        f"the cohort's earlier windows) x time-aware scale; {len(X_art):,} surrogate "
+        "windows on Chichester-like schedules):"
     )
     for i, name in enumerate(names):
         row = {k: v[i] for k, v in rmse.items()}
-        winner = min(row, key=row.get)
-        gap = X_test[i, -1]
-        print(
-            f"  {name} (gap {gap:.2f} y): DBN {row['dbn']:.3f} cm, last curve "
-            f"{row['persistence']:.3f} cm, mixed effects {row['mixed_effects']:.3f} cm "
-            f"-> {winner.replace('_', ' ')} wins"
-        )
+        winner = labels[min(row, key=row.get)]
+        cells = ", ".join(f"{labels[k]} {v:.3f} cm" for k, v in row.items())
+        print(f"  {name} (gap {X_test[i, -1]:.2f} y): {cells} -> {winner} wins")
     means = {k: float(v.mean()) for k, v in rmse.items()}
     coverage = float(np.mean(np.abs(pred - y_test) <= 1.645 * sd))
     results = {f"rmse_{k}": v for k, v in rmse.items()}
     results.update({f"mean_{k}": v for k, v in means.items()})
     results.update(
         coverage90=coverage,
+        blend_weight=model.blend_weight_,
         n_artificial=len(X_art),
         seconds=time.perf_counter() - start,
     )
+    others = np.min([v for k, v in rmse.items() if k != "dbn"], axis=0)
     print(
-        f"  mean: DBN {means['dbn']:.3f} cm vs last curve {means['persistence']:.3f} "
-        f"cm vs mixed effects {means['mixed_effects']:.3f} cm; DBN wins on "
-        f"{int(np.sum(rmse['dbn'] < np.minimum(rmse['persistence'], rmse['mixed_effects'])))}"
+        "  mean: "
+        + ", ".join(f"{labels[k]} {v:.3f} cm" for k, v in means.items())
+        + f"; the forecaster wins on {int(np.sum(rmse['dbn'] < others))}"
         f"/{len(names)} patients; 90% interval covers {100 * coverage:.0f}% of sites "
         f"({results['seconds']:.1f} s)"
     )

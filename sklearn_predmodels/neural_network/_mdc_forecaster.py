@@ -5,6 +5,7 @@ import time
 from numbers import Integral, Real
 
 import numpy as np
+from scipy.stats import norm
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context, clone
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
@@ -18,6 +19,85 @@ from ._mdc_scale import _LogGrowthRidge
 # fewest held-out windows (and fewest left to train on) for the calibration split
 _MIN_CALIBRATION = 10
 _Z90 = 1.6448536269514722  # standard normal 95% quantile: 90% central interval
+# shape_blend="ridge": ridge penalties and shape-model weights searched on held-out rows
+BLEND_ALPHAS = np.logspace(-1, 3, 9)
+BLEND_WEIGHTS = np.linspace(0.0, 1.0, 11)
+# fewest windows of a warm fit that re-select the blend and re-scale the SD
+_MIN_VALIDATION = 2
+
+
+def ridge_path_factors(Z, Y):
+    """SVD factors of a centred multi-output ridge regression, for any penalty.
+
+    Returns ``(z_mean, y_mean, V, s, UtY)`` with ``Z - z_mean = U diag(s) V'``
+    and ``UtY = U' (Y - y_mean)``; :func:`ridge_path_coef` then gives the
+    coefficients of every penalty without refitting, and :func:`ridge_path_gcv`
+    their generalised cross-validation error.
+    """
+    z_mean, y_mean = Z.mean(axis=0), Y.mean(axis=0)
+    U, s, Vt = np.linalg.svd(Z - z_mean, full_matrices=False)
+    return z_mean, y_mean, Vt.T, s, U.T @ (Y - y_mean)
+
+
+def ridge_path_coef(factors, alpha):
+    """Coefficients ``(coef (p, k), intercept (k,))`` of ridge penalty ``alpha``.
+
+    ``coef = V diag(s / (s^2 + alpha)) U'(Y - y_mean)``: the minimiser of
+    ``||Y - y_mean - (Z - z_mean) B||^2 + alpha ||B||^2``.
+    """
+    z_mean, y_mean, V, s, UtY = factors
+    coef = V @ ((s / (s**2 + alpha))[:, None] * UtY)
+    return coef, y_mean - z_mean @ coef
+
+
+def ridge_path_gcv(factors, Y, alphas):
+    """Generalised cross-validation error of each penalty.
+
+    ``n RSS / (n - df - 1)^2`` with ``df = sum s^2 / (s^2 + alpha)`` (the
+    intercept is the extra degree of freedom), summed over the outputs.
+    """
+    _, y_mean, _, s, UtY = factors
+    n = len(Y)
+    total = np.sum((Y - y_mean) ** 2) - np.sum(UtY**2)
+    out = []
+    for alpha in alphas:
+        shrink = alpha / (s**2 + alpha)
+        rss = total + np.sum((shrink[:, None] * UtY) ** 2)
+        df = np.sum(s**2 / (s**2 + alpha))
+        out.append(n * rss / max(n - df - 1.0, 1.0) ** 2)
+    return np.asarray(out)
+
+
+def select_blend(errors):
+    """Penalty and weight of a blend by the one-standard-error rule.
+
+    ``errors[a, w, i]`` is the squared error of held-out window ``i`` for
+    penalty ``a`` and shape-model weight ``w`` (weights in increasing order).
+    The best pair has the lowest mean; among the weights of its penalty whose
+    mean lies within one standard error (of the best pair's mean over the
+    windows) of it, the smallest is chosen: the model closest to the linear
+    one that is not measurably worse (Hastie, Tibshirani and Friedman, *The
+    Elements of Statistical Learning*, section 7.10). Returns ``(a, w)``.
+    """
+    mean = errors.mean(axis=2)
+    a, w = np.unravel_index(np.argmin(mean), mean.shape)
+    n = errors.shape[2]
+    se = errors[a, w].std(ddof=1) / np.sqrt(n) if n > 1 else 0.0
+    w_simple = int(np.flatnonzero(mean[a] <= mean[a, w] + se)[0])
+    return int(a), w_simple
+
+
+def conformal_factor(z, level=0.9):
+    """Factor ``c`` with ``|error| <= c z90 sd`` on a ``level`` fraction of ``z``.
+
+    ``z = |error| / sd`` over held-out points; the split-conformal quantile
+    (rank ``ceil((n + 1) level)``), floored at 1e-3, divided by ``z90``.
+    """
+    z = np.sort(np.asarray(z, dtype=float).ravel())
+    if not z.size:
+        return 1.0
+    rank = min(int(np.ceil((z.size + 1) * level)), z.size)
+    return float(max(z[rank - 1] / _Z90, 1e-3))
 
 
 def curve_scale(curves):
@@ -140,6 +220,21 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         cm, ridge 0.077 against 0.073 cm mean RMSE): the last curve carries its
         measurement noise into the forecast, while the seed's target lets the
         model average the input curves.
+    shape_blend : {"ridge", None}, default="ridge"
+        None: the shape estimator alone predicts the shape (the seed's design),
+        and a warm fit fine-tunes it. "ridge" (the default, chosen by
+        measurement: on the chapter's simulated cohort it beats persistence and
+        both mixed-effects baselines where the seed's design loses to mixed
+        effects with a random intercept, see Notes): the shape is the blend
+        ``(1 - w) R_alpha + w S`` of a linear ridge shape model ``R_alpha`` and
+        the shape estimator ``S``, fitted on the same windows. The penalty
+        ``alpha`` (of ``BLEND_ALPHAS``) and the weight ``w`` (of
+        ``BLEND_WEIGHTS``) are chosen on held-out windows by the
+        one-standard-error rule (:func:`select_blend`): in the first fit on the
+        calibration windows, and in every warm fit on the new windows, which are
+        then held out of both shape models (neither is refitted: the new windows
+        select the blend and re-scale the predictive SD, and the scale model is
+        corrected on them). See Notes.
     calibration_fraction : float in [0, 0.5), default=0.1
         Fraction of the windows (the last rows: whole series when ``X`` comes
         from ``make_mdc_windows``, which orders rows by series) held out of the
@@ -154,9 +249,12 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         (printed when logging is not configured). The shape model reports on its own
         ``verbose`` (e.g. ``DBNRegressor(verbose=1)``: pre-training and epochs).
     warm_start : bool, default=False
-        If True and already fitted, :meth:`fit` fits the existing ``shape_estimator_``
-        again instead of a fresh clone (a ``DBNRegressor(warm_start=True)`` then
-        continues fine-tuning: the seed's artificial-then-real training), and the
+        If True and already fitted, :meth:`fit` keeps the fitted models: with
+        ``shape_blend="ridge"`` the new windows re-select the blend and re-scale
+        the interval (no shape model is refitted); with ``shape_blend=None`` it
+        fits the existing ``shape_estimator_`` again instead of a fresh clone (a
+        ``DBNRegressor(warm_start=True)`` then continues fine-tuning: the seed's
+        artificial-then-real training). In both cases the
         default scale model is refitted as a correction of the previous one
         (shrunk toward it, so a few patient windows adjust a model fitted on
         thousands of simulated ones). A user scale estimator is refitted from a
@@ -176,7 +274,18 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         Estimated error SD of the normalised shape at each site.
     std_factor_ : float
         Factor on the combined SD that makes its 90% interval
-        (``mean +- 1.645 sd``) cover 90% of the held-out sites.
+        (``mean +- 1.645 sd``) cover 90% of the held-out sites (with
+        ``shape_blend``: of the latest fit's held-out windows).
+    blend_alpha_ : float
+        ``shape_blend`` only: the ridge penalty of the blend.
+    blend_weight_ : float
+        ``shape_blend`` only: the shape estimator's weight ``w`` in the blend.
+    blend_errors_ : ndarray of shape (len(BLEND_ALPHAS), len(BLEND_WEIGHTS))
+        ``shape_blend`` only: mean squared forecast error (curve units) of each
+        penalty and weight on the held-out windows that selected the blend.
+    ridge_coef_ : ndarray of shape (n_shape_inputs, n_sites)
+        ``shape_blend`` only: coefficients of the linear shape model
+        (``ridge_intercept_``: its intercept).
     scale_std_ : float
         Relative SD of the next scale for scale models without ``return_std``
         (training residuals).
@@ -213,6 +322,24 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     are heavier-tailed than normal: curves differ in where they grow). The seed names this
     combination as future work (chapter 6).
 
+    **Blend** (``shape_blend="ridge"``). A network fitted on simulated windows
+    can be better than a linear map on simulated data and worse on patients
+    (the simulator's surrogate differs from the patients' growth): on the
+    chapter's cohort a 256-128 DBN had 0.109 cm RMSE on held-out simulated
+    windows against 0.114 for a ridge (penalty 3.16), and 0.081 against 0.070
+    cm on the patients. The blend lets the patients' own windows decide between them
+    without fitting either to so few windows: each candidate ``(alpha, w)`` is
+    scored by its forecast error on windows held out of both models, and the
+    one-standard-error rule prefers the smaller network weight when the
+    difference is within the noise of so few windows. Fine-tuning the network
+    on the 8 patient windows of the chapter's cohort raised its
+    leave-one-patient-out error on those windows (0.065 cm without, 0.081,
+    0.089 and 0.092 cm after 5, 20 and 50 epochs), so a warm fit leaves it
+    as it is. The 90% interval is re-scaled by the split-conformal quantile
+    of ``|error| / sd`` over the new windows' sites (:func:`conformal_factor`),
+    keeping the per-site profile ``shape_std_`` of the first fit; the new
+    windows also selected the blend, so that quantile is slightly optimistic.
+
     Sample weights: ``fit`` takes no ``sample_weight``: the scale and the shape
     models would both need them, and the calibration of the predictive SD;
     not implemented.
@@ -221,6 +348,10 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     10,000 windows in about 6 s with 27 MB and 100,000 in 39 s with 272 MB
     (``benchmarks/bench_mdc_scale.py``); the seed's GP scale model is cubic in the
     windows (about 35 s at 500). The shape model's cost is its own (``DBNRegressor``).
+    ``shape_blend="ridge"`` adds one SVD of the training windows' shape inputs
+    (``n x p``, ``p = n_lags n_sites + n_intervals``) and keeps its factors for
+    warm re-selection: ``p^2 + p n_sites`` floats (4.7 MB at the chapter's
+    ``p = 666`` and 221 sites) besides ``ridge_coef_``.
 
     References
     ----------
@@ -255,6 +386,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
             Interval(Integral, 0, None, closed="left"),
         ],
         "shape_target": [StrOptions({"residual", "curve"})],
+        "shape_blend": [StrOptions({"ridge"}), None],
         "calibration_fraction": [Interval(Real, 0, 0.5, closed="left")],
         "warm_start": ["boolean"],
         "verbose": ["verbose"],
@@ -267,6 +399,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         *,
         n_intervals="auto",
         shape_target="curve",
+        shape_blend="ridge",
         calibration_fraction=0.1,
         warm_start=False,
         verbose=0,
@@ -275,6 +408,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.scale_estimator = scale_estimator
         self.n_intervals = n_intervals
         self.shape_target = shape_target
+        self.shape_blend = shape_blend
         self.calibration_fraction = calibration_fraction
         self.warm_start = warm_start
         self.verbose = verbose
@@ -338,23 +472,81 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         train = slice(0, n - n_cal) if split else slice(0, n)
         fit_target = target[:, 0] if self._single_output else target
         self.shape_estimator_.fit(inputs[1][train], fit_target[train])
+        held = slice(n - n_cal, n) if split else train
+        if self.shape_blend is not None:
+            self._ridge_factors = ridge_path_factors(inputs[1][train], target[train])
+            gcv = None
+            if not split:  # no held-out rows: the penalty by GCV, w in-sample
+                gcv = ridge_path_gcv(self._ridge_factors, target[train], BLEND_ALPHAS)
+            self._select_blend([a[held] for a in inputs], Y[held], gcv)
         if split or not (warm and hasattr(self, "shape_std_")):
-            held = slice(n - n_cal, n) if split else train
             self._calibrate([a[held] for a in inputs], target[held], Y[held])
 
     def _calibrate(self, inputs, target, Y):
         """Per-site shape error SD, then one factor for a 90% interval that covers."""
         pred = self._shape_model_output(inputs[1])
         self.shape_std_ = np.sqrt(np.mean((target - pred) ** 2, axis=0))
+        self._rescale_std(inputs, Y)
+
+    def _rescale_std(self, inputs, Y):
+        """``std_factor_``: the 90% interval covers 90% of the sites of ``Y``."""
         self.std_factor_ = 1.0
         mean, sd = self._forecast(*inputs, return_std=True)
         z = np.abs(Y - mean)[sd > 0] / sd[sd > 0]
-        if z.size:
+        if self.shape_blend is not None:
+            self.std_factor_ = conformal_factor(z)
+        elif z.size:
             self.std_factor_ = float(max(np.quantile(z, 0.9) / _Z90, 1e-3))
 
-    def _shape_model_output(self, shape_in):
+    def _select_blend(self, inputs, Y, gcv=None):
+        """Choose the blend's penalty and weight on the windows ``Y`` (held out).
+
+        ``gcv``: penalties' GCV errors, which then fix the penalty (``Y`` are
+        training windows, the weight is chosen in-sample).
+        """
+        scale_in, shape_in, last_shape = inputs
+        v, _ = self._predict_scale(scale_in, False)
+        net = self._network_output(shape_in)
+        errors = np.empty((BLEND_ALPHAS.size, BLEND_WEIGHTS.size, len(Y)))
+        for i, alpha in enumerate(BLEND_ALPHAS):
+            coef, intercept = ridge_path_coef(self._ridge_factors, alpha)
+            linear = shape_in @ coef + intercept
+            for j, w in enumerate(BLEND_WEIGHTS):
+                shape = (1 - w) * linear + w * net
+                if self.shape_target == "residual":
+                    shape = shape + last_shape
+                errors[i, j] = np.mean((shape * v[:, None] - Y) ** 2, axis=1)
+        self.blend_errors_ = errors.mean(axis=2)
+        if gcv is not None:
+            errors[np.arange(BLEND_ALPHAS.size) != np.argmin(gcv)] = np.inf
+        a, w = select_blend(errors)
+        self.blend_alpha_ = float(BLEND_ALPHAS[a])
+        self.blend_weight_ = float(BLEND_WEIGHTS[w])
+        self.ridge_coef_, self.ridge_intercept_ = ridge_path_coef(
+            self._ridge_factors, self.blend_alpha_
+        )
+
+    def _validate_blend(self, inputs, Y):
+        """Warm fit with a blend: the new windows select it and re-scale the SD."""
+        if not hasattr(self, "_ridge_factors"):
+            raise ValueError(
+                "warm_start with shape_blend needs a previous fit with the same "
+                "shape_blend; fit once with warm_start=False first."
+            )
+        if len(Y) >= _MIN_VALIDATION:
+            self._select_blend(inputs, Y)
+            self._rescale_std(inputs, Y)
+
+    def _network_output(self, shape_in):
         out = np.asarray(self.shape_estimator_.predict(shape_in), dtype=float)
         return out.reshape(len(shape_in), self.n_sites_)
+
+    def _shape_model_output(self, shape_in):
+        if self.shape_blend is None:
+            return self._network_output(shape_in)
+        w = self.blend_weight_
+        shape = (1 - w) * (shape_in @ self.ridge_coef_ + self.ridge_intercept_)
+        return shape + w * self._network_output(shape_in) if w > 0 else shape
 
     # ------------------------------------------------------------------ API
     @_fit_context(prefer_skip_nested_validation=False)
@@ -395,18 +587,27 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
                 _default_shape_estimator() if shape is None else shape
             )
         report = VerboseReporter("MDCForecaster", self.verbose)
+        inputs = (scale_in, shape_in, last_shape)
+        validate = warm and self.shape_blend is not None
+        if validate:  # held out of every model: validate before correcting the scale
+            self._validate_blend(inputs, Y)
+            report(
+                f"blend selected on {len(X)} new windows: alpha {self.blend_alpha_:g}"
+                f", weight {self.blend_weight_:g}"
+            )
         start = time.perf_counter()
         self._fit_scale(scale_in, target_scale / self.scale_unit_, warm)
         report(
             f"scale model fitted on {len(X)} windows "
             f"({time.perf_counter() - start:.2f} s)"
         )
-        start = time.perf_counter()
-        self._fit_shape((scale_in, shape_in, last_shape), target_shape, Y, warm)
-        report(
-            f"shape model {type(self.shape_estimator_).__name__} fitted and calibrated "
-            f"({time.perf_counter() - start:.2f} s)"
-        )
+        if not validate:
+            start = time.perf_counter()
+            self._fit_shape(inputs, target_shape, Y, warm)
+            report(
+                f"shape model {type(self.shape_estimator_).__name__} fitted and "
+                f"calibrated ({time.perf_counter() - start:.2f} s)"
+            )
         return self
 
     def _predict_scale(self, scale_in, return_std):
@@ -437,6 +638,36 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         scale_in, _, _ = self._inputs(X)
         v, sd = self._predict_scale(scale_in, return_std)
         return (v, sd) if return_std else v
+
+    def predict_exceedance(self, X, threshold):
+        """Probability that the next curve's maximum exceeds ``threshold``.
+
+        The clinical output of seed chapter 5 (repair is considered when the
+        maximum diameter reaches 5.5 cm): ``P(max f_{t+1} > threshold)`` under a
+        normal predictive distribution of the next scale with the scale model's
+        mean and SD (:meth:`predict_scale` with ``return_std=True``).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, ``n_features_in_``)
+        threshold : float or array-like of shape (n_samples,)
+            In the units of the curves (e.g. 5.5 for centimetres).
+
+        Returns
+        -------
+        proba : ndarray of shape (n_samples,)
+        """
+        v, sd = self.predict_scale(X, return_std=True)
+        threshold = np.asarray(threshold, dtype=float)
+        if threshold.ndim > 1 or threshold.size not in (1, len(v)):
+            raise ValueError(
+                f"threshold must be a number or have one value per row of X "
+                f"({len(v)}); got shape {threshold.shape}."
+            )
+        if not np.all(np.isfinite(threshold)):
+            raise ValueError("threshold must be finite.")
+        z = (threshold - v) / np.maximum(sd, np.finfo(float).tiny)
+        return norm.sf(z)
 
     def predict(self, X, return_std=False):
         """Forecast the next curve: predicted shape times predicted scale.

@@ -39,7 +39,10 @@ SPECS = {
     ),
     "MDCForecaster": EstimatorSpec(
         init_params={"shape_estimator": Ridge(alpha=1e-3)},
-        grid={"shape_estimator": [Ridge(alpha=1e-3), Ridge(alpha=1.0)]},
+        grid={
+            "shape_estimator": [Ridge(alpha=1e-3), Ridge(alpha=1.0)],
+            "shape_blend": [None, "ridge"],
+        },
         make_data=make_curve_windows,
     ),
 }
