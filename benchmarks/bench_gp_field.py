@@ -6,8 +6,9 @@ same kernel, bounds and starting point; prints both times, the ratio and the tot
 log marginal likelihoods. Then a family of random smooth fields (length scales 0.5-6
 over a 10 x 10 area, noise 0.05-0.5, 24-128 features, 150-400 positions, several seeds):
 the default fit's total and per-feature log marginal likelihood against the sklearn loop's.
-Then 2,000 positions x 128 features (ours only), and localizing 500 queries on a 100 x 100
-grid.
+Then 2,000 positions x 128 features (hyperparameters on a space-filling subset) with the
+subset optimum's likelihood on all positions against sklearn's full-data optimum for 4
+features, and localizing 500 queries on a 100 x 100 grid.
 
 Run: python benchmarks/bench_gp_field.py [--quick] [--write] [--part fit,family,large,localization]
 """
@@ -22,6 +23,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, WhiteKernel
 from sklearn.gaussian_process.kernels import ConstantKernel as C
+from threadpoolctl import threadpool_limits
 
 from sklearn_predmodels import GPFieldLocalizer
 
@@ -43,7 +45,18 @@ def smooth_fields(n, m, random_state=0, scales=(1, 6), noise=(0.05, 0.5)):
 
 
 def sklearn_loop(Z, S):
-    """One sklearn GPR per feature, the GPFieldLocalizer's bounds and start."""
+    """One sklearn GPR per feature, the GPFieldLocalizer's bounds and start.
+
+    BLAS runs single-threaded, as in GPFieldLocalizer's fit. With its default
+    BLAS threads on the shared 2 cores of the benchmark machine sklearn's loop
+    was 10x slower (254 s against 24 s for 128 GPs x 200 positions at load
+    6-7.5), which would flatter the ratio.
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _sklearn_loop(Z, S)
+
+
+def _sklearn_loop(Z, S):
     std = Z.std(axis=0)
     extent = np.ptp(S, axis=0)
     lml = np.empty(Z.shape[1])
@@ -68,6 +81,9 @@ def fit_128(report, n, m):
     ours_2 = GPFieldLocalizer(grid_resolution=2, n_jobs=2).fit(Z, S)
     t_ours_2 = time.perf_counter() - start
     same = np.allclose(ours_2.hyperparameters_, ours.hyperparameters_, atol=1e-12)
+    start = time.perf_counter()
+    single = GPFieldLocalizer(grid_resolution=2, n_screened_starts=0).fit(Z, S)
+    t_single = time.perf_counter() - start
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         start = time.perf_counter()
@@ -90,7 +106,13 @@ def fit_128(report, n, m):
                 f"{t_sk / t_ours_2:.2f}x",
             ],
             [
-                "sklearn `GaussianProcessRegressor` loop",
+                "ours, default start only (`n_screened_starts=0`)",
+                f"{t_single:.2f}",
+                f"{single.log_marginal_likelihood_.sum():.3f}",
+                f"{t_sk / t_single:.2f}x",
+            ],
+            [
+                "sklearn `GaussianProcessRegressor` loop (BLAS single-threaded)",
                 f"{t_sk:.2f}",
                 f"{lml_sk.sum():.3f}",
                 "1",
@@ -118,6 +140,7 @@ def field_family(report, quick):
         start = time.perf_counter()
         ours = GPFieldLocalizer(grid_resolution=2).fit(Z, S)
         t_ours = time.perf_counter() - start
+        single = GPFieldLocalizer(grid_resolution=2, n_screened_starts=0).fit(Z, S)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             start = time.perf_counter()
@@ -125,6 +148,7 @@ def field_family(report, quick):
             t_sk = time.perf_counter() - start
         lml = ours.log_marginal_likelihood_
         rel = (lml_sk - lml) / np.abs(lml_sk)
+        rel_single = (lml_sk - single.log_marginal_likelihood_) / np.abs(lml_sk)
         met = lml.sum() >= lml_sk.sum() and rel.max() <= 1e-3 and t_sk / t_ours >= 3
         all_met &= bool(met)
         rows.append(
@@ -134,9 +158,10 @@ def field_family(report, quick):
                 f"{lml_sk.sum():.2f}",
                 str(int(np.sum(rel > 1e-3))),
                 f"{rel.max():.1e}",
+                f"{rel_single.max():.1e}",
                 f"{t_ours:.2f} / {t_sk:.2f}",
                 f"{t_sk / t_ours:.1f}x",
-                "yes" if met else "no",
+                "**pass**" if met else "**FAIL**",
             ]
         )
     report.table(
@@ -146,28 +171,69 @@ def field_family(report, quick):
             "total LML sklearn",
             "features worse by > 1e-3 rel.",
             "worst relative shortfall",
+            "same, default start only",
             "time ours / sklearn [s]",
             "speed-up",
-            "target met",
+            "target",
         ],
         rows,
     )
     report.text(
         "Fields: random Fourier features with length scales 0.5-6 over a 10 x 10 area, "
-        "noise SD 0.05-0.5. Target: total LML >= the sklearn loop's on every seed, no "
-        "feature worse by more than 1e-3 relative, >= 3x faster: "
+        "noise SD 0.05-0.5. Ours: the default fit (the default start, then the best "
+        "screened start where it is away from the default start's optimum, "
+        "`n_screened_starts=1`); 'default start only' is `n_screened_starts=0`, "
+        "sklearn's start; both with BLAS single-threaded. Target: total LML >= the sklearn loop's "
+        "on every seed, no feature worse by more than 1e-3 relative, >= 3x faster: "
         + ("**met on every case**." if all_met else "**not met on every case**.")
     )
 
 
 def large(report, quick):
-    n, m = (500, 32) if quick else (2000, 128)
+    """Many positions: the default fit (hyperparameters on a subset) against the
+    exact optimum on all positions (sklearn, a few features)."""
+    n, m, n_check = (1200, 8, 1) if quick else (2000, 128, 4)
     Z, S = smooth_fields(n, m, random_state=7)
     start = time.perf_counter()
-    GPFieldLocalizer(grid_resolution=2).fit(Z, S)
+    ours = GPFieldLocalizer(grid_resolution=2, random_state=0).fit(Z, S)
     t = time.perf_counter() - start
+    k = ours.optimization_samples_.size
     report.text(
-        f"Fit {m} GPs on {n} positions: {t:.1f} s (target < 60 s at 2,000 x 128)."
+        f'Fit {m} GPs on {n} positions (default `max_optimization_samples="auto"`: '
+        f"hyperparameters on a space-filling subset of {k} positions, then one "
+        f"factorisation per feature on all {n}): **{t:.1f} s** (target < 60 s at "
+        "2,000 x 128: " + ("**met**" if t < 60 else "**not met**") + ")."
+    )
+    # the cost of the subset: LML on all positions at the subset optimum
+    # against the exact full-data optimum (sklearn, same kernel, bounds, start)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        start = time.perf_counter()
+        lml_sk = sklearn_loop(Z[:, :n_check], S)
+        t_sk = time.perf_counter() - start
+    lml = ours.log_marginal_likelihood_[:n_check]
+    report.table(
+        [
+            "feature",
+            f"LML on all {n}, ours (subset optimum)",
+            f"LML on all {n}, sklearn (full optimum)",
+            "ours - sklearn",
+            "relative",
+        ],
+        [
+            [
+                str(j),
+                f"{lml[j]:.3f}",
+                f"{lml_sk[j]:.3f}",
+                f"{lml[j] - lml_sk[j]:.3f}",
+                f"{(lml[j] - lml_sk[j]) / abs(lml_sk[j]):.1e}",
+            ]
+            for j in range(n_check)
+        ],
+    )
+    report.text(
+        f"sklearn fits of {n_check} features on all {n} positions: {t_sk:.1f} s. "
+        "A negative difference is the likelihood the subset optimum gives up."
     )
 
 

@@ -590,11 +590,16 @@ def test_verbose_levels(caplog):
     GPFieldLocalizer(grid_resolution=5, verbose=2).fit(Z, S)
     lines = [r.getMessage() for r in caplog.records]
     iterations = [line for line in lines if ": iteration " in line]
-    assert len(iterations) == model.n_iter_.max()
+    # one line per iteration of the default start's round, then of the
+    # screened starts' round; n_iter_ counts those of the retained starts
+    assert len(iterations) >= model.n_iter_.max()
     assert "all features: iteration 1, " in iterations[0]
+    assert "0 of 4 runs (4 GPs x 1 starts) converged, 4 running" in iterations[0]
+    assert [int(line.split("iteration ")[1].split(",")[0]) for line in iterations] == (
+        list(range(1, len(iterations) + 1))
+    )
     assert lines[-3].endswith(
-        f"all features: done after {model.n_iter_.max()} iterations, "
-        "4 of 4 GPs converged"
+        f"all features: done after {len(iterations)} iterations, 4 of 4 GPs converged"
     )
     caplog.clear()
     GPFieldLocalizer(grid_resolution=5, verbose=3).fit(Z, S)
@@ -615,3 +620,154 @@ def test_array_parameters_are_not_modified_or_aliased():
     np.testing.assert_array_equal(subset, subset0)
     assert not np.shares_memory(model.grid_, grid)
     assert model.get_params()["grid"] is grid
+
+
+# ------------------------------------------------ starts and optimisation subsets
+def _smooth_fields(n, m, random_state, scales=(0.5, 6), noise=(0.05, 0.5)):
+    """Random smooth fields (random Fourier features) over a 10 x 10 area, as in
+    ``benchmarks/bench_gp_field.py``, standardised."""
+    rng = np.random.default_rng(random_state)
+    S = rng.uniform(0, 10, size=(n, 2))
+    Z = np.empty((n, m))
+    for j in range(m):
+        scale = rng.uniform(*scales)
+        w = rng.normal(size=(50, 2)) / scale
+        b = rng.uniform(0, 2 * np.pi, 50)
+        signal = np.sqrt(2 / 50) * np.cos(S @ w.T + b).sum(axis=1)
+        Z[:, j] = rng.uniform(0.2, 1) * signal + rng.uniform(*noise) * rng.normal(
+            size=n
+        )
+    return (Z - Z.mean(0)) / Z.std(0), S
+
+
+def _sklearn_loop(Z, S):
+    """sklearn's fit per feature from GPFieldLocalizer's default start and bounds."""
+    std, extent = Z.std(axis=0), np.ptp(S, axis=0)
+    lml = np.empty(Z.shape[1])
+    for j in range(Z.shape[1]):
+        bounds = (
+            (1e-3 * std[j], 1e2 * std[j]),
+            (1e-3 * std[j], 1e1 * std[j]),
+            np.c_[1e-2 * extent, 1e2 * extent],
+        )
+        start = [0.8 * std[j], 0.4 * std[j], *(0.25 * extent)]
+        gpr = GaussianProcessRegressor(_sk_kernel(start, bounds)).fit(S, Z[:, j])
+        lml[j] = gpr.log_marginal_likelihood_value_
+    return lml
+
+
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+def test_screened_start_escapes_the_worse_optimum_of_the_default_start():
+    """120 positions x 12 features of the benchmark's family of fields (seed 16):
+    from the default start alone (sklearn's start) feature 1 ends 2.6e-2 below
+    sklearn's optimum; with the screened start no feature is 1e-3 below it."""
+    Z, S = _smooth_fields(120, 12, random_state=16)
+    lml_sk = _sklearn_loop(Z, S)
+    single = GPFieldLocalizer(grid_resolution=2, n_screened_starts=0).fit(Z, S)
+    rel_single = (lml_sk - single.log_marginal_likelihood_) / np.abs(lml_sk)
+    assert rel_single.max() > 1e-2  # the failure the screening removes
+    model = GPFieldLocalizer(grid_resolution=2).fit(Z, S)
+    lml = model.log_marginal_likelihood_
+    rel = (lml_sk - lml) / np.abs(lml_sk)
+    assert rel.max() <= 1e-3
+    assert lml.sum() >= lml_sk.sum()
+    # never below the default start's optimum: both starts run, the best is kept
+    assert np.all(lml >= single.log_marginal_likelihood_ - 1e-8)
+
+
+def test_profile_likelihood_of_the_screened_candidates():
+    """The screen ranks by (2.4) maximised over sigma_f at a fixed noise ratio."""
+    from sklearn_predmodels.gaussian_process._gp_field_starts import (
+        profile_log_likelihoods,
+        screened_starts,
+    )
+    from sklearn_predmodels.gaussian_process._se_ard import squared_differences
+
+    Z, S = _field_data(seed=1, n=40)
+    log_length = np.log([0.7, 1.3])
+    lml, log_sf = profile_log_likelihoods(squared_differences(S, S), Z, log_length, 0.2)
+    theta = np.column_stack(
+        [log_sf, log_sf + 0.5 * np.log(0.2), np.tile(log_length, (3, 1))]
+    )
+    exact, grad = se_ard_log_marginal_likelihood(theta, S, Z, eval_gradient=True)
+    np.testing.assert_allclose(lml, exact, rtol=1e-9)
+    # stationary along (sigma_f, sigma_eps) scaled together: the profiled direction
+    np.testing.assert_allclose(grad[:, 0] + grad[:, 1], 0.0, atol=1e-6)
+    model = GPFieldLocalizer()
+    lower, upper = model._log_bounds(Z, S)
+    starts = screened_starts(S, Z, lower, upper, 3)
+    assert starts.shape == (3, 3, 4)
+    assert np.all((starts >= lower) & (starts <= upper))
+    ranked = se_ard_log_marginal_likelihood(starts.reshape(9, 4), S, np.tile(Z, 3))
+    assert np.all(np.diff(ranked.reshape(3, 3), axis=0) <= 1e-9)  # best first
+
+
+def test_space_filling_subset_is_reproducible_distinct_and_spread():
+    from sklearn_predmodels.gaussian_process._gp_field_starts import (
+        space_filling_subset,
+    )
+
+    rng = np.random.default_rng(0)
+    S = rng.uniform(0, 10, size=(300, 2))
+    S = np.vstack([S, S[:50]])  # duplicate positions are never chosen twice
+    idx = space_filling_subset(S, 120, random_state=3)
+    np.testing.assert_array_equal(idx, space_filling_subset(S, 120, random_state=3))
+    assert idx.size == np.unique(idx).size == 120
+    assert np.unique(S[idx], axis=0).shape[0] == 120
+    d = np.sqrt(((S[idx, None] - S[None, idx]) ** 2).sum(-1))
+    random = rng.choice(300, 120, replace=False)
+    d_random = np.sqrt(((S[random, None] - S[None, random]) ** 2).sum(-1))
+    np.fill_diagonal(d, np.inf)
+    np.fill_diagonal(d_random, np.inf)
+    assert d.min() > 3 * d_random.min()  # maximin: no two chosen positions close
+    with pytest.raises(ValueError, match="max_optimization_samples"):
+        GPFieldLocalizer(max_optimization_samples=1).fit(S[:20], S[:20, :1])
+    with pytest.raises(ValueError, match="max_optimization_samples"):
+        GPFieldLocalizer(max_optimization_samples="half").fit(S[:20], S[:20, :1])
+    with pytest.raises(ValueError, match="n_screened_starts"):
+        GPFieldLocalizer(n_screened_starts=-1).fit(S[:20], S[:20, :1])
+
+
+def test_hyperparameters_on_a_subset_of_many_positions():
+    """600 positions, hyperparameters on a space-filling subset of 300: the
+    likelihood (2.4) on all positions at the subset optimum is within 5e-3
+    (relative) of the full-data optimum, and localization is as accurate."""
+    Z, S = _smooth_fields(600, 3, random_state=5, scales=(1.5, 6))
+    kw = dict(grid_resolution=30)
+    full = GPFieldLocalizer(max_optimization_samples=None, **kw).fit(Z, S)
+    sub = GPFieldLocalizer(max_optimization_samples=300, random_state=0, **kw)
+    sub.fit(Z, S)
+    assert sub.optimization_samples_.shape == (300,)
+    np.testing.assert_array_equal(full.optimization_samples_, np.arange(600))
+    # the stored likelihood is that of all positions at the fitted hyperparameters
+    np.testing.assert_allclose(
+        sub.log_marginal_likelihood_,
+        sub.log_marginal_likelihood(np.log(sub.hyperparameters_)),
+        rtol=1e-10,
+    )
+    full_lml = full.log_marginal_likelihood_
+    loss = (full_lml - sub.log_marginal_likelihood_) / np.abs(full_lml)
+    assert np.all(loss >= -1e-8)  # the full optimum is the better one
+    assert loss.max() < 5e-3
+    rmse_full = localization_rmse(S, full.predict(Z))
+    rmse_sub = localization_rmse(S, sub.predict(Z))
+    assert rmse_sub <= 1.05 * rmse_full
+    # reproducible with random_state; "auto" keeps every position up to 1,000
+    again = GPFieldLocalizer(max_optimization_samples=300, random_state=0, **kw)
+    again.fit(Z, S)
+    np.testing.assert_array_equal(
+        again.optimization_samples_, sub.optimization_samples_
+    )
+    np.testing.assert_array_equal(again.hyperparameters_, sub.hyperparameters_)
+    assert (
+        GPFieldLocalizer(max_optimization_samples=600)
+        ._optimization_samples(S, None)
+        .size
+        == 600
+    )
+    assert GPFieldLocalizer()._optimization_samples(S, None).size == 600
+    assert GPFieldLocalizer()._optimization_samples(np.zeros((1001, 2)), 0).size == 400
+    # a copy restricted to features keeps the subset
+    kept = sub._select_features(np.array([1]))
+    np.testing.assert_array_equal(kept.optimization_samples_, sub.optimization_samples_)
+    pickle.loads(pickle.dumps(sub))

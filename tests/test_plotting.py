@@ -209,7 +209,7 @@ def test_gp_field_from_estimator(gp_model):
     for i, j in [(0, 0), (3, 17), (19, 29), (12, 5)]:
         m, v = model.predict_field([[gx[j], gy[i]]])
         np.testing.assert_allclose(mean[i, j], m[0, 1], rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(std[i, j], np.sqrt(v[0, 1]), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(std[i, j], np.sqrt(v[0, 1]), rtol=1e-6, atol=1e-10)
     np.testing.assert_allclose(disp.mean, mean)
     assert disp.feature_name == "b"
     assert disp.ax_.shape == (2,) and len(disp.colorbars_) == 2

@@ -16,6 +16,12 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
+from ._gp_field_starts import (
+    default_start,
+    needs_screened_start,
+    screened_starts,
+    space_filling_subset,
+)
 from ._se_ard import (
     LOG_2PI,
     batched_minimize,
@@ -39,6 +45,10 @@ _SCALE_MESSAGE = (
 # magnitudes of features and position extents in which the fits are tested
 # scale-free (squared distances, their products and the gradients stay normal)
 _MAX_SCALE = 1e60
+# max_optimization_samples="auto": every position up to _AUTO_ALL_SAMPLES,
+# beyond that a space-filling subset of _AUTO_SUBSET_SAMPLES
+_AUTO_ALL_SAMPLES = 1000
+_AUTO_SUBSET_SAMPLES = 400
 # bytes of one (features, queries, n_samples) temporary in the refinement
 _REFINE_BLOCK_BYTES = 2 * 2**20
 
@@ -161,9 +171,24 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     length_scale_bounds : "auto" or (float, float), default="auto"
         Bounds on every ``l_l``; "auto" is ``(1e-2, 1e2)`` times the extent of the
         training positions along that dimension.
+    n_screened_starts : int, default=1
+        How many of the best screened candidate starts of every feature (see
+        *Starts* in the Notes) Newton also runs from, after the default start,
+        for the features where one of them is away from the default start's
+        optimum; the best optimum per feature is kept. Values above 35 (the
+        number of candidates) use them all; 0 runs from the default start alone.
     n_restarts : int, default=0
-        Extra starting points per feature, drawn log-uniformly within the bounds;
-        the best optimum per feature is kept.
+        Extra starting points per feature, drawn log-uniformly within the bounds
+        by ``random_state``, run with the default start (before the screened
+        starts); the best optimum per feature is kept.
+    max_optimization_samples : "auto", int or None, default="auto"
+        Optimise the hyperparameters on at most this many positions, a
+        space-filling subset (greedy maximin in coordinates scaled by the
+        extent, first position drawn by ``random_state``) when there are more;
+        the predictive maps and ``log_marginal_likelihood_`` then use all
+        positions at the hyperparameters found on the subset. "auto" is every
+        position up to 1,000 and a subset of 400 beyond (see *Large data* in
+        the Notes); None always uses every position.
     max_iter : int, default=100
         Newton iterations per start.
     tol : float, default=1e-6
@@ -183,7 +208,8 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         ``threadpoolctl.threadpool_limits`` block shared by concurrent fits:
         the last one to return restores the limits the first one found).
     random_state : int, RandomState instance or None, default=None
-        Draws the restarts.
+        Draws the restarts and the first position of the optimisation subset
+        (the screened starts are deterministic).
     verbose : int, default=0
         Progress lines through the ``"sklearn_predmodels"`` logger (printed
         when logging is not configured; see
@@ -197,9 +223,14 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     hyperparameters_ : ndarray of shape (`n_features_in_`, d + 2)
         ``(sigma_f, sigma_eps, l_1, ..., l_d)`` of every feature.
     log_marginal_likelihood_ : ndarray of shape (`n_features_in_`,)
-        The maximised (2.4) of every feature.
+        The log marginal likelihood (2.4) of every feature on all training
+        positions at ``hyperparameters_``: the maximised one, unless the search
+        ran on a subset (``max_optimization_samples``).
     n_iter_ : ndarray of shape (`n_features_in_`,)
         Newton iterations of the retained start.
+    optimization_samples_ : ndarray of shape (n_opt,)
+        Indices of the training positions the hyperparameters were optimised
+        on (all of them, ``arange(n_samples)``, without a subset).
     grid_ : ndarray of shape (n_grid, d)
         Candidate positions.
     mean_map_ : ndarray of shape (`n_features_in_`, n_grid)
@@ -246,12 +277,49 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     *Fitting.* A projected Newton method with the exact Hessian of (2.4)
     (absolute-eigenvalue modification, Armijo line search, active bounds) runs
-    every feature's optimisation in lockstep, each with its own step and
-    stopping test; an evaluation costs one Cholesky factorisation and inverse
-    plus one ``n x n`` product per length scale, in work arrays reused across
-    the fit. The hyperparameters of a feature therefore do
-    not depend on which other features are fitted with it (without restarts; up
-    to rounding, which the optimiser's tolerance bounds).
+    every feature's optimisation from every start in lockstep, each with its
+    own step and stopping test; an evaluation costs one Cholesky factorisation
+    and inverse plus one ``n x n`` product per length scale, in work arrays
+    reused across the fit. The hyperparameters of a feature therefore do not
+    depend on which other features are fitted with it (without restarts; up to
+    rounding, which the optimiser's tolerance bounds).
+
+    *Starts.* (2.4) has local maxima (typically a long-length-scale, mostly
+    noise optimum beside a shorter-length-scale one), and a single start finds
+    the one whose basin holds it. Every feature starts from the default
+    ``(0.8 std, 0.4 std, 0.25 extent_l)`` (sklearn's fit from the same start
+    is the reference of the benchmark), with any ``n_restarts``. A grid of
+    candidates is then screened: the 7 length scales
+    ``(0.03, 0.06, 0.12, 0.25, 0.5, 1, 2) x extent_l`` (one fraction for every
+    axis) times the 5 noise-to-signal variance ratios
+    ``(0.01, 0.1, 0.5, 2, 10)``, each with its signal variance profiled out of
+    (2.4). A candidate's covariance then does not depend on the feature, so one
+    Cholesky factorisation and one triangular solve with all the features rank
+    it for every feature (measured: 0.08 s for the 35, against about 1.4 s per
+    Newton iteration, for 96 features on 300 positions). A second
+    Newton round, in lockstep, runs from the ``n_screened_starts`` best
+    candidates of the features where one of them is away from the default
+    start's optimum (length scales beyond a factor ``sqrt(2)`` or noise ratio
+    beyond a factor ``sqrt(5)`` of it: half the grid's spacing); elsewhere it
+    would start in the same basin. Measured on random smooth fields (length
+    scales 0.5-6 over a 10 x 10 area, noise 0.05-0.5, 150-400 positions,
+    24-128 features, 5 seeds; ``benchmarks/bench_gp_field.py``): the default
+    start alone left one feature 2.1e-3 (relative) below sklearn's optimum,
+    with the screened starts no feature ends more than 1e-3 below it, for
+    1.3-1.5 times the time of the default start alone.
+
+    *Large data.* The search costs ``O(n^3)`` per Newton evaluation and
+    feature, the prediction one factorisation per feature. Above
+    ``max_optimization_samples`` positions the hyperparameters are fitted on a
+    space-filling subset and each feature is factorised once on all positions
+    (no Newton step on all positions: one would cost about 15 factorisations).
+    Measured (``benchmarks/bench_gp_field.py``, 2 shared cores at load 5-6):
+    128 features on 2,000 positions fit in 62 s with the default subset of 400,
+    about 40 s of it the 128 factorisations on all positions; on all
+    positions each Newton evaluation would cost ``(2000/400)^3 = 125`` times
+    more. The subset optimum gives up 1.9-6.7 nats of the likelihood on all
+    2,000 positions (8e-4 to 8e-3 relative) against sklearn's full-data
+    optimum for 4 features.
 
     *Localization.* With ``v = sigma_eps^2 + sigma^2(s)``, (2.10) summed over
     ``Omega`` (2.11) expands into ``(z**2) @ (1/v) - 2 z @ (mu/v) + const``: scoring
@@ -312,7 +380,13 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         "signal_std_bounds": [StrOptions({"auto"}), "array-like"],
         "noise_std_bounds": [StrOptions({"auto"}), "array-like"],
         "length_scale_bounds": [StrOptions({"auto"}), "array-like"],
+        "n_screened_starts": [Interval(Integral, 0, None, closed="left")],
         "n_restarts": [Interval(Integral, 0, None, closed="left")],
+        "max_optimization_samples": [
+            StrOptions({"auto"}),
+            Interval(Integral, 2, None, closed="left"),
+            None,
+        ],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
         "n_jobs": [
@@ -334,7 +408,9 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         signal_std_bounds="auto",
         noise_std_bounds="auto",
         length_scale_bounds="auto",
+        n_screened_starts=1,
         n_restarts=0,
+        max_optimization_samples="auto",
         max_iter=100,
         tol=1e-6,
         n_jobs=None,
@@ -348,7 +424,9 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.signal_std_bounds = signal_std_bounds
         self.noise_std_bounds = noise_std_bounds
         self.length_scale_bounds = length_scale_bounds
+        self.n_screened_starts = n_screened_starts
         self.n_restarts = n_restarts
+        self.max_optimization_samples = max_optimization_samples
         self.max_iter = max_iter
         self.tol = tol
         self.n_jobs = n_jobs
@@ -462,73 +540,35 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
                 UserWarning,
                 stacklevel=2,
             )
+        n_starts = 1 + self.n_screened_starts + self.n_restarts
         check_memory(
-            8.0 * (self.n_restarts + 1) * m * (d + 2) + 8.0 * m * n * n,
+            8.0 * n_starts * m * (d + 2) + 8.0 * m * n * n,
             f"the Cholesky factors of {m} GPs on n_samples={n} positions and "
-            f"n_restarts={self.n_restarts} starts",
+            f"{n_starts} starts each",
             "use fewer positions or features, or fewer n_restarts",
         )
         rng = check_random_state(self.random_state)
         lower, upper = self._log_bounds(Z, S)
         # a bad grid fails here, before the hyperparameter search
         grid, axes = self._make_grid(S, m)
-        std = np.where(Z.std(axis=0) > 0, Z.std(axis=0), 1.0)
-        extent = np.where(np.ptp(S, axis=0) > 0, np.ptp(S, axis=0), 1.0)
-        start = np.empty((m, d + 2))
-        start[:, 0] = np.log(0.8 * std)
-        start[:, 1] = np.log(0.4 * std)
-        start[:, 2:] = np.log(0.25 * extent)
-        starts = [np.clip(start, lower, upper)]
-        for _ in range(self.n_restarts):
-            starts.append(rng.uniform(lower, upper))
+        self.optimization_samples_ = self._optimization_samples(S, rng)
         report = VerboseReporter("GPFieldLocalizer", self.verbose)
-        report(f"fitting {m} GPs on {n} positions ({len(starts)} start(s) each)")
-        try:
-            theta, lml, n_iter, converged = fit_se_ard(
-                S,
-                Z,
-                np.stack(starts),
-                lower,
-                upper,
-                jitter=_JITTER,
-                max_iter=self.max_iter,
-                gtol=self.tol,
-                n_jobs=self.n_jobs,
-                verbose=self.verbose,
-            )
-        except np.linalg.LinAlgError as exc:
-            # the derivatives overflow (e.g. squared distances beyond 1e300)
-            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S))) from exc
-        if not np.all(np.isfinite(theta)):
-            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S)))
-        if not np.all(np.isfinite(lml)):
-            raise ValueError(
-                "the covariance of some features is not positive definite at every start; "
-                "raise the lower bound of noise_std_bounds."
-            )
-        if not np.all(converged):
-            warnings.warn(
-                f"{int(np.sum(~converged))} of {m} GP fits did not reach tol={self.tol} in "
-                f"max_iter={self.max_iter} iterations.",
-                ConvergenceWarning,
-                stacklevel=2,
-            )
-        report(
-            f"hyperparameter search: {int(converged.sum())} of {m} GPs converged, "
-            f"{int(n_iter.max())} iterations at most, total log marginal "
-            f"likelihood {float(lml.sum()):.6g}"
-        )
+        theta, lml, self.n_iter_ = self._search(Z, S, lower, upper, rng, report)
         self.hyperparameters_ = np.exp(theta)
-        self.log_marginal_likelihood_ = lml
-        self.n_iter_ = n_iter
         self.positions_ = S.copy()
         self.X_train_ = Z.copy()
-        self.L_, self.alpha_, factorised = factorize_se_ard(theta, S, Z, jitter=_JITTER)
-        if not np.all(factorised):  # pragma: no cover - the fit evaluated them
+        self.L_, self.alpha_, factorised, full_lml = factorize_se_ard(
+            theta, S, Z, jitter=_JITTER
+        )
+        if not np.all(factorised):  # on all positions, when fitted on a subset
             raise ValueError(
                 "the covariance of some features is not positive definite at the "
-                "fitted hyperparameters; raise the lower bound of noise_std_bounds."
+                "fitted hyperparameters on all positions; raise the lower bound of "
+                "noise_std_bounds (or set max_optimization_samples=None)."
             )
+        # on a subset, the likelihood (2.4) of all positions at its optimum
+        subset = self.optimization_samples_.size < n
+        self.log_marginal_likelihood_ = full_lml if subset else lml
         self.grid_ = grid
         report(f"predictive maps on {self.grid_.shape[0]} candidate positions")
         # the regular grid is a Cartesian product: factorised kernel evaluation
@@ -547,6 +587,83 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         ):
             raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S)))
         return self
+
+    def _optimization_samples(self, S, rng):
+        """Indices of the positions the hyperparameters are optimised on."""
+        n = S.shape[0]
+        k = self.max_optimization_samples
+        if k == "auto":
+            k = n if n <= _AUTO_ALL_SAMPLES else _AUTO_SUBSET_SAMPLES
+        if k is None or k >= n:
+            return np.arange(n)
+        return space_filling_subset(S, int(k), rng)
+
+    def _search(self, Z, S, lower, upper, rng, report):
+        """Type-II ML (2.5) of every feature from all its starts: ``theta, lml, n_iter``.
+
+        On ``optimization_samples_`` only; ``lml`` is the likelihood there.
+        """
+        idx = self.optimization_samples_
+        m = Z.shape[1]
+        S_opt, Z_opt = (S, Z) if idx.size == S.shape[0] else (S[idx], Z[idx])
+        # the default start and the bounds come from all positions
+        starts = [default_start(Z, S, lower, upper)]
+        for _ in range(self.n_restarts):
+            starts.append(rng.uniform(lower, upper))
+        extra = None
+        if self.n_screened_starts:
+            with single_threaded_blas():
+                extra = screened_starts(
+                    S_opt, Z_opt, lower, upper, self.n_screened_starts
+                )
+        where = (
+            f"{S.shape[0]} positions"
+            if idx.size == S.shape[0]
+            else f"a space-filling subset of {idx.size} of {S.shape[0]} positions"
+        )
+        report(
+            f"fitting {m} GPs on {where} ({len(starts)} start(s) each"
+            + ("" if extra is None else f", then {len(extra)} screened where needed")
+            + ")"
+        )
+        try:
+            theta, lml, n_iter, converged = fit_se_ard(
+                S_opt,
+                Z_opt,
+                np.stack(starts),
+                lower,
+                upper,
+                jitter=_JITTER,
+                max_iter=self.max_iter,
+                gtol=self.tol,
+                n_jobs=self.n_jobs,
+                verbose=self.verbose,
+                extra_starts=extra,
+                extra_needed=needs_screened_start,
+            )
+        except np.linalg.LinAlgError as exc:
+            # the derivatives overflow (e.g. squared distances beyond 1e300)
+            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S))) from exc
+        if not np.all(np.isfinite(theta)):
+            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S)))
+        if not np.all(np.isfinite(lml)):
+            raise ValueError(
+                "the covariance of some features is not positive definite at every start; "
+                "raise the lower bound of noise_std_bounds."
+            )
+        if not np.all(converged):
+            warnings.warn(
+                f"{int(np.sum(~converged))} of {m} GP fits did not reach tol={self.tol} in "
+                f"max_iter={self.max_iter} iterations.",
+                ConvergenceWarning,
+                stacklevel=3,
+            )
+        report(
+            f"hyperparameter search: {int(converged.sum())} of {m} GPs converged, "
+            f"{int(n_iter.max())} iterations at most, total log marginal "
+            f"likelihood {float(lml.sum()):.6g}"
+        )
+        return theta, lml, n_iter
 
     @staticmethod
     def _scales(Z, S):
@@ -791,7 +908,8 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         """A fitted copy that uses only the columns ``features`` (no refit).
 
         Equal to refitting on ``X[:, features]`` up to the optimiser's
-        tolerance when ``n_restarts=0``: the per-feature fits are independent.
+        tolerance when ``n_restarts=0``: the per-feature fits are independent
+        (the screened starts too).
         """
         check_is_fitted(self)
         features = np.asarray(features)
@@ -807,6 +925,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         ):
             setattr(new, name, getattr(self, name)[features].copy())
         new.positions_ = self.positions_.copy()
+        new.optimization_samples_ = self.optimization_samples_.copy()
         new.X_train_ = self.X_train_[:, features].copy()
         new.grid_ = self.grid_.copy()
         new._y_1d = self._y_1d

@@ -84,20 +84,25 @@ class _SEARDEvaluator:
         Training positions.
     jitter : float
         Added to the diagonal, not differentiated.
+    n_sums : int or None, default=None
+        Rows of the stack of squared differences to keep; ``d + 1`` suffices for
+        :meth:`value` and the factorisation (the derivatives need them all).
     """
 
-    def __init__(self, S, jitter):
+    def __init__(self, S, jitter, n_sums=None):
         S = np.asarray(S, dtype=float)
         n, d = S.shape
         self.n, self.d, self.jitter = n, d, float(jitter)
         D = squared_differences(S, S)  # (d, n, n)
         self.pairs = [(a, b) for a in range(d) for b in range(a, d)]
         # [1, D_1..D_d, D_a o D_b (a <= b)]: its first d + 1 rows give the
-        # kernel exponent, all of them the derivative sums
-        self.D_sums = np.empty((1 + d + len(self.pairs), n * n))
+        # kernel exponent, all of them the derivative sums (``n_sums=d + 1``
+        # keeps only the former: enough for factorisations and values)
+        rows = 1 + d + len(self.pairs) if n_sums is None else n_sums
+        self.D_sums = np.empty((rows, n * n))
         self.D_sums[0] = 1.0
         self.D_sums[1 : 1 + d] = D.reshape(d, n * n)
-        for k, (a, b) in enumerate(self.pairs):
+        for k, (a, b) in enumerate(self.pairs[: max(0, rows - 1 - d)]):
             np.multiply(D[a], D[b], out=self.D_sums[1 + d + k].reshape(n, n))
         self.D = self.D_sums[1 : 1 + d].reshape(d, n, n)
         self.sums = np.empty(self.D_sums.shape[0])
@@ -529,6 +534,8 @@ def fit_se_ard(
     gtol=1e-5,
     n_jobs=None,
     verbose=0,
+    extra_starts=None,
+    extra_needed=None,
 ):
     """Type-II maximum likelihood (2.5) for every feature, from several starts.
 
@@ -548,6 +555,12 @@ def fit_se_ard(
     verbose : int, default=0
         Progress through the ``"sklearn_predmodels"`` logger (see
         :mod:`sklearn_predmodels.utils._progress`).
+    extra_starts : ndarray of shape (r2, m, d + 2) or None, default=None
+        Starts of a second round, run after the ``theta0`` runs (in lockstep
+        among themselves) for the features where ``extra_needed`` says so.
+    extra_needed : callable or None, default=None
+        ``extra_needed(theta, extra) -> mask (k,)`` from the best optima
+        ``theta`` (k, d + 2) of the first round and ``extra`` (r2, k, d + 2).
 
     Returns
     -------
@@ -573,6 +586,8 @@ def fit_se_ard(
             max_iter=max_iter,
             gtol=gtol,
             verbose=verbose,
+            extra_starts=None if extra_starts is None else extra_starts[:, cols],
+            extra_needed=extra_needed,
             label=(
                 f"features {cols[0]}-{cols[-1]}" if len(groups) > 1 else "all features"
             ),
@@ -583,101 +598,158 @@ def fit_se_ard(
 
 
 def _fit_se_ard_group(
-    S, Z, theta0, lower, upper, *, jitter, max_iter, gtol, verbose, label
+    S,
+    Z,
+    theta0,
+    lower,
+    upper,
+    *,
+    jitter,
+    max_iter,
+    gtol,
+    verbose,
+    label,
+    extra_starts=None,
+    extra_needed=None,
 ):
     """:func:`fit_se_ard` for one group of features, in the calling thread.
 
     Progress (``"sklearn_predmodels"`` logger): ``verbose >= 2`` one line per
-    Newton iteration (GPs converged and still running) and one when the group
-    is done, ``verbose >= 3`` also one per batched evaluation.
+    Newton iteration (runs, i.e. (start, feature) pairs, converged and still
+    running) and one when the group is done (GPs whose retained start
+    converged), ``verbose >= 3`` also one per batched evaluation.
     """
-    r, m, p = theta0.shape
-    # the batch is (start, feature) pairs flattened; feature of row i is i % m
-    feat = np.tile(np.arange(m), r)
-    lo = np.tile(lower, (r, 1))
-    hi = np.tile(upper, (r, 1))
+    m, p = theta0.shape[1:]
     Zt = np.ascontiguousarray(Z.T)
     evaluator = _SEARDEvaluator(S, jitter)
     calls = [0]
+    iterations = [0]  # over both rounds
     report = VerboseReporter("GPFieldLocalizer", verbose)
-    n_problems = r * m
 
-    def progress(iteration, n_running, n_converged):
-        report(
-            f"{label}: iteration {iteration}, {n_converged} of {n_problems} "
-            f"GPs converged, {n_running} running",
-            2,
+    def run(starts, cols):
+        """Newton from ``starts`` (r, k, p) for the features ``cols`` (k,)."""
+        r, k = starts.shape[:2]
+        # the batch is (start, feature) pairs flattened; row i is feature i % k
+        feat = np.tile(cols, r)
+        offset = iterations[0]
+
+        def progress(iteration, n_running, n_converged):
+            iterations[0] = offset + iteration
+            report(
+                f"{label}: iteration {iterations[0]}, {n_converged} of {r * k} "
+                f"runs ({k} GPs x {r} starts) converged, {n_running} running",
+                2,
+            )
+
+        def fun(x, index, need_hessian):
+            calls[0] += 1
+            f = np.empty(index.size)
+            g = np.empty((index.size, p))
+            Hs = np.empty((index.size, p, p)) if need_hessian else None
+            for i, row in enumerate(index):
+                lml, grad, H = evaluator(x[i], Zt[feat[row]], need_hessian)
+                f[i], g[i] = -lml, -grad
+                if need_hessian:
+                    Hs[i] = -H
+            if report.enabled(3):
+                report(f"{label}: evaluation {calls[0]}, {index.size} GPs evaluated", 3)
+            return f, g, Hs
+
+        def value(x, index):
+            return np.array(
+                [-evaluator.value(x[i], Zt[feat[row]]) for i, row in enumerate(index)]
+            )
+
+        x, f, n_iter, conv = batched_minimize(
+            fun,
+            starts.reshape(r * k, p),
+            np.tile(lower[cols], (r, 1)),
+            np.tile(upper[cols], (r, 1)),
+            hessian=True,
+            max_iter=max_iter,
+            gtol=gtol,
+            # stop crawling along flat ridges (sigma_f vs sigma_eps) once the
+            # relative decrease is negligible; L-BFGS-B's default is 2.2e-9
+            ftol=1e-10,
+            value=value,
+            callback=progress if report.enabled(2) else None,
+        )
+        iterations[0] = offset + int(n_iter.max(initial=0))
+        f = np.where(np.isfinite(f), f, np.inf).reshape(r, k)
+        best = np.argmin(f, axis=0)
+        j = np.arange(k)
+        return (
+            x.reshape(r, k, p)[best, j],
+            f[best, j],
+            n_iter.reshape(r, k)[best, j],
+            conv.reshape(r, k)[best, j],
         )
 
-    def fun(x, index, need_hessian):
-        calls[0] += 1
-        f = np.empty(index.size)
-        g = np.empty((index.size, p))
-        Hs = np.empty((index.size, p, p)) if need_hessian else None
-        for i, row in enumerate(index):
-            lml, grad, H = evaluator(x[i], Zt[feat[row]], need_hessian)
-            f[i], g[i] = -lml, -grad
-            if need_hessian:
-                Hs[i] = -H
-        if report.enabled(3):
-            report(f"{label}: evaluation {calls[0]}, {index.size} GPs evaluated", 3)
-        return f, g, Hs
-
-    def value(x, index):
-        return np.array(
-            [-evaluator.value(x[i], Zt[feat[row]]) for i, row in enumerate(index)]
-        )
-
-    x, f, n_iter, conv = batched_minimize(
-        fun,
-        theta0.reshape(r * m, p),
-        lo,
-        hi,
-        hessian=True,
-        max_iter=max_iter,
-        gtol=gtol,
-        # stop crawling along flat ridges (sigma_f vs sigma_eps) once the
-        # relative decrease is negligible; L-BFGS-B's default is 2.2e-9
-        ftol=1e-10,
-        value=value,
-        callback=progress if report.enabled(2) else None,
-    )
+    theta, f, n_iter, converged = run(theta0, np.arange(m))
+    if extra_starts is not None:
+        # second round: the extra starts of the features that need them
+        cols = np.flatnonzero(extra_needed(theta, extra_starts))
+        if cols.size:
+            more = run(extra_starts[:, cols], cols)
+            better = more[1] < f[cols]
+            for kept, new in zip((theta, f, n_iter, converged), more):
+                kept[cols[better]] = new[better]
     report(
-        f"{label}: done after {int(n_iter.max())} iterations, "
-        f"{int(conv.sum())} of {n_problems} GPs converged",
+        f"{label}: done after {iterations[0]} iterations, "
+        f"{int(converged.sum())} of {m} GPs converged",
         2,
     )
-    f = np.where(np.isfinite(f), f, np.inf).reshape(r, m)
-    best = np.argmin(f, axis=0)
-    cols = np.arange(m)
-    theta = x.reshape(r, m, p)[best, cols]
-    return (
-        theta,
-        -f[best, cols],
-        n_iter.reshape(r, m)[best, cols],
-        conv.reshape(r, m)[best, cols],
-    )
+    return theta, -f, n_iter, converged
 
 
 def factorize_se_ard(theta, S, Z, *, jitter=1e-10):
-    """Cholesky factors ``L`` (m, n, n) of ``R`` and ``alpha = R^-1 z`` (m, n)."""
+    """Cholesky factors of every feature's ``R`` and its log marginal likelihood (2.4).
+
+    Feature by feature in the calling thread, BLAS single-threaded (see
+    :func:`single_threaded_blas`), each factor written straight into ``L``.
+
+    Parameters
+    ----------
+    theta : ndarray of shape (m, d + 2)
+    S : ndarray of shape (n, d)
+    Z : ndarray of shape (n, m)
+    jitter : float, default=1e-10
+
+    Returns
+    -------
+    L : ndarray of shape (m, n, n)
+        Lower Cholesky factors of ``R`` (NaN where ``R`` is not positive definite).
+    alpha : ndarray of shape (m, n)
+        ``R^-1 z``.
+    ok : ndarray of shape (m,) of bool
+        Whether ``R`` is positive definite.
+    lml : ndarray of shape (m,)
+        ``-z^T alpha / 2 - sum(log diag L) - n log(2 pi) / 2`` (seed eq. (2.4)),
+        ``-inf`` where not positive definite.
+    """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     S = np.asarray(S, dtype=float)
     Zt = np.ascontiguousarray(np.asarray(Z, dtype=float).T)
     m = theta.shape[0]
     n = S.shape[0]
-    evaluator = _SEARDEvaluator(S, jitter)
-    L = np.full((m, n, n), np.nan)
+    # only the kernel exponent's rows of the distance stack are needed
+    evaluator = _SEARDEvaluator(S, jitter, n_sums=S.shape[1] + 1)
+    L = np.empty((m, n, n))
     alpha = np.full((m, n), np.nan)
     ok = np.zeros(m, dtype=bool)
-    for j in range(m):
-        factor, _ = evaluator._factorise(theta[j])
-        if factor is None:
-            continue
-        L[j] = factor
-        alpha[j], _ = lapack.dpotrs(factor, Zt[j], lower=1)
-        ok[j] = True
-    return L, alpha, ok
+    lml = np.full(m, -np.inf)
+    with single_threaded_blas():
+        for j in range(m):
+            factor, _ = evaluator._factorise(theta[j])
+            if factor is None:
+                L[j] = np.nan
+                continue
+            L[j] = factor
+            alpha[j], _ = lapack.dpotrs(factor, Zt[j], lower=1)
+            logdet = 2.0 * np.log(np.diagonal(factor)).sum()
+            lml[j] = -0.5 * (Zt[j] @ alpha[j]) - 0.5 * logdet - 0.5 * n * LOG_2PI
+            ok[j] = True
+    return L, alpha, ok, lml
 
 
 def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
