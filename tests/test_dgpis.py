@@ -114,6 +114,34 @@ def test_mesh_is_in_data_units(sphere_model):
     assert mesh.is_watertight
 
 
+def test_refined_mesh_follows_the_continuous_field(sphere_model):
+    pytest.importorskip("skimage")
+    _, model = sphere_model
+    coarse = model.predict_mesh(3.0, largest_component=True)
+    fine = model.predict_mesh(3.0, refine=2, largest_component=True)
+    assert len(fine.vertices) > 3 * len(coarse.vertices)
+    # the vertices lie on the zero level set of the field of ``predict``
+    t = np.full(len(fine.vertices), 3.0)
+    values = model.predict(np.column_stack([fine.vertices, t]))
+    # the field is +-offset_ at offset_ from the wall: |f| is the distance there
+    assert np.median(np.abs(values)) < 0.05 * model.offset_
+    assert abs(np.median(np.linalg.norm(fine.vertices, axis=1)) - 1.3) < 0.05
+    with pytest.raises(ValueError, match="refine"):
+        model.predict_mesh(3.0, refine=0)
+
+
+def test_surface_points_stay_within_the_scans_axial_extent(sphere_model):
+    X, model = sphere_model
+    axis = int(np.argmax(model._extent))
+    last = X[X[:, 3] == 3.0, axis]
+    clipped = model.predict_point_cloud(5.0)  # the sphere has grown past the scan
+    free = model.predict_point_cloud(5.0, clip=False)
+    assert clipped[:, axis].min() >= last.min() - 1e-12
+    assert clipped[:, axis].max() <= last.max() + 1e-12
+    assert free[:, axis].max() > last.max()
+    np.testing.assert_array_equal(np.delete(clipped, axis, 1), np.delete(free, axis, 1))
+
+
 def test_sampled_fields_match_the_predictive_moments(sphere_model):
     _, model = sphere_model
     fields = model.sample_fields(5.0, 200, random_state=0)

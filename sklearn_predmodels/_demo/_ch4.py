@@ -16,7 +16,8 @@ def run(quick=True):
     -------
     results : dict
         Per case (``"fast"``, ``"mass"``): ``msd_dgpis_mm``, ``msd_last_mm``,
-        ``hausdorff_dgpis_mm``, ``hausdorff_last_mm``, ``winner``; and
+        ``hausdorff_dgpis_mm``, ``hausdorff_last_mm``, ``winner`` (by the mean
+        surface distance), ``hausdorff_winner``; and
         ``sigma_t_days``, ``variance_ratio_2y`` (mean predictive variance 2
         years ahead over that at the last scan), ``seconds``.
     """
@@ -57,12 +58,17 @@ def run(quick=True):
             r["winner"] = (
                 "DGPIS" if r["msd_dgpis_mm"] < r["msd_last_mm"] else "last scan"
             )
+            r["hausdorff_winner"] = (
+                "DGPIS"
+                if r["hausdorff_dgpis_mm"] < r["hausdorff_last_mm"]
+                else "last scan"
+            )
             results[case] = r
             print(
                 f"  {case} growth (bulge +{r['growth_mm']:.1f} mm): mean surface distance "
                 f"DGPIS {r['msd_dgpis_mm']:.2f} mm vs last scan {r['msd_last_mm']:.2f} mm "
-                f"(Hausdorff {r['hausdorff_dgpis_mm']:.2f} vs {r['hausdorff_last_mm']:.2f}) "
-                f"-> {r['winner']} wins"
+                f"-> {r['winner']} wins; Hausdorff {r['hausdorff_dgpis_mm']:.2f} vs "
+                f"{r['hausdorff_last_mm']:.2f} mm -> {r['hausdorff_winner']} wins"
             )
         t_last = model.scan_times_[-1]
         ratio = (

@@ -100,7 +100,9 @@ def _parametric_grid_bytes(max_diameter, resolution):
 def _parametric_mesh(max_diameter, resolution):
     """Infrarenal aorta with a fusiform bulge and two iliac arteries (mm, z up).
 
-    Closed by flat caps at z = -50 and z = 105 mm, like a segmented CT surface.
+    The trunk (along z) tapers into the bifurcation below z = 0; the iliacs
+    run from the origin towards ``(+-25, 0, -60)``. Closed by flat caps at
+    z = -50 and z = 105 mm, like a segmented CT surface.
     """
     try:
         from skimage.measure import marching_cubes
@@ -119,6 +121,10 @@ def _parametric_mesh(max_diameter, resolution):
     zs = np.arange(z_il - 2 * resolution, z_top + 2.5 * resolution, resolution)
     gx, gy, gz = np.meshgrid(xs, xs, zs, indexing="ij")
     radius = r0 + bulge * np.exp(-0.5 * ((gz - z_c) / width) ** 2)
+    # the trunk ends at the bifurcation (z = 0), tapering over 15 mm into the
+    # iliac arteries: a trunk continued down to the iliac caps leaves a crevice
+    # of 0-3 mm between it and each iliac, finer than the point noise resolves
+    radius = radius * np.clip(1.0 + gz / 15.0, 0.0, 1.0)
     f = np.sqrt(gx**2 + gy**2) - radius
     for side in (-1.0, 1.0):
         end = np.array([side * 25.0, 0.0, z_il - 10.0])
@@ -395,3 +401,41 @@ def make_aaa_cohort(
         )
         for pid, times in schedule.items()
     }
+
+
+def fast_growth_scales(scan_times=None, radial_mm=3.5, random_state=None):
+    """``growth_scale`` per patient so the bulge radius grows ``radial_mm`` over the last gap.
+
+    Replays :func:`make_aaa_cohort`'s draws of the patients' random effects for
+    the same ``random_state`` and solves for each patient's scale by bisection;
+    pass the result as ``make_aaa_cohort(scan_times, growth_scale=...,
+    random_state=random_state)`` for a fast-growth cohort.
+
+    Parameters
+    ----------
+    scan_times : dict of str to array-like or None, default=None
+        Scan times (years) per patient; None means seed Table 4.1.
+    radial_mm : float, default=3.5
+        Growth of the bulge radius between the last two scans.
+    random_state : int, RandomState instance or None, default=None
+
+    Returns
+    -------
+    scales : dict of str to float
+    """
+    schedule = SEED_SCAN_TIMES if scan_times is None else scan_times
+    rng = check_random_state(random_state)
+    params = _growth_parameters(None)
+    out = {}
+    for pid, times in schedule.items():
+        times = np.asarray(times, dtype=float)
+        effects = _draw_effects(
+            params, check_random_state(rng.randint(np.iinfo(np.int32).max))
+        )
+        lo, hi = 0.1, 200.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            d = _diameters(params, effects, times, mid)
+            lo, hi = (lo, mid) if (d[-1] - d[-2]) / 2 >= radial_mm else (mid, hi)
+        out[pid] = hi
+    return out

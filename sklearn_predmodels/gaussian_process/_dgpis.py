@@ -337,7 +337,13 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
       forecast use it plus the growth model's multilinear grid correction.
       Surfaces are points on the zero level set reached by Newton steps
       along the gradient, within reach of the nearest scan's points and where
-      the gradient agrees with its outward normals.
+      the gradient agrees with its outward normals, clamped to that scan's
+      axial extent (``clip=True``: the ends of a scanned vessel segment are
+      cuts of the field of view, beyond which the level set domes).
+    * Hyperparameters: L-BFGS-B from a start scaled to the observations and
+      one in the middle of the bounds, the higher optimum kept (the
+      likelihood has a plateau where ``sigma_t`` is below the scan gaps and
+      an all-noise optimum with tiny length scales).
     * ``growth="shrunk"``: with the differences ``d_k = y_k - y_{k-1}``,
       ``d = Delta A + e``; ``a = Delta' C^-1 Delta`` and ``b = Delta' C^-1 d``
       per site (pooled over 1.5 sites), ``A | d ~ N(tau^2 b / (1 + tau^2 a),
@@ -390,7 +396,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     most that many observations: cubic in it) and by the grid. Measured on 2 cores
     (``docs/benchmarks.md``): 3 scans x 1,000 points with the defaults about 2 s; a
     patient of 6 scans x 2,000 points on a 40^3 grid with ``max_points=600`` 16 s;
-    the seed's pipeline on the same data 66 s.
+    the seed's pipeline on the same data 49 s.
 
     References
     ----------
@@ -792,11 +798,18 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     def _fit_theta(self, obs, log_bounds, n_dims, rng):
         u, tau, y, _ = obs
-        theta0 = self._initial_theta(log_bounds, n_dims)
         sub = rng.choice(len(y), min(len(y), self.n_subsample), replace=False)
+        theta0 = self._initial_theta(log_bounds, n_dims, y[sub])
         if self.optimizer is None:
             theta = theta0
         else:
+            # a second start in the middle of the bounds: the likelihood has a
+            # plateau where the scans decorrelate (sigma_t below the gaps) and
+            # an all-noise optimum (tiny length scales); the data-scaled start
+            # avoids both, the second guards it (the higher optimum is kept)
+            extra = []
+            if not self.hyperparameters:
+                extra.append(self._initial_theta(log_bounds, n_dims, None))
             theta, _ = fit_hyperparameters(
                 u[sub],
                 tau[sub],
@@ -806,6 +819,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 log_bounds,
                 self.n_restarts_optimizer,
                 rng,
+                extra_starts=extra,
             )
             _warn_at_bounds(theta, log_bounds, n_dims)
         self.log_marginal_likelihood_value_ = float(
@@ -910,7 +924,17 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             sm, sv, pair = s.smoothed_means, s.smoothed_vars, s.pairwise_covs
         return growth, gvar, sm, sv, pair
 
-    def _initial_theta(self, log_bounds, n_dims):
+    def _initial_theta(self, log_bounds, n_dims, y=None):
+        """Starting log hyperparameters (clipped to the bounds when optimising).
+
+        With ``y`` (the likelihood subsample) the defaults are scaled to the
+        data: ``sigma_f`` the standard deviation of ``y`` about the prior mean,
+        ``sigma_eps`` a tenth of it, ``sigma_t`` ten median scan gaps and the
+        length scales a tenth of the padded extent. Without ``y`` (or when
+        ``y`` is constant, as the unsigned field's zero-value observations
+        are): ``sigma_f = 1``, ``sigma_eps = 0.05`` and the middle of the
+        bounds.
+        """
         init = dict(self.hyperparameters or {})
         unknown = set(init) - {"signal_std", "time_scale", "length_scales", "noise_std"}
         if unknown:
@@ -936,6 +960,13 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         theta = np.array(
             [np.log(1.0), mid[1]] + list(mid[2 : 2 + n_dims]) + [np.log(0.05)]
         )
+        spread = 0.0 if y is None else float(np.std(np.asarray(y) - self._prior))
+        if spread > 0:
+            theta = np.array(
+                [np.log(spread), np.log(10.0)]
+                + [np.log(0.1)] * n_dims
+                + [np.log(0.1 * spread)]
+            )
         if "signal_std" in init:
             theta[0] = np.log(init["signal_std"])
         if "time_scale" in init:
@@ -1232,8 +1263,39 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             raise ValueError(f"n_points must be a positive int; got {n_points!r}.")
         return int(n_points)
 
+    def _clip_axial(self, points, t):
+        """Clamp points to the axial extent of the scan nearest to ``t`` (signed field).
+
+        Along the long axis (``slice_axis``, or the axis of largest extent) a
+        scan covers ``[min, max]`` of its points: a vessel segment's ends are
+        where the field of view cuts it, and beyond them the level set is the
+        field relaxing to its prior (a dome over each cap). Points beyond are
+        moved onto the end planes.
+        """
+        if len(points) == 0 or points.shape[1] < 2:
+            return points
+        axis = (
+            int(np.argmax(self._extent)) if self.slice_axis is None else self.slice_axis
+        )
+        if axis >= points.shape[1]:
+            raise ValueError(
+                f"slice_axis must be < {points.shape[1]}; got {self.slice_axis}."
+            )
+        k = len(self.scan_times_) - 1 if t is None else int(self._ref_scan(t)[0])
+        s = self._scan_points[k][:, axis]
+        out = points.copy()
+        out[:, axis] = np.clip(out[:, axis], s.min(), s.max())
+        return out
+
     def predict_point_cloud(
-        self, t=None, *, n_points=None, threshold=None, postprocess=True, field=None
+        self,
+        t=None,
+        *,
+        n_points=None,
+        threshold=None,
+        postprocess=True,
+        field=None,
+        clip=True,
     ):
         """Predicted surface points at time ``t`` (seed section 4.3, Appendix B).
 
@@ -1261,6 +1323,12 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         field : ndarray of shape grid_shape or None, default=None
             Extract from this grid field instead (e.g. :meth:`predict_gp_field`'s
             mean or one of :meth:`sample_fields`), interpolated multilinearly.
+        clip : bool, default=True
+            Signed field: move points beyond the axial extent of the nearest
+            scan's points (along ``slice_axis``, or the axis of largest
+            extent) onto its end planes. The ends of a scanned vessel segment
+            are the cuts of the field of view; beyond them no surface is
+            observed and the level set domes over each cap.
 
         Returns
         -------
@@ -1281,36 +1349,54 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         if self._signed:
             n_points = self._check_n_points(n_points)
             level = 0.0 if threshold is None else float(threshold)
-            return self._level_set(field, t, n_points, level, base=not given)[0]
+            pts = self._level_set(field, t, n_points, level, base=not given)[0]
+            return self._clip_axial(pts, t) if clip else pts
         return self._extract(field.ravel(), threshold, postprocess)
 
-    def predict_mesh(self, t, *, level=None):
+    def predict_mesh(self, t, *, level=None, refine=1, largest_component=False):
         """Surface mesh at time ``t`` by marching cubes on the predicted mean field.
+
+        The field is padded by one grid cell of "outside" values before
+        marching cubes, so the mesh is closed (watertight up to the
+        zero-area faces marching cubes makes) even where the surface meets
+        the grid's edge.
 
         Parameters
         ----------
         t : float
             Time.
         level : float or None, default=None
-            Iso-level; None uses the Jaccard-matched threshold of Appendix B.
+            Iso-level; None uses 0 (signed field) or the ``test_threshold``
+            rule (unsigned, Appendix B).
+        refine : int, default=1
+            Signed field: march on a grid ``refine`` times finer per axis,
+            where the field is the continuous one of :meth:`predict` (the
+            nearest scan's GP mean plus the growth model's multilinear grid
+            correction) rather than the grid field interpolated linearly.
+            Ignored for the unsigned field.
+        largest_component : bool, default=False
+            Keep only the connected part with the most faces (drops the
+            small closed pieces that the field makes far from the data, where
+            it relaxes to its prior).
 
         Returns
         -------
         mesh : trimesh.Trimesh
             In data units (vertices are shifted by the grid origin).
         """
-        try:
-            from skimage.measure import marching_cubes
-        except ImportError as exc:  # pragma: no cover - depends on the install
+        from importlib.util import find_spec
+
+        if find_spec("skimage") is None:  # pragma: no cover - depends on the install
             raise ImportError(
                 "predict_mesh needs scikit-image; install the 'mesh' extra: "
                 "pip install 'sklearn_predmodels[mesh]'."
-            ) from exc
-        import trimesh
-
+            )
         check_is_fitted(self)
         if len(self._shape) != 3:
             raise ValueError("predict_mesh needs 3 spatial axes (X with 4 columns).")
+        if isinstance(refine, bool) or not isinstance(refine, Integral) or refine < 1:
+            raise ValueError(f"refine must be an int >= 1; got {refine!r}.")
+        t = self._check_time(t)
         mean, _ = self.predict_field(t)
         if level is None:
             lam = (
@@ -1322,8 +1408,43 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             raise ValueError(
                 f"level {lam} is outside the field's range [{mean.min()}, {mean.max()}]."
             )
-        verts, faces, _, _ = marching_cubes(mean, level=lam, spacing=self._spacing())
-        return trimesh.Trimesh(verts + self._lo, faces)
+        spacing = self._spacing()
+        if self._signed and refine > 1:
+            mean, spacing = self._fine_field(mean, t, int(refine)), spacing / refine
+        return self._mesh(mean, lam, spacing, largest_component)
+
+    def _mesh(self, field, level, spacing=None, largest_component=False):
+        """Closed marching-cubes mesh of ``{field = level}`` in data units."""
+        import trimesh
+        from skimage.measure import marching_cubes
+
+        spacing = self._spacing() if spacing is None else spacing
+        # the field rises outwards: one cell of "outside" around the grid closes it
+        outside = max(float(field.max()), level) + 1.0
+        padded = np.pad(field, 1, constant_values=outside)
+        verts, faces, _, _ = marching_cubes(padded, level=level, spacing=spacing)
+        mesh = trimesh.Trimesh(verts - spacing + self._lo, faces)
+        if largest_component:
+            parts = mesh.split(only_watertight=False)
+            if len(parts) > 1:
+                mesh = max(parts, key=lambda m: len(m.faces))
+        return mesh
+
+    def _fine_field(self, grid_field, t, refine):
+        """The continuous field of :meth:`predict` on a grid ``refine`` times finer."""
+        k = int(self._ref_scan(t)[0])
+        axes = [np.linspace(0.0, 1.0, refine * (n - 1) + 1) for n in self._shape]
+        shape = tuple(len(a) for a in axes)
+        base = self._scan_gp[k].grid_mean(axes).reshape(shape)
+        corr = grid_field - self.scan_fields_[k]
+        # multilinear interpolation of the coarse correction: one linear
+        # interpolation matrix (fine x coarse sites) per axis
+        for r, ax in enumerate(axes):
+            w = np.column_stack(
+                [np.interp(ax, self._axes_unit[r], e) for e in np.eye(self._shape[r])]
+            )
+            corr = np.moveaxis(np.tensordot(w, corr, axes=([1], [r])), 0, r)
+        return base + corr
 
     def sample_fields(self, t, n_samples=100, *, random_state=None):
         """Draw fields at time ``t`` from the predictive distribution (section 4.4.2).

@@ -82,7 +82,11 @@ def estimate_normals(points, n_neighbors=12):
         ]
     )
     ref = points - cents[slab]
-    ref -= np.outer(ref @ axis, axis) if n_slabs > 1 else 0.0
+    if n_slabs > 1:
+        # per slab, the centroid of the point's own connected part (two
+        # branches in one slab vote away from their own centres)
+        ref = points - _part_centroids(points, slab, n_slabs, tree, cents)
+        ref -= np.outer(ref @ axis, axis)
     vote = np.einsum("ij,ij->i", normals, ref)
 
     # propagation along a minimum spanning tree of 1 - |n_i . n_j| plus the
@@ -113,6 +117,14 @@ def estimate_normals(points, n_neighbors=12):
                 normals[node] = -normals[node]
         if np.sum(np.einsum("ij,ij->i", normals[order], ref[order])) < 0:
             normals[order] = -normals[order]
+    # a normal along the cross-section (strong vote) that points towards its
+    # part's centre flips: propagation across a sharp edge (a cap's rim) can
+    # turn a whole patch inwards
+    strength = np.einsum("ij,ij->i", normals, ref) / np.maximum(
+        np.linalg.norm(ref, axis=1), 1e-300
+    )
+    if n_slabs > 1:
+        normals[strength < -0.7] *= -1.0
     # clean-up: a normal that disagrees with most of its in-plane neighbours flips
     nb_idx = idx[:, 1:]
     planar = np.abs(np.einsum("nkd,nd->nk", points[nb_idx] - points[:, None], normals))
@@ -124,6 +136,31 @@ def estimate_normals(points, n_neighbors=12):
             break
         normals[flip] = -normals[flip]
     return _orient_by_fill(points, normals, tree)
+
+
+def _part_centroids(points, slab, n_slabs, tree, cents):
+    """Centroid of each point's connected part within its slab.
+
+    Parts: links shorter than 4 median nearest-neighbour spacings between
+    points of the same slab (so the two iliac branches of an aorta are two
+    parts once they are apart). Parts of fewer than 8 points take the slab's
+    centroid.
+    """
+    spacing = float(np.median(tree.query(points, k=2)[0][:, 1]))
+    pairs = tree.query_pairs(max(4.0 * spacing, 1e-12), output_type="ndarray")
+    out = cents[slab].copy()
+    if len(pairs) == 0:
+        return out
+    pairs = pairs[slab[pairs[:, 0]] == slab[pairs[:, 1]]]
+    n = len(points)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    sizes = np.bincount(labels)
+    sums = np.zeros((labels.max() + 1, points.shape[1]))
+    np.add.at(sums, labels, points)
+    big = sizes[labels] >= 8
+    out[big] = sums[labels[big]] / sizes[labels[big], None]
+    return out
 
 
 def _orient_by_fill(points, normals, tree):

@@ -54,8 +54,14 @@ def log_marginal_likelihood(theta, x, t, y, prior_mean, eval_gradient=False):
     return lml, grad
 
 
-def fit_hyperparameters(x, t, y, prior_mean, theta0, bounds, n_restarts, rng):
-    """Maximise the log marginal likelihood in ``theta`` within log-bounds (L-BFGS-B)."""
+def fit_hyperparameters(
+    x, t, y, prior_mean, theta0, bounds, n_restarts, rng, extra_starts=()
+):
+    """Maximise the log marginal likelihood in ``theta`` within log-bounds (L-BFGS-B).
+
+    Starts from ``theta0``, each of ``extra_starts`` (clipped to the bounds)
+    and ``n_restarts`` random points; the highest optimum is returned.
+    """
 
     def obj(theta):
         lml, grad = log_marginal_likelihood(theta, x, t, y, prior_mean, True)
@@ -64,6 +70,9 @@ def fit_hyperparameters(x, t, y, prior_mean, theta0, bounds, n_restarts, rng):
         return -lml, -grad
 
     starts = [np.asarray(theta0, dtype=float)]
+    starts += [
+        np.clip(np.asarray(s, float), bounds[:, 0], bounds[:, 1]) for s in extra_starts
+    ]
     for _ in range(n_restarts):
         starts.append(rng.uniform(bounds[:, 0], bounds[:, 1]))
     best = None
