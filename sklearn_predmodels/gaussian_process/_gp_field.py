@@ -300,13 +300,16 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     Newton round, in lockstep, runs from the ``n_screened_starts`` best
     candidates of the features where one of them is away from the default
     start's optimum (length scales beyond a factor ``sqrt(2)`` or noise ratio
-    beyond a factor ``sqrt(5)`` of it: half the grid's spacing); elsewhere it
-    would start in the same basin. Measured on random smooth fields (length
+    beyond a factor ``sqrt(5)`` of it: half the grid's spacing; elsewhere it
+    would start in the same basin) and whose candidate's log marginal
+    likelihood is within 2 nats of that optimum or above it (one Cholesky
+    factorisation each; every start that led to a better optimum on the
+    family below began within 1.2 nats of it). Measured on random smooth fields (length
     scales 0.5-6 over a 10 x 10 area, noise 0.05-0.5, 150-400 positions,
     24-128 features, 5 seeds; ``benchmarks/bench_gp_field.py``): the default
     start alone left one feature 2.1e-3 (relative) below sklearn's optimum,
-    with the screened starts no feature ends more than 1e-3 below it, for
-    1.3-1.5 times the time of the default start alone.
+    with the screened starts no feature ends more than 1e-3 below it (see
+    ``docs/benchmarks.md`` for the time against the default start alone).
 
     *Large data.* The search costs ``O(n^3)`` per Newton evaluation and
     feature, the prediction one factorisation per feature. Above

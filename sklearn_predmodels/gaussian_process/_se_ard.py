@@ -28,6 +28,10 @@ from threadpoolctl import threadpool_limits
 from ..utils._progress import VerboseReporter
 
 LOG_2PI = np.log(2.0 * np.pi)
+# second-round starts more than this many nats below the first round's optimum
+# are not run (on the family of random fields of benchmarks/bench_gp_field.py
+# every start that led to a better optimum began within 1.2 nats of it)
+RERUN_MARGIN = 2.0
 # bytes of scratch memory one block of work (features or positions) may use.
 # Kept well below glibc's largest mmap threshold (32 MiB): larger arrays are
 # mapped afresh at every allocation, and their first-touch page faults cost more
@@ -561,6 +565,9 @@ def fit_se_ard(
     extra_needed : callable or None, default=None
         ``extra_needed(theta, extra) -> mask (k,)`` from the best optima
         ``theta`` (k, d + 2) of the first round and ``extra`` (r2, k, d + 2).
+        Of those features, only the ones whose best extra start has a log
+        marginal likelihood within ``RERUN_MARGIN`` nats of the first round's
+        optimum (or above it) run the second round.
 
     Returns
     -------
@@ -689,6 +696,17 @@ def _fit_se_ard_group(
     if extra_starts is not None:
         # second round: the extra starts of the features that need them
         cols = np.flatnonzero(extra_needed(theta, extra_starts))
+        if cols.size:
+            # ... and whose best extra start is not already far below the
+            # optimum found (one Cholesky each): from more than RERUN_MARGIN
+            # nats below, a run rarely climbs past it
+            start_f = np.array(
+                [
+                    [-evaluator.value(extra_starts[i, c], Zt[c]) for c in cols]
+                    for i in range(extra_starts.shape[0])
+                ]
+            ).min(axis=0)
+            cols = cols[start_f < f[cols] + RERUN_MARGIN]
         if cols.size:
             more = run(extra_starts[:, cols], cols)
             better = more[1] < f[cols]
