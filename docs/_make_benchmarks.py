@@ -12,12 +12,12 @@ HERE = Path(__file__).parent
 ORDER = [
     "whitening",
     "panorama",
-    "ch2",
     "gp_field",
     "backward_elimination",
     "group_lasso",
     "ch3",
     "ch4",
+    "dgpis_large",
     "pcm",
     "dbn",
     "mdc_scale",

@@ -16,8 +16,9 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 from ..filtering._linear_gaussian import em_block, em_diagonal, kalman_smooth_diagonal
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
-from ._dgpis_field import ScanField, ScanFields, median_spacing, signed_observations
+from ._dgpis_field import ScanFields, median_spacing, signed_observations
 from ._dgpis_growth import drift_statistics, shrunk_growth_rate
+from ._dgpis_local_field import scan_field
 from ._spatiotemporal import (
     SpatioTemporalGP,
     fit_hyperparameters,
@@ -39,6 +40,9 @@ __all__ = ["DGPISRegressor"]
 _MAX_SITES = 5_000_000
 # the grid chosen from the data has at most about this many sites (40^3)
 _AUTO_SITES = 64_000
+# the joint spatio-temporal GP (step 2 of fit) is dense; the signed field uses it
+# only for predict_gp_field, the "st_gp" baseline and sample_fields
+_MAX_JOINT_POINTS = 2000
 
 #: default hyperparameter bounds per field: sigma_f and sigma_eps in field
 #: units, sigma_t in median scan gaps, length scales in fractions of the
@@ -230,9 +234,12 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     max_points : int, default=1000
         Signed field: on-surface points per scan conditioned on (a random
         subsample when there are more; with their pseudo-observations up to
-        three times as many observations). Both fields: observations of the
-        joint spatio-temporal GP (all scans; :meth:`predict_gp_field`, and the
-        grid fields of the unsigned pipeline).
+        three times as many observations): up to 3,000 observations a scan's
+        field is an exact GP posterior, above that a local one (a partition of
+        unity of exact or inducing-point GPs, ``_dgpis_local_field``). Also
+        the observations of the joint spatio-temporal GP (all scans;
+        :meth:`predict_gp_field`, and the grid fields of the unsigned
+        pipeline), at most 2,000 of them with the signed field.
     hyperparameters : dict or None, default=None
         Starting hyperparameters in data units: ``signal_std``, ``time_scale``,
         ``length_scales`` (one per spatial axis) and ``noise_std``; missing keys
@@ -392,11 +399,18 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     and the off-surface pseudo-observations and the subsampling would have to carry
     them; not implemented.
 
-    **Limits.** The cost is set by ``max_points`` (each scan's field factorises at
-    most that many observations: cubic in it) and by the grid. Measured on 2 cores
-    (``docs/benchmarks.md``): 3 scans x 1,000 points with the defaults about 2 s; a
-    patient of 6 scans x 2,000 points on a 40^3 grid with ``max_points=600`` 16 s;
-    the seed's pipeline on the same data 49 s.
+    **Limits.** The cost is set by ``max_points`` and by the grid. A scan's field
+    is exact (cubic in its observations) up to 3,000 observations and local above
+    (cells of at most 2,000 observations, or inducing points on a grid of half a
+    length scale where the length scales are long), so memory stays bounded.
+    Measured on 2 cores (``docs/benchmarks.md``): 3 scans x 1,000 points with the
+    defaults about 2 s; a patient of 6 scans x 2,000 points on a 40^3 grid with
+    ``max_points=600`` 16 s; the seed's pipeline on the same data 49 s. With
+    10,000 points per scan and ``max_points=10_000``
+    (``benchmarks/bench_dgpis_large.py``) the fit and forecast take about 20 s
+    where the length scales are long (cohort patient P1) and 84 s where they are
+    short (P2: 67 exact cells per scan), more accurate than ``max_points=600`` on
+    both.
 
     References
     ----------
@@ -625,7 +639,12 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         n_sites = int(np.prod(shape))
 
         # 2. the joint spatio-temporal GP (4.5)-(4.6) on max_points observations
-        post = rng.choice(len(obs[2]), min(len(obs[2]), self.max_points), replace=False)
+        # choice without replacement permutes all rows whatever the size: the
+        # cap leaves every later draw of rng unchanged
+        cap = (
+            min(self.max_points, _MAX_JOINT_POINTS) if self._signed else self.max_points
+        )
+        post = rng.choice(len(obs[2]), min(len(obs[2]), cap), replace=False)
         gp = SpatioTemporalGP(
             obs[0][post], obs[1][post], obs[2][post], theta, self._prior
         )
@@ -633,7 +652,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         taus = (scan_times - self._t0) / self._span
         if self._signed:
             fields = ScanFields(
-                ScanField(obs[0][obs[3] == k], obs[2][obs[3] == k], sf, ls, sn, 0.0)
+                scan_field(obs[0][obs[3] == k], obs[2][obs[3] == k], sf, ls, sn, 0.0)
                 for k in range(n_scans)
             )
             self._scan_gp = fields.fields

@@ -247,6 +247,25 @@ def _se(x1, x2, length_scales):
     return np.exp(-0.5 * d2)
 
 
+class _LazyTree:
+    """The KD-tree of a field's points in length-scale units, built on first use.
+
+    It is not part of the pickled state (rebuilt from ``x``), so fitted models
+    persist through pickle and skops without scipy's tree object.
+    """
+
+    @property
+    def _tree(self):
+        if self._kd_tree is None:
+            self._kd_tree = cKDTree(self.x / self.length_scales)
+        return self._kd_tree
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_kd_tree"] = None
+        return state
+
+
 class ScanField:
     """GP posterior (4.5) of one scan's field with the spatial SE kernel.
 
@@ -275,21 +294,8 @@ class ScanField:
         self.alpha = cho_solve((self.chol, True), np.asarray(y, float) - prior_mean)
         self._kd_tree = None
 
-    @property
-    def _tree(self):
-        """KD-tree of the points in length-scale units, built on first use.
-
-        It is not part of the pickled state (rebuilt from ``x``), so fitted models
-        persist through pickle and skops without scipy's tree object.
-        """
-        if self._kd_tree is None:
-            self._kd_tree = cKDTree(self.x / self.length_scales)
-        return self._kd_tree
-
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        state["_kd_tree"] = None
-        return state
+    _tree = _LazyTree._tree
+    __getstate__ = _LazyTree.__getstate__
 
     # ---- mean ---------------------------------------------------------- #
 
