@@ -11,7 +11,9 @@ observations with the pseudo-observations of seed eq. (4.7)) are
 ratio, where the time goes (scan fields, grid moments, EM, the joint
 spatio-temporal GP, the level set), and the forecast's accuracy against the
 true next scan beside the last scan's (Hausdorff and mean surface distance,
-seed Appendix B). One BLAS thread.
+seed Appendix B). One BLAS thread; the 10,000-point fit runs twice, with
+``n_jobs=None`` and ``n_jobs=2`` (threads over the scans' fields), and the
+target is checked on the faster.
 
 ``--patients N`` adds the first ``N`` patients of ``make_aaa_cohort`` (seed
 Table 4.1 schedules, 10,000 points per scan); ``--quick`` uses 4,000 points per
@@ -86,7 +88,7 @@ def stage_timer():
             setattr(owner, name, fn)
 
 
-def run(data, max_points):
+def run(data, max_points, n_jobs=None):
     """Fit on all scans but the last, forecast the last; times and scores."""
     last = len(data.times) - 1
     train = data.points[data.scan_index < last]
@@ -95,7 +97,7 @@ def run(data, max_points):
     with stage_timer() as stages:
         start = time.perf_counter()
         model = DGPISRegressor(
-            grid_shape=GRID, max_points=max_points, random_state=0
+            grid_shape=GRID, max_points=max_points, n_jobs=n_jobs, random_state=0
         ).fit(train)
         t_fit = time.perf_counter() - start
         start = time.perf_counter()
@@ -132,14 +134,21 @@ def main():
     rows, stage_rows, targets = [], [], {}
     with threadpool_limits(limits=1, user_api="blas"):
         for pid, data in patients.items():
-            res = {mp: run(data, mp) for mp in (600, N_POINTS)}
-            base, big = res[600], res[N_POINTS]
+            configs = [(600, None), (N_POINTS, None), (N_POINTS, 2)]
+            res = {(mp, nj): run(data, mp, nj) for mp, nj in configs}
+            base, big = (
+                res[600, None],
+                min(
+                    (res[N_POINTS, None], res[N_POINTS, 2]),
+                    key=lambda r: r["fit"] + r["forecast"],
+                ),
+            )
             targets[pid] = (big["fit"] + big["forecast"], base["msd"], big["msd"])
-            for mp, r in res.items():
+            for (mp, nj), r in res.items():
                 rows.append(
                     [
                         pid,
-                        mp,
+                        mp if nj is None else f"{mp}, n_jobs={nj}",
                         r["n_obs"],
                         "/".join(r["kinds"]),
                         r["factor"],
@@ -156,7 +165,7 @@ def main():
                     ]
                 )
                 stage_rows.append(
-                    [pid, mp]
+                    [pid, mp if nj is None else f"{mp}, n_jobs={nj}"]
                     + [
                         f"{r['stages'].get(k, 0.0):.1f}"
                         for k in (
@@ -172,7 +181,8 @@ def main():
                 )
             print(
                 f"{pid}: fit + forecast {big['fit'] + big['forecast']:.1f} s at "
-                f"max_points={N_POINTS} vs {base['fit'] + base['forecast']:.1f} s at 600"
+                f"max_points={N_POINTS} (best of n_jobs=None and 2) vs "
+                f"{base['fit'] + base['forecast']:.1f} s at 600"
             )
     report.table(
         [

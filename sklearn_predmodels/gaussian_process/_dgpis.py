@@ -223,7 +223,10 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         Sites per block side for ``covariance="block"`` (5 gives 8^3 blocks
         on a 40^3 grid).
     n_jobs : int or None, default=None
-        Parallel jobs over block batches (``covariance="block"``).
+        Parallel jobs (joblib's convention; None is 1 unless a
+        ``parallel_backend`` context says otherwise): threads over the scans'
+        fields (signed field), and processes over block batches
+        (``covariance="block"``).
     last_k_scans : int or None, default=None
         Train on the last ``k`` scans only (the seed's "Last-3"); None uses all.
     n_time_bins : int or None, default=None
@@ -408,9 +411,9 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     ``max_points=600`` 16 s; the seed's pipeline on the same data 49 s. With
     10,000 points per scan and ``max_points=10_000``
     (``benchmarks/bench_dgpis_large.py``) the fit and forecast take about 20 s
-    where the length scales are long (cohort patient P1) and 84 s where they are
-    short (P2: 67 exact cells per scan), more accurate than ``max_points=600`` on
-    both.
+    where the length scales are long (cohort patient P1) and 84-89 s where they
+    are short (P2: 67 exact cells per scan; 73 s with ``n_jobs=2``), more
+    accurate than ``max_points=600`` on both.
 
     References
     ----------
@@ -651,9 +654,15 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         self._gp = gp
         taus = (scan_times - self._t0) / self._span
         if self._signed:
+            # one field per scan, independent: threads share the observations,
+            # and the Cholesky factorisations release the GIL
             fields = ScanFields(
-                scan_field(obs[0][obs[3] == k], obs[2][obs[3] == k], sf, ls, sn, 0.0)
-                for k in range(n_scans)
+                Parallel(n_jobs=self.n_jobs, prefer="threads")(
+                    delayed(scan_field)(
+                        obs[0][obs[3] == k], obs[2][obs[3] == k], sf, ls, sn, 0.0
+                    )
+                    for k in range(n_scans)
+                )
             )
             self._scan_gp = fields.fields
         else:
