@@ -230,7 +230,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         the shape estimator ``S``, fitted on the same windows. The penalty
         ``alpha`` (of ``BLEND_ALPHAS``) and the weight ``w`` (of
         ``BLEND_WEIGHTS``) are chosen on held-out windows by the
-        one-standard-error rule (:func:`select_blend`): in the first fit on the
+        one-standard-error rule (``select_blend``): in the first fit on the
         calibration windows, and in every warm fit on the new windows, which are
         then held out of both shape models (neither is refitted: the new windows
         select the blend and re-scale the predictive SD, and the scale model is
@@ -336,7 +336,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     leave-one-patient-out error on those windows (0.065 cm without, 0.081,
     0.089 and 0.092 cm after 5, 20 and 50 epochs), so a warm fit leaves it
     as it is. The 90% interval is re-scaled by the split-conformal quantile
-    of ``|error| / sd`` over the new windows' sites (:func:`conformal_factor`),
+    of ``|error| / sd`` over the new windows' sites (``conformal_factor``),
     keeping the per-site profile ``shape_std_`` of the first fit; the new
     windows also selected the blend, so that quantile is slightly optimistic.
 
