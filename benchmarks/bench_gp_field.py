@@ -20,28 +20,13 @@ import warnings
 import numpy as np
 from _timing import Report
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF, WhiteKernel
-from sklearn.gaussian_process.kernels import ConstantKernel as C
 from threadpoolctl import threadpool_limits
 
 from sklearn_predmodels import GPFieldLocalizer
-
-
-def smooth_fields(n, m, random_state=0, scales=(1, 6), noise=(0.05, 0.5)):
-    """``m`` random smooth fields (random Fourier features) over ``n`` positions."""
-    rng = np.random.default_rng(random_state)
-    S = rng.uniform(0, 10, size=(n, 2))
-    Z = np.empty((n, m))
-    for j in range(m):
-        scale = rng.uniform(*scales)
-        w = rng.normal(size=(50, 2)) / scale
-        b = rng.uniform(0, 2 * np.pi, 50)
-        signal = np.sqrt(2 / 50) * np.cos(S @ w.T + b).sum(axis=1)
-        Z[:, j] = rng.uniform(0.2, 1) * signal + rng.uniform(*noise) * rng.normal(
-            size=n
-        )
-    return (Z - Z.mean(0)) / Z.std(0), S
+from sklearn_predmodels.utils._test_common._localization_gp import (  # noqa: F401
+    sklearn_gp_loop,
+    smooth_fields,
+)
 
 
 def sklearn_loop(Z, S):
@@ -53,22 +38,7 @@ def sklearn_loop(Z, S):
     6-7.5), which would flatter the ratio.
     """
     with threadpool_limits(limits=1, user_api="blas"):
-        return _sklearn_loop(Z, S)
-
-
-def _sklearn_loop(Z, S):
-    std = Z.std(axis=0)
-    extent = np.ptp(S, axis=0)
-    lml = np.empty(Z.shape[1])
-    for j in range(Z.shape[1]):
-        kernel = C(
-            (0.8 * std[j]) ** 2, ((1e-3 * std[j]) ** 2, (1e2 * std[j]) ** 2)
-        ) * RBF(0.25 * extent, np.c_[1e-2 * extent, 1e2 * extent]) + WhiteKernel(
-            (0.4 * std[j]) ** 2, ((1e-3 * std[j]) ** 2, (1e1 * std[j]) ** 2)
-        )
-        gpr = GaussianProcessRegressor(kernel).fit(S, Z[:, j])
-        lml[j] = gpr.log_marginal_likelihood_value_
-    return lml
+        return sklearn_gp_loop(Z, S)
 
 
 def fit_128(report, n, m):

@@ -15,7 +15,11 @@ from sklearn_predmodels.gaussian_process._se_ard import (
     se_ard_log_marginal_likelihood,
 )
 from sklearn_predmodels.metrics import localization_rmse
-from sklearn_predmodels.utils._test_common._localization_gp import make_gp_field_data
+from sklearn_predmodels.utils._test_common._localization_gp import (
+    make_gp_field_data,
+    sklearn_gp_loop,
+    smooth_fields,
+)
 
 
 def _sk_kernel(hyper, bounds=None):
@@ -623,46 +627,13 @@ def test_array_parameters_are_not_modified_or_aliased():
 
 
 # ------------------------------------------------ starts and optimisation subsets
-def _smooth_fields(n, m, random_state, scales=(0.5, 6), noise=(0.05, 0.5)):
-    """Random smooth fields (random Fourier features) over a 10 x 10 area, as in
-    ``benchmarks/bench_gp_field.py``, standardised."""
-    rng = np.random.default_rng(random_state)
-    S = rng.uniform(0, 10, size=(n, 2))
-    Z = np.empty((n, m))
-    for j in range(m):
-        scale = rng.uniform(*scales)
-        w = rng.normal(size=(50, 2)) / scale
-        b = rng.uniform(0, 2 * np.pi, 50)
-        signal = np.sqrt(2 / 50) * np.cos(S @ w.T + b).sum(axis=1)
-        Z[:, j] = rng.uniform(0.2, 1) * signal + rng.uniform(*noise) * rng.normal(
-            size=n
-        )
-    return (Z - Z.mean(0)) / Z.std(0), S
-
-
-def _sklearn_loop(Z, S):
-    """sklearn's fit per feature from GPFieldLocalizer's default start and bounds."""
-    std, extent = Z.std(axis=0), np.ptp(S, axis=0)
-    lml = np.empty(Z.shape[1])
-    for j in range(Z.shape[1]):
-        bounds = (
-            (1e-3 * std[j], 1e2 * std[j]),
-            (1e-3 * std[j], 1e1 * std[j]),
-            np.c_[1e-2 * extent, 1e2 * extent],
-        )
-        start = [0.8 * std[j], 0.4 * std[j], *(0.25 * extent)]
-        gpr = GaussianProcessRegressor(_sk_kernel(start, bounds)).fit(S, Z[:, j])
-        lml[j] = gpr.log_marginal_likelihood_value_
-    return lml
-
-
 @pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
 def test_screened_start_escapes_the_worse_optimum_of_the_default_start():
     """120 positions x 12 features of the benchmark's family of fields (seed 16):
     from the default start alone (sklearn's start) feature 1 ends 2.6e-2 below
     sklearn's optimum; with the screened start no feature is 1e-3 below it."""
-    Z, S = _smooth_fields(120, 12, random_state=16)
-    lml_sk = _sklearn_loop(Z, S)
+    Z, S = smooth_fields(120, 12, random_state=16, scales=(0.5, 6))
+    lml_sk = sklearn_gp_loop(Z, S)
     single = GPFieldLocalizer(grid_resolution=2, n_screened_starts=0).fit(Z, S)
     rel_single = (lml_sk - single.log_marginal_likelihood_) / np.abs(lml_sk)
     assert rel_single.max() > 1e-2  # the failure the screening removes
@@ -732,7 +703,7 @@ def test_hyperparameters_on_a_subset_of_many_positions():
     """600 positions, hyperparameters on a space-filling subset of 300: the
     likelihood (2.4) on all positions at the subset optimum is within 5e-3
     (relative) of the full-data optimum, and localization is as accurate."""
-    Z, S = _smooth_fields(600, 3, random_state=5, scales=(1.5, 6))
+    Z, S = smooth_fields(600, 3, random_state=5, scales=(1.5, 6))
     kw = dict(grid_resolution=30)
     full = GPFieldLocalizer(max_optimization_samples=None, **kw).fit(Z, S)
     sub = GPFieldLocalizer(max_optimization_samples=300, random_state=0, **kw)
