@@ -157,6 +157,17 @@ def field_family(report, quick):
         "on every seed, no feature worse by more than 1e-3 relative, >= 3x faster: "
         + ("**met on every case**." if all_met else "**not met on every case**.")
     )
+    report.text(
+        "The sklearn loop runs with BLAS limited to one thread, as ours does: with "
+        "its default BLAS threads on 2 shared cores under load the loop's time is "
+        "dominated by spinning threads (the 128 x 200 loop once took 254 s instead "
+        "of 19-24 s), which would flatter the ratio. Per Newton iteration ours "
+        "costs one Cholesky factorisation, one inverse (a blocked triangular "
+        "inverse in `trmm` and `lauum`, about 60% of LAPACK `potri`'s time at "
+        "n = 300) and, only where the next step uses it, the Hessian's "
+        "`d` products `R^-1 (K o D_l)` (skipped at rejected trial points and "
+        "where a problem stops: 19% of the Hessians on 300 x 96)."
+    )
 
 
 def large(report, quick):

@@ -9,9 +9,13 @@ from sklearn.gaussian_process.kernels import RBF, WhiteKernel
 from sklearn.gaussian_process.kernels import ConstantKernel as C
 
 from sklearn_predmodels.gaussian_process import GPFieldLocalizer
+from sklearn_predmodels.gaussian_process._gp_field_starts import default_start
 from sklearn_predmodels.gaussian_process._se_ard import (
+    _inverse_from_cholesky,
+    _SEARDEvaluator,
     batched_minimize,
     field_log_likelihood,
+    fit_se_ard,
     se_ard_log_marginal_likelihood,
 )
 from sklearn_predmodels.metrics import localization_rmse
@@ -394,6 +398,86 @@ def test_value_only_line_search_reaches_the_same_optima():
     assert np.all(conv1) and np.all(conv2)
     np.testing.assert_allclose(x1, c, atol=1e-8)
     np.testing.assert_allclose(x2, c, atol=1e-8)
+
+
+@pytest.mark.parametrize("n", [1, 7, 64, 65, 129, 300])
+def test_inverse_from_cholesky_equals_the_inverse_across_block_sizes(n):
+    """The blocked triangular inverse (recursion above 64) and lauum give R^-1."""
+    rng = np.random.default_rng(n)
+    X = rng.normal(size=(n, n))
+    R = X @ X.T + np.eye(n)
+    L = np.asfortranarray(np.linalg.cholesky(R))
+    before = L.copy()
+    out = np.empty((n, n))
+    assert _inverse_from_cholesky(L, out)
+    np.testing.assert_array_equal(L, before)  # the factor is not modified
+    np.testing.assert_allclose(out, out.T, rtol=0, atol=0)
+    np.testing.assert_allclose(out @ R, np.eye(n), atol=1e-9)
+    np.testing.assert_allclose(out, np.linalg.inv(R), rtol=1e-9, atol=1e-12)
+
+
+def test_lazy_hessian_gives_the_same_fit_with_fewer_hessians(monkeypatch):
+    """Hessians only where a Newton step uses them: same iterates, fewer Hessians."""
+    Z, S = smooth_fields(80, 6, random_state=5, scales=(0.5, 6))
+    theta0 = default_start(Z, S, *_bounds(Z, S))[None]
+    lower, upper = _bounds(Z, S)
+    calls = {"hessian": 0}
+    original = _SEARDEvaluator.hessian
+
+    def counted(self):
+        calls["hessian"] += 1
+        return original(self)
+
+    monkeypatch.setattr(_SEARDEvaluator, "hessian", counted)
+    theta, lml, n_iter, converged = fit_se_ard(S, Z, theta0, lower, upper)
+    lazy_calls = calls["hessian"]
+    # the eager count: one Hessian per evaluation with derivatives
+    evaluator = _SEARDEvaluator(S, 1e-10)
+    Zt = np.ascontiguousarray(Z.T)
+    eager = {"count": 0}
+
+    def fun(x, index, need_hessian):
+        out = [evaluator(x[i], Zt[row], True) for i, row in enumerate(index)]
+        eager["count"] += len(out)
+        return (
+            np.array([-o[0] for o in out]),
+            np.array([-o[1] for o in out]),
+            np.array([-o[2] for o in out]),
+        )
+
+    def value(x, index):
+        return np.array(
+            [-evaluator.value(x[i], Zt[row]) for i, row in enumerate(index)]
+        )
+
+    x, f, n_iter_eager, _ = batched_minimize(
+        fun, theta0[0], lower, upper, ftol=1e-10, value=value
+    )
+    np.testing.assert_allclose(theta, x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lml, -f, rtol=1e-14)
+    np.testing.assert_array_equal(n_iter, n_iter_eager)
+    assert np.all(converged)
+    # at least the last Hessian of every problem is saved
+    assert lazy_calls <= eager["count"] - Z.shape[1]
+
+
+def _bounds(Z, S):
+    std, extent = Z.std(axis=0), np.ptp(S, axis=0)
+    lower = np.column_stack(
+        [
+            np.log(1e-3 * std),
+            np.log(1e-3 * std),
+            np.tile(np.log(1e-2 * extent), (Z.shape[1], 1)),
+        ]
+    )
+    upper = np.column_stack(
+        [
+            np.log(1e2 * std),
+            np.log(1e1 * std),
+            np.tile(np.log(1e2 * extent), (Z.shape[1], 1)),
+        ]
+    )
+    return lower, upper
 
 
 @pytest.mark.parametrize("d", [1, 2, 3])

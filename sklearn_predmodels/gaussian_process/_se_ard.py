@@ -22,7 +22,7 @@ from contextlib import contextmanager
 
 import numpy as np
 from joblib import Parallel, delayed, effective_n_jobs
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 from threadpoolctl import threadpool_limits
 
 from ..utils._progress import VerboseReporter
@@ -46,18 +46,53 @@ def squared_differences(S1, S2):
     return (S1.T[:, :, None] - S2.T[:, None, :]) ** 2
 
 
-def _inverse_from_cholesky(factor, lower, out):
-    """``R^-1`` into ``out`` (full, symmetric) from a Cholesky factor of ``R``.
+# below this order LAPACK's trtri inverts a triangle directly; above it the
+# blocked recursion of _lower_triangular_inverse, whose work is in trmm (about
+# twice as fast as OpenBLAS's single-threaded trtri at n = 300)
+_TRTRI_BLOCK = 64
 
-    ``factor`` is F-contiguous (LAPACK's layout) and is overwritten by ``potri``,
-    which fills one triangle; the other is its transpose. False when ``potri``
-    fails.
+
+def _lower_triangular_inverse(L):
+    """``L^-1`` (F-contiguous, zeros above the diagonal) of a lower triangle.
+
+    ``L`` is lower triangular with zeros above the diagonal (e.g. ``potrf``
+    with ``clean=1``); it is not modified. Recursion on the 2 x 2 block form
+    ``[[A, 0], [X, C]]^-1 = [[A^-1, 0], [-C^-1 X A^-1, C^-1]]``: two triangular
+    matrix products per level.
+    """
+    n = L.shape[0]
+    if n <= _TRTRI_BLOCK:
+        inverse, _ = lapack.dtrtri(L, lower=1)
+        return inverse
+    k = n // 2
+    A_inv = _lower_triangular_inverse(L[:k, :k])
+    C_inv = _lower_triangular_inverse(L[k:, k:])
+    X = blas.dtrmm(1.0, A_inv, L[k:, :k], side=1, lower=1)  # X A^-1
+    X = blas.dtrmm(-1.0, C_inv, X, side=0, lower=1, overwrite_b=1)  # -C^-1 X A^-1
+    inverse = np.empty((n, n), order="F")
+    inverse[:k, :k] = A_inv
+    inverse[k:, k:] = C_inv
+    inverse[k:, :k] = X
+    inverse[:k, k:] = 0.0
+    return inverse
+
+
+def _inverse_from_cholesky(factor, out):
+    """``R^-1`` into ``out`` (full, symmetric) from the lower Cholesky factor of ``R``.
+
+    ``factor`` (F-contiguous, zeros above the diagonal) is not modified:
+    ``R^-1 = L^-T L^-1`` by :func:`_lower_triangular_inverse` and LAPACK
+    ``lauum``, which fills the lower triangle; the upper one is its transpose.
+    (The same as ``potri``, in about 60% of its time at n = 300.) False when
+    ``lauum`` fails.
     """
     n = out.shape[0]
-    inv, info = lapack.dpotri(factor, lower=lower, overwrite_c=1)
-    if info != 0:  # pragma: no cover - potri after a successful potrf
+    product, info = lapack.dlauum(
+        _lower_triangular_inverse(factor), lower=1, overwrite_c=1
+    )
+    if info != 0:  # pragma: no cover - lauum of a valid triangle
         return False
-    np.add(inv, inv.T, out=out)  # the filled triangle + its transpose
+    np.add(product, product.T, out=out)  # the filled triangle + its transpose
     out.reshape(n * n)[:: n + 1] *= 0.5
     return True
 
@@ -119,10 +154,12 @@ class _SEARDEvaluator:
         self.G = np.empty((d, n, n))
         self.B = np.empty((d, n, n))
         self.Bt = np.empty((d, n, n))
+        self._state = None  # what hessian() needs from the last evaluation
 
     def _factorise(self, theta):
         """Kernel ``Kf`` and the Cholesky factor of ``R`` (in place); False if not PD."""
         n, d = self.n, self.d
+        self._state = None  # the work arrays are about to change
         # exponent log sigma_f^2 - 0.5 sum_l D_l / l_l^2
         self.coef[0] = 2.0 * theta[0]
         self.coef[1:] = -0.5 * np.exp(-2.0 * theta[2:])
@@ -146,7 +183,12 @@ class _SEARDEvaluator:
         return -0.5 * v @ v - 0.5 * logdet - 0.5 * self.n * LOG_2PI
 
     def __call__(self, theta, z, eval_hessian):
-        """``(lml, grad, hess)`` at ``theta`` (``hess`` None without ``eval_hessian``)."""
+        """``(lml, grad, hess)`` at ``theta`` (``hess`` None without ``eval_hessian``).
+
+        Without ``eval_hessian`` the work arrays keep this evaluation's state,
+        and :meth:`hessian` gives its Hessian afterwards (before the next
+        evaluation) at the cost of the Hessian's part alone.
+        """
         n, d = self.n, self.d
         p = d + 2
         L, noise = self._factorise(theta)
@@ -154,7 +196,7 @@ class _SEARDEvaluator:
             return -np.inf, np.zeros(p), (np.zeros((p, p)) if eval_hessian else None)
         logdet = 2.0 * np.log(np.diagonal(L)).sum()
         R_inv = self.R_inv
-        if not _inverse_from_cholesky(L, 1, R_inv):  # pragma: no cover
+        if not _inverse_from_cholesky(L, R_inv):  # pragma: no cover
             return -np.inf, np.zeros(p), (np.zeros((p, p)) if eval_hessian else None)
         alpha = R_inv @ z
         lml = -0.5 * (z @ alpha) - 0.5 * logdet - 0.5 * n * LOG_2PI
@@ -167,15 +209,26 @@ class _SEARDEvaluator:
         np.dot(self.D_sums, W.reshape(n * n), out=self.sums)
         s_all = self.sums[0]
         s_lin = self.sums[1 : 1 + d]
-        s_quad = self.sums[1 + d :]
         aa = alpha @ alpha
         tr_inv = np.trace(R_inv)
         grad = np.empty(p)
         grad[0] = s_all
         grad[1] = se2 * (aa - tr_inv)
         grad[2:] = 0.5 * inv_l2 * s_lin
-        if not eval_hessian:
-            return lml, grad, None
+        self._state = (alpha, noise, se2, inv_l2, aa, tr_inv)
+        return lml, grad, (self.hessian() if eval_hessian else None)
+
+    def hessian(self):
+        """The Hessian at the point of the last :meth:`__call__` (its work arrays)."""
+        if self._state is None:  # pragma: no cover - guarded by the callers
+            raise RuntimeError("hessian() needs a successful evaluation first")
+        alpha, noise, se2, inv_l2, aa, tr_inv = self._state
+        n, d = self.n, self.d
+        p = d + 2
+        R_inv, Kf = self.R_inv, self.Kf
+        s_all = self.sums[0]
+        s_lin = self.sums[1 : 1 + d]
+        s_quad = self.sums[1 + d :]
         # 0.5 a^T R_ij a - 0.5 tr(R^-1 R_ij) = 0.5 sum((a a^T - R^-1) o R_ij)
         H = np.zeros((p, p))
         H[0, 0] = 2.0 * s_all
@@ -211,7 +264,7 @@ class _SEARDEvaluator:
             inv_l2, inv_l2
         )
         H += 0.5 * T
-        return lml, grad, 0.5 * (H + H.T)
+        return 0.5 * (H + H.T)
 
 
 _BLAS_LOCK = threading.Lock()
@@ -326,6 +379,15 @@ def se_ard_log_marginal_likelihood(
     return result[0] if len(result) == 1 else result
 
 
+def _projected_gradient(x, g, lower, upper):
+    """``g`` with the coordinates at a bound whose gradient points out of the box zeroed."""
+    span = np.maximum(upper - lower, 1.0)
+    at_lower = x <= lower + 1e-10 * span
+    at_upper = x >= upper - 1e-10 * span
+    bound = (at_lower & (g > 0)) | (at_upper & (g < 0))
+    return np.where(bound, 0.0, g), bound
+
+
 def batched_minimize(
     fun,
     x0,
@@ -339,6 +401,7 @@ def batched_minimize(
     max_step=2.0,
     max_backtracks=30,
     value=None,
+    lazy_hessian=False,
     callback=None,
 ):
     """Minimise ``b`` independent smooth problems with box bounds in lockstep.
@@ -373,6 +436,15 @@ def batched_minimize(
         search evaluates only ``f`` at the trial points after the first (a
         full step is usually accepted, so the first trial is evaluated with
         ``fun``), and calls ``fun`` once at each point accepted that way.
+    lazy_hessian : bool, default=False
+        With ``hessian``, ``fun`` receives as ``need_hessian`` a callable
+        ``need_hessian(i, f_i, g_i) -> bool`` for row ``i`` of ``x``, to be
+        asked once that row's value and gradient are known, and leaves row
+        ``i`` of ``H`` unset (any value) where it answers False. It answers
+        False where the Hessian would not be used: at a trial point the line
+        search rejects, and at a point where the problem stops (gradient or
+        relative-decrease test). That saves the last Hessian of every problem
+        and those of rejected full steps.
     callback : callable or None, default=None
         ``callback(iteration, n_running, n_converged)`` after every iteration
         (progress reports).
@@ -399,7 +471,7 @@ def batched_minimize(
     x = np.clip(np.asarray(x0, dtype=float), lower, upper)
     b, p = x.shape
     all_idx = np.arange(b)
-    f, g, H = fun(x, all_idx, hessian)
+    f, g, H = fun(x, all_idx, (lambda i, f_i, g_i: True) if lazy_hessian else hessian)
     f = np.asarray(f, dtype=float).copy()
     g = np.asarray(g, dtype=float).copy()
     if hessian:
@@ -410,12 +482,27 @@ def batched_minimize(
     converged = np.zeros(b, dtype=bool)
     running = np.isfinite(f)
     eye = np.eye(p)
+
+    def stops_at(rows, x_new, f_old, f_new, g_new):
+        """Whether the problems ``rows`` stop at ``x_new`` (as the tests below)."""
+        pg_new, _ = _projected_gradient(x_new, g_new, lower[rows], upper[rows])
+        rel = np.abs(f_old - f_new) <= ftol * np.maximum(
+            np.maximum(np.abs(f_old), np.abs(f_new)), 1.0
+        )
+        return (np.max(np.abs(pg_new), axis=-1) < gtol) | rel
+
+    def lazy(rows, x_new, armijo=None):
+        """``need_hessian`` at ``x_new``: accepted (Armijo) and not where they stop."""
+
+        def need_hessian(i, f_i, g_i):
+            if armijo is not None and not (np.isfinite(f_i) and f_i <= armijo[i]):
+                return False
+            return not stops_at(rows[i], x_new[i], f[rows[i]], f_i, g_i)
+
+        return need_hessian
+
     for _ in range(max_iter):
-        span = upper - lower
-        at_lower = x <= lower + 1e-10 * np.maximum(span, 1.0)
-        at_upper = x >= upper - 1e-10 * np.maximum(span, 1.0)
-        bound = (at_lower & (g > 0)) | (at_upper & (g < 0))
-        pg = np.where(bound, 0.0, g)
+        pg, bound = _projected_gradient(x, g, lower, upper)
         done = np.max(np.abs(pg), axis=1) < gtol
         converged |= done & running
         running &= ~done
@@ -458,12 +545,13 @@ def batched_minimize(
             x_try = np.clip(
                 x[rows] + t[pending, None] * step[pending], lower[rows], upper[rows]
             )
+            armijo = f[rows] + 1e-4 * np.einsum("bi,bi->b", g[rows], x_try - x[rows])
             cheap = value is not None and _bt > 0
             if cheap:
                 f_try = np.asarray(value(x_try, rows), dtype=float)
             else:
-                f_try, g_try, H_try = fun(x_try, rows, hessian)
-            armijo = f[rows] + 1e-4 * np.einsum("bi,bi->b", g[rows], x_try - x[rows])
+                need = lazy(rows, x_try, armijo) if lazy_hessian else hessian
+                f_try, g_try, H_try = fun(x_try, rows, need)
             ok = np.isfinite(f_try) & (f_try <= armijo)
             acc = pending[ok]
             new_x[acc] = x_try[ok]
@@ -481,7 +569,9 @@ def batched_minimize(
             t[pending] *= 0.5
         late = np.flatnonzero(value_only)
         if late.size:  # derivatives at the points accepted on their value alone
-            f_late, g_late, H_late = fun(new_x[late], idx[late], hessian)
+            rows, x_late = idx[late], new_x[late]
+            need = lazy(rows, x_late) if lazy_hessian else hessian
+            f_late, g_late, H_late = fun(x_late, rows, need)
             new_f[late], new_g[late] = f_late, g_late
             if hessian:
                 new_H[late] = H_late
@@ -518,11 +608,8 @@ def batched_minimize(
         if callback is not None:
             callback(int(n_iter.max()), int(running.sum()), int(converged.sum()))
     # final gradient test for problems stopped by ftol/stalling
-    span = upper - lower
-    at_lower = x <= lower + 1e-10 * np.maximum(span, 1.0)
-    at_upper = x >= upper - 1e-10 * np.maximum(span, 1.0)
-    bound = (at_lower & (g > 0)) | (at_upper & (g < 0))
-    converged |= np.max(np.abs(np.where(bound, 0.0, g)), axis=1) < gtol
+    pg, _ = _projected_gradient(x, g, lower, upper)
+    converged |= np.max(np.abs(pg), axis=1) < gtol
     return x, f, n_iter, converged
 
 
@@ -652,12 +739,14 @@ def _fit_se_ard_group(
             calls[0] += 1
             f = np.empty(index.size)
             g = np.empty((index.size, p))
-            Hs = np.empty((index.size, p, p)) if need_hessian else None
+            # need_hessian is batched_minimize's lazy predicate: the Hessian
+            # only where the Newton step will use it, from the work arrays
+            Hs = np.empty((index.size, p, p))
             for i, row in enumerate(index):
-                lml, grad, H = evaluator(x[i], Zt[feat[row]], need_hessian)
+                lml, grad, _ = evaluator(x[i], Zt[feat[row]], False)
                 f[i], g[i] = -lml, -grad
-                if need_hessian:
-                    Hs[i] = -H
+                if np.isfinite(lml) and need_hessian(i, f[i], g[i]):
+                    Hs[i] = -evaluator.hessian()
             if report.enabled(3):
                 report(f"{label}: evaluation {calls[0]}, {index.size} GPs evaluated", 3)
             return f, g, Hs
@@ -679,6 +768,7 @@ def _fit_se_ard_group(
             # relative decrease is negligible; L-BFGS-B's default is 2.2e-9
             ftol=1e-10,
             value=value,
+            lazy_hessian=True,
             callback=progress if report.enabled(2) else None,
         )
         iterations[0] = offset + int(n_iter.max(initial=0))
@@ -894,15 +984,14 @@ def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, n_jobs=None):
 def inverse_covariances(L, features=None):
     """``R^-1`` (k, n, n) of the ``features`` (default all) from their Cholesky factors.
 
-    LAPACK ``potri`` per feature; ``features`` indexes ``L`` without copying it.
+    One triangular inverse and ``lauum`` per feature (``_inverse_from_cholesky``);
+    ``features`` indexes ``L`` without copying it.
     """
     features = np.arange(L.shape[0]) if features is None else np.asarray(features)
     n = L.shape[1]
     R_inv = np.empty((features.size, n, n))
     for i, j in enumerate(features):
-        # L[j].T (copied: potri overwrites) is the F-contiguous upper factor
-        # U = L^T of R = U^T U
-        _inverse_from_cholesky(L[j].T.copy(order="F"), 0, R_inv[i])
+        _inverse_from_cholesky(np.asfortranarray(L[j]), R_inv[i])
     return R_inv
 
 
