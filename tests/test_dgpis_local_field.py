@@ -249,3 +249,58 @@ def test_dgpis_runs_on_local_fields(monkeypatch, covariance):
     assert len(pts) > 100 and abs(np.median(radius) - 1.3) < 0.1
     clone = pickle.loads(pickle.dumps(model))
     np.testing.assert_array_equal(clone.predict_point_cloud(3.0, n_points=200), pts)
+
+
+def test_expanded_kernel_equals_the_per_axis_one():
+    """The one-product squared distances give the SE kernel to rounding."""
+    from sklearn_predmodels.gaussian_process._dgpis_field import _se
+    from sklearn_predmodels.gaussian_process._dgpis_local_field import _se_expanded
+
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(size=(300, 3)), rng.uniform(size=(200, 3))
+    np.testing.assert_allclose(
+        _se_expanded(a, b, SHORT, 2.5), 2.5 * _se(a, b, SHORT), rtol=0, atol=1e-11
+    )
+    np.testing.assert_allclose(np.diagonal(_se_expanded(a, a, SHORT)), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("noise, single", [(0.3, True), (1e-3, False)])
+def test_refined_solve_is_a_double_precision_solve(monkeypatch, noise, single):
+    """float32 factor + float64 refinement where well conditioned, float64 otherwise."""
+    from sklearn_predmodels.gaussian_process import _dgpis_local_field as module
+
+    _, x, _ = _tube(n=400, seed=2)
+    k = module._se_expanded(x, x, SHORT)
+    k[np.diag_indices_from(k)] += noise**2
+    rhs = np.random.default_rng(0).normal(size=len(x))
+    before = k.copy()
+    calls = {"double": 0, "single": 0}
+
+    def counted(name, function):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return function(*args, **kwargs)
+
+        return wrapper
+
+    monkeypatch.setattr(module, "cholesky", counted("double", module.cholesky))
+    lapack = type(
+        "Lapack",
+        (),
+        {
+            "spotrf": staticmethod(counted("single", module.lapack.spotrf)),
+            "spotrs": staticmethod(module.lapack.spotrs),
+        },
+    )
+    monkeypatch.setattr(module, "lapack", lapack)
+    solution = module._refined_solve(k, rhs, noise**2)
+    np.testing.assert_array_equal(k, before)
+    assert calls == (
+        {"double": 0, "single": 1} if single else {"double": 1, "single": 0}
+    )
+    # the backward error of a double-precision solve
+    residual = np.abs(k @ solution - rhs).max() / np.abs(rhs).max()
+    assert residual < 1e-9
+    np.testing.assert_allclose(
+        solution, np.linalg.solve(k, rhs), rtol=1e-7, atol=1e-9 * np.abs(solution).max()
+    )

@@ -23,6 +23,16 @@ Cholesky factorisation: cubic in their number, quadratic in memory.
   ``n m^2 + m^3 / 3`` flops for ``m`` inducing points, when that is less than
   the exact ``n^3 / 3`` or ``n > 2 max_inducing`` (long length scales; with
   short ones a cell's inducing grid is about as large as its data).
+* **Cell solves.** An exact cell's weights ``alpha = (K + s2 I)^-1 r`` come
+  from a single-precision Cholesky factor refined in double precision (the
+  residual ``r - (K + s2 I) alpha`` in double, to ``1e-12`` of ``r``) where
+  Gershgorin's bound on the condition number, ``max row sum / s2``, is at
+  most ``1e5`` (noisy scans: two refinement steps on the cohort's P2), and
+  from a double-precision factor where it is not (nearly noise-free scans,
+  e.g. the cohort's P6) or the refinement stalls. The kernel is formed from
+  ``|a|^2 + |b|^2 - 2 a.b`` in one buffer. Together about 1.8x faster than a
+  double-precision factor of the per-axis kernel on P2's cells, with the same
+  grid mean to ``2e-12``.
 * **Blend.** Each split at ``c`` along axis ``r`` hands the two children the
   weights ``S((x_r - c) / 2 delta + 1/2)`` and ``1 - S(...)`` of its own
   weight, with ``S(t) = 3t^2 - 2t^3`` on ``[0, 1]`` and ``delta = overlap``
@@ -53,7 +63,7 @@ on average 0.06% and 0.001% of the pseudo-observation offset apart.
 from collections import OrderedDict
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, solve_triangular
+from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 from scipy.linalg.blas import dsyrk
 from scipy.spatial import cKDTree
 
@@ -63,6 +73,64 @@ __all__ = ["LocalScanField", "scan_field"]
 
 # elements of one cross-kernel chunk (sites x observations)
 _CHUNK_ELEMENTS = 2_000_000
+
+
+def _se_expanded(x1, x2, length_scales, scale=1.0):
+    """``scale * exp(-|x1_i - x2_j|^2 / 2)`` in length-scale units, in one buffer.
+
+    The squared distance as ``|a|^2 + |b|^2 - 2 a.b`` (one matrix product, the
+    exponential in place): about 4x faster than per-axis differences at 2,000
+    points, with an absolute error of the order of ``1e-13`` (the cancellation
+    in ``|a|^2 + |b|^2 - 2 a.b``), far below the jitter of the factorisations.
+    """
+    a = x1 / length_scales
+    b = x2 / length_scales
+    out = a @ b.T
+    out -= 0.5 * np.einsum("ij,ij->i", a, a)[:, None]
+    out -= 0.5 * np.einsum("ij,ij->i", b, b)[None, :]
+    np.minimum(out, 0.0, out=out)
+    np.exp(out, out=out)
+    if scale != 1.0:
+        out *= scale
+    return out
+
+
+# single-precision factors are used up to this bound on the condition number:
+# each refinement step then contracts the error by about 1e5 * 6e-8 = 6e-3
+_MAX_SINGLE_CONDITION = 1e5
+
+
+def _refined_solve(k, rhs, eigenvalue_floor, rtol=1e-12, max_refinements=6):
+    """``k^-1 rhs`` for SPD ``k`` with non-negative entries (a kernel matrix).
+
+    Mixed-precision iterative refinement: the factorisation in single precision
+    (about 1.6x faster than double at n = 2,000), then corrections
+    ``x += L32^-T L32^-1 (rhs - k x)`` with the residual in double precision
+    until it is below ``rtol`` times ``rhs``; each step contracts the error by
+    about ``cond(k) * 6e-8``. Used where the bound ``max row sum / floor`` on the
+    condition number (Gershgorin's bound on the largest eigenvalue over
+    ``eigenvalue_floor``, e.g. the noise variance under a PSD kernel) is at most
+    ``_MAX_SINGLE_CONDITION``; otherwise, or when the single-precision factor
+    fails or the refinement stalls, a double-precision factorisation. The
+    result is a double-precision solve in every case. ``k`` is not modified.
+    """
+    # the entries of a kernel matrix are non-negative: row sums bound the norm
+    condition_bound = float(np.max(k.sum(axis=1))) / eigenvalue_floor
+    if condition_bound <= _MAX_SINGLE_CONDITION:
+        scale = max(float(np.max(np.abs(rhs))), np.finfo(float).tiny)
+        chol32, info = lapack.spotrf(
+            k.astype(np.float32), lower=1, clean=0, overwrite_a=1
+        )
+        x = np.zeros_like(rhs)
+        residual = rhs
+        for _ in range(max_refinements if info == 0 else 0):
+            step, _ = lapack.spotrs(chol32, residual.astype(np.float32), lower=1)
+            x += step
+            residual = rhs - k @ x
+            if np.max(np.abs(residual)) <= rtol * scale:
+                return x
+    chol = cholesky(k, lower=True, check_finite=False)
+    return cho_solve((chol, True), rhs, check_finite=False)
 
 
 def _smoothstep(t):
@@ -322,8 +390,9 @@ class LocalScanField:
                 if m == 0 or not (cheaper or n_cell > 2 * self.max_inducing):
                     cell.centres = None
             if n_cell and cell.centres is None:
-                chol = self._factor(cell.idx)
-                cell.alpha = cho_solve((chol, True), resid[cell.idx])
+                cell.alpha = _refined_solve(
+                    self._kernel(cell.idx), resid[cell.idx], self._noise_variance()
+                )
             elif n_cell:
                 chol_a, rhs, _ = self._inducing_factors(cell, resid[cell.idx])
                 cell.alpha = cho_solve((chol_a, True), rhs)
@@ -338,14 +407,24 @@ class LocalScanField:
 
     # ---- helpers ------------------------------------------------------- #
 
+    def _noise_variance(self):
+        """``sigma_eps^2 + 1e-8 sigma_f^2``: the diagonal added to the kernel."""
+        return self.noise_std**2 + 1e-8 * self.signal_std**2
+
+    def _kernel(self, idx):
+        """``K + (sigma_eps^2 + 1e-8 sigma_f^2) I`` on the observations ``idx``."""
+        x = self.x[idx]
+        k = _se_expanded(x, x, self.length_scales, self.signal_std**2)
+        k.reshape(-1)[:: len(idx) + 1] += self._noise_variance()
+        return k
+
     def _factor(self, idx):
-        """Lower Cholesky factor of ``K + (sigma_eps^2 + 1e-8 sigma_f^2) I`` on ``idx``."""
+        """Lower Cholesky factor of :meth:`_kernel` on ``idx``."""
         if len(idx) == 0:
             return np.zeros((0, 0))
-        sf2 = self.signal_std**2
-        k = sf2 * _se(self.x[idx], self.x[idx], self.length_scales)
-        k[np.diag_indices_from(k)] += self.noise_std**2 + 1e-8 * sf2
-        return cholesky(k, lower=True, overwrite_a=True, check_finite=False)
+        return cholesky(
+            self._kernel(idx), lower=True, overwrite_a=True, check_finite=False
+        )
 
     def _inducing_points(self, zc, cell):
         """Tensor grid (unit coordinates) over the cell's observations, pruned.
@@ -379,16 +458,16 @@ class LocalScanField:
         (None without ``resid``) and, with ``with_kuu``, the factor of ``K_uu``.
         """
         sf2 = self.signal_std**2
-        s2 = self.noise_std**2 + 1e-8 * sf2
+        s2 = self._noise_variance()
         u, xo = cell.centres, self.x[cell.idx]
         m = len(u)
-        kuu = sf2 * _se(u, u, self.length_scales)
+        kuu = _se_expanded(u, u, self.length_scales, sf2)
         kuu[np.diag_indices_from(kuu)] += 1e-6 * sf2
         a = np.asfortranarray(s2 * kuu)
         rhs = np.zeros(m) if resid is not None else None
         step = max(1, _CHUNK_ELEMENTS // m)
         for start in range(0, len(xo), step):
-            kuf = sf2 * _se(u, xo[start : start + step], self.length_scales)
+            kuf = _se_expanded(u, xo[start : start + step], self.length_scales, sf2)
             # A += K_uc K_cu on the lower triangle (half the flops of a GEMM;
             # the Cholesky factorisation reads only that triangle)
             a = dsyrk(1.0, kuf, beta=1.0, c=a, lower=1, overwrite_c=1)
@@ -560,7 +639,7 @@ class LocalScanField:
                 chol, chol_a = self._cached_factor(best)
                 p = solve_triangular(chol, kstar.T, lower=True, check_finite=False)
                 q = solve_triangular(chol_a, kstar.T, lower=True, check_finite=False)
-                s2 = self.noise_std**2 + 1e-8 * sf2
+                s2 = self._noise_variance()
                 cov += s2 * (q.T @ q) - p.T @ p
         return mean, cov + eye, prior + eye
 
