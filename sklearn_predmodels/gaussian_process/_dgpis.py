@@ -410,10 +410,10 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     defaults about 2 s; a patient of 6 scans x 2,000 points on a 40^3 grid with
     ``max_points=600`` 16 s; the seed's pipeline on the same data 49 s. With
     10,000 points per scan and ``max_points=10_000``
-    (``benchmarks/bench_dgpis_large.py``) the fit and forecast take about 20 s
-    where the length scales are long (cohort patient P1) and 84-89 s where they
-    are short (P2: 67 exact cells per scan; 73 s with ``n_jobs=2``), more
-    accurate than ``max_points=600`` on both.
+    (``benchmarks/bench_dgpis_large.py``) the fit and forecast take 11-52 s on
+    8 simulated patients with ``n_jobs=2`` (12-66 s with ``n_jobs=None``), the
+    longest where the length scales are short (cohort P2 and P6: 50-75 exact
+    cells per scan), and are more accurate than ``max_points=600`` on all 8.
 
     References
     ----------
