@@ -305,9 +305,9 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
     rows in all, a second on every block with priors from a sequential pass
     at the first round's optimum, where the blocked and sequential
     likelihoods agree (tested to 1e-12 relative). The estimate is linear in
-    the steps: 1e5 steps in 14 s against 134 s for the sequential search, 1e6
-    steps in 49-60 s, measured on 2 cores at load average 10-12
-    (``benchmarks/bench_kalman.py --long``). The extended RTS smoother solves its
+    the steps: 1e5 steps in 5.5 s against 58 s for the sequential search, 1e6
+    steps in 21-25 s on 2 quiet cores (49-60 s at load average 10-12;
+    ``benchmarks/bench_kalman.py --long``). The extended RTS smoother solves its
     affine backward recursions in blocks of about ``sqrt(n)`` rows, also
     linear.
 
