@@ -551,12 +551,7 @@ class LocalScanField:
             for start in range(0, len(rows), step):
                 r = rows[start : start + step]
                 zr = z[r]
-                d2 = (
-                    np.sum(zr**2, axis=1)[:, None]
-                    + np.sum(zc**2, axis=1)[None, :]
-                    - 2.0 * zr @ zc.T
-                )
-                kx = sf2 * np.exp(-0.5 * np.maximum(d2, 0.0))
+                kx = _se_expanded(zr, zc, 1.0, sf2)  # z: length-scale units
                 ka = kx * cell.alpha
                 m = ka.sum(axis=1)
                 if not return_grad:
