@@ -8,12 +8,12 @@ from sklearn.base import (
     BaseEstimator,
     ClassNamePrefixFeaturesOutMixin,
     TransformerMixin,
-    _fit_context,
 )
 from sklearn.utils import check_array
 from sklearn.utils._param_validation import Interval, RealNotInt
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._fit import fit_context
 from ..utils._repr import DocLinkMixin
 
 
@@ -263,7 +263,7 @@ class WhiteningSVD(
         """
         return self._fit(X)
 
-    @_fit_context(prefer_skip_nested_validation=True)
+    @fit_context(prefer_skip_nested_validation=True)
     def _fit(self, X):
         X = validate_data(self, X, dtype=[np.float64, np.float32])
         if X.shape[0] < 2:

@@ -4,7 +4,7 @@ from numbers import Integral
 
 import numpy as np
 from joblib import Parallel, delayed
-from sklearn.base import BaseEstimator, MetaEstimatorMixin, _fit_context, clone
+from sklearn.base import BaseEstimator, MetaEstimatorMixin, clone
 from sklearn.feature_selection import SelectorMixin
 from sklearn.model_selection import ShuffleSplit, check_cv
 from sklearn.utils import check_random_state, get_tags
@@ -13,6 +13,7 @@ from sklearn.utils.metaestimators import available_if
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
 from ..metrics._localization import localization_rmse
+from ..utils._fit import fit_context
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 
@@ -312,7 +313,7 @@ class BackwardElimination(
             folds.append((X[train], y[train], X[val], y[val]))
         return folds, False
 
-    @_fit_context(
+    @fit_context(
         # the wrapped estimator is validated when it is fitted
         prefer_skip_nested_validation=False
     )

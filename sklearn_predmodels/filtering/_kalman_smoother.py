@@ -6,12 +6,13 @@ from numbers import Integral, Real
 
 import numpy as np
 from scipy.optimize import least_squares, minimize
-from sklearn.base import BaseEstimator, RegressorMixin, _fit_context, clone
+from sklearn.base import BaseEstimator, RegressorMixin, clone
 from sklearn.model_selection import KFold, cross_val_predict
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._fit import fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
@@ -737,7 +738,7 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         )
         return res2, res1.nfev + res2.nfev + 2
 
-    @_fit_context(prefer_skip_nested_validation=False)
+    @fit_context(prefer_skip_nested_validation=False)
     def fit(self, X, y=None):
         """Fit the localizer (composed mode) and the noise levels.
 

@@ -7,13 +7,14 @@ from numbers import Integral, Real
 import numpy as np
 from joblib import Parallel, delayed
 from scipy.spatial import cKDTree
-from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..filtering._linear_gaussian import em_block, em_diagonal, kalman_smooth_diagonal
+from ..utils._fit import fit_context
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ._dgpis_field import ScanFields, median_spacing, signed_observations
@@ -84,7 +85,7 @@ def _warn_at_bounds(theta, log_bounds, n_dims):
                     f"(log value {value:.3g}); the likelihood optimum lies beyond "
                     f"it. Widen {bname}.",
                     ConvergenceWarning,
-                    stacklevel=4,
+                    stacklevel=5,
                 )
 
 
@@ -586,7 +587,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 f"prior_mean must be finite or None, got {self.prior_mean!r}."
             )
 
-    @_fit_context(prefer_skip_nested_validation=True)
+    @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y=None):
         """Fit the GP, reconstruct the field at each scan and fit the growth model.
 

@@ -7,12 +7,13 @@ import warnings
 from numbers import Integral, Real
 
 import numpy as np
-from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._fit import fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
@@ -503,7 +504,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.column_stack([a.ravel() for a in mesh]), axes
 
-    @_fit_context(prefer_skip_nested_validation=True)
+    @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y):
         """Learn one GP map per feature (seed Algorithm 1, steps 3-4).
 
@@ -659,7 +660,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
                 f"{int(np.sum(~converged))} of {m} GP fits did not reach tol={self.tol} in "
                 f"max_iter={self.max_iter} iterations.",
                 ConvergenceWarning,
-                stacklevel=3,
+                stacklevel=4,
             )
         report(
             f"hyperparameter search: {int(converged.sum())} of {m} GPs converged, "

@@ -3,13 +3,14 @@
 from numbers import Integral, Real
 
 import numpy as np
-from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.linear_model import MultiTaskLasso, enet_path
 from sklearn.model_selection import ShuffleSplit, check_cv
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_array, check_is_fitted, validate_data
 
+from ..utils._fit import fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
@@ -347,7 +348,7 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         model.fit(Xs, Ys)
         return model.coef_, int(model.n_iter_)
 
-    @_fit_context(prefer_skip_nested_validation=True)
+    @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y, *, X_val=None, y_val=None):
         """Fit (3.6), choosing ``alpha`` on validation data when it is None.
 

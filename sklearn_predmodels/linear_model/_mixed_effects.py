@@ -25,11 +25,12 @@ import numpy as np
 import scipy.optimize
 import scipy.sparse
 import scipy.special
-from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._fit import fit_context
 from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
 from ._growth_increments import (
@@ -691,7 +692,7 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
         return groups, X[:, 0], X[:, 1:]
 
     # --------------------------------------------------------------------- fit
-    @_fit_context(prefer_skip_nested_validation=True)
+    @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y, groups=None):
         """Fit the fixed effects, ``Sigma_b`` and ``sigma_w^2`` by (RE)ML.
 
@@ -797,7 +798,7 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
             warnings.warn(
                 f"MixedEffectsGrowth did not converge: {fit['message']}",
                 ConvergenceWarning,
-                stacklevel=3,
+                stacklevel=4,
             )
         return fit
 

@@ -5,11 +5,12 @@ import time
 from numbers import Integral, Real
 
 import numpy as np
-from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._fit import fit_context
 from ..utils._repr import DocLinkMixin
 from . import _dbn_torch as _dt
 from ._progress import log_progress, verbose_logging
@@ -102,6 +103,22 @@ def _reject_bools(estimator):
         raise TypeError(
             f"hidden_layer_sizes must contain positive ints, not bools; got {sizes!r}."
         )
+
+
+def _interrupted(history, first, epochs, early):
+    """Whether skorch's training loop ended on an interrupt, not by finishing.
+
+    skorch stops on ``KeyboardInterrupt`` from anywhere in the loop, including
+    its ``EarlyStopping`` callback. The loop was interrupted when the last
+    epoch's row is incomplete, or when fewer than ``epochs`` epochs ran and
+    early stopping had not used up its patience.
+    """
+    ran = len(history) - first
+    if ran and "train_loss" not in history[-1]:
+        return True
+    if ran >= epochs:
+        return False
+    return early is None or getattr(early, "misses_", 0) < early.patience
 
 
 class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
@@ -479,6 +496,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         return cpu, _dt.make_generator(torch, seed + 1, device)
 
     # ------------------------------------------------------------------ API
+    @fit_context(prefer_skip_nested_validation=True)
     def pretrain_rbms(self, X, y=None):
         """Greedy layer-wise pre-training on unlabelled data only.
 
@@ -496,7 +514,6 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         -------
         self : DBNRegressor
         """
-        self._validate_params()
         _reject_bools(self)
         torch, _ = _import_deep()
         device = _check_device(torch, self.device)
@@ -521,7 +538,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 delattr(self, attr)
         return self
 
-    @_fit_context(prefer_skip_nested_validation=True)
+    @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y):
         """Pre-train (unless ``pretrain=False``) and fine-tune on ``(X, y)``.
 
@@ -536,7 +553,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         """
         return self._fit(X, y, epochs=self.max_epochs, warm=self.warm_start)
 
-    @_fit_context(prefer_skip_nested_validation=True)
+    @fit_context(prefer_skip_nested_validation=True, deep=True)
     def partial_fit(self, X, y):
         """One fine-tuning epoch on ``(X, y)``, initialising the network on first call.
 
@@ -719,6 +736,10 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             net.callbacks = [("epoch_log", _dt.epoch_log_callback(skorch, 0))]
             net.initialize_callbacks()
         ran = len(net.history) - first
+        if _interrupted(net.history, first, epochs, early):
+            # skorch's partial_fit swallows KeyboardInterrupt (its way of
+            # stopping early); a user's interrupt must abort the whole fit
+            raise KeyboardInterrupt("DBNRegressor fine-tuning was interrupted")
         log_progress(
             self.verbose,
             "[DBNRegressor] fine-tuned %d epochs in %.2f s",

@@ -6,12 +6,13 @@ from numbers import Integral, Real
 
 import numpy as np
 from scipy.stats import norm
-from sklearn.base import BaseEstimator, RegressorMixin, _fit_context, clone
+from sklearn.base import BaseEstimator, RegressorMixin, clone
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._fit import fit_context
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ._mdc_scale import _LogGrowthRidge
@@ -549,7 +550,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         return shape + w * self._network_output(shape_in) if w > 0 else shape
 
     # ------------------------------------------------------------------ API
-    @_fit_context(prefer_skip_nested_validation=False)
+    @fit_context(prefer_skip_nested_validation=False)
     def fit(self, X, y):
         """Fit the scale and shape models on windows ``X`` and next curves ``y``.
 

@@ -7,10 +7,11 @@ import numpy as np
 from scipy import linalg, stats
 from scipy.linalg import blas, lapack
 from scipy.special import logsumexp
-from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..utils._fit import fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
@@ -632,7 +633,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     # fit / predict                                                        #
     # ------------------------------------------------------------------ #
 
-    @_fit_context(prefer_skip_nested_validation=True)
+    @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y):
         """Fit the expansion coefficients.
 
@@ -684,7 +685,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
                     "coefficients are used. Fit at collocation_points() or give at "
                     "least as many well-spread samples as terms.",
                     UnderdeterminedFitWarning,
-                    stacklevel=3,  # past sklearn's _fit_context wrapper
+                    stacklevel=4,  # past the fit_context wrapper
                 )
             method = "least_squares"
         report(f"coefficients by {method.replace('_', ' ')}")
