@@ -9,12 +9,12 @@ from sklearn.base import (
     ClassNamePrefixFeaturesOutMixin,
     TransformerMixin,
 )
-from sklearn.utils import check_array
 from sklearn.utils._param_validation import Interval, RealNotInt
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import check_array, validate_data
 
 
 def _thin_svd(centred):

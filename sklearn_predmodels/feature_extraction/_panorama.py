@@ -10,16 +10,13 @@ from joblib import Parallel, delayed, effective_n_jobs
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import (
-    _check_feature_names_in,
-    check_is_fitted,
-    validate_data,
-)
+from sklearn.utils.validation import _check_feature_names_in, check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import validate_data
 from ._steerable_pyramid import _analysis, check_pyramid_memory
 from ._unwrap import _as_int, _check_geometry, _check_shape2, _unwrap_maps
 

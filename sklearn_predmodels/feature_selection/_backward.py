@@ -10,12 +10,13 @@ from sklearn.model_selection import ShuffleSplit, check_cv
 from sklearn.utils import check_random_state, get_tags
 from sklearn.utils._param_validation import HasMethods, Interval, RealNotInt, StrOptions
 from sklearn.utils.metaestimators import available_if
-from sklearn.utils.validation import check_array, check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ..metrics._localization import localization_rmse
 from ..utils._fit import fit_context
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import check_array, validate_data
 
 # scratch memory for one block of candidate log-likelihood maps
 _BLOCK_BYTES = 64 * 2**20
@@ -466,6 +467,22 @@ class BackwardElimination(
     def _get_support_mask(self):
         check_is_fitted(self)
         return self.support_
+
+    def transform(self, X):
+        """Keep the selected columns of ``X``.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, `n_features_in_`)
+
+        Returns
+        -------
+        X_selected : ndarray of shape (n_samples, n_selected)
+            Validated like the input of ``fit`` (finite unless the wrapped
+            estimator allows NaN; dates refused; float16 widened).
+        """
+        check_is_fitted(self)
+        return self._selected(X)
 
     def _estimator_has(attr):
         def check(self):

@@ -11,12 +11,13 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ..filtering._linear_gaussian import em_block, em_diagonal, kalman_smooth_diagonal
 from ..utils._fit import fit_context
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import validate_data
 from ._dgpis_field import ScanFields, median_spacing, signed_observations
 from ._dgpis_growth import drift_statistics, shrunk_growth_rate
 from ._dgpis_local_field import scan_field

@@ -11,12 +11,13 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import validate_data
 from ._gp_field_starts import (
     default_start,
     needs_screened_start,

@@ -8,12 +8,13 @@ from sklearn.linear_model import MultiTaskLasso, enet_path
 from sklearn.model_selection import ShuffleSplit, check_cv
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval
-from sklearn.utils.validation import check_array, check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import check_array, validate_data
 
 __all__ = ["GroupLassoLocalizer"]
 

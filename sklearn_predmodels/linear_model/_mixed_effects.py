@@ -28,11 +28,12 @@ import scipy.special
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import validate_data
 from ._growth_increments import (
     conditional_columns,
     last_before,

@@ -8,10 +8,11 @@ import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import validate_data
 from . import _dbn_torch as _dt
 from ._progress import log_progress, verbose_logging
 from ._rbm_torch import pretrain_stack

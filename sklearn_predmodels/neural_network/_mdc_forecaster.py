@@ -10,11 +10,12 @@ from sklearn.base import BaseEstimator, RegressorMixin, clone
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
+from ..utils._validation import validate_data
 from ._mdc_scale import _LogGrowthRidge
 
 # fewest held-out windows (and fewest left to train on) for the calibration split
