@@ -40,7 +40,7 @@ def _global_state():
     package = logging.getLogger("sklearn_predmodels")
     root = logging.getLogger()
     return {
-        "rng": np.random.get_state()[1].tobytes() + bytes(np.random.get_state()[2]),
+        "rng": repr(np.random.get_state()),  # noqa: NPY002 (the state under test)
         "blas": {info["filepath"]: info["num_threads"] for info in threadpool_info()},
         "logging": (
             root.level,
@@ -57,7 +57,7 @@ def _global_state():
 @pytest.mark.parametrize("cls", CLASSES, ids=IDS)
 def test_fit_and_predict_leave_global_state_unchanged(cls):
     X, y = get_spec(cls).make_data(0)
-    np.random.seed(1)
+    np.random.seed(1)  # noqa: NPY002 (the state under test)
     before = _global_state()
     estimator = _instance(cls).fit(X, y)
     _outputs(estimator, X)
