@@ -453,9 +453,15 @@ def test_lazy_hessian_gives_the_same_fit_with_fewer_hessians(monkeypatch):
     x, f, n_iter_eager, _ = batched_minimize(
         fun, theta0[0], lower, upper, ftol=1e-10, value=value
     )
-    np.testing.assert_allclose(theta, x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(lml, -f, rtol=1e-14)
-    np.testing.assert_array_equal(n_iter, n_iter_eager)
+    # The two runs evaluate the same likelihood by different BLAS calls (batched
+    # vs per row), so their iterates agree to rounding, not bit for bit; both
+    # stop when the relative decrease falls below ftol = 1e-10. The optimum's
+    # value is fixed by that rule to ~ftol |f|; at a Newton optimum with
+    # Hessian eigenvalues >= ~1 the parameters to ~sqrt(ftol |f|).
+    np.testing.assert_allclose(lml, -f, rtol=10 * 1e-10)
+    np.testing.assert_allclose(theta, x, rtol=0, atol=np.sqrt(1e-10 * np.abs(f).max()))
+    # rounding can move a stop by one iteration, never more on these problems
+    assert np.all(np.abs(np.asarray(n_iter) - np.asarray(n_iter_eager)) <= 1)
     assert np.all(converged)
     # at least the last Hessian of every problem is saved
     assert lazy_calls <= eager["count"] - Z.shape[1]
