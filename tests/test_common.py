@@ -18,7 +18,7 @@ from sklearn.utils import estimator_checks as ec
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
 import sklearn_predmodels
-from sklearn_predmodels.utils import all_estimators
+from sklearn_predmodels.utils import all_estimators, expected_failed_checks
 from sklearn_predmodels.utils._discovery import _estimators_defined_in_modules
 from sklearn_predmodels.utils._test_common import get_spec
 
@@ -73,14 +73,14 @@ def test_all_estimators_type_filter():
 
 @parametrize_with_checks(
     INSTANCES,
-    expected_failed_checks=lambda est: get_spec(est).expected_failed_checks,
+    expected_failed_checks=expected_failed_checks,
 )
 def test_sklearn_compatible_estimator(estimator, check):
     check(estimator)
 
 
 def _xfail_if_expected(estimator, check_name):
-    reason = get_spec(estimator).expected_failed_checks.get(check_name)
+    reason = expected_failed_checks(estimator).get(check_name)
     if reason is not None:
         pytest.xfail(reason)
 
@@ -198,3 +198,17 @@ def test_html_repr_links_to_the_api_page(estimator):
     api = (sklearn_predmodels.__path__[0] + "/../docs/api.rst").replace("\\", "/")
     with open(api) as fh:
         assert f"   {cls.__name__}\n" in fh.read()
+
+
+def test_check_estimator_passes_with_the_public_expected_failures():
+    """What a user runs: ``check_estimator`` on the default constructor."""
+    from sklearn_predmodels.filtering import KalmanSmoother
+
+    estimator = KalmanSmoother()
+    reasons = expected_failed_checks(estimator)
+    results = ec.check_estimator(
+        estimator, expected_failed_checks=reasons, on_fail=None
+    )
+    assert not [r["check_name"] for r in results if r["status"] == "failed"]
+    assert {r["check_name"] for r in results if r["status"] == "xfail"} <= set(reasons)
+    assert all(isinstance(reason, str) and reason for reason in reasons.values())

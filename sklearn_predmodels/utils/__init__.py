@@ -6,6 +6,7 @@ __getattr__, __dir__, __all__ = attach(
     __name__,
     submod_attrs={
         "_discovery": ["all_estimators"],
+        "_estimator_checks": ["expected_failed_checks"],
         "_memory": [
             "MemoryBudgetError",
             "check_memory",
