@@ -16,6 +16,7 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # a MathJax copy in _static: no CDN
     "sphinx.ext.viewcode",
     "numpydoc",
     "myst_parser",
