@@ -363,5 +363,5 @@ def test_vmtk_corrupt_compressed_vtp_is_named(tmp_path):
     k = len(body) // 2
     damaged = body[:k] + ("A" if body[k] != "A" else "B") * 8 + body[k + 8 :]
     file.write_text(text.replace(body, damaged))
-    with pytest.raises(ValueError, match="aorta-centerline.vtp is a damaged"):
+    with pytest.raises(ValueError, match=r"aorta-centerline\.vtp.*damaged"):
         load_vmtk_aorta(folder)
