@@ -110,12 +110,20 @@ def test_growth_parameters_out_of_range_are_rejected():
 
 
 def test_far_future_scan_times_raise_before_allocating():
-    """A 100-year scan (typical growth: a 12 m aneurysm): the grid is refused first."""
+    """A 100-year scan (a 2 m aneurysm for this seed): the surfaces are refused first."""
     from sklearn_predmodels.datasets._aaa_scans import _parametric_grid_bytes
-    from sklearn_predmodels.utils import MemoryBudgetError
+    from sklearn_predmodels.utils import MemoryBudgetError, memory_budget
 
-    with pytest.raises(MemoryBudgetError, match="parametric surface grid"):
+    with (
+        memory_budget(10**9),
+        pytest.raises(
+            MemoryBudgetError, match=r"parametric surfaces of 2 scans.*scan time 100 y"
+        ),
+    ):
         make_aaa_scans(scan_times=[0, 100], n_points=100, random_state=0)
+    # centuries overflow the MASS model's diameter: a clear error, whatever the budget
+    with memory_budget(None), pytest.raises(ValueError, match="scan_times up to 1e"):
+        make_aaa_scans(scan_times=[0, 1e5], n_points=100, random_state=0)
     # the estimate for an ordinary 50 mm aneurysm is small (tens of MB)
     assert _parametric_grid_bytes(50.0, 1.5) < 2e8
 

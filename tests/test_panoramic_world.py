@@ -161,8 +161,9 @@ def test_bad_arguments(kwargs, error):
 )
 def test_bad_arguments_are_named(kwargs, error, match):
     # each used to pass silently, or fail with a numpy / OpenCV / MemoryError
+    sites = {} if kwargs.get("layout") == "route" else {"grid_shape": (2, 2)}
     with pytest.raises(error, match=match):
-        make_panoramic_world(**{"image_size": 32, "grid_shape": (2, 2), **kwargs})
+        make_panoramic_world(**{"image_size": 32, **sites, **kwargs})
 
 
 def test_a_room_of_tens_of_metres_still_renders():

@@ -7,13 +7,14 @@ patient random effects; the surface is either a parametric infrarenal aorta
 """
 
 import json
-from numbers import Integral, Real
+import math
 from pathlib import Path
 
 import numpy as np
 from sklearn.utils import Bunch, check_random_state
 
 from ..utils._memory import check_memory
+from ._mdc_growth import _check_array, _check_random_state, _check_scalar
 
 __all__ = ["make_aaa_scans", "make_aaa_cohort", "MASS_GROWTH_MEN", "SEED_SCAN_TIMES"]
 
@@ -58,9 +59,11 @@ def _growth_parameters(growth_parameters):
     if missing:
         raise ValueError(f"growth_parameters lacks {sorted(missing)}.")
     out = dict(MASS_GROWTH_MEN)
-    out.update({k: float(growth_parameters[k]) for k in out if k in growth_parameters})
-    if not all(np.isfinite(v) for v in out.values()):
-        raise ValueError("growth_parameters must be finite numbers.")
+    for key in out:
+        if key in growth_parameters:
+            out[key] = _check_scalar(
+                growth_parameters[key], f"growth_parameters[{key!r}]"
+            )
     for key in ("sigma0", "sigma1", "sigmaW"):
         if out[key] < 0:
             raise ValueError(
@@ -72,6 +75,12 @@ def _growth_parameters(growth_parameters):
             f"growth_parameters['rho'] is a correlation, must lie in [-1, 1]; "
             f"got {out['rho']}."
         )
+    for key in ("sigma0", "sigma1"):
+        if not out[key] < 1e150:  # its square, a covariance, in the float range
+            raise ValueError(
+                f"growth_parameters[{key!r}] = {out[key]} is a standard deviation of a "
+                "log-diameter: its square leaves the float range."
+            )
     return out
 
 
@@ -85,16 +94,131 @@ def _diameters(params, effects, times, growth_scale=1.0):
     """Maximal diameter in mm at ``times`` (years) from the MASS model (no eps)."""
     b0, b1 = effects
     slope = growth_scale * (params["beta1_per_year"] + b1)
-    log_d = params["beta0"] + b0 + slope * np.asarray(times)
-    return 10.0 * np.exp(log_d)
+    with np.errstate(over="ignore", invalid="ignore"):
+        log_d = params["beta0"] + b0 + slope * np.asarray(times)
+        return 10.0 * np.exp(log_d)
+
+
+# the geometry of the parametric aorta (mm): trunk radius, top, bulge centre and
+# width; iliac radius and the z of their caps
+_R_TRUNK, _Z_TOP, _Z_BULGE, _BULGE_WIDTH = 10.0, 105.0, 55.0, 18.0
+_R_ILIAC, _Z_ILIAC = 6.0, -50.0
+# cells of the float64 work blocks of the implicit function
+_BLOCK_CELLS = 2**20
+
+
+def _parametric_axes(max_diameter, resolution):
+    """The x (= y) and z grid axes of :func:`_parametric_mesh`."""
+    half = max(max_diameter / 2.0, 40.0) + 6.0
+    xs = np.arange(-half, half + resolution, resolution)
+    zs = np.arange(_Z_ILIAC - 2 * resolution, _Z_TOP + 2.5 * resolution, resolution)
+    return xs, zs
+
+
+def _grid_cells(diameters, resolution):
+    """Cells of the grids of :func:`_parametric_mesh` (float arrays, per diameter)."""
+    half = np.maximum(np.asarray(diameters, dtype=float) / 2.0, 40.0) + 6.0
+    n_xy = np.floor(2.0 * half / resolution) + 2.0
+    n_z = math.floor((_Z_TOP - _Z_ILIAC + 4.5 * resolution) / resolution) + 1.0
+    return n_xy, n_z
+
+
+def _trunk_radius(zs, max_diameter):
+    bulge = np.maximum(np.asarray(max_diameter) / 2.0 - _R_TRUNK, 0.0)
+    radius = _R_TRUNK + bulge * np.exp(-0.5 * ((zs - _Z_BULGE) / _BULGE_WIDTH) ** 2)
+    # the trunk ends at the bifurcation (z = 0), tapering over 15 mm into the
+    # iliac arteries: a trunk continued down to the iliac caps leaves a crevice
+    # of 0-3 mm between it and each iliac, finer than the point noise resolves
+    return radius * np.clip(1.0 + zs / 15.0, 0.0, 1.0)
+
+
+def _surface_areas(diameters):
+    """Areas (mm^2) of the parametric surfaces: the trunk, two iliacs and the caps."""
+    zs = np.linspace(0.0, _Z_TOP, 421)
+    r = _trunk_radius(zs, np.asarray(diameters, dtype=float)[:, None])
+    dz = zs[1] - zs[0]
+    # the lateral area of the surface of revolution, by the midpoint rule
+    mid = 0.5 * (r[:, 1:] + r[:, :-1])
+    slope = np.diff(r, axis=1) / dz
+    trunk = np.sum(2 * np.pi * mid * np.sqrt(1.0 + slope**2), axis=1) * dz
+    iliacs = 2 * 2 * np.pi * _R_ILIAC * math.hypot(25.0, 60.0)
+    return trunk + iliacs + np.pi * (_R_TRUNK**2 + 2 * _R_ILIAC**2)
+
+
+# bytes per cell of the grid: the float32 implicit function marching cubes reads;
+# per cell of a work block: two float64 arrays; per face of a mesh: what it keeps
+# (vertices, faces and trimesh's caches) once its points are sampled, and the
+# transient arrays of marching cubes and trimesh's processing; faces per mm^2 of
+# surface at a resolution of 1 mm (marching cubes' triangles). Measured with
+# tracemalloc (numpy's allocations).
+_BYTES_PER_CELL = 4.0
+_BYTES_PER_BLOCK_CELL = 16.0
+_BYTES_PER_FACE_KEPT = 140.0
+_BYTES_PER_FACE_BUILT = 60.0
+_FACES_PER_AREA = 2.8
+
+
+def _surface_bytes(diameters, resolution):
+    """Per diameter: the peak bytes of building one surface (its grid, then its
+    mesh, the larger) and the bytes the mesh keeps."""
+    n_xy, n_z = _grid_cells(diameters, resolution)
+    cells = n_xy * n_xy * n_z
+    block = np.minimum(cells, np.maximum(_BLOCK_CELLS, n_xy * n_z))
+    faces = _FACES_PER_AREA * _surface_areas(diameters) / resolution**2
+    peak = np.maximum(
+        _BYTES_PER_CELL * cells + _BYTES_PER_BLOCK_CELL * block,
+        (_BYTES_PER_FACE_KEPT + _BYTES_PER_FACE_BUILT) * faces,
+    )
+    return peak, _BYTES_PER_FACE_KEPT * faces
 
 
 def _parametric_grid_bytes(max_diameter, resolution):
-    """Bytes of the work arrays of :func:`_parametric_mesh` (about 12 float64 grids)."""
-    half = max(max_diameter / 2.0, 40.0) + 6.0
-    n_xy = 2.0 * half / resolution + 2.0
-    n_z = (105.0 + 50.0) / resolution + 6.0
-    return 12.0 * 8.0 * n_xy * n_xy * n_z
+    """Peak bytes of one parametric surface: its grid, then its mesh, the larger."""
+    return float(_surface_bytes([max_diameter], resolution)[0][0])
+
+
+def _parametric_bytes(diameters, resolution):
+    """Peak bytes of the parametric surfaces of all scans, built one after another,
+    and the bytes their meshes keep.
+
+    The meshes already built are kept while the next one's grid is computed.
+    """
+    peaks, kept = _surface_bytes(diameters, resolution)
+    return float(np.sum(kept) + np.max(peaks - kept)), float(np.sum(kept))
+
+
+def _parametric_field(max_diameter, resolution):
+    """The implicit function of the parametric aorta on its grid (float32, < 0 inside).
+
+    The trunk's radius depends on z only and each iliac's distance on its
+    projection in the (x, z) plane, so the 3-D grid is computed from 1-D and 2-D
+    pieces in float64 blocks of x-slices and stored in float32 (what marching
+    cubes reads).
+    """
+    xs, zs = _parametric_axes(max_diameter, resolution)
+    radius = _trunk_radius(zs, max_diameter)
+    cap = np.maximum(_Z_ILIAC - zs, zs - _Z_TOP)  # flat caps: a closed surface
+    y2 = xs**2
+    field = np.empty((xs.size, xs.size, zs.size), dtype=np.float32)
+    rows = max(_BLOCK_CELLS // (xs.size * zs.size), 1)
+    for start in range(0, xs.size, rows):
+        x = xs[start : start + rows, None]  # (b, 1)
+        f = np.sqrt(x[:, :, None] ** 2 + y2[None, :, None]) - radius
+        for side in (-1.0, 1.0):
+            end = np.array([side * 25.0, 0.0, _Z_ILIAC - 10.0])
+            # distance to the segment from the origin to `end` (y-component 0)
+            t = np.clip((x * end[0] + zs * end[2]) / (end @ end), 0.0, 1.0)  # (b, nz)
+            dx2 = (x - t * end[0]) ** 2
+            dz2 = (zs - t * end[2]) ** 2
+            d = dx2[:, None, :] + y2[None, :, None]
+            d += dz2[:, None, :]
+            np.sqrt(d, out=d)
+            d -= _R_ILIAC
+            np.minimum(f, d, out=f)
+            del d
+        np.maximum(f, cap, out=f)
+        field[start : start + rows] = f
+    return field, xs, zs
 
 
 def _parametric_mesh(max_diameter, resolution):
@@ -113,27 +237,9 @@ def _parametric_mesh(max_diameter, resolution):
         ) from exc
     import trimesh
 
-    r0, z_top, z_c, width = 10.0, 105.0, 55.0, 18.0
-    bulge = max(max_diameter / 2.0 - r0, 0.0)
-    r_il, z_il = 6.0, -50.0
-    half = max(max_diameter / 2.0, 40.0) + 6.0
-    xs = np.arange(-half, half + resolution, resolution)
-    zs = np.arange(z_il - 2 * resolution, z_top + 2.5 * resolution, resolution)
-    gx, gy, gz = np.meshgrid(xs, xs, zs, indexing="ij")
-    radius = r0 + bulge * np.exp(-0.5 * ((gz - z_c) / width) ** 2)
-    # the trunk ends at the bifurcation (z = 0), tapering over 15 mm into the
-    # iliac arteries: a trunk continued down to the iliac caps leaves a crevice
-    # of 0-3 mm between it and each iliac, finer than the point noise resolves
-    radius = radius * np.clip(1.0 + gz / 15.0, 0.0, 1.0)
-    f = np.sqrt(gx**2 + gy**2) - radius
-    for side in (-1.0, 1.0):
-        end = np.array([side * 25.0, 0.0, z_il - 10.0])
-        p = np.stack([gx, gy, gz], axis=-1)
-        s = np.clip((p @ end) / (end @ end), 0.0, 1.0)
-        d = np.linalg.norm(p - s[..., None] * end, axis=-1)
-        f = np.minimum(f, d - r_il)
-    f = np.maximum(f, np.maximum(z_il - gz, gz - z_top))  # flat caps: a closed surface
-    verts, faces, _, _ = marching_cubes(f, 0.0, spacing=(resolution,) * 3)
+    field, xs, zs = _parametric_field(max_diameter, resolution)
+    verts, faces, _, _ = marching_cubes(field, 0.0, spacing=(resolution,) * 3)
+    del field
     verts += np.array([xs[0], xs[0], zs[0]])
     return trimesh.Trimesh(verts, faces)
 
@@ -184,17 +290,59 @@ def _real_geometry(path):
 
 
 def _check_times(scan_times):
-    try:
-        times = np.asarray(scan_times, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"scan_times must be numbers (years); got {scan_times!r}."
-        ) from None
-    if times.ndim != 1 or len(times) < 1 or not np.all(np.isfinite(times)):
+    times = _check_array(scan_times, "scan_times")
+    if times.ndim != 1 or len(times) < 1:
         raise ValueError("scan_times must be a non-empty 1-D array of finite times.")
     if np.any(np.diff(times) <= 0):
         raise ValueError("scan_times must be strictly increasing.")
     return times
+
+
+# bytes per point: its (x, y, z, t) row and scan index while the scans are
+# sampled, and twice that once they are stacked; per point of the scan being
+# sampled: trimesh's work arrays and the noise. Measured with tracemalloc.
+_BYTES_PER_POINT = 40.0
+_BYTES_PER_POINT_SAMPLED = 130.0
+
+
+def _points_bytes(n_points, n_scans):
+    n_total = float(n_points) * n_scans
+    return max(
+        _BYTES_PER_POINT * n_total + _BYTES_PER_POINT_SAMPLED * float(n_points),
+        2.0 * _BYTES_PER_POINT * n_total,
+    )
+
+
+def _check_options(n_points, noise, resolution):
+    n_points = _check_scalar(n_points, "n_points", low=1, integer=True)
+    noise = _check_scalar(noise, "noise", low=0)
+    resolution = _check_scalar(resolution, "resolution", low=0, low_open=True)
+    if resolution > _R_ILIAC:
+        raise ValueError(
+            f"resolution must be at most {_R_ILIAC:g} mm, the iliac arteries' radius "
+            f"(a coarser grid misses them); got {resolution}."
+        )
+    return n_points, noise, resolution
+
+
+def _check_diameters(diameters, times, growth_scale):
+    if not np.all(np.isfinite(diameters)):
+        raise ValueError(
+            f"scan_times up to {times[-1]:.4g} years with growth_scale={growth_scale} "
+            "give a maximal diameter beyond the float range (the MASS model grows "
+            "exponentially); use scan times within a few decades (in years) or a "
+            "smaller growth_scale."
+        )
+
+
+def _scans_bytes(n_points, diameters, resolution):
+    """Peak bytes of one patient's parametric scans, and the bytes its result keeps."""
+    n_scans = len(diameters)
+    peak, kept = _parametric_bytes(diameters, resolution)
+    return (
+        _points_bytes(n_points, n_scans) + peak,
+        2.0 * _BYTES_PER_POINT * n_points * n_scans + kept,
+    )
 
 
 def make_aaa_scans(
@@ -229,7 +377,8 @@ def make_aaa_scans(
         (like ``shared/data/aaa/growth_parameters.json``). None uses the
         published values embedded in ``sklearn_predmodels.datasets.MASS_GROWTH_MEN``.
     resolution : float, default=1.5
-        Grid step (mm) of the parametric surface's marching cubes.
+        Grid step (mm) of the parametric surface's marching cubes, in (0, 6]
+        (a coarser grid misses the 6 mm iliac arteries).
     growth_scale : float, default=1.0
         Factor on the patient's log-diameter growth rate ``beta1 + b1``: 1 is
         the MASS model; larger values simulate fast-growing aneurysms (e.g.
@@ -246,6 +395,17 @@ def make_aaa_scans(
         error); ``meshes`` (the true surfaces, ``trimesh.Trimesh``);
         ``random_effects`` ``(b0, b1)``; ``growth_parameters``; ``DESCR``.
 
+    Raises
+    ------
+    TypeError
+        If ``n_points`` is not an int, a number not a real number (bools
+        included) or ``growth_parameters`` not a dict or path.
+    ValueError
+        If a number is NaN, infinite or out of range, ``scan_times`` is not
+        strictly increasing, or the diameters or points leave the float range.
+        :class:`~sklearn_predmodels.utils.MemoryBudgetError` (a ``ValueError``)
+        when the surfaces and points exceed the memory budget.
+
     Notes
     -----
     The MASS model describes the maximal diameter measured by ultrasound; its
@@ -253,10 +413,13 @@ def make_aaa_scans(
     error is the point noise).
 
     The parametric surface is built on a grid whose size grows with the
-    largest diameter (far-future scan times give huge aneurysms); its memory
-    is estimated first and a
+    largest diameter (far-future scan times give huge aneurysms), in float32
+    from separable pieces (the trunk's radius depends on z only, each iliac's
+    distance on its projection in the (x, z) plane). The memory of the grid,
+    the meshes and the points is estimated first and a
     :class:`~sklearn_predmodels.utils.MemoryBudgetError` is raised above the
-    budget of :func:`sklearn_predmodels.utils.check_memory`.
+    budget of :func:`sklearn_predmodels.utils.check_memory`; diameters beyond
+    the float range (scan times of centuries) raise a ``ValueError``.
 
     References
     ----------
@@ -273,33 +436,30 @@ def make_aaa_scans(
     True
     """
     times = _check_times(SEED_SCAN_TIMES["P1"] if scan_times is None else scan_times)
-    if isinstance(n_points, bool) or not isinstance(n_points, Integral) or n_points < 1:
-        raise ValueError(f"n_points must be a positive int; got {n_points!r}.")
+    n_points, noise, resolution = _check_options(n_points, noise, resolution)
     check_memory(
-        8.0 * 4 * float(n_points) * len(times),
+        _points_bytes(n_points, len(times)),
         f"the (n_scans * n_points, 4) point array for n_points={n_points} and "
         f"{len(times)} scans",
         "lower n_points",
     )
-    if not isinstance(noise, Real) or noise < 0:
-        raise ValueError(f"noise must be a non-negative float; got {noise!r}.")
-    if not isinstance(resolution, Real) or resolution <= 0:
-        raise ValueError(f"resolution must be positive; got {resolution!r}.")
-    if not isinstance(growth_scale, Real) or not np.isfinite(growth_scale):
-        raise ValueError(f"growth_scale must be a finite float; got {growth_scale!r}.")
-    rng = check_random_state(random_state)
+    growth_scale = _check_scalar(growth_scale, "growth_scale")
+    rng = _check_random_state(random_state)
     params = _growth_parameters(growth_parameters)
     effects = _draw_effects(params, rng)
     diameters = _diameters(params, effects, times, growth_scale)
+    _check_diameters(diameters, times, growth_scale)
 
     if isinstance(geometry, str) and geometry == "parametric":
+        largest = float(np.max(diameters))
         check_memory(
-            _parametric_grid_bytes(float(np.max(diameters)), float(resolution)),
-            f"the parametric surface grid for a {np.max(diameters):.4g} mm aneurysm "
-            f"(scan time {times[int(np.argmax(diameters))]:.4g} y, "
-            f"resolution={resolution})",
-            "use scan times within a few decades, a coarser resolution or a "
-            "smaller growth_scale",
+            _scans_bytes(n_points, diameters, resolution)[0],
+            f"the parametric surfaces of {len(times)} scans, the largest a "
+            f"{largest:.4g} mm aneurysm (scan time "
+            f"{times[int(np.argmax(diameters))]:.4g} y, resolution={resolution}), "
+            f"and their points",
+            "use scan times within a few decades, a coarser resolution, a "
+            "smaller growth_scale or fewer scans",
         )
         meshes = [_parametric_mesh(d, resolution) for d in diameters]
         descr = "parametric infrarenal aorta with a fusiform bulge"
@@ -307,6 +467,13 @@ def make_aaa_scans(
         if not Path(geometry).exists():
             raise FileNotFoundError(f"surface mesh not found: {geometry}")
         base, axis, centre, s_c, width, d_base = _real_geometry(geometry)
+        check_memory(
+            _points_bytes(n_points, len(times))
+            + _BYTES_PER_FACE_KEPT * len(base.faces) * len(times),
+            f"{len(times)} deformed copies of the {len(base.faces)}-face mesh "
+            f"{Path(geometry).name} and their points",
+            "use fewer scans or a coarser mesh",
+        )
         meshes = []
         for d in diameters:
             gain = max(d / d_base - 1.0, 0.0)
@@ -328,10 +495,21 @@ def make_aaa_scans(
 
     rows, index = [], []
     for k, (mesh, t) in enumerate(zip(meshes, times)):
+        if not np.all(np.isfinite(mesh.vertices)):
+            raise ValueError(
+                f"the surface of scan {k} (t = {t:.4g} y, diameter "
+                f"{diameters[k]:.4g} mm) is beyond the float range; use scan times "
+                "within a few decades or a smaller growth_scale."
+            )
         pts, _ = trimesh.sample.sample_surface(
             mesh, n_points, seed=int(rng.randint(np.iinfo(np.int32).max))
         )
-        pts = pts + noise * rng.standard_normal(pts.shape)
+        with np.errstate(over="ignore", invalid="ignore"):
+            pts = pts + noise * rng.standard_normal(pts.shape)
+        if not np.all(np.isfinite(pts)):
+            raise ValueError(
+                f"noise={noise} mm takes the points beyond the float range."
+            )
         rows.append(np.column_stack([pts, np.full(n_points, t)]))
         index.append(np.full(n_points, k))
     return Bunch(
@@ -366,7 +544,9 @@ def make_aaa_cohort(
     geometry, n_points, noise, growth_parameters, resolution
         As in :func:`make_aaa_scans`.
     growth_scale : float or dict of str to float, default=1.0
-        As in :func:`make_aaa_scans`, for every patient or per patient id.
+        As in :func:`make_aaa_scans`, for every patient or per patient id (ids
+        missing from the dict get 1.0; ids that ``scan_times`` lacks raise a
+        ``ValueError``).
     random_state : int, RandomState instance or None, default=None
         Seeds every patient (each draws its own random effects).
 
@@ -374,6 +554,12 @@ def make_aaa_cohort(
     -------
     cohort : dict of str to Bunch
         One :func:`make_aaa_scans` result per patient.
+
+    Notes
+    -----
+    For the parametric geometry the memory of the whole cohort (every patient's
+    surfaces and points, kept while the next one is simulated) is checked
+    against the budget before the first patient is simulated.
 
     Examples
     --------
@@ -386,8 +572,22 @@ def make_aaa_cohort(
     schedule = SEED_SCAN_TIMES if scan_times is None else scan_times
     if not isinstance(schedule, dict) or not schedule:
         raise TypeError("scan_times must be a non-empty dict of patient id to times.")
-    rng = check_random_state(random_state)
-    scales = growth_scale if isinstance(growth_scale, dict) else {}
+    rng = _check_random_state(random_state)
+    if isinstance(growth_scale, dict):
+        unknown = [pid for pid in growth_scale if pid not in schedule]
+        if unknown:
+            raise ValueError(
+                f"growth_scale names patients {unknown!r} that scan_times does not "
+                f"have (its patients: {list(schedule)!r})."
+            )
+        scales = {pid: growth_scale.get(pid, 1.0) for pid in schedule}
+    else:
+        scales = dict.fromkeys(schedule, growth_scale)
+    seeds = {pid: rng.randint(np.iinfo(np.int32).max) for pid in schedule}
+    if isinstance(geometry, str) and geometry == "parametric":
+        _check_cohort_memory(
+            schedule, scales, seeds, n_points, noise, resolution, growth_parameters
+        )
     return {
         pid: make_aaa_scans(
             times,
@@ -396,11 +596,39 @@ def make_aaa_cohort(
             noise=noise,
             growth_parameters=growth_parameters,
             resolution=resolution,
-            growth_scale=scales.get(pid, 1.0) if scales else growth_scale,
-            random_state=rng.randint(np.iinfo(np.int32).max),
+            growth_scale=scales[pid],
+            random_state=seeds[pid],
         )
         for pid, times in schedule.items()
     }
+
+
+def _check_cohort_memory(
+    schedule, scales, seeds, n_points, noise, resolution, growth_parameters
+):
+    """The memory guard for a whole parametric cohort (each patient's draws replayed).
+
+    The patients' results are kept while the next one is simulated.
+    """
+    n_points, noise, resolution = _check_options(n_points, noise, resolution)
+    params = _growth_parameters(growth_parameters)
+    peaks, kept = [], []
+    for pid, times in schedule.items():
+        times = _check_times(times)
+        scale = _check_scalar(scales[pid], "growth_scale")
+        effects = _draw_effects(params, check_random_state(seeds[pid]))
+        diameters = _diameters(params, effects, times, scale)
+        _check_diameters(diameters, times, scale)
+        peak, keep = _scans_bytes(n_points, diameters, resolution)
+        peaks.append(peak)
+        kept.append(keep)
+    n_scans = sum(len(t) for t in schedule.values())
+    check_memory(
+        sum(kept) + max(p - k for p, k in zip(peaks, kept)),
+        f"the parametric surfaces and points of {len(schedule)} patients "
+        f"({n_scans} scans, n_points={n_points})",
+        "simulate fewer patients or scans at once, or lower n_points",
+    )
 
 
 def fast_growth_scales(scan_times=None, radial_mm=3.5, random_state=None):
@@ -424,11 +652,14 @@ def fast_growth_scales(scan_times=None, radial_mm=3.5, random_state=None):
     scales : dict of str to float
     """
     schedule = SEED_SCAN_TIMES if scan_times is None else scan_times
-    rng = check_random_state(random_state)
+    if not isinstance(schedule, dict) or not schedule:
+        raise TypeError("scan_times must be a non-empty dict of patient id to times.")
+    radial_mm = _check_scalar(radial_mm, "radial_mm", low=0, low_open=True)
+    rng = _check_random_state(random_state)
     params = _growth_parameters(None)
     out = {}
     for pid, times in schedule.items():
-        times = np.asarray(times, dtype=float)
+        times = _check_times(times)
         effects = _draw_effects(
             params, check_random_state(rng.randint(np.iinfo(np.int32).max))
         )

@@ -130,16 +130,17 @@ def equilibrium_radius(x0, elastin, mu, rho_c, *, tol=1e-8, max_iter=50):
         x = x + step
         if np.max(np.abs(step) / x) < tol:
             return x
-    _warn_not_converged()
+    # user -> simulate_mdc_growth -> _simulate -> advance -> here -> the warning
+    _warn_not_converged(stacklevel=6)
     return x
 
 
-def _warn_not_converged():
+def _warn_not_converged(stacklevel):
     warnings.warn(
         "simulate_mdc_growth: the membrane equilibrium did not converge in a time "
         "step (extreme dilation?); the diameters may be inaccurate.",
         RuntimeWarning,
-        stacklevel=4,
+        stacklevel=stacklevel,
     )
 
 
@@ -198,7 +199,14 @@ def coupled_equilibrium(
 
     All rows (parameter sets) are stacked in one tridiagonal system with no coupling
     between rows, solved by LAPACK in ``O(n_sets n_sites)``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If the system is singular or leaves the float range (a wall dilated far
+        beyond what double precision resolves).
     """
+    from numpy.linalg import LinAlgError
     from scipy.linalg import solve_banded
 
     x = np.array(x0, dtype=float, copy=True)
@@ -215,12 +223,15 @@ def coupled_equilibrium(
         ab[0, 1:] = sup.ravel()[:-1]
         ab[1] = diag.ravel()
         ab[2, :-1] = sub.ravel()[1:]
+        if not (np.all(np.isfinite(ab)) and np.all(np.isfinite(residual))):
+            raise LinAlgError("the membrane equilibrium left the float range")
         step = solve_banded((1, 1), ab, -residual.ravel()).reshape(n_sets, n_sites)
         step = np.clip(step, -0.2 * x, 0.2 * x)
         x = x + step
         if np.max(np.abs(step) / x) < tol:
             return x
-    _warn_not_converged()
+    # user -> simulate_mdc_growth -> _simulate -> advance -> solve -> here
+    _warn_not_converged(stacklevel=7)
     return x
 
 

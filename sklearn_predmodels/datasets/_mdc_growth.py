@@ -1,9 +1,12 @@
 """Maximum-diameter curves (MDCs) from a growth-and-remodeling simulator (seed 5.1.2, 5.3.4)."""
 
+import math
 import warnings
+from numbers import Integral, Real
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from sklearn.utils import check_random_state
 
 from ..utils._memory import check_memory
 from ..utils._progress import log_progress
@@ -23,11 +26,171 @@ _DAMAGE_FLOOR = 1e-13
 # diameters beyond this multiple of the healthy one (10 cm by default) are far past
 # rupture sizes: a warning says the model is outside its range
 _RUPTURE_RATIO = 5.0
+# integration steps that simulate_mdc_growth takes at most (1e5 = 25,000 years at
+# the default dt; each step of one parameter set costs about a millisecond)
+_MAX_STEPS = 1e5
+# the explicit Runge-Kutta steps stay within the stability region of the collagen
+# turnover: h <= 1.25 turnover_time (the default dt / turnover_time) and
+# h <= 1 / k_sigma (the stress feedback's rate is about 1.6 k_sigma)
+_STEPS_PER_TURNOVER = 1.25
+# (axial_force + 1/2) / spacing**2 above this makes the tridiagonal Jacobian of the
+# coupled membrane equilibrium singular in double precision
+_MAX_CURVATURE_STIFFNESS = 1e12
+_TINY = float(np.finfo(float).tiny)
 
 
-# integration steps of `dt` that simulate_mdc_growth takes at most (1e6 = 250,000 years
-# at the default dt)
-_MAX_STEPS = 1e6
+# --------------------------------------------------------------------------- #
+# argument validation shared by the simulators                                 #
+# --------------------------------------------------------------------------- #
+
+
+class _ArgumentTypeError(TypeError, ValueError):
+    """An argument of the wrong type.
+
+    Also a :class:`ValueError`, like scikit-learn's ``InvalidParameterError``, so
+    that code catching either exception sees it.
+    """
+
+
+def _is_bool(value):
+    return isinstance(value, (bool, np.bool_))
+
+
+def _range_text(low, high, low_open, high_open):
+    if high is None:
+        if low == 0:
+            return "a positive number" if low_open else "a non-negative number"
+        return f"{'>' if low_open else '>='} {low}"
+    if low is None:
+        return f"{'<' if high_open else '<='} {high}"
+    return f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+
+
+def _in_range(value, low, high, low_open, high_open):
+    """Elementwise: ``value`` lies in the range (NaN never does)."""
+    ok = np.ones(np.shape(value), dtype=bool)
+    if low is not None:
+        ok &= (value > low) if low_open else (value >= low)
+    if high is not None:
+        ok &= (value < high) if high_open else (value <= high)
+    return ok
+
+
+def _check_scalar(
+    value, name, *, low=None, high=None, low_open=False, high_open=False, integer=False
+):
+    """A finite real scalar (an int when ``integer``) in a range, as float (or int).
+
+    Bools, strings, None and arrays raise a TypeError; NaN, infinity and values out
+    of the range raise a ValueError, both naming ``name``. A positive quantity
+    (``low=0, low_open=True``) must also be a normal float: subnormal values (below
+    about 2.2e-308) have lost their precision.
+    """
+    wanted = "an int" if integer else "a real number"
+    if _is_bool(value) or not isinstance(value, Integral if integer else Real):
+        raise _ArgumentTypeError(
+            f"{name} must be {wanted}; got {value!r} of type {type(value).__name__}."
+        )
+    if integer:
+        value = int(value)
+    else:
+        try:
+            value = float(value)
+        except OverflowError:
+            value = math.inf
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite; got {value!r}.")
+    if not _in_range(value, low, high, low_open, high_open):
+        raise ValueError(
+            f"{name} must be {_range_text(low, high, low_open, high_open)}; "
+            f"got {value!r}."
+        )
+    if low == 0 and low_open and not integer and value < _TINY:
+        raise ValueError(
+            f"{name} must be a positive normal float (at least {_TINY:.3g}); got "
+            f"{value!r}, a subnormal number."
+        )
+    return value
+
+
+def _check_array(values, name, *, low=None, high=None, low_open=False):
+    """``values`` as a float ndarray of finite reals in a range.
+
+    Raises a TypeError naming ``name`` for None, strings, bools and non-numeric or
+    complex arrays, a ValueError for NaN, infinity or values out of the range. The
+    result may share memory with ``values``: never write into it.
+    """
+    if values is None or isinstance(values, (str, bytes)):
+        raise _ArgumentTypeError(
+            f"{name} must be a number or an array of numbers; got {values!r}."
+        )
+    try:
+        array = np.asarray(values)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an array of numbers: {exc}") from None
+    if array.dtype == bool:
+        raise _ArgumentTypeError(f"{name} must hold real numbers, not bools.")
+    if array.dtype.kind == "O":
+        try:
+            array = array.astype(float)
+        except OverflowError:
+            raise ValueError(
+                f"{name} must be finite (within the float range)."
+            ) from None
+        except (TypeError, ValueError):
+            raise _ArgumentTypeError(
+                f"{name} must hold real numbers; got {values!r}."
+            ) from None
+    elif array.dtype.kind not in "iuf":
+        raise _ArgumentTypeError(
+            f"{name} must hold real numbers; got an array of dtype {array.dtype}."
+        )
+    array = array.astype(float, copy=False)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite (no NaN or infinity).")
+    if not np.all(_in_range(array, low, high, low_open, False)):
+        raise ValueError(
+            f"{name} must be {_range_text(low, high, low_open, False)} everywhere."
+        )
+    return array
+
+
+def _check_bool(value, name):
+    if not _is_bool(value):
+        raise _ArgumentTypeError(f"{name} must be a bool; got {value!r}.")
+    return bool(value)
+
+
+def _check_random_state(random_state, name="random_state", *, generator=False):
+    """``check_random_state`` with errors that name the argument (bools refused)."""
+    if generator and isinstance(random_state, np.random.Generator):
+        return random_state
+    kinds = "None, an int in [0, 2**32 - 1], a RandomState instance" + (
+        " or a numpy Generator" if generator else ""
+    )
+    if _is_bool(random_state) or not (
+        random_state is None
+        or isinstance(random_state, (Integral, np.random.RandomState))
+    ):
+        raise _ArgumentTypeError(f"{name} must be {kinds}; got {random_state!r}.")
+    try:
+        return check_random_state(random_state)
+    except ValueError:
+        raise ValueError(f"{name} must be {kinds}; got {random_state!r}.") from None
+
+
+def _broadcast_shape(shapes, names):
+    """The broadcast of ``shapes``; a ValueError naming the arguments if none."""
+    try:
+        return np.broadcast_shapes(*shapes)
+    except ValueError:
+        listed = ", ".join(f"{n} {tuple(sh)}" for n, sh in zip(names, shapes))
+        who = ", ".join(names[:-1]) + " and " + names[-1]
+        raise ValueError(f"{who} do not broadcast: shapes {listed}.") from None
+
+
+def _n_elements(shape):
+    return float(np.prod([float(v) for v in shape]))
 
 
 def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
@@ -41,28 +204,69 @@ def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
     Parameters
     ----------
     s : array-like
-        Positions along the centerline (cm).
+        Positions along the centerline (cm), finite.
     k_d, sigma_d, mu_d : float or array-like
-        Peak damage in [0, 1], width (cm) and centre (cm); broadcast against ``s``.
+        Peak damage in [0, 1], width (cm, > 0) and centre (cm); finite, broadcast
+        against ``s``.
     alpha : float, default=2
-        Shape exponent (the seed uses 2 or 4).
+        Shape exponent (the seed uses 2 or 4), positive and finite.
 
     Returns
     -------
     d : ndarray
-        Damage in [0, k_d].
+        Damage in [0, k_d], of the broadcast shape of the arguments.
+
+    Raises
+    ------
+    TypeError
+        If an argument is not real numbers (bools included).
+    ValueError
+        If an argument is NaN, infinite or out of range, or the arguments do not
+        broadcast. Scales beyond the float range (tiny widths, huge distances) are
+        evaluated through logarithms, so the result stays in [0, k_d].
     """
-    s = np.asarray(s, dtype=float)
-    if not np.all(np.asarray(sigma_d, dtype=float) > 0):
+    s = _check_array(s, "s")
+    k_d = _check_array(k_d, "k_d", low=0.0, high=1.0)
+    sigma_d = _check_array(sigma_d, "sigma_d")
+    if not np.all(sigma_d > 0):
         raise ValueError(f"sigma_d must be positive (a width); got {sigma_d!r}.")
-    if not (np.isscalar(alpha) and np.isfinite(alpha) and alpha > 0):
-        raise ValueError(f"alpha must be a positive number; got {alpha!r}.")
-    sigma_d = np.asarray(sigma_d, dtype=float)
-    return k_d * np.exp(-(np.abs(s - mu_d) ** alpha) / (2.0 * sigma_d**2))
+    mu_d = _check_array(mu_d, "mu_d")
+    alpha = _check_scalar(alpha, "alpha", low=0, low_open=True)
+    shape = _broadcast_shape(
+        (s.shape, k_d.shape, sigma_d.shape, mu_d.shape), ("s", "k_d", "sigma_d", "mu_d")
+    )
+    # about five work arrays of the exponent's shape, then the result
+    exponent_shape = np.broadcast_shapes(s.shape, sigma_d.shape, mu_d.shape)
+    check_memory(
+        8.0 * (5.0 * _n_elements(exponent_shape) + _n_elements(shape)),
+        f"the damage profile of shape {shape} (the broadcast of s, k_d, sigma_d and "
+        "mu_d)",
+        "evaluate fewer positions or parameter sets at once",
+    )
+    return k_d * np.exp(-_damage_exponent(s, sigma_d, mu_d, alpha))
+
+
+def _damage_exponent(s, sigma_d, mu_d, alpha):
+    """``|s - mu_d|**alpha / (2 sigma_d**2)``, in logarithms where it over/underflows."""
+    with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
+        distance = np.abs(s - mu_d)
+        num = distance**alpha
+        den = 2.0 * sigma_d**2
+        ratio = num / den
+        lost = ~np.isfinite(num) | ~(den > 0) | ~np.isfinite(den) | ~np.isfinite(ratio)
+        if np.any(lost):
+            log_ratio = (
+                alpha * np.log(np.broadcast_to(distance, ratio.shape)[lost])
+                - math.log(2.0)
+                - 2.0 * np.log(np.broadcast_to(sigma_d, ratio.shape)[lost])
+            )
+            ratio = np.array(ratio, copy=True)
+            ratio[lost] = np.exp(log_ratio)  # log(0) = -inf: distance 0 gives 0
+    return ratio
 
 
 def _check_parameters(parameters, centerline_length):
-    P = np.asarray(parameters, dtype=float)
+    P = _check_array(parameters, "parameters")
     single = P.ndim == 1
     if single:
         P = P[None, :]
@@ -73,8 +277,6 @@ def _check_parameters(parameters, centerline_length):
         )
     if P.shape[0] == 0:
         raise ValueError("parameters holds no parameter set.")
-    if not np.all(np.isfinite(P)):
-        raise ValueError("parameters must be finite.")
     k_d, sigma_d, mu_d = P.T
     if np.any((k_d < 0) | (k_d > 1)):
         raise ValueError(
@@ -166,7 +368,10 @@ def simulate_mdc_growth(
         Largest time step in years of the fourth-order Runge-Kutta integrator
         (the default is within about 1e-4, relative, of the converged 10-year
         diameters; the production rate's switch-off at zero makes the
-        convergence slower than fourth order).
+        convergence slower than fourth order). The steps are also at most
+        ``1.25 turnover_time`` and ``1 / k_sigma`` years, where the explicit
+        integrator of the collagen turnover would be unstable; at most 1e5
+        steps are taken.
     verbose : int, default=0
         Print progress when positive.
 
@@ -175,6 +380,21 @@ def simulate_mdc_growth(
     diameters : ndarray of shape (n_sets, n_times, n_sites)
         Maximum diameters in cm (``(n_times, n_sites)`` for a single parameter
         set of shape (3,) with 1-D ``times``).
+
+    Raises
+    ------
+    TypeError
+        If a number is not a real number (bools included), ``n_sites`` or
+        ``verbose`` not an int or ``axial_coupling`` not a bool.
+    ValueError
+        If a number is NaN, infinite or out of range (lengths and times must be
+        positive normal floats), the times need more than 1e5 integration steps,
+        the sites are so close (relative to the healthy radius and under the
+        axial force) that the coupled equilibrium is numerically singular, or a
+        wall dilates beyond what double precision resolves.
+    MemoryBudgetError
+        If the diameters and work arrays exceed the memory budget
+        (:func:`sklearn_predmodels.utils.memory_budget`).
 
     See Also
     --------
@@ -211,7 +431,8 @@ def simulate_mdc_growth(
     at ``healthy_diameter``. The curves are symmetric about ``mu_d``, where the
     peak sits. Strong, wide damage over long times grows without bound (an
     aneurysm that would have ruptured); a ``RuntimeWarning`` flags parameter sets
-    whose diameter passes 5 times the healthy one.
+    whose diameter passes 5 times the healthy one, and a ``ValueError`` names those
+    whose diameter leaves the range of double precision.
 
     References
     ----------
@@ -234,86 +455,166 @@ def simulate_mdc_growth(
     >>> int(D[1, 2].argmax())  # the peak sits at mu_d = 11 cm, site 110
     110
     """
-    for name, value in [
-        ("centerline_length", centerline_length),
-        ("healthy_diameter", healthy_diameter),
-        ("damage_time", damage_time),
-        ("turnover_time", turnover_time),
-        ("dt", dt),
-        ("alpha", alpha),
-    ]:
-        if not (np.isscalar(value) and np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive finite number; got {value!r}.")
-    for name, value in [("k_sigma", k_sigma), ("axial_force", axial_force)]:
-        if not (np.isscalar(value) and np.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} must be a non-negative number; got {value!r}.")
-    if not isinstance(axial_coupling, (bool, np.bool_)):
-        raise TypeError(f"axial_coupling must be a bool; got {axial_coupling!r}.")
-    if (
-        isinstance(n_sites, bool)
-        or not isinstance(n_sites, (int, np.integer))
-        or n_sites < 2
-    ):
-        raise ValueError(f"n_sites must be an integer >= 2; got {n_sites!r}.")
+    centerline_length, healthy_diameter, damage_time, turnover_time, dt, alpha = (
+        _check_scalar(value, name, low=0, low_open=True)
+        for name, value in [
+            ("centerline_length", centerline_length),
+            ("healthy_diameter", healthy_diameter),
+            ("damage_time", damage_time),
+            ("turnover_time", turnover_time),
+            ("dt", dt),
+            ("alpha", alpha),
+        ]
+    )
+    k_sigma = _check_scalar(k_sigma, "k_sigma", low=0)
+    axial_force = _check_scalar(axial_force, "axial_force", low=0)
+    axial_coupling = _check_bool(axial_coupling, "axial_coupling")
+    n_sites = _check_scalar(n_sites, "n_sites", low=2, integer=True)
+    verbose = _check_scalar(
+        int(verbose) if _is_bool(verbose) else verbose, "verbose", low=0, integer=True
+    )
     P, single = _check_parameters(parameters, centerline_length)
-    t_out = np.asarray(times, dtype=float)
+    t_out = _check_array(times, "times")
     if t_out.ndim not in (1, 2) or t_out.size == 0:
         raise ValueError(
             "times must be a non-empty 1-D array of years, or 2-D (n_sets, n_times) "
             f"with one schedule per parameter set; got shape {t_out.shape}."
         )
-    if not np.all(np.isfinite(t_out)) or np.any(t_out < 0):
+    if np.any(t_out < 0):
         raise ValueError("times must be finite and non-negative (years since onset).")
-    n_steps = float(np.ceil(t_out.max() / dt))
+    if t_out.ndim == 2 and t_out.shape[0] != P.shape[0]:
+        raise ValueError(
+            f"2-D times has {t_out.shape[0]} schedules but parameters has "
+            f"{P.shape[0]} sets; give one row of times per set."
+        )
+    # the largest stable step of the explicit integrator (see _STEPS_PER_TURNOVER)
+    h_max = min(dt, _STEPS_PER_TURNOVER * turnover_time)
+    if k_sigma > 0:
+        h_max = min(h_max, 1.0 / k_sigma)
+    t_max = float(t_out.max())
+    n_steps = math.ceil(t_max / h_max) if t_max / h_max < 1e300 else math.inf
     if n_steps > _MAX_STEPS:
         raise ValueError(
-            f"times reach {t_out.max():.4g} years, {n_steps:.3g} integration steps of "
-            f"dt={dt}; at most {_MAX_STEPS:.0e} steps are integrated (the model "
+            f"times reach {t_max:.4g} years, {n_steps:.3g} integration steps of "
+            f"{h_max:.3g} years (the smallest of dt={dt}, 1.25 turnover_time="
+            f"{_STEPS_PER_TURNOVER * turnover_time:.3g} and 1 / k_sigma="
+            f"{(1.0 / k_sigma) if k_sigma > 0 else math.inf:.3g}, for a stable "
+            f"integration); at most {_MAX_STEPS:.0e} steps are integrated (the model "
             "describes decades of growth: give times in years since the damage onset)."
         )
-    n_stored = n_steps + 1 if t_out.ndim == 2 else float(np.unique(t_out).size)
+    n_sets = P.shape[0]
+    if t_out.ndim == 2:
+        n_grid = max(math.ceil(t_max / dt), 1) + 1
+        # the simulation on the grid, then its result and the spline through it
+        n_bytes = max(
+            _simulation_bytes(n_sets, n_sites, n_grid, n_grid),
+            8.0 * n_sets * n_sites * n_grid
+            + _resample_bytes(n_sets, n_grid, n_sites, t_out.shape[1]),
+        )
+        n_stored = n_grid
+    else:
+        n_stored = float(np.unique(t_out).size)
+        n_bytes = _simulation_bytes(n_sets, n_sites, n_stored, t_out.size)
     check_memory(
-        8.0 * n_stored * P.shape[0] * (n_sites + 5),
-        f"the (n_times={n_stored:.0f}, n_sets={P.shape[0]}, n_sites={n_sites}) "
+        n_bytes,
+        f"the (n_times={n_stored:.0f}, n_sets={n_sets}, n_sites={n_sites}) "
         "diameters of simulate_mdc_growth",
         "lower n_sites, the number of parameter sets or of distinct times, or "
         "simulate in batches of parameter sets",
     )
-    if t_out.ndim == 2:
-        if t_out.shape[0] != P.shape[0]:
-            raise ValueError(
-                f"2-D times has {t_out.shape[0]} schedules but parameters has "
-                f"{P.shape[0]} sets; give one row of times per set."
-            )
-        n_grid = max(int(np.ceil(t_out.max() / dt)), 1) + 1
-        grid = dt * np.arange(n_grid)
-        on_grid = simulate_mdc_growth(
-            P,
-            grid,
-            n_sites=n_sites,
-            alpha=alpha,
-            centerline_length=centerline_length,
-            healthy_diameter=healthy_diameter,
-            damage_time=damage_time,
-            turnover_time=turnover_time,
-            k_sigma=k_sigma,
-            axial_force=axial_force,
-            axial_coupling=axial_coupling,
-            dt=dt,
-            verbose=verbose,
-        )
-        return resample_mdc_times(on_grid, grid, t_out)
-
-    s = np.linspace(0.0, centerline_length, n_sites)
-    damage = elastin_damage(s[None, :], P[:, :1], P[:, 1:2], P[:, 2:3], alpha)
-    n_sets = P.shape[0]
     if axial_coupling:
+        _check_site_spacing(centerline_length, n_sites, healthy_diameter, axial_force)
+    options = dict(
+        n_sites=n_sites,
+        alpha=alpha,
+        centerline_length=centerline_length,
+        healthy_diameter=healthy_diameter,
+        damage_time=damage_time,
+        turnover_time=turnover_time,
+        k_sigma=k_sigma,
+        axial_force=axial_force,
+        axial_coupling=axial_coupling,
+        dt=dt,
+        verbose=verbose,
+    )
+    if t_out.ndim == 2:
+        grid = dt * np.arange(n_grid)
+        on_grid = _simulate(P, grid, h_max, options)
+        return resample_mdc_times(on_grid, grid, t_out)
+    diameters = _simulate(P, t_out, h_max, options)
+    return diameters[0] if single else diameters
+
+
+# float64 work arrays of the integration per integrated site (RK4 stages, Newton
+# iterations and the banded Jacobian), measured with tracemalloc
+_WORK_ARRAYS_PER_SITE = 50
+
+
+# float64 arrays per grid time and curve value that CubicSpline holds at its peak
+# (the coefficients, the banded solve and the slopes), measured with tracemalloc
+_SPLINE_ARRAYS_PER_GRID_TIME = 12
+
+
+def _simulation_bytes(n_sets, n_sites, n_unique, n_times):
+    """Peak bytes of :func:`_simulate`: the stored states, then the work arrays of the
+    integration or the result, whichever is larger."""
+    per_site = float(n_unique) + max(_WORK_ARRAYS_PER_SITE, float(n_times))
+    return 8.0 * float(n_sets) * float(n_sites) * per_site
+
+
+def _check_site_spacing(centerline_length, n_sites, healthy_diameter, axial_force):
+    """Refuse a site spacing that makes the coupled equilibrium singular."""
+    spacing = np.float64(centerline_length) / (n_sites - 1) / (0.5 * healthy_diameter)
+    with np.errstate(over="ignore", divide="ignore"):
+        stiffness = (axial_force + 0.5) / spacing / spacing
+    if not stiffness <= _MAX_CURVATURE_STIFFNESS:
+        raise ValueError(
+            f"the sites are {spacing:.3g} healthy radii apart (centerline_length="
+            f"{centerline_length}, n_sites={n_sites}, healthy_diameter="
+            f"{healthy_diameter}); with axial_force={axial_force} the curvature "
+            f"term (axial_force + 1/2) / spacing**2 = {stiffness:.3g} exceeds "
+            f"{_MAX_CURVATURE_STIFFNESS:.0e}, which makes the coupled membrane "
+            "equilibrium numerically singular: use fewer sites, a longer centerline, "
+            "a smaller healthy_diameter or axial_force, or axial_coupling=False."
+        )
+
+
+def _runaway(set_index, t):
+    sets = np.unique(set_index)
+    listed = ", ".join(str(int(i)) for i in sets[:5]) + (
+        ", ..." if sets.size > 5 else ""
+    )
+    return ValueError(
+        f"simulate_mdc_growth: the wall of parameter set(s) {listed} dilates without "
+        f"bound: by t = {t:.4g} years the membrane equilibrium has no solution the "
+        "integrator resolves (the model's unbounded growth, far past rupture sizes; "
+        "see Notes). Lower k_d (parameters) or the times, raise k_sigma * "
+        "turnover_time, or take a smaller dt."
+    )
+
+
+def _simulate(P, t_out, h_max, options):
+    """Integrate the parameter sets ``P`` to the 1-D ``t_out``: (n_sets, n_times, n_sites)."""
+    from numpy.linalg import LinAlgError
+
+    n_sites = options["n_sites"]
+    healthy_diameter = options["healthy_diameter"]
+    damage_time = options["damage_time"]
+    axial_force = options["axial_force"]
+    verbose = options["verbose"]
+    s = np.linspace(0.0, options["centerline_length"], n_sites)
+    damage = elastin_damage(
+        s[None, :], P[:, :1], P[:, 1:2], P[:, 2:3], options["alpha"]
+    )
+    n_sets = P.shape[0]
+    if options["axial_coupling"]:
         # every site of a damaged set takes part (the curvature couples them);
         # undamaged sets stay exactly homeostatic
         rows = np.flatnonzero(damage.max(axis=1) > _DAMAGE_FLOOR)
         active = np.zeros_like(damage, dtype=bool)
         active[rows] = True
         d = damage[rows]
+        set_of = rows[:, None]
         ds = (s[1] - s[0]) / (0.5 * healthy_diameter)
 
         def solve(x0, elastin, mu, rho_c):
@@ -322,7 +623,9 @@ def simulate_mdc_growth(
     else:
         active = damage > _DAMAGE_FLOOR
         d = damage[active]
+        set_of = np.nonzero(active)[0]
         solve = None
+    del damage
 
     unique_t, inverse = np.unique(t_out, return_inverse=True)
     x_at = np.ones((unique_t.size, n_sets, n_sites))
@@ -334,22 +637,33 @@ def simulate_mdc_growth(
         return 1.0 - d * (1.0 - np.exp(-time / damage_time))
 
     t = 0.0
-    n_total = max(int(np.ceil(unique_t[-1] / dt)), 1)
+    n_total = max(math.ceil(unique_t[-1] / h_max), 1)
     n_done = 0
     for k, t_next in enumerate(unique_t):
         while t < t_next - 1e-12 and d.size:
-            h = min(dt, t_next - t)
-            x, log_mu, log_rho = advance(
-                x,
-                log_mu,
-                log_rho,
-                t,
-                h,
-                elastin_at,
-                turnover_time=turnover_time,
-                k_sigma=k_sigma,
-                solve=solve,
+            h = min(h_max, t_next - t)
+            try:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    x, log_mu, log_rho = advance(
+                        x,
+                        log_mu,
+                        log_rho,
+                        t,
+                        h,
+                        elastin_at,
+                        turnover_time=options["turnover_time"],
+                        k_sigma=options["k_sigma"],
+                        solve=solve,
+                    )
+            except LinAlgError:
+                raise _runaway(set_of, t + h) from None
+            # a radius below half the healthy one solves no equilibrium of the
+            # damaged wall: the Newton iteration lost the physical branch
+            sane = (
+                (x > 0.5) & np.isfinite(x) & np.isfinite(log_mu) & np.isfinite(log_rho)
             )
+            if not np.all(sane):
+                raise _runaway(np.broadcast_to(set_of, x.shape)[~sane], t + h)
             t = t_next if h == t_next - t else t + h
             n_done += 1
             if verbose and n_done % max(n_total // 10, 1) == 0:
@@ -365,10 +679,18 @@ def simulate_mdc_growth(
             f"{_RUPTURE_RATIO:g}x the healthy diameter, far past rupture sizes; the "
             "membrane model is outside its range there (lower k_d or the time span).",
             RuntimeWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
-    diameters = healthy_diameter * np.transpose(x_at[inverse], (1, 0, 2))
-    return diameters[0] if single else diameters
+    diameters = x_at[inverse]
+    del x_at
+    with np.errstate(over="ignore"):
+        diameters *= healthy_diameter
+    if not np.all(np.isfinite(diameters)):
+        raise ValueError(
+            f"healthy_diameter={healthy_diameter} times the dilation of the wall "
+            "overflows the float range; give the diameter in cm."
+        )
+    return np.transpose(diameters, (1, 0, 2))
 
 
 def resample_mdc_times(curves, grid, times):
@@ -391,6 +713,18 @@ def resample_mdc_times(curves, grid, times):
     -------
     resampled : ndarray of shape (n_series, n_times, n_sites)
 
+    Raises
+    ------
+    TypeError
+        If an argument is not real numbers (bools included).
+    ValueError
+        If an argument is NaN, infinite or of the wrong shape, ``grid`` is not
+        strictly increasing, ``times`` lie outside it, or the spline leaves the
+        float range (grid spacings hundreds of orders of magnitude apart); the
+        time axis is scaled to [0, 1] first, so any one time unit works.
+    MemoryBudgetError
+        If the spline and the result exceed the memory budget.
+
     Examples
     --------
     >>> import numpy as np
@@ -400,8 +734,8 @@ def resample_mdc_times(curves, grid, times):
     >>> resample_mdc_times(curves, grid, [[0.5, 2.5]])[0, :, 0].round(6)
     array([2.025, 2.625])
     """
-    C = np.asarray(curves, dtype=float)
-    grid = np.asarray(grid, dtype=float)
+    C = _check_array(curves, "curves")
+    grid = _check_array(grid, "grid")
     if C.ndim != 3:
         raise ValueError(
             f"curves must be 3-D (n_series, n_grid, n_sites); got shape {C.shape}."
@@ -411,9 +745,12 @@ def resample_mdc_times(curves, grid, times):
             f"grid must be 1-D with one time per curve ({C.shape[1]}, at least 2); "
             f"got shape {grid.shape}."
         )
-    if not np.all(np.isfinite(grid)) or np.any(np.diff(grid) <= 0):
+    if np.any(np.diff(grid) <= 0):
         raise ValueError("grid must be finite and strictly increasing.")
-    T = np.asarray(times, dtype=float)
+    span = grid[-1] - grid[0]
+    if not np.isfinite(span):
+        raise ValueError(f"grid spans [{grid[0]}, {grid[-1]}], beyond the float range.")
+    T = _check_array(times, "times")
     if T.ndim == 1:
         T = np.broadcast_to(T, (C.shape[0], T.size))
     if T.ndim != 2 or T.shape[0] != C.shape[0]:
@@ -421,20 +758,51 @@ def resample_mdc_times(curves, grid, times):
             f"times must be 1-D or have shape ({C.shape[0]}, n_times); got "
             f"{np.shape(times)}."
         )
-    if not np.all(np.isfinite(T)) or T.min() < grid[0] or T.max() > grid[-1]:
+    if T.size and (T.min() < grid[0] or T.max() > grid[-1]):
         raise ValueError(
             f"times must be finite and inside the grid [{grid[0]}, {grid[-1]}]."
         )
+    check_memory(
+        _resample_bytes(C.shape[0], C.shape[1], C.shape[2], T.shape[1]),
+        f"resampling {C.shape[0]} series of {C.shape[2]} sites from {C.shape[1]} "
+        f"grid times to {T.shape[1]} times (the spline coefficients and the result)",
+        "resample fewer series at once",
+    )
     # not-a-knot cubic spline of every series and site; each series is evaluated
-    # at its own times only (piecewise-polynomial coefficients, Horner's rule)
-    coef = CubicSpline(grid, C, axis=1).c  # (4, n_grid - 1, n_series, n_sites)
-    k = np.clip(np.searchsorted(grid, T, side="right") - 1, 0, grid.size - 2)
-    dx = (T - grid[k])[..., None]
-    rows = np.arange(C.shape[0])[:, None]
-    out = coef[0, k, rows]
-    for m in range(1, 4):
-        out = out * dx + coef[m, k, rows]
+    # at its own times only (piecewise-polynomial coefficients, Horner's rule). The
+    # time axis is scaled to [0, 1]: the coefficients of a grid in seconds or in
+    # millennia stay in the float range.
+    u_grid = (grid - grid[0]) / span
+    u = (T - grid[0]) / span
+    with np.errstate(over="ignore", invalid="ignore"):
+        try:
+            coef = CubicSpline(
+                u_grid, C, axis=1
+            ).c  # (4, n_grid - 1, n_series, n_sites)
+        except ValueError:
+            coef = np.full(1, np.nan)
+        if not np.all(np.isfinite(coef)):
+            raise ValueError(
+                "the cubic spline through curves on grid leaves the float range (grid "
+                "spacings that differ by hundreds of orders of magnitude, or huge "
+                "curves); resample on a more even grid."
+            )
+        k = np.clip(np.searchsorted(u_grid, u, side="right") - 1, 0, grid.size - 2)
+        dx = (u - u_grid[k])[..., None]
+        rows = np.arange(C.shape[0])[:, None]
+        out = coef[0, k, rows]
+        for m in range(1, 4):
+            out *= dx
+            out += coef[m, k, rows]
+    if not np.all(np.isfinite(out)):
+        raise ValueError("the resampled curves overflow the float range.")
     return out
+
+
+def _resample_bytes(n_series, n_grid, n_sites, n_times):
+    """Peak bytes of :func:`resample_mdc_times`: spline coefficients and work, result."""
+    values = float(n_series) * float(n_sites)
+    return 8.0 * values * (_SPLINE_ARRAYS_PER_GRID_TIME * float(n_grid) + 1.5 * n_times)
 
 
 def translate_mdc(curves, shift, *, offset=0.0):
@@ -460,6 +828,17 @@ def translate_mdc(curves, shift, *, offset=0.0):
     -------
     translated : ndarray of shape (..., n_sites)
 
+    Raises
+    ------
+    TypeError
+        If an argument is not real numbers (bools included).
+    ValueError
+        If an argument is NaN or infinite, ``curves`` has fewer than 2 sites,
+        the arguments do not broadcast, or ``curves + offset`` overflows.
+        A shift beyond the curve leaves the end's value everywhere.
+    MemoryBudgetError
+        If the broadcast result and its work arrays exceed the memory budget.
+
     Examples
     --------
     >>> import numpy as np
@@ -467,24 +846,44 @@ def translate_mdc(curves, shift, *, offset=0.0):
     >>> translate_mdc(np.array([2.0, 2.0, 3.0, 4.0, 3.0]), -1)
     array([2., 3., 4., 3., 3.])
     """
-    C = np.asarray(curves, dtype=float)
+    C = _check_array(curves, "curves")
     if C.ndim == 0 or C.shape[-1] < 2:
         raise ValueError("curves must have at least 2 sites on their last axis.")
-    shift = np.asarray(shift, dtype=float)
-    if not np.all(np.isfinite(shift)):
-        raise ValueError("shift must be finite.")
+    shift = _check_array(shift, "shift")
+    offset = _check_array(offset, "offset")
     n = C.shape[-1]
+    src_shape = shift.shape + (n,)
+    shape = _broadcast_shape(
+        (C.shape, src_shape, offset.shape + (1,)),
+        ("curves", "shift (with the sites axis)", "offset (with the sites axis)"),
+    )
+    check_memory(
+        _translate_bytes(src_shape, shape),
+        f"the translated curves of shape {shape} (curves {C.shape}, shift "
+        f"{shift.shape}, offset {offset.shape})",
+        "translate fewer curves at once",
+    )
     src = np.arange(n) - shift[..., None]
     src = np.clip(src, 0.0, n - 1.0)
     lo = np.minimum(np.floor(src).astype(np.int64), n - 2)
     frac = src - lo
-    shape = np.broadcast_shapes(C.shape, lo.shape)
     C = np.broadcast_to(C, shape)
     lo = np.broadcast_to(lo, shape)
     frac = np.broadcast_to(frac, shape)
     left = np.take_along_axis(C, lo, axis=-1)
     right = np.take_along_axis(C, lo + 1, axis=-1)
-    return left + frac * (right - left) + np.asarray(offset, dtype=float)[..., None]
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = left + frac * (right - left) + offset[..., None]
+    if not np.all(np.isfinite(out)):
+        raise ValueError(
+            "curves translated and raised by offset overflow the float range."
+        )
+    return out
+
+
+def _translate_bytes(src_shape, shape):
+    """Peak bytes of :func:`translate_mdc`: index work arrays, gathered curves."""
+    return 8.0 * 4.0 * (_n_elements(src_shape) + _n_elements(shape))
 
 
 def merge_second_peak(first, second, *, split=None, blend=10, shift=0.0):
@@ -508,12 +907,24 @@ def merge_second_peak(first, second, *, split=None, blend=10, shift=0.0):
     blend : int, default=10
         Width of the cross-fade in sites (0 for a hard splice).
     shift : float, default=0.0
-        Translation of ``second`` along the centerline first (see
+        Translation (in sites) of ``second`` along the centerline first (see
         :func:`translate_mdc`), e.g. to move its peak into the second half.
 
     Returns
     -------
     merged : ndarray of shape (..., n_sites)
+
+    Raises
+    ------
+    TypeError
+        If ``first`` or ``second`` is not real numbers, ``split`` or ``blend``
+        not an int or ``shift`` not a real number (bools included).
+    ValueError
+        If the curves are NaN, infinite or of different lengths, ``split`` lies
+        outside ``[0, n_sites]``, ``blend`` is negative or ``shift`` not finite.
+        A ``blend`` much wider than the curves weighs both by one half.
+    MemoryBudgetError
+        If the broadcast result and its work arrays exceed the memory budget.
 
     Examples
     --------
@@ -524,19 +935,36 @@ def merge_second_peak(first, second, *, split=None, blend=10, shift=0.0):
     >>> merge_second_peak(a, b, blend=0, split=3)
     array([2., 4., 2., 2., 3., 2.])
     """
-    A = np.asarray(first, dtype=float)
-    B = np.asarray(second, dtype=float)
+    A = _check_array(first, "first")
+    B = _check_array(second, "second")
     if A.ndim == 0 or B.ndim == 0 or A.shape[-1] != B.shape[-1]:
         raise ValueError(
             "first and second must be curves with the same number of sites on their "
             f"last axis; got shapes {A.shape} and {B.shape}."
         )
     n = A.shape[-1]
+    if split is not None:
+        split = _check_scalar(split, "split", integer=True)
+        if not 0 <= split <= n:
+            raise ValueError(
+                f"split must be an integer site index in [0, {n}]; got {split!r}."
+            )
+    if _is_bool(blend) or not isinstance(blend, Integral):
+        raise _ArgumentTypeError(
+            f"blend must be a non-negative integer; got {blend!r}."
+        )
+    if blend < 0:
+        raise ValueError(f"blend must be a non-negative integer; got {blend!r}.")
+    shift = _check_scalar(shift, "shift")
+    shape = _broadcast_shape((A.shape, B.shape), ("first", "second"))
+    check_memory(
+        8.0 * 6.0 * _n_elements(shape),
+        f"the merged curves of shape {shape} (first {A.shape}, second {B.shape})",
+        "merge fewer curves at once",
+    )
     if shift:
         B = translate_mdc(B, shift)
     A, B = np.broadcast_arrays(A, B)
-    if not (isinstance(blend, (int, np.integer)) and blend >= 0):
-        raise ValueError(f"blend must be a non-negative integer; got {blend!r}.")
     k = np.arange(n)
     if split is None:
         ia, ib = A.argmax(axis=-1)[..., None], B.argmax(axis=-1)[..., None]
@@ -545,15 +973,17 @@ def merge_second_peak(first, second, *, split=None, blend=10, shift=0.0):
         cut = np.where(ia[..., 0] == ib[..., 0], n // 2, gap.argmin(axis=-1))
         split_at = cut[..., None].astype(float)
     else:
-        if not (isinstance(split, (int, np.integer)) and 0 <= split <= n):
-            raise ValueError(
-                f"split must be an integer site index in [0, {n}]; got {split!r}."
-            )
         split_at = float(split)
     centre = k + 0.5
     if blend == 0:
         weight = (centre > split_at).astype(float)
     else:
-        u = np.clip((centre - split_at) / blend + 0.5, 0.0, 1.0)
+        # a cross-fade wider than the float range is flat: weight 1/2 everywhere
+        width = float(blend) if blend < 1e300 else math.inf
+        u = np.clip((centre - split_at) / width + 0.5, 0.0, 1.0)
         weight = 0.5 - 0.5 * np.cos(np.pi * u)
-    return (1.0 - weight) * A + weight * B
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = (1.0 - weight) * A + weight * B
+    if not np.all(np.isfinite(out)):
+        raise ValueError("the merged curves overflow the float range.")
+    return out

@@ -2,6 +2,9 @@
 
 import numpy as np
 
+from ..utils._memory import check_memory
+from ._mdc_growth import _check_array, _check_bool, _check_scalar
+
 
 def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=False):
     """Turn time series of curves into regression rows ``x = [f_{t-2}, f_{t-1}, f_t]``.
@@ -56,11 +59,18 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
 
     Raises
     ------
+    TypeError
+        If ``n_lags`` or ``horizon`` is not an int, ``return_groups`` not a bool,
+        or the curves or times are not real numbers.
     ValueError
-        If ``n_lags`` or ``horizon`` is not a positive int, the curves are not
+        If ``n_lags`` or ``horizon`` is not positive, the curves are not
         finite numbers, series disagree in ``n_sites``, or ``times`` does not
-        match the curves or is not finite and strictly increasing. A series shorter than
-        ``n_lags + horizon`` gives no rows; if none gives any, ValueError.
+        match the curves or is not finite and strictly increasing (with intervals
+        in the float range). A series shorter than ``n_lags + horizon`` gives no
+        rows; if none gives any, ValueError. The rows repeat every curve up to
+        ``n_lags`` times: above the memory budget
+        (:func:`sklearn_predmodels.utils.memory_budget`) a
+        :class:`~sklearn_predmodels.utils.MemoryBudgetError` names ``n_lags``.
 
     References
     ----------
@@ -81,14 +91,12 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
     >>> X.shape, X[0, -3:].tolist()  # gaps [tau_1 - tau_0, tau_2 - tau_1, tau_3 - tau_2]
     ((4, 15), [1.0, 0.5, 2.0])
     """
-    for name, value in (("n_lags", n_lags), ("horizon", horizon)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise TypeError(f"{name} must be an int; got {type(value).__name__}.")
-        if value < 1:
-            raise ValueError(f"{name} must be >= 1; got {value}.")
+    n_lags = _check_scalar(n_lags, "n_lags", low=1, integer=True)
+    horizon = _check_scalar(horizon, "horizon", low=1, integer=True)
+    return_groups = _check_bool(return_groups, "return_groups")
 
     if isinstance(curves, np.ndarray) or not isinstance(curves, (list, tuple)):
-        array = np.asarray(curves, dtype=float)
+        array = _check_array(curves, "curves")
         if array.ndim == 2:
             series = [array]
         elif array.ndim == 3:
@@ -99,7 +107,7 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
                 f"series or a list of 2-D arrays; got an array with ndim={array.ndim}."
             )
     else:
-        series = [np.asarray(c, dtype=float) for c in curves]
+        series = [_check_array(c, f"curves (series {i})") for i, c in enumerate(curves)]
     if not series:
         raise ValueError("curves is empty.")
     n_sites = None
@@ -114,11 +122,18 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
             raise ValueError(
                 f"series {i} has {c.shape[1]} sites, series 0 has {n_sites}."
             )
-        if not np.all(np.isfinite(c)):
-            raise ValueError(f"curves: series {i} contains NaN or infinite values.")
 
     schedules = None if times is None else _check_times(times, series)
     span = n_lags + horizon
+    n_rows = float(sum(max(c.shape[0] - span + 1, 0) for c in series))
+    # X and y; with times, each series' rows are copied once more to append the
+    # intervals
+    n_columns = n_lags * n_sites * (1 + (schedules is not None)) + n_lags + n_sites
+    check_memory(
+        8.0 * n_rows * n_columns,
+        f"the {n_rows:.0f} windows of n_lags={n_lags} curves of {n_sites} sites",
+        "lower n_lags or give fewer, shorter series",
+    )
     X_parts, y_parts, groups, t_index = [], [], [], []
     for i, c in enumerate(series):
         n_windows = c.shape[0] - span + 1
@@ -148,7 +163,7 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
 def _check_times(times, series):
     """One strictly increasing, finite 1-D float array per series."""
     if isinstance(times, np.ndarray) or not isinstance(times, (list, tuple)):
-        array = np.asarray(times, dtype=float)
+        array = _check_array(times, "times")
         if array.ndim == 1 and len(series) == 1:
             schedules = [array]
         elif array.ndim == 2:
@@ -159,12 +174,11 @@ def _check_times(times, series):
                 f"per series) or 1-D for a single series; got ndim={array.ndim}."
             )
     else:
-        try:
-            schedules = [np.asarray(t, dtype=float) for t in times]
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"times must hold numbers: {exc}") from exc
+        schedules = [
+            _check_array(t, f"times (series {i})") for i, t in enumerate(times)
+        ]
         if len(schedules) != len(series) and len(series) == 1:
-            schedules = [np.asarray(times, dtype=float)]
+            schedules = [_check_array(times, "times")]
     if len(schedules) != len(series):
         raise ValueError(
             f"times has {len(schedules)} schedules but curves has {len(series)} series."
@@ -175,10 +189,15 @@ def _check_times(times, series):
                 f"times of series {i} must have shape ({c.shape[0]},), one time per "
                 f"curve; got shape {t.shape}."
             )
-        if not np.all(np.isfinite(t)):
-            raise ValueError(f"times of series {i} contains NaN or infinite values.")
-        if np.any(np.diff(t) <= 0):
+        with np.errstate(over="ignore"):
+            gaps = np.diff(t)
+        if np.any(gaps <= 0):
             raise ValueError(f"times of series {i} must be strictly increasing.")
+        if not np.all(np.isfinite(gaps)):
+            raise ValueError(
+                f"times of series {i} span more than the float range: their "
+                "intervals overflow."
+            )
     return schedules
 
 

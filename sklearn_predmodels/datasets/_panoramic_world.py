@@ -2,14 +2,28 @@
 
 import math
 import warnings
-from numbers import Integral, Real
+from numbers import Real
 
 import numpy as np
-from sklearn.utils import Bunch, check_random_state
+from sklearn.utils import Bunch
 
 from ..feature_extraction._unwrap import _wrap_maps
 from ..utils._memory import check_memory
-from ._world_render import PIXELS_PER_METRE, build_world, render_panorama
+from ._mdc_growth import (
+    _TINY,
+    _ArgumentTypeError,
+    _check_array,
+    _check_random_state,
+    _check_scalar,
+    _is_bool,
+)
+from ._world_render import (
+    MAX_ATLAS_SIDE,
+    PIXELS_PER_METRE,
+    atlas_shape,
+    build_world,
+    render_panorama,
+)
 
 # the floor and ceiling textures are (Lx + 2 margin) (Ly + 2 margin) ppm^2 pixels
 _MAX_TEXTURE_PIXELS = 16e6
@@ -23,26 +37,21 @@ surveillance area [0, Lx] x [0, Ly]; the walls stand `margin` metres outside it.
 """
 
 
+def _as_float(value):
+    """``float(value)``; infinity for an int beyond the float range."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
+
+
 def _check_positive(value, name, allow_zero=False):
-    if (
-        not isinstance(value, Real)
-        or isinstance(value, bool)
-        or not math.isfinite(value)
-    ):
-        raise TypeError(f"{name} must be a finite real number, got {value!r}")
-    if value < 0 or (value == 0 and not allow_zero):
-        raise ValueError(
-            f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value}"
-        )
-    return float(value)
+    """A finite real > 0 (``allow_zero``: >= 0), as float."""
+    return _check_scalar(value, name, low=0, low_open=not allow_zero)
 
 
 def _check_int(value, name, low):
-    if not isinstance(value, Integral) or isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be an int, got {value!r}")
-    if value < low:
-        raise ValueError(f"{name} must be >= {low}, got {value}")
-    return int(value)
+    return _check_scalar(value, name, low=low, integer=True)
 
 
 def _check_pair(values, name, kind=float):
@@ -54,11 +63,11 @@ def _check_pair(values, name, kind=float):
     ok = len(pair) == 2 and all(
         isinstance(v, Real) and not isinstance(v, (bool, np.bool_)) for v in pair
     )
-    if ok and not all(math.isfinite(v) for v in pair):
+    if ok and not all(math.isfinite(_as_float(v)) for v in pair):
         raise ValueError(f"{name} must be finite, got {values!r}")
     if not ok or (kind is int and not all(float(v).is_integer() for v in pair)):
         what = "ints" if kind is int else "real numbers"
-        raise TypeError(f"{name} must be a pair of {what}, got {values!r}")
+        raise _ArgumentTypeError(f"{name} must be a pair of {what}, got {values!r}")
     return tuple(kind(v) for v in pair)
 
 
@@ -76,55 +85,137 @@ def obstacle_capacity(room_size, margin):
     return max(int(ring / disc), 0)
 
 
+def occluder_capacity(room_size):
+    """Upper bound on the people (0.4 x 0.4 m) that walk in the area clear of the camera.
+
+    They are drawn in the area widened by 0.3 m, at least 0.6 m from the camera.
+    """
+    lx, ly = room_size
+    area = (lx + 0.6) * (ly + 0.6) - math.pi * 0.6**2
+    return max(int(area / 0.4**2), 0)
+
+
+def _given(**arguments):
+    return [name for name, value in arguments.items() if value is not None]
+
+
+def _check_layout_arguments(
+    layout, motion_model, n_positions, grid_shape, speed, wheelbase
+):
+    """Refuse the arguments of one layout (or motion model) given to the other."""
+    if layout == "route":
+        given = _given(n_positions=n_positions, grid_shape=grid_shape)
+        if given:
+            raise ValueError(
+                f"{' and '.join(given)} set the sites of layout='grid'; "
+                "layout='route' takes n_steps instead"
+            )
+        if motion_model == "unicycle" and wheelbase is not None:
+            raise ValueError(
+                "wheelbase is the bicycle model's; motion_model='unicycle' has none"
+            )
+    else:
+        given = _given(speed=speed, wheelbase=wheelbase)
+        if given:
+            raise ValueError(
+                f"{' and '.join(given)} drive layout='route'; layout='grid' has no "
+                "motion"
+            )
+
+
+def _check_motion_noise(motion_noise):
+    noise = _check_array(motion_noise, "motion_noise")
+    try:
+        noise = np.broadcast_to(noise, (3,))
+    except ValueError as exc:
+        raise ValueError(
+            "motion_noise must be a number or 3 numbers (x, y, psi), got "
+            f"{motion_noise!r}"
+        ) from exc
+    if np.any(noise < 0):
+        raise ValueError(f"motion_noise must be finite and >= 0, got {motion_noise!r}")
+    return noise
+
+
 def _check_image_memory(n_images, image_size, what):
     """Memory guard: the (n, image_size, image_size) uint8 images and work arrays."""
-    size2 = float(image_size) ** 2
+    size2 = _as_float(image_size) ** 2
+    n_images = _as_float(n_images)
     check_memory(
-        float(n_images) * (size2 + 64.0) + 40.0 * size2,
-        f"{what}: {float(n_images):.3g} images of {image_size} x {image_size} pixels",
+        n_images * (size2 + 64.0) + 40.0 * size2,
+        f"{what}: {n_images:.3g} images of {image_size} x {image_size} pixels",
         "render fewer positions or smaller images (image_size)",
     )
 
 
-def _grid_positions(room_size, grid_shape, n_positions, image_size=16):
+# bytes per pixel of the donut's square while the camera geometry is set up (the
+# polar maps' float64 work arrays, then the float32 noise bank of 4 donuts' area,
+# drawn in float64) and while the images are rendered (the maps, the noise bank,
+# the ring mask and one donut); per pixel of a panorama: the work arrays of one
+# ray casting; per (column, box): its slab intersections; per pixel of the
+# texture atlas: the atlas, its clipped copy and the textures' work arrays while
+# it is built, the float32 atlas afterwards. Measured with tracemalloc.
+_BYTES_PER_DONUT_PIXEL_SETUP = 75.0
+_BYTES_PER_DONUT_PIXEL_RENDER = 40.0
+_BYTES_PER_PANORAMA_PIXEL = 110.0
+_BYTES_PER_COLUMN_BOX = 130.0
+_BYTES_PER_ATLAS_PIXEL_BUILT = 13.0
+_BYTES_PER_ATLAS_PIXEL = 4.0
+# noise beyond 8 (in [0, 1] grey units, 2040 grey levels) saturates every pixel
+_NOISE_CLIP = 8.0
+
+
+def _world_bytes(n_images, image_size, render_shape, n_boxes, atlas_pixels):
+    """Peak bytes of the images and the texture atlas, then of the camera geometry
+    or one panorama's rendering."""
+    size2 = float(image_size) ** 2
+    pano = float(render_shape[0]) * float(render_shape[1])
+    rendering = (
+        _BYTES_PER_DONUT_PIXEL_RENDER * size2
+        + _BYTES_PER_PANORAMA_PIXEL * pano
+        + _BYTES_PER_COLUMN_BOX * float(render_shape[1]) * (n_boxes + 1)
+    )
+    return float(n_images) * (size2 + 64.0) + max(
+        _BYTES_PER_ATLAS_PIXEL_BUILT * float(atlas_pixels),
+        _BYTES_PER_ATLAS_PIXEL * float(atlas_pixels)
+        + max(_BYTES_PER_DONUT_PIXEL_SETUP * size2, rendering),
+    )
+
+
+def _grid_shape(room_size, grid_shape, n_positions):
+    """The lattice ``(nx, ny)`` and the number of its sites visited."""
     lx, ly = room_size
     if n_positions is not None:
         n_positions = _check_int(n_positions, "n_positions", 1)
-    if grid_shape is None:
-        if n_positions is None:
-            grid_shape = (23, 9)  # seed Case 1: 207 sites on a 7 x 2.7 m lattice
-        else:
-            nx = max(1, int(round(math.sqrt(n_positions * lx / ly))))
-            ny = max(1, int(math.ceil(n_positions / nx)))
-            grid_shape = (nx, ny)
-    nx, ny = _check_pair(grid_shape, "grid_shape", int)
-    if nx < 1 or ny < 1:
-        raise ValueError(f"grid_shape must be positive, got {grid_shape!r}")
-    n_images = (
-        float(nx) * ny if n_positions is None else min(float(nx) * ny, n_positions)
-    )
-    _check_image_memory(n_images, image_size, f"grid_shape={grid_shape!r}")
-    check_memory(
-        200.0 * float(nx) * ny,
-        f"the {float(nx) * ny:.3g} lattice sites of grid_shape={grid_shape!r}",
-        "use a smaller grid_shape",
-    )
+    if grid_shape is not None:
+        nx, ny = _check_pair(grid_shape, "grid_shape", int)
+        if nx < 1 or ny < 1:
+            raise ValueError(f"grid_shape must be positive, got {grid_shape!r}")
+        if n_positions is not None and n_positions != nx * ny:
+            raise ValueError(
+                f"n_positions={n_positions} contradicts grid_shape={grid_shape!r} "
+                f"({nx * ny} sites): give one of them (n_positions alone picks a "
+                "lattice with the area's aspect)"
+            )
+        return (nx, ny), nx * ny
+    if n_positions is None:
+        return (23, 9), 207  # seed Case 1: 207 sites on a 7 x 2.7 m lattice
+    _check_image_memory(n_positions, 16, f"n_positions={n_positions}")
+    nx = max(1, int(round(math.sqrt(n_positions * lx / ly))))
+    ny = max(1, int(math.ceil(n_positions / nx)))
+    return (nx, ny), n_positions
+
+
+def _grid_positions(room_size, grid_shape, n_sites):
+    """The first ``n_sites`` lattice sites in serpentine (boustrophedon) order."""
+    lx, ly = room_size
+    nx, ny = grid_shape
     xs = np.linspace(0.0, lx, nx) if nx > 1 else np.array([lx / 2])
     ys = np.linspace(0.0, ly, ny) if ny > 1 else np.array([ly / 2])
-    # serpentine (boustrophedon) order, as a person carrying the camera walks it
-    pts = []
-    for i, x in enumerate(xs):
-        col = ys if i % 2 == 0 else ys[::-1]
-        pts.extend((x, y) for y in col)
-    pts = np.array(pts)
-    if n_positions is not None:
-        if n_positions > len(pts):
-            raise ValueError(
-                f"n_positions={n_positions} exceeds the {len(pts)} sites of "
-                f"grid_shape={grid_shape}"
-            )
-        pts = pts[:n_positions]
-    return pts, (nx, ny)
+    # as a person carrying the camera walks it: every other column backwards
+    columns = np.tile(ys, (nx, 1))
+    columns[1::2] = columns[1::2, ::-1]
+    return np.column_stack([np.repeat(xs, ny), columns.ravel()])[:n_sites]
 
 
 def simulate_route(
@@ -232,11 +323,13 @@ def make_panoramic_world(
         outdoor Case 2 and the experiments of chapter 3.
     n_positions : int or None, default=None
         Grid only: number of sites (a lattice with the area's aspect, visited
-        in serpentine order, truncated to ``n_positions``). Ignored by
-        ``"route"`` (use ``n_steps``).
+        in serpentine order, truncated to ``n_positions``). With
+        ``grid_shape`` it must equal ``nx * ny``; ``"route"`` refuses it (use
+        ``n_steps``).
     grid_shape : (int, int) or None, default=None
         Grid only: ``(nx, ny)`` sites; ``(23, 9)`` = 207 sites by default
-        (spacing 0.318 x 0.338 m, about the seed's 1 ft).
+        (spacing 0.318 x 0.338 m, about the seed's 1 ft); ``"route"`` refuses
+        it.
     room_size : (float, float), default=(7.0, 2.7)
         ``(Lx, Ly)`` of the surveillance area in metres; positions lie in
         ``[0, Lx] x [0, Ly]`` and the walls ``margin`` metres outside. The
@@ -256,11 +349,11 @@ def make_panoramic_world(
     dt : float, default=0.5
         Route only: sampling period in seconds.
     speed : float or None, default=None
-        Route only: nominal speed in m/s; None gives ``0.3 * max(1,
+        Route only (refused by grid): nominal speed in m/s; None gives ``0.3 * max(1,
         min(room_size) / 2.7)`` clipped to 5 m/s.
     wheelbase : float or None, default=None
-        Bicycle only: ``L`` in metres; None gives ``min(0.1 * min(room_size),
-        2.83)`` (2.83 m is the Victoria Park car).
+        Bicycle only (refused otherwise): ``L`` in metres; None gives
+        ``min(0.1 * min(room_size), 2.83)`` (2.83 m is the Victoria Park car).
     motion_noise : float or (float, float, float), default=(0.02, 0.02, 0.02)
         Route only: standard deviations of the process noise ``omega_i`` on
         ``(x, y, psi)`` per step (m, m, rad), so that dead reckoning from the
@@ -269,10 +362,14 @@ def make_panoramic_world(
         Standard deviation of additive Gaussian pixel noise (grey levels).
     illumination_change : float, default=0.0
         Per image: a global gain ``1 + c U(-1, 1)`` and a directional light
-        ``1 + c/2 cos(azimuth - a)`` with a random ``a``.
+        ``1 + c/2 cos(azimuth - a)`` with a random ``a``; ``c`` in [0, 1], so
+        that the light stays positive.
     occluders : int, default=0
         Number of moving occluders (people: 0.4 x 0.4 x 1.7 m boxes of a
-        uniform grey) that walk about the area, at least 0.6 m from the camera.
+        uniform grey) that walk about the area, at least 0.6 m from the camera;
+        at most as many as fit there side by side (the area widened by 0.3 m,
+        less the camera's 0.6 m disc, over 0.4 x 0.4 m: 149 for the default
+        room).
     yaw : {"fixed", "random", "heading"}, float or None, default=None
         Camera yaw: ``"fixed"`` (0), ``"random"`` (uniform per image),
         ``"heading"`` (the vehicle's heading, route only) or a constant in
@@ -296,8 +393,8 @@ def make_panoramic_world(
     elevation_range : (float, float), default=(-50.0, 40.0)
         Elevations (degrees) at the inner and the outer radius.
     render_shape : (int, int) or None, default=None
-        Internal panorama ``(rows, columns)``; None: ``(ring width / 1.4,
-        4 * rows)``.
+        Internal panorama ``(rows, columns)``, at most 32766 rows and 32763
+        columns (OpenCV's limit); None: ``(ring width / 1.4, 4 * rows)``.
     random_state : int, RandomState instance or None, default=None
         Seeds the world, the route and every noise.
 
@@ -313,6 +410,21 @@ def make_panoramic_world(
         ``elevation_range`` [rad]; ``wheelbase`` (bicycle, else None);
         ``layout``, ``motion_model``, ``room_size``, ``grid_shape`` (grid),
         ``world`` (the floor plan: ``bounds`` and the boxes) and ``DESCR``.
+
+    Raises
+    ------
+    TypeError
+        If a number is of the wrong type (bools included), e.g. a float
+        ``image_size``.
+    ValueError
+        If a number is NaN, infinite or out of range, arguments contradict each
+        other (``n_positions`` and ``grid_shape``, or an argument of the other
+        layout or motion model), the room is too large for the renderer's
+        textures, or too many obstacles or occluders are asked for.
+    MemoryBudgetError
+        If the images and the rendering's work arrays exceed the memory budget
+        (:func:`sklearn_predmodels.utils.memory_budget`), checked before
+        anything is rendered.
 
     See Also
     --------
@@ -351,22 +463,19 @@ def make_panoramic_world(
         raise ValueError(
             f"motion_model must be 'unicycle' or 'bicycle', got {motion_model!r}"
         )
+    _check_layout_arguments(
+        layout, motion_model, n_positions, grid_shape, speed, wheelbase
+    )
     lx, ly = _check_pair(room_size, "room_size")
-    if not (lx > 0 and ly > 0):
+    if not (lx >= _TINY and ly >= _TINY):
         raise ValueError(f"room_size must be positive, got {room_size!r}")
-    if not isinstance(image_size, Integral) or isinstance(image_size, bool):
-        raise TypeError(f"image_size must be an int, got {image_size!r}")
-    if image_size < 16:
-        raise ValueError(f"image_size must be >= 16, got {image_size}")
+    image_size = _check_int(image_size, "image_size", 16)
     _check_image_memory(1, image_size, f"image_size={image_size}")
-    for name, value in (("occluders", occluders), ("n_obstacles", n_obstacles)):
-        if not isinstance(value, Integral) or isinstance(value, bool):
-            raise TypeError(f"{name} must be an int, got {value!r}")
-        if value < 0:
-            raise ValueError(f"{name} must be >= 0, got {value}")
+    occluders = _check_int(occluders, "occluders", 0)
+    n_obstacles = _check_int(n_obstacles, "n_obstacles", 0)
     sensor_noise = _check_positive(sensor_noise, "sensor_noise", allow_zero=True)
-    illumination_change = _check_positive(
-        illumination_change, "illumination_change", allow_zero=True
+    illumination_change = _check_scalar(
+        illumination_change, "illumination_change", low=0.0, high=1.0
     )
     position_noise = _check_positive(position_noise, "position_noise", allow_zero=True)
     margin = _check_positive(margin, "margin")
@@ -388,15 +497,15 @@ def make_panoramic_world(
             )
         if yaw == "heading" and layout == "grid":
             raise ValueError("yaw='heading' needs layout='route'")
-    elif (
-        not isinstance(yaw, Real)
-        or isinstance(yaw, (bool, np.bool_))
-        or not math.isfinite(yaw)
-    ):
-        raise TypeError(f"yaw must be a string or a finite number, got {yaw!r}")
+    else:
+        if _is_bool(yaw) or not isinstance(yaw, Real):
+            raise _ArgumentTypeError(
+                f"yaw must be a string or a finite number, got {yaw!r}"
+            )
+        yaw = _check_scalar(yaw, "yaw")
     if textures is not None:
         if isinstance(textures, np.ndarray) or not hasattr(textures, "__len__"):
-            raise TypeError(
+            raise _ArgumentTypeError(
                 "textures must be None or a list of images (wrap a single image "
                 "in a list)"
             )
@@ -404,19 +513,13 @@ def make_panoramic_world(
             raise ValueError("textures must be None or a non-empty list of images")
     if render_shape is not None:
         rows_, cols_ = _check_pair(render_shape, "render_shape", int)
-        if not (1 <= rows_ <= 32766 and 1 <= cols_ <= 32766):
+        if not (1 <= rows_ <= MAX_ATLAS_SIDE and 1 <= cols_ <= MAX_ATLAS_SIDE - 3):
             raise ValueError(
-                f"render_shape must be positive and at most 32766 (OpenCV's "
-                f"limit), got {render_shape!r}"
+                f"render_shape must be positive, with at most {MAX_ATLAS_SIDE} rows "
+                f"and {MAX_ATLAS_SIDE - 3} columns (OpenCV's limit on the panorama "
+                f"and its 3 wrap-around columns), got {render_shape!r}"
             )
         render_shape = (rows_, cols_)
-    capacity = obstacle_capacity((lx, ly), margin)
-    if n_obstacles > capacity:
-        raise ValueError(
-            f"n_obstacles={n_obstacles} boxes cannot fit in the {margin} m margin "
-            f"around a {lx} x {ly} m area: at most {capacity} boxes of the smallest "
-            "size fit without overlapping; use fewer obstacles or a wider margin"
-        )
     extent = (lx + 2 * margin) * (ly + 2 * margin) * PIXELS_PER_METRE**2
     if extent > _MAX_TEXTURE_PIXELS:
         raise ValueError(
@@ -425,18 +528,91 @@ def make_panoramic_world(
             f"{PIXELS_PER_METRE:g} px/m (at most {_MAX_TEXTURE_PIXELS:.3g}, about "
             "100 x 100 m). Sizes are in metres."
         )
+    capacity = obstacle_capacity((lx, ly), margin)
+    if n_obstacles > capacity:
+        raise ValueError(
+            f"n_obstacles={n_obstacles} boxes cannot fit in the {margin} m margin "
+            f"around a {lx} x {ly} m area: at most {capacity} boxes of the smallest "
+            "size fit without overlapping; use fewer obstacles or a wider margin"
+        )
+    room_capacity = occluder_capacity((lx, ly))
+    if occluders > room_capacity:
+        raise ValueError(
+            f"occluders={occluders} people (0.4 x 0.4 m) cannot walk in the "
+            f"{lx} x {ly} m area, 0.6 m clear of the camera: at most {room_capacity} "
+            "fit; use fewer occluders or a larger room_size"
+        )
+    atlas_rows, atlas_cols = atlas_shape((lx, ly), margin, ceiling_height, 0)
+    if atlas_cols > MAX_ATLAS_SIDE:
+        raise ValueError(
+            f"room_size={room_size!r} with margin={margin} m is too long for the "
+            f"renderer: its longest wall's texture would have {atlas_cols} columns "
+            f"at {PIXELS_PER_METRE:g} px/m, beyond OpenCV's {MAX_ATLAS_SIDE}. Sizes "
+            "are in metres."
+        )
+    if atlas_rows > MAX_ATLAS_SIDE:
+        raise ValueError(
+            f"ceiling_height={ceiling_height} m with room_size={room_size!r} and "
+            f"margin={margin} m is too large for the renderer: its walls, floor and "
+            f"ceiling need a texture atlas of {atlas_rows} rows at "
+            f"{PIXELS_PER_METRE:g} px/m, beyond OpenCV's {MAX_ATLAS_SIDE}. Sizes "
+            "are in metres."
+        )
+    rng = _check_random_state(random_state)
 
-    rng = check_random_state(random_state)
+    # the number of images and the panorama's shape, for the memory guard
+    if layout == "grid":
+        grid_used, n = _grid_shape((lx, ly), grid_shape, n_positions)
+        _check_image_memory(
+            n,
+            image_size,
+            f"grid_shape={grid_used!r}"
+            if n_positions is None
+            else f"n_positions={n_positions}",
+        )
+        dt_ = _check_positive(dt, "dt")
+    else:
+        n = _check_int(n_steps, "n_steps", 1)
+        dt_ = _check_positive(dt, "dt")
+        _check_image_memory(n, image_size, f"n_steps={n_steps}")
+    size = image_size
+    center = ((size - 1) / 2.0, (size - 1) / 2.0)
+    inner, outer = 0.1 * size, 0.47 * size
+    if render_shape is None:
+        rows = max(8, int(round((outer - inner) / 1.4)))
+        render_shape = (rows, 4 * rows)
+    r_rows, r_cols = render_shape
+    n_boxes = min(n_obstacles, capacity) + occluders
+    atlas_pixels = np.prod(
+        atlas_shape((lx, ly), margin, ceiling_height, min(n_obstacles, capacity)),
+        dtype=float,
+    )
+    check_memory(
+        _world_bytes(n, size, render_shape, n_boxes, atlas_pixels),
+        f"make_panoramic_world: {n} images of {size} x {size} pixels rendered from "
+        f"{r_rows} x {r_cols} panoramas with {n_boxes} boxes (n_obstacles="
+        f"{n_obstacles}, occluders={occluders})",
+        "render fewer positions, smaller images (image_size) or panoramas "
+        "(render_shape), or fewer occluders",
+    )
+
     gen = np.random.default_rng(rng.randint(0, 2**31 - 1))
     world = build_world(
         gen,
         (lx, ly),
         margin=margin,
-        n_obstacles=int(n_obstacles),
+        n_obstacles=n_obstacles,
         ceiling_height=ceiling_height,
         camera_height=camera_height,
         textures=textures,
     )
+    if world.atlas.shape[0] > MAX_ATLAS_SIDE:
+        raise ValueError(
+            f"the textures of the room and its {len(world.box_height)} boxes "
+            f"(n_obstacles={n_obstacles}) need a texture atlas of "
+            f"{world.atlas.shape[0]} rows, beyond OpenCV's {MAX_ATLAS_SIDE}: use "
+            "fewer obstacles or a lower ceiling_height"
+        )
 
     if len(world.box_height) < n_obstacles:
         warnings.warn(
@@ -447,26 +623,13 @@ def make_panoramic_world(
             stacklevel=2,
         )
 
-    grid_used = None
     wheelbase_used = None
     if layout == "grid":
-        positions, grid_used = _grid_positions(
-            (lx, ly), grid_shape, n_positions, image_size
-        )
-        n = len(positions)
+        positions = _grid_positions((lx, ly), grid_used, n)
         headings = np.zeros(n)
-        dt_ = _check_positive(dt, "dt")
         controls = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, dt_)])
-        times = dt_ * np.arange(n)
     else:
-        if (
-            not isinstance(n_steps, Integral)
-            or isinstance(n_steps, (bool, np.bool_))
-            or n_steps < 1
-        ):
-            raise ValueError(f"n_steps must be a positive int, got {n_steps!r}")
-        dt_ = _check_positive(dt, "dt")
-        _check_image_memory(n_steps, image_size, f"n_steps={n_steps}")
+        grid_used = None
         if speed is None:
             speed = min(0.3 * max(1.0, min(lx, ly) / 2.7), 5.0)
         speed = _check_positive(speed, "speed")
@@ -475,30 +638,29 @@ def make_panoramic_world(
                 min(0.1 * min(lx, ly), 2.83) if wheelbase is None else wheelbase
             )
             wheelbase_used = _check_positive(wheelbase_used, "wheelbase")
-        try:
-            noise = np.broadcast_to(np.asarray(motion_noise, dtype=float), (3,))
-        except (TypeError, ValueError) as exc:
-            raise ValueError(
-                "motion_noise must be a number or 3 numbers (x, y, psi), got "
-                f"{motion_noise!r}"
-            ) from exc
-        if np.any(noise < 0) or not np.all(np.isfinite(noise)):
-            raise ValueError(
-                f"motion_noise must be finite and >= 0, got {motion_noise!r}"
-            )
+        noise = _check_motion_noise(motion_noise)
         states, controls = simulate_route(
             gen,
             (lx, ly),
-            int(n_steps),
+            n,
             dt_,
             motion_model,
             speed=speed,
             wheelbase=wheelbase_used,
             motion_noise=noise,
         )
+        if not (np.all(np.isfinite(states)) and np.all(np.isfinite(controls))):
+            raise ValueError(
+                f"the route leaves the float range: speed={speed} m/s, dt={dt_} s"
+                + (f", wheelbase={wheelbase_used} m" if wheelbase_used else "")
+                + f" and motion_noise={motion_noise!r} are too extreme for the "
+                "kinematics of eq. (3.9)"
+            )
         positions, headings = states[:, :2], states[:, 2]
-        n = len(positions)
+    with np.errstate(over="ignore"):
         times = dt_ * np.arange(n)
+    if not np.isfinite(times[-1]):
+        raise ValueError(f"dt={dt_} s times {n} images overflows the float range")
 
     if isinstance(yaw, str):
         if yaw == "fixed":
@@ -511,26 +673,26 @@ def make_panoramic_world(
         cam_yaw = np.full(n, float(yaw))
     if layout == "grid":
         headings = cam_yaw.copy()
+    # rendered at the yaw reduced to one turn: a yaw of 1e300 rad keeps its angle
+    render_yaw = np.where(
+        np.abs(cam_yaw) > 2 * np.pi, np.fmod(cam_yaw, 2 * np.pi), cam_yaw
+    )
 
     # camera geometry
-    size = int(image_size)
-    center = ((size - 1) / 2.0, (size - 1) / 2.0)
-    inner, outer = 0.1 * size, 0.47 * size
-    if render_shape is None:
-        rows = max(8, int(round((outer - inner) / 1.4)))
-        render_shape = (rows, 4 * rows)
-    r_rows, r_cols = (int(v) for v in render_shape)
     map_x, map_y, mask = _wrap_maps(*center, inner, outer, r_rows, r_cols, size, size)
     map_x = map_x + 1.0
     elev = (np.deg2rad(e_lo), np.deg2rad(e_hi))
 
     import cv2
 
-    # a bank of pixel noise, read at a random offset per image (in [0, 1] units)
+    # a bank of pixel noise, read at a random offset per image (in [0, 1] units);
+    # beyond 8 (2040 grey levels) every pixel saturates, so the bank is clipped
+    # there, which keeps it finite for any sensor_noise
     noise_bank = gen.standard_normal((2 * size, 2 * size)).astype(np.float32)
-    noise_bank *= np.float32(sensor_noise / 255.0)
+    noise_bank *= np.float32(min(sensor_noise / 255.0, 1e30))
+    np.clip(noise_bank, -_NOISE_CLIP, _NOISE_CLIP, out=noise_bank)
     ring255 = (mask * 255.0).astype(np.float32)
-    occ_pos = gen.uniform([-0.3, -0.3], [lx + 0.3, ly + 0.3], size=(int(occluders), 2))
+    occ_pos = gen.uniform([-0.3, -0.3], [lx + 0.3, ly + 0.3], size=(occluders, 2))
     images = np.empty((n, size, size), np.uint8)
     azimuths = 2 * np.pi * np.arange(r_cols) / r_cols
     for i in range(n):
@@ -562,7 +724,7 @@ def make_panoramic_world(
         pano = render_panorama(
             world,
             positions[i],
-            cam_yaw[i],
+            render_yaw[i],
             (r_rows, r_cols),
             elev,
             extra_boxes=extra,
@@ -578,9 +740,17 @@ def make_panoramic_world(
         np.multiply(donut, ring255, out=donut)
         np.clip(donut, 0.0, 255.0, out=donut)
         images[i] = donut
-    recorded = positions + (
-        gen.normal(0.0, position_noise, positions.shape) if position_noise > 0 else 0.0
-    )
+    with np.errstate(over="ignore", invalid="ignore"):
+        recorded = positions + (
+            gen.normal(0.0, position_noise, positions.shape)
+            if position_noise > 0
+            else 0.0
+        )
+    if not np.all(np.isfinite(recorded)):
+        raise ValueError(
+            f"position_noise={position_noise} m takes the recorded positions beyond "
+            "the float range"
+        )
     return Bunch(
         images=images,
         positions=positions,

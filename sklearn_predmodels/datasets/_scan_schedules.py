@@ -1,7 +1,18 @@
 """Irregular surveillance schedules drawn like the Chichester screening trial's."""
 
+from numbers import Integral
+
 import numpy as np
-from sklearn.utils import check_random_state
+
+from ..utils._memory import check_memory
+from ._mdc_growth import (
+    _ArgumentTypeError,
+    _check_array,
+    _check_random_state,
+    _check_scalar,
+    _is_bool,
+    _n_elements,
+)
 
 __all__ = ["draw_scan_intervals", "make_scan_schedules"]
 
@@ -34,7 +45,7 @@ def draw_scan_intervals(size, *, random_state=None):
     Parameters
     ----------
     size : int or tuple of int
-        Shape of the output.
+        Shape of the output (non-negative ints).
     random_state : int, RandomState instance, numpy Generator or None, \
             default=None
 
@@ -42,6 +53,15 @@ def draw_scan_intervals(size, *, random_state=None):
     -------
     intervals : ndarray of shape ``size``
         Positive intervals in years.
+
+    Raises
+    ------
+    TypeError
+        If ``size`` is not an int or a tuple of ints (bools included) or
+        ``random_state`` is not a seed, RandomState or Generator.
+    ValueError
+        If ``size`` is negative, or the draws exceed the memory budget
+        (:class:`~sklearn_predmodels.utils.MemoryBudgetError`).
 
     Examples
     --------
@@ -51,13 +71,31 @@ def draw_scan_intervals(size, *, random_state=None):
     >>> round(float(np.median(gaps)), 1), bool(gaps.min() >= 0.104)
     (2.0, True)
     """
-    if isinstance(random_state, np.random.Generator):
-        rng = random_state
-    else:
-        rng = check_random_state(random_state)
-    u = rng.uniform(size=size)
+    shape = _check_size(size)
+    rng = _check_random_state(random_state, generator=True)
+    # the uniform draws and the interpolated intervals
+    check_memory(
+        8.0 * 2 * _n_elements(shape),
+        f"the intervals of size={size!r}",
+        "draw fewer intervals at once",
+    )
+    u = rng.uniform(size=shape)
     probs = np.linspace(0.0, 1.0, CHICHESTER_INTERVAL_QUANTILES.size)
     return np.interp(u, probs, CHICHESTER_INTERVAL_QUANTILES)
+
+
+def _check_size(size):
+    """``size`` as a tuple of non-negative ints."""
+    dims = (size,) if isinstance(size, Integral) or _is_bool(size) else size
+    if not isinstance(dims, (tuple, list)) or any(
+        _is_bool(d) or not isinstance(d, Integral) for d in dims
+    ):
+        raise _ArgumentTypeError(
+            f"size must be an int or a tuple of ints; got {size!r}."
+        )
+    if any(d < 0 for d in dims):
+        raise ValueError(f"size must be non-negative; got {size!r}.")
+    return tuple(int(d) for d in dims)
 
 
 def make_scan_schedules(n_series, n_scans, *, start=0.0, random_state=None):
@@ -82,6 +120,16 @@ def make_scan_schedules(n_series, n_scans, *, start=0.0, random_state=None):
     times : ndarray of shape (n_series, n_scans)
         Strictly increasing scan times, one row per series.
 
+    Raises
+    ------
+    TypeError
+        If ``n_series`` or ``n_scans`` is not an int, or ``start`` not numbers.
+    ValueError
+        If ``n_series`` or ``n_scans`` is below 1, ``start`` is not finite, has the
+        wrong shape or is so large that the intervals vanish in its rounding, or
+        the schedules exceed the memory budget
+        (:class:`~sklearn_predmodels.utils.MemoryBudgetError`).
+
     Examples
     --------
     >>> import numpy as np
@@ -90,18 +138,27 @@ def make_scan_schedules(n_series, n_scans, *, start=0.0, random_state=None):
     >>> times.shape, times[:, 0].tolist(), bool(np.all(np.diff(times) > 0))
     ((3, 5), [2.0, 2.0, 2.0], True)
     """
-    for name, value, low in (("n_series", n_series, 1), ("n_scans", n_scans, 1)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise TypeError(f"{name} must be an int; got {type(value).__name__}.")
-        if value < low:
-            raise ValueError(f"{name} must be >= {low}; got {value}.")
-    start = np.asarray(start, dtype=float)
+    n_series = _check_scalar(n_series, "n_series", low=1, integer=True)
+    n_scans = _check_scalar(n_scans, "n_scans", low=1, integer=True)
+    start = _check_array(start, "start")
     if start.ndim > 1 or (start.ndim == 1 and start.size != n_series):
         raise ValueError(
             f"start must be a number or have shape ({n_series},); got {start.shape}."
         )
-    if not np.all(np.isfinite(start)):
-        raise ValueError("start must be finite.")
+    # the draws and the intervals, then their cumulative sums and the schedules
+    check_memory(
+        8.0 * 4 * float(n_series) * float(n_scans),
+        f"the (n_series, n_scans) schedules for n_series={n_series} and "
+        f"n_scans={n_scans}",
+        "draw fewer or shorter schedules",
+    )
     gaps = draw_scan_intervals((n_series, n_scans - 1), random_state=random_state)
     offsets = np.concatenate([np.zeros((n_series, 1)), np.cumsum(gaps, axis=1)], 1)
-    return np.broadcast_to(start, (n_series,))[:, None] + offsets
+    times = np.broadcast_to(start, (n_series,))[:, None] + offsets
+    if n_scans > 1 and not np.all(np.diff(times, axis=1) > 0):
+        raise ValueError(
+            f"start of magnitude {np.max(np.abs(start)):.3g} is too large for the "
+            "intervals of about a year to change it in double precision: give the "
+            "times of the first scans in years since an onset."
+        )
+    return times

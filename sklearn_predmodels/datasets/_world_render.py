@@ -15,6 +15,10 @@ import cv2
 import numpy as np
 
 PIXELS_PER_METRE = 40.0
+# OpenCV's remap reads images of at most SHRT_MAX - 1 pixels a side
+MAX_ATLAS_SIDE = 32766
+# largest box faces (m): heights up to 2.0, half sizes up to 0.55
+_BOX_FACE_MAX = (2.0, 1.1)
 
 
 @dataclass
@@ -203,6 +207,29 @@ class _AtlasBuilder:
             padded = cv2.copyMakeBorder(tex, 2, 2, 2, 2, cv2.BORDER_REPLICATE)
             atlas[r0 - 2 : r0 + rows + 2, c0 - 2 : c0 + cols + 2] = padded
         return np.clip(atlas, 0.0, 1.0)
+
+
+def atlas_shape(room_size, margin, ceiling_height, n_boxes):
+    """An upper bound on the ``(rows, cols)`` of :func:`build_world`'s texture atlas.
+
+    The shelf packer puts each wall on its own shelf (the atlas is as wide as the
+    longest wall), the box faces and tops on shelves of at most the tallest face,
+    then the floor and the ceiling.
+    """
+    lx, ly = room_size
+    ppm = PIXELS_PER_METRE
+    wall_len = (lx + 2 * margin, ly + 2 * margin)
+    cols = round(max(wall_len) * ppm) + 8
+    wall_rows = round(ceiling_height * ppm)
+    face_rows = round(_BOX_FACE_MAX[0] * ppm)
+    face_cols = round(_BOX_FACE_MAX[1] * ppm) + 4
+    per_shelf = max((cols - 4) // face_cols, 1)
+    box_shelves = -(-5 * int(n_boxes) // per_shelf) + 1
+    floor_rows = round(wall_len[1] * ppm)
+    rows = (
+        4 * (wall_rows + 4) + box_shelves * (face_rows + 4) + 2 * (floor_rows + 4) + 4
+    )
+    return rows, cols
 
 
 def build_world(
@@ -516,8 +543,11 @@ def render_panorama(
                 # front faces: which face and the coordinate along it
                 hxb, hyb = halves[b, 0], halves[b, 1]
                 qxb, qyb = qx[b], qy[b]
-                lx_hit = qxb + ti * ex_k[:, k]
-                ly_hit = qyb + ti * ey_k[:, k]
+                # columns whose ray misses this box (t_in infinite, direction 0
+                # along an axis) give NaN here; only the hits are read
+                with np.errstate(invalid="ignore"):
+                    lx_hit = qxb + ti * ex_k[:, k]
+                    ly_hit = qyb + ti * ey_k[:, k]
                 on_x = x_axis_k[:, k]  # entered through an x = +-hx face
                 # faces: 0 (+x), 1 (+y), 2 (-x), 3 (-y), walked counter-clockwise
                 face = np.where(

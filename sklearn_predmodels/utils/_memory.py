@@ -6,14 +6,21 @@ allocating, so that one absurd argument gives a clear error instead of a process
 grows until the kernel kills it.
 
 The budget defaults to 4 GiB. Change it for a whole session with the environment
-variable ``SKLEARN_PREDMODELS_MEMORY_BUDGET`` (bytes, or a number with a ``K``/``M``/``G``
+variable ``SKLEARN_PREDMODELS_MEMORY_BUDGET`` (bytes, or a number with a ``K``/``M``/``G``/``T``
 suffix, read when checked) or for a block of code with the :func:`memory_budget`
-context manager; ``None`` (or ``0`` in the variable) switches the guard off.
+context manager; ``None`` (or ``0`` or ``none`` in the variable) switches the guard off.
+
+A budget is a finite, positive number of bytes: a fraction of a byte is rounded up
+(``0.5`` is a budget of one byte, which refuses every estimate; it never switches the
+guard off), and NaN, infinite or negative values are refused with a ``ValueError``
+(an unlimited budget is spelled ``None``, ``0`` or ``none``, never ``inf``).
 """
 
 import contextlib
+import math
 import os
 import threading
+from numbers import Integral, Real
 
 __all__ = ["MemoryBudgetError", "check_memory", "get_memory_budget", "memory_budget"]
 
@@ -32,22 +39,46 @@ class MemoryBudgetError(ValueError, MemoryError):
     """
 
 
+def _whole_bytes(value, source):
+    """A finite, positive number of bytes, rounded up; ``source`` names the setting."""
+    if isinstance(value, Integral):
+        if value <= 0:
+            raise ValueError(f"{source} must be > 0 bytes; got {value!r}.")
+        return int(value)
+    value = float(value)
+    if math.isnan(value) or math.isinf(value):
+        raise ValueError(
+            f"{source} must be a finite number of bytes; got {value!r} (switch the "
+            "guard off with None, or 0 in the environment variable)."
+        )
+    if value <= 0:
+        raise ValueError(f"{source} must be > 0 bytes; got {value!r}.")
+    return int(math.ceil(value))
+
+
 def _parse_budget(text):
-    text = text.strip().upper().removesuffix("B").removesuffix("I")
+    raw = text
+    text = text.strip().upper()
+    if text == "NONE":
+        return None
+    text = text.removesuffix("B").removesuffix("I")
     factor = 1
     if text and text[-1] in _SUFFIXES:
         factor = _SUFFIXES[text[-1]]
         text = text[:-1]
+    source = f"{_ENV_VAR}={raw!r}"
     try:
-        value = float(text) * factor
+        number = float(text)
     except ValueError:
         raise ValueError(
-            f"{_ENV_VAR}={os.environ[_ENV_VAR]!r} is not a byte count "
-            "(e.g. 8G, 512M or 1000000000)"
+            f"{source} is not a byte count (e.g. 8G, 512M or 1000000000; 0 or none "
+            "switches the guard off)"
         ) from None
-    if value < 0:
-        raise ValueError(f"{_ENV_VAR} must be >= 0, got {os.environ[_ENV_VAR]!r}")
-    return None if value == 0 else int(value)
+    if number == 0:
+        return None
+    if number < 0:
+        raise ValueError(f"{_ENV_VAR} must be >= 0, got {raw!r}")
+    return _whole_bytes(number * factor, source)
 
 
 def get_memory_budget():
@@ -58,6 +89,12 @@ def get_memory_budget():
     budget : int or None
         The innermost :func:`memory_budget` value, else ``SKLEARN_PREDMODELS_MEMORY_BUDGET``,
         else ``DEFAULT_MEMORY_BUDGET`` (4 GiB).
+
+    Raises
+    ------
+    ValueError
+        Naming ``SKLEARN_PREDMODELS_MEMORY_BUDGET`` if it is not a byte count, or is
+        negative, NaN or infinite (``0`` and ``none`` switch the guard off).
     """
     stack = getattr(_local, "stack", None)
     if stack:
@@ -73,8 +110,17 @@ def memory_budget(n_bytes):
 
     Parameters
     ----------
-    n_bytes : int or None
-        Largest estimated allocation allowed, in bytes; None switches the guard off.
+    n_bytes : int, float or None
+        Largest estimated allocation allowed, in bytes (> 0 and finite; a fraction
+        is rounded up); None switches the guard off.
+
+    Raises
+    ------
+    TypeError
+        If ``n_bytes`` is not a number (bools included) or None.
+    ValueError
+        If ``n_bytes`` is not positive, or is NaN or infinite (spell "no limit"
+        as None).
 
     Examples
     --------
@@ -85,11 +131,9 @@ def memory_budget(n_bytes):
     ...     check_memory(10**15, "anything")
     """
     if n_bytes is not None:
-        if isinstance(n_bytes, bool) or not isinstance(n_bytes, (int, float)):
+        if isinstance(n_bytes, bool) or not isinstance(n_bytes, Real):
             raise TypeError(f"n_bytes must be a number or None, got {n_bytes!r}")
-        if not n_bytes > 0:
-            raise ValueError(f"n_bytes must be > 0 or None, got {n_bytes!r}")
-        n_bytes = int(n_bytes)
+        n_bytes = _whole_bytes(n_bytes, "n_bytes")
     stack = getattr(_local, "stack", None)
     if stack is None:
         stack = _local.stack = []
@@ -101,6 +145,10 @@ def memory_budget(n_bytes):
 
 
 def _human(n_bytes):
+    try:
+        n_bytes = float(n_bytes)
+    except OverflowError:
+        n_bytes = math.inf
     for unit, size in (("TiB", 1024**4), ("GiB", 1024**3), ("MiB", 1024**2)):
         if n_bytes >= size:
             return f"{n_bytes / size:.3g} {unit}"
@@ -113,7 +161,8 @@ def check_memory(n_bytes, what, hint=""):
     Parameters
     ----------
     n_bytes : float
-        Estimated bytes of the allocation (compute it in float: no integer overflow).
+        Estimated bytes of the allocation (compute it in float: no integer overflow);
+        NaN or infinite estimates are above every budget.
     what : str
         What would be allocated, named by the arguments that size it, e.g.
         ``"the (n_terms, n_outputs) coefficient matrix for n_terms=781250"``.
@@ -126,9 +175,10 @@ def check_memory(n_bytes, what, hint=""):
         Naming ``what``, the estimate, the budget, ``hint`` and how to raise the budget.
     """
     budget = get_memory_budget()
-    if budget is None or not n_bytes > budget:
+    # an estimate that is NaN (e.g. 0 * inf from absurd arguments) is refused too
+    if budget is None or n_bytes <= budget:
         return
-    message = f"{what} needs about {_human(float(n_bytes))}, above the memory budget of {_human(budget)}"
+    message = f"{what} needs about {_human(n_bytes)}, above the memory budget of {_human(budget)}"
     if hint:
         message += f"; {hint}"
     message += (
