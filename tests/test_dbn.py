@@ -309,7 +309,9 @@ def test_threads_are_set_inside_fit_and_restored(monkeypatch):
     monkeypatch.setattr(_dbn_torch, "_busy_cores", lambda: 10.0)  # a loaded machine
     assert _dbn_torch.resolve_threads("auto", 663 * 400, 100) == 1
     assert _dbn_torch.resolve_threads("auto", 40 * 64, 54) == 1
-    assert _dbn_torch.resolve_threads(3, 1, 1) == 3
+    # an int is used up to the machine's CPUs
+    assert _dbn_torch.resolve_threads(3, 1, 1) == min(3, _dbn_torch.max_threads())
+    assert _dbn_torch.resolve_threads(10**6, 1, 1) == _dbn_torch.max_threads()
     assert _dbn_torch.resolve_threads(None, 10**9, 10**9) is None
     with _dbn_torch.torch_threads(torch, 1):
         with _dbn_torch.torch_threads(torch, 1):

@@ -326,11 +326,13 @@ def test_unsigned_field_surface_is_a_threshold_not_a_zero_crossing(unsigned_mode
 
 def test_jaccard_test_threshold_matches_the_training_site_pattern(unsigned_model):
     """Appendix B's Jaccard rule: the threshold whose site pattern best matches the
-    last scan's, so the extracted surface stays near that scan (documented Notes)."""
-    import copy
+    last scan's, so the extracted surface stays near that scan (documented Notes).
+    The rule is fixed at fit: a model fitted with it (set_params after fit
+    changes nothing until the next fit)."""
+    from sklearn.base import clone
 
-    _, model = unsigned_model
-    jaccard = copy.deepcopy(model).set_params(test_threshold="jaccard")
+    X, model = unsigned_model
+    jaccard = clone(model).set_params(test_threshold="jaccard").fit(X)
     # at the last scan time both rules give the same cloud
     np.testing.assert_allclose(
         jaccard.predict_point_cloud(3.0), model.predict_point_cloud(3.0)

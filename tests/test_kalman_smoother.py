@@ -594,6 +594,7 @@ def test_layout_errors_name_the_column_and_row():
     with pytest.raises(ValueError, match="give initial_state"):
         fitted.predict(no_obs)
     fitted.set_params(initial_state=[1.0, -2.0, 0.3], method="open_loop")
+    fitted.fit(no_obs, y)  # the parameters take effect at the next fit
     np.testing.assert_allclose(fitted.predict(no_obs)[0], [1.0, -2.0])
 
 

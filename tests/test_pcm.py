@@ -401,7 +401,6 @@ def test_blocked_normal_equations_equal_the_svd_solution(n_outputs):
 
 def test_rank_deficient_tall_design_falls_back_to_the_minimum_norm_solution():
     """Many samples but only 3 distinct x values for 5 terms: Cholesky fails, SVD is used."""
-    from scipy import linalg
 
     from sklearn_predmodels.surrogate._pcm import design_matrix
 
@@ -411,5 +410,9 @@ def test_rank_deficient_tall_design_falls_back_to_the_minimum_norm_solution():
     with pytest.warns(UnderdeterminedFitWarning, match="< 5 polynomial terms"):
         pcm.fit(X, y)
     K = design_matrix(X, pcm.bases_, pcm.orders_)
-    np.testing.assert_allclose(pcm.coef_[:, 0], linalg.lstsq(K, y)[0], atol=1e-10)
+    # the minimum-norm solution for numpy's rank rule (rcond=None: singular
+    # values below max(n, p) * eps * s_max are zero); the rank-3 part is well
+    # conditioned, so both solvers agree far below the atol
+    reference = np.linalg.lstsq(K, y, rcond=None)[0]
+    np.testing.assert_allclose(pcm.coef_[:, 0], reference, atol=1e-10)
     np.testing.assert_allclose(pcm.predict(X), y, atol=1e-10)

@@ -101,8 +101,9 @@ def test_trajectory_from_estimator(smoother_case):
     np.testing.assert_allclose(disp.truth_line_.get_xydata(), truth)
     observed = np.isfinite(X[:, 0])
     np.testing.assert_allclose(disp.observations_.get_offsets(), X[observed, :2])
-    # open loop: the same fitted model with method="open_loop"
-    open_loop = copy.deepcopy(model).set_params(method="open_loop").predict(X)
+    # open loop: the same model fitted with method="open_loop"
+    open_loop = copy.deepcopy(model).set_params(method="open_loop")
+    open_loop = open_loop.fit(X, truth).predict(X)
     np.testing.assert_allclose(disp.open_loop_line_.get_xydata(), open_loop)
     assert model.get_params() == before and model.method == "rts"
     np.testing.assert_array_equal(X, X_copy)

@@ -101,6 +101,10 @@ def fine_tune_cv(stage1, X, y, groups, epochs=(0, 5, 20, 50), *, batch_size=8):
                         max_epochs=design, batch_size=batch_size
                     )
                 model.fit(X[train], y[train])
+            else:
+                # the first-stage network unchanged, without the ridge blend:
+                # set_params alone changes nothing until a refit
+                model._shape_blend = None
             errors[design].append((model.predict(X[test]) - y[test]) ** 2)
     return {d: float(np.sqrt(np.mean(np.vstack(e)))) for d, e in errors.items()}
 

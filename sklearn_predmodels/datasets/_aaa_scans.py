@@ -14,7 +14,7 @@ import numpy as np
 from sklearn.utils import Bunch, check_random_state
 
 from ..utils._memory import check_memory
-from ._mdc_growth import _check_array, _check_random_state, _check_scalar
+from ._validation import _check_array, _check_random_state, _check_scalar
 
 __all__ = ["make_aaa_scans", "make_aaa_cohort", "MASS_GROWTH_MEN", "SEED_SCAN_TIMES"]
 

@@ -3,7 +3,7 @@
 import numpy as np
 
 from ..utils._memory import check_memory
-from ._mdc_growth import _check_array, _check_bool, _check_scalar
+from ._validation import _check_array, _check_bool, _check_scalar
 
 
 def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=False):

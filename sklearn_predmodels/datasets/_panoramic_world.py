@@ -9,7 +9,7 @@ from sklearn.utils import Bunch
 
 from ..feature_extraction._unwrap import _wrap_maps
 from ..utils._memory import check_memory
-from ._mdc_growth import (
+from ._validation import (
     _TINY,
     _ArgumentTypeError,
     _check_array,

@@ -5,7 +5,7 @@ from numbers import Integral
 import numpy as np
 
 from ..utils._memory import check_memory
-from ._mdc_growth import (
+from ._validation import (
     _ArgumentTypeError,
     _check_array,
     _check_random_state,

@@ -9,10 +9,11 @@ from sklearn.base import (
     ClassNamePrefixFeaturesOutMixin,
     TransformerMixin,
 )
-from sklearn.utils._param_validation import Interval, RealNotInt
+from sklearn.utils._param_validation import RealNotInt
 from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
+from ..utils._param_checks import NumberInterval
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import check_array, validate_data
 
@@ -217,11 +218,11 @@ class WhiteningSVD(
 
     _parameter_constraints: dict = {
         "n_components": [
-            Interval(Integral, 1, None, closed="left"),
-            Interval(RealNotInt, 0, 1, closed="neither"),
+            NumberInterval(Integral, 1, None, closed="left"),
+            NumberInterval(RealNotInt, 0, 1, closed="neither"),
             None,
         ],
-        "rtol": [Interval(Real, 0, 1, closed="left"), None],
+        "rtol": [NumberInterval(Real, 0, 1, closed="left"), None],
     }
 
     def __init__(self, n_components=None, *, rtol=None):
@@ -338,7 +339,7 @@ class WhiteningSVD(
         return (X * scale) @ self.components_.astype(X.dtype) + self.mean_
 
     def _validate_whitened(self, X):
-        X = check_array(X, dtype=[np.float64, np.float32])
+        X = check_array(X, dtype=[np.float64, np.float32], input_name="X")
         if X.shape[1] != self.n_components_:
             raise ValueError(
                 f"X has {X.shape[1]} columns, but inverse_transform expects "

@@ -2,6 +2,7 @@
 
 import math
 import time
+from dataclasses import dataclass
 from numbers import Integral, Real
 
 import cv2
@@ -9,16 +10,23 @@ import numpy as np
 from joblib import Parallel, delayed, effective_n_jobs
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils import check_random_state
-from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils._param_validation import StrOptions
 from sklearn.utils.validation import _check_feature_names_in, check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
+from ..utils._param_checks import NumberInterval
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
 from ._steerable_pyramid import _analysis, check_pyramid_memory
-from ._unwrap import _as_int, _check_geometry, _check_shape2, _unwrap_maps
+from ._unwrap import (
+    _as_int,
+    _check_geometry,
+    _check_ring_inside,
+    _check_shape2,
+    _unwrap_maps,
+)
 
 FEATURE_FAMILIES = ("fft", "hist", "sp", "bow")
 _THIRDS = ("top", "mid", "bot")
@@ -100,7 +108,8 @@ def hist_features(grey, n_bins=156):
     out = np.empty((n, n_bins))
     buf = np.empty(grey.shape[1:], np.float64)
     for i in range(n):  # one image at a time stays in cache
-        np.multiply(grey[i], n_bins, out=buf)
+        with np.errstate(over="ignore"):  # beyond the top bin either way
+            np.multiply(grey[i], n_bins, out=buf)
         np.clip(buf, 0, n_bins - 1, out=buf)
         out[i] = np.bincount(buf.astype(np.intp).ravel(), minlength=n_bins)
     return out / float(buf.size)
@@ -206,6 +215,52 @@ def _input_shape(X):
     return np.shape(X) if hasattr(X, "shape") else None
 
 
+@dataclass(frozen=True)
+class _Settings:
+    """What ``fit`` decided: the validated parameters that shape the features."""
+
+    features: tuple
+    geometry: tuple | None  # (cx, cy, inner, outer) or None: no unwrapping
+    panorama_shape: tuple | None  # (rows, columns) of the unwrapped panorama
+    fft_size: int
+    n_fft: int
+    n_bins: int
+    sp_scales: int
+    sp_orientations: int
+    sp_shape: tuple
+    descriptor: str
+    n_words: int
+
+    def n_out(self):
+        """Number of output features (no list built)."""
+        sizes = {
+            "fft": 2 * self.n_fft,
+            "hist": self.n_bins,
+            "sp": self.sp_scales * self.sp_orientations * 3,
+            "bow": self.n_words,
+        }
+        return sum(float(sizes[f]) for f in self.features)
+
+    def names(self):
+        names = []
+        for family in self.features:
+            if family == "fft":
+                names += [f"fft_row_{k}" for k in range(1, self.n_fft + 1)]
+                names += [f"fft_col_{k}" for k in range(1, self.n_fft + 1)]
+            elif family == "hist":
+                names += [f"hist_{k}" for k in range(1, self.n_bins + 1)]
+            elif family == "sp":
+                names += [
+                    f"sp_s{s}_o{o}_{t}"
+                    for s in range(1, self.sp_scales + 1)
+                    for o in range(1, self.sp_orientations + 1)
+                    for t in _THIRDS
+                ]
+            else:
+                names += [f"bow_{k}" for k in range(1, self.n_words + 1)]
+        return names
+
+
 class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
     """Unwrap omnidirectional images and extract global appearance features.
 
@@ -242,7 +297,8 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
     inner_radius, outer_radius : float or None, default=None
         Ring radii in pixels, required with ``center``.
     panorama_shape : (int, int), default=(128, 512)
-        Size of the unwrapped panorama (used only with ``center``).
+        Size of the unwrapped panorama (used only with ``center``; checked
+        always).
     fft_size : int, default=128
         Side of the square image the FFT is taken of.
     n_fft : int, default=64
@@ -304,8 +360,16 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
     the full-resolution row (column) sums, and a yaw rotation by any number of
     columns leaves the features unchanged.
 
+    ``fit`` fixes every parameter that shapes the features (the families,
+    the unwrapping geometry and the sizes): ``set_params`` on a fitted model
+    changes ``transform`` only after the next ``fit``. ``n_jobs``,
+    ``batch_size`` and ``verbose`` change how, not what, is computed, and are
+    read by each call.
+
     Limits: images must be at least 1 x 1 (a height or width of 0 raises a
-    ``ValueError`` naming the shape); ``sp_scales`` can be at most
+    ``ValueError`` naming the shape); a ``center`` and radii whose ring misses
+    the images altogether raise a ``ValueError`` naming them and the image
+    shape (every panorama would be 0); ``sp_scales`` can be at most
     ``1 + floor(log2(sp_shape[0] / 3))``. The memory guard
     (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default) refuses
     settings whose allocations exceed the budget before anything is computed:
@@ -349,19 +413,19 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         "features": [tuple, list, str],
         "image_shape": [None, tuple, list],
         "center": [None, tuple, list, np.ndarray],
-        "inner_radius": [None, Interval(Real, 0, None, closed="left")],
-        "outer_radius": [None, Interval(Real, 0, None, closed="neither")],
+        "inner_radius": [None, NumberInterval(Real, 0, None, closed="left")],
+        "outer_radius": [None, NumberInterval(Real, 0, None, closed="neither")],
         "panorama_shape": [tuple, list],
-        "fft_size": [Interval(Integral, 2, None, closed="left")],
-        "n_fft": [Interval(Integral, 1, None, closed="left")],
-        "n_bins": [Interval(Integral, 1, None, closed="left")],
-        "sp_scales": [Interval(Integral, 1, None, closed="left")],
-        "sp_orientations": [Interval(Integral, 1, None, closed="left")],
+        "fft_size": [NumberInterval(Integral, 2, None, closed="left")],
+        "n_fft": [NumberInterval(Integral, 1, None, closed="left")],
+        "n_bins": [NumberInterval(Integral, 1, None, closed="left")],
+        "sp_scales": [NumberInterval(Integral, 1, None, closed="left")],
+        "sp_orientations": [NumberInterval(Integral, 1, None, closed="left")],
         "sp_shape": [tuple, list],
         "descriptor": [StrOptions({"orb", "sift"})],
-        "n_words": [Interval(Integral, 1, None, closed="left")],
-        "n_jobs": [None, Integral],
-        "batch_size": [Interval(Integral, 1, None, closed="left")],
+        "n_words": [NumberInterval(Integral, 1, None, closed="left")],
+        "n_jobs": [None, NumberInterval(Integral, None, None, closed="neither")],
+        "batch_size": [NumberInterval(Integral, 1, None, closed="left")],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -410,6 +474,7 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
     # -- validation ---------------------------------------------------------- #
 
     def _check_settings(self):
+        """The validated parameters, as the record ``fit`` keeps for ``transform``."""
         features = _validate_features(self.features)
         if self.n_fft >= self.fft_size:
             raise ValueError(
@@ -436,36 +501,42 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
                     "columns"
                 )
         geometry = None
+        panorama_shape = _check_shape2(self.panorama_shape, "panorama_shape")
+        if self.image_shape is not None:
+            self._check_image_shape_param()
         if self.center is not None:
             if self.inner_radius is None or self.outer_radius is None:
                 raise ValueError("center needs both inner_radius and outer_radius")
             geometry = _check_geometry(
                 self.center, self.inner_radius, self.outer_radius
             )
-            _check_shape2(self.panorama_shape, "panorama_shape")
         elif self.inner_radius is not None or self.outer_radius is not None:
             raise ValueError("inner_radius/outer_radius need center")
-        self._check_sizes(features, (sp_h, sp_w), geometry)
-        return features, geometry
+        settings = _Settings(
+            features=features,
+            geometry=geometry,
+            panorama_shape=panorama_shape,
+            fft_size=int(self.fft_size),
+            n_fft=int(self.n_fft),
+            n_bins=int(self.n_bins),
+            sp_scales=int(self.sp_scales),
+            sp_orientations=int(self.sp_orientations),
+            sp_shape=(sp_h, sp_w),
+            descriptor=self.descriptor,
+            n_words=int(self.n_words),
+        )
+        self._check_sizes(settings)
+        return settings
 
-    def _n_out(self, features):
-        """Number of output features, from the parameters (no list built)."""
-        sizes = {
-            "fft": 2 * self.n_fft,
-            "hist": self.n_bins,
-            "sp": self.sp_scales * self.sp_orientations * 3,
-            "bow": self.n_words,
-        }
-        return sum(float(sizes[f]) for f in features)
-
-    def _check_sizes(self, features, sp_shape, geometry, n_images=None):
-        """Memory guard on what the parameters (and ``n_images``) would allocate."""
-        n_out = self._n_out(features)
+    def _check_sizes(self, settings, n_images=None):
+        """Memory guard on what the settings (and ``n_images``) would allocate."""
+        n_out = settings.n_out()
         check_memory(
             100.0 * n_out,
-            f"the {n_out:.3g} feature names (n_fft={self.n_fft}, "
-            f"n_bins={self.n_bins}, sp_scales x sp_orientations="
-            f"{self.sp_scales} x {self.sp_orientations}, n_words={self.n_words})",
+            f"the {n_out:.3g} feature names (n_fft={settings.n_fft}, "
+            f"n_bins={settings.n_bins}, sp_scales x sp_orientations="
+            f"{settings.sp_scales} x {settings.sp_orientations}, "
+            f"n_words={settings.n_words})",
             "lower the parameter that sets the number of features",
         )
         if n_images is not None:
@@ -474,52 +545,71 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
                 f"the ({n_images}, {n_out:.3g}) feature matrix",
                 "transform fewer images at a time or choose fewer features",
             )
-        if "sp" in features:
+        if "sp" in settings.features:
             check_pyramid_memory(
-                (2, *sp_shape),
-                self.sp_orientations,
+                (2, *settings.sp_shape),
+                settings.sp_orientations,
                 "PanoramaFeatures",
                 "sp_orientations",
             )
-        if geometry is not None:
-            ph, pw = (float(v) for v in self.panorama_shape)
+        if settings.geometry is not None:
+            ph, pw = (float(v) for v in settings.panorama_shape)
             check_memory(
                 8.0 * ph * pw * (2 + min(self.batch_size, 4)),
                 f"the unwrapping maps and panoramas of panorama_shape="
-                f"{tuple(self.panorama_shape)}",
+                f"{tuple(settings.panorama_shape)}",
                 "lower panorama_shape",
             )
 
-    def _images(self, X, shape):
+    @staticmethod
+    def _images(X, shape):
         """Reshape validated ``X`` into images ``(n, H, W[, C])``."""
         if X.ndim == 2:
             if shape is None:
                 return X[:, None, :]
-            return X.reshape((X.shape[0],) + shape)
+            if math.prod(shape) != X.shape[1]:
+                raise ValueError(
+                    f"X has {X.shape[1]} columns but fit saw images of shape "
+                    f"{tuple(shape)} ({math.prod(shape)} pixels)"
+                )
+            return X.reshape((X.shape[0],) + tuple(shape))
         return X
 
-    def _image_shape(self, X):
+    @staticmethod
+    def _check_image_dims(X):
         if X.ndim > 2 and min(X.shape[1:3]) == 0:
             raise ValueError(
                 f"images must be at least 1 x 1 pixels; X has shape {X.shape} "
                 "(height or width 0)"
             )
-        if X.ndim > 2:
-            if X.ndim > 4 or (X.ndim == 4 and X.shape[-1] not in (1, 3, 4)):
-                raise ValueError(
-                    "images must be (n, H, W) or (n, H, W, C) with C = 1, 3 or 4 "
-                    f"channels; got shape {X.shape}"
-                )
-            return tuple(X.shape[1:])
-        if self.image_shape is None:
-            return None
-        shape = tuple(_as_int(s) for s in self.image_shape)
+        if X.ndim > 4 or (X.ndim == 4 and X.shape[-1] not in (1, 3, 4)):
+            raise ValueError(
+                "images must be (n, H, W) or (n, H, W, C) with C = 1, 3 or 4 "
+                f"channels; got shape {X.shape}"
+            )
+
+    def _check_image_shape_param(self):
+        """``image_shape`` as a tuple of ints, or an error naming it."""
+        try:
+            shape = tuple(_as_int(s) for s in self.image_shape)
+        except TypeError:  # an entry is itself a sequence
+            shape = (None,)
         if None in shape:
             raise TypeError(f"image_shape must hold ints, got {self.image_shape!r}")
         if len(shape) not in (2, 3) or min(shape) < 1:
             raise ValueError(f"image_shape must be (H, W) or (H, W, C), got {shape}")
         if len(shape) == 3 and shape[-1] not in (1, 3, 4):
             raise ValueError(f"image_shape channels must be 1, 3 or 4, got {shape}")
+        return shape
+
+    def _image_shape(self, X):
+        """Shape of one image of validated ``X`` by the ``image_shape`` parameter."""
+        self._check_image_dims(X)
+        if X.ndim > 2:
+            return tuple(X.shape[1:])
+        if self.image_shape is None:
+            return None
+        shape = self._check_image_shape_param()
         if math.prod(shape) != X.shape[1]:
             raise ValueError(
                 f"image_shape {shape} has {math.prod(shape)} pixels but X has "
@@ -529,17 +619,18 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
 
     # -- computation --------------------------------------------------------- #
 
-    def _grey_panoramas(self, images, geometry, scale):
+    @staticmethod
+    def _grey_panoramas(images, settings, scale):
         """Grey float64 panoramas in [0, 1] of one chunk."""
         n = images.shape[0]
-        if geometry is None:
+        if settings.geometry is None:
             grey = images.astype(np.float64)
             if grey.ndim == 4:
                 c = min(grey.shape[-1], 3)
                 grey = grey[..., :c] @ (_LUMA[:c] / _LUMA[:c].sum())
             return grey * scale
-        ph, pw = (int(s) for s in self.panorama_shape)
-        map_x, map_y = _unwrap_maps(*geometry, ph, pw)
+        ph, pw = settings.panorama_shape
+        map_x, map_y = _unwrap_maps(*settings.geometry, ph, pw)
         out = np.empty((n, ph, pw), dtype=np.float64)
         native = images.dtype == np.uint8 and images.ndim == 3
         for i in range(n):
@@ -557,37 +648,37 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
             )
         return out * scale
 
-    def _chunk_features(self, images, features, geometry, scale):
+    def _chunk_features(self, images, settings, scale):
         # a few images at a time keep the temporaries in cache
         return np.vstack(
             [
-                self._mini_batch_features(images[s : s + 4], features, geometry, scale)
+                self._mini_batch_features(images[s : s + 4], settings, scale)
                 for s in range(0, images.shape[0], 4)
             ]
         )
 
-    def _mini_batch_features(self, images, features, geometry, scale):
-        grey = self._grey_panoramas(images, geometry, scale)
+    def _mini_batch_features(self, images, settings, scale):
+        grey = self._grey_panoramas(images, settings, scale)
         parts = []
-        for family in features:
+        for family in settings.features:
             if family == "fft":
-                parts.append(fft_features(grey, self.fft_size, self.n_fft))
+                parts.append(fft_features(grey, settings.fft_size, settings.n_fft))
             elif family == "hist":
-                parts.append(hist_features(grey, self.n_bins))
+                parts.append(hist_features(grey, settings.n_bins))
             elif family == "sp":
                 parts.append(
                     sp_features(
                         grey,
-                        tuple(int(s) for s in self.sp_shape),
-                        self.sp_scales,
-                        self.sp_orientations,
+                        settings.sp_shape,
+                        settings.sp_scales,
+                        settings.sp_orientations,
                     )
                 )
             else:
-                parts.append(bow_features(grey, self.codebook_, self.descriptor))
+                parts.append(bow_features(grey, self.codebook_, settings.descriptor))
         return np.hstack(parts)
 
-    def _run(self, images, features, geometry, scale, func):
+    def _run(self, images, settings, scale, func, families):
         n = images.shape[0]
         starts = range(0, n, self.batch_size)
         chunks = [images[s : s + self.batch_size] for s in starts]
@@ -595,7 +686,7 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         start = time.perf_counter()
 
         def run_chunk(k, chunk):
-            out = func(chunk, features, geometry, scale)
+            out = func(chunk, settings, scale)
             report(f"chunk {k + 1}/{len(chunks)}: {len(chunk)} images", level=2)
             return out
 
@@ -606,10 +697,37 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
                 delayed(run_chunk)(k, c) for k, c in enumerate(chunks)
             )
         report(
-            f"{n} images in {len(chunks)} chunks ({', '.join(features)}): "
+            f"{n} images in {len(chunks)} chunks ({', '.join(families)}): "
             f"{time.perf_counter() - start:.2f} s"
         )
         return out
+
+    @staticmethod
+    def _check_magnitude(images, settings):
+        """Refuse float images whose FFT or pyramid sums would overflow.
+
+        Float images are read on ``[0, 1]``; the ``"fft"`` and ``"sp"``
+        features sum a whole image (or its resized copy), so values above
+        about ``1e308`` divided by the number of pixels summed overflow.
+        """
+        if not np.issubdtype(images.dtype, np.floating) or not (
+            {"fft", "sp"} & set(settings.features)
+        ):
+            return
+        peak = float(np.max(np.abs(images))) if images.size else 0.0
+        shape = settings.panorama_shape if settings.geometry else images.shape[1:3]
+        summed = max(
+            float(shape[0]) * float(shape[1]),
+            float(settings.fft_size) ** 2,
+            float(settings.sp_shape[0]) * float(settings.sp_shape[1]),
+        )
+        if peak * summed > 1e300:
+            raise ValueError(
+                f"X holds pixel values up to {peak:.3g}: float images are read on "
+                "the [0, 1] scale (integers on 0-255), and the FFT and pyramid "
+                f"features sum {summed:.3g} of them, which overflows double "
+                "precision; rescale X to [0, 1]."
+            )
 
     @staticmethod
     def _scale(X):
@@ -643,39 +761,38 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         -------
         self : PanoramaFeatures
         """
-        features, geometry = self._check_settings()
+        settings = self._check_settings()
         _input_shape(X)
         X = validate_data(self, X, allow_nd=True, dtype="numeric")
-        self.image_shape_ = self._image_shape(X)
-        images = self._images(X, self.image_shape_)
-        if self.image_shape_ is None:
-            self.image_shape_ = images.shape[1:]
+        shape = self._image_shape(X)
+        images = self._images(X, shape)
+        self.image_shape_ = tuple(images.shape[1:])
+        if settings.geometry is not None:
+            _check_ring_inside(
+                settings.geometry, settings.panorama_shape, self.image_shape_
+            )
         scale = self._scale(X)
-        if "bow" in features:
+        if "bow" in settings.features:
             rng = check_random_state(self.random_state)
             descs = []
-            for grey in self._run(
-                images,
-                (),
-                geometry,
-                scale,
-                lambda c, f, g, s: self._grey_panoramas(c, g, s),
-            ):
-                descs.extend(_descriptors(grey, self.descriptor))
+            for grey in self._run(images, settings, scale, self._grey_panoramas, ()):
+                descs.extend(_descriptors(grey, settings.descriptor))
             pool = np.vstack(descs)
-            if pool.shape[0] < self.n_words:
+            if pool.shape[0] < settings.n_words:
                 raise ValueError(
                     f"only {pool.shape[0]} local descriptors were found in X, fewer "
-                    f"than n_words={self.n_words}; use larger images or fewer words"
+                    f"than n_words={settings.n_words}; use larger images or fewer "
+                    "words"
                 )
             if pool.shape[0] > 10000:
                 pool = pool[np.sort(rng.choice(pool.shape[0], 10000, replace=False))]
             from sklearn.cluster import KMeans
 
-            km = KMeans(self.n_words, n_init=1, random_state=rng)
+            km = KMeans(settings.n_words, n_init=1, random_state=rng)
             km.fit(pool.astype(np.float32))
             self.codebook_ = km.cluster_centers_.astype(np.float64)
-        self.n_features_out_ = len(self._names(features))
+        self._settings_ = settings
+        self.n_features_out_ = len(settings.names())
         return self
 
     def transform(self, X):
@@ -693,7 +810,7 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
             images, float64 otherwise (computed in float64 either way).
         """
         check_is_fitted(self)
-        features, geometry = self._check_settings()
+        settings = self._settings_
         in_shape = _input_shape(X)
         if (
             in_shape is not None
@@ -705,40 +822,18 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
                 f"{tuple(self.image_shape_)}"
             )
         X = validate_data(self, X, allow_nd=True, dtype="numeric", reset=False)
-        check_memory(
-            2.0 * 8.0 * self._n_out(features) * X.shape[0],
-            f"the ({X.shape[0]}, {self._n_out(features):.3g}) feature matrix",
-            "transform fewer images at a time or choose fewer features",
-        )
-        shape = self._image_shape(X)
-        images = self._images(X, shape)
+        self._check_sizes(settings, X.shape[0])
+        self._check_image_dims(X)
+        images = self._images(X, self.image_shape_)
         if images.shape[1:] != tuple(self.image_shape_):
             raise ValueError(
                 f"images of shape {images.shape[1:]} but fit saw {self.image_shape_}"
             )
+        self._check_magnitude(images, settings)
         parts = self._run(
-            images, features, geometry, self._scale(X), self._chunk_features
+            images, settings, self._scale(X), self._chunk_features, settings.features
         )
         return np.vstack(parts).astype(self._output_dtype(X), copy=False)
-
-    def _names(self, features):
-        names = []
-        for family in features:
-            if family == "fft":
-                names += [f"fft_row_{k}" for k in range(1, self.n_fft + 1)]
-                names += [f"fft_col_{k}" for k in range(1, self.n_fft + 1)]
-            elif family == "hist":
-                names += [f"hist_{k}" for k in range(1, self.n_bins + 1)]
-            elif family == "sp":
-                names += [
-                    f"sp_s{s}_o{o}_{t}"
-                    for s in range(1, self.sp_scales + 1)
-                    for o in range(1, self.sp_orientations + 1)
-                    for t in _THIRDS
-                ]
-            else:
-                names += [f"bow_{k}" for k in range(1, self.n_words + 1)]
-        return names
 
     def get_feature_names_out(self, input_features=None):
         """Names of the output features (``fft_row_1``, ``hist_17``, ...).
@@ -754,7 +849,7 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
         """
         check_is_fitted(self, "n_features_out_")
         _check_feature_names_in(self, input_features, generate_names=False)
-        return np.asarray(self._names(_validate_features(self.features)), dtype=object)
+        return np.asarray(self._settings_.names(), dtype=object)
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

@@ -28,9 +28,18 @@ import scipy.fft as sfft
 
 from ..utils._memory import check_memory
 
+# the transforms sum every pixel: values above this over the pixel count overflow
+_MAX_SUM = 1e300
+
 
 def _check_image(image, name="image"):
-    arr = np.asarray(image)
+    try:
+        arr = np.asarray(image)
+    except ValueError:
+        raise ValueError(
+            f"{name} must be a rectangular array of numbers; got a ragged sequence "
+            "(rows of different lengths)"
+        ) from None
     if arr.dtype == bool:
         arr = arr.astype(np.float64)
     if arr.dtype == object or not np.issubdtype(arr.dtype, np.number):
@@ -43,6 +52,13 @@ def _check_image(image, name="image"):
         raise ValueError(f"{name} must be at least 2 x 2 pixels, got {arr.shape[-2:]}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains NaN or infinity")
+    peak = float(np.max(np.abs(arr))) if arr.size else 0.0
+    n_pixels = float(arr.shape[-2]) * float(arr.shape[-1])
+    if peak * n_pixels > _MAX_SUM:
+        raise ValueError(
+            f"{name} holds values up to {peak:.3g}: its Fourier transform sums "
+            f"{n_pixels:.3g} pixels and overflows double precision; rescale it"
+        )
     return arr.astype(np.float64, copy=False)
 
 
@@ -301,6 +317,13 @@ def reconstruct_steerable_pyramid(pyramid):
         raise TypeError(
             "pyramid must be a dict with 'highpass', 'bands' and 'lowpass'"
         ) from exc
+    except ValueError as exc:
+        raise ValueError(
+            "pyramid's 'highpass', 'bands' and 'lowpass' must be rectangular arrays "
+            f"of numbers: {exc}"
+        ) from None
+    if not all(np.all(np.isfinite(a)) for a in (highpass, lowpass, *bands)):
+        raise ValueError("pyramid contains NaN or infinity")
     if highpass.ndim < 2:
         raise ValueError("pyramid['highpass'] must be at least 2-D")
     shape = tuple(highpass.shape[-2:])

@@ -46,7 +46,11 @@ def _check_geometry(center, inner_radius, outer_radius):
         )
     inner, outer = float(inner_radius), float(outer_radius)
     if not (np.isfinite([cx, cy, inner, outer]).all()):
-        raise ValueError("center and radii must be finite")
+        raise ValueError(
+            "center, inner_radius and outer_radius must be finite; got "
+            f"center={center!r}, inner_radius={inner_radius!r}, "
+            f"outer_radius={outer_radius!r}"
+        )
     if inner < 0 or outer <= inner:
         raise ValueError(
             f"need 0 <= inner_radius < outer_radius, got inner_radius={inner}, "
@@ -84,6 +88,23 @@ def _check_shape2(shape, name, max_side=None):
     return h, w
 
 
+def _check_ring_inside(geometry, panorama_shape, image_shape):
+    """Refuse a ring that misses the images: every panorama pixel would be 0."""
+    cx, cy, inner, outer = geometry
+    height, width = image_shape[:2]
+    map_x, map_y = _unwrap_maps(cx, cy, inner, outer, *panorama_shape)
+    inside = (map_x >= -0.5) & (map_x <= width - 0.5)
+    inside &= (map_y >= -0.5) & (map_y <= height - 0.5)
+    if not inside.any():
+        raise ValueError(
+            f"center=({cx:g}, {cy:g}), inner_radius={inner:g} and outer_radius="
+            f"{outer:g} put the unwrapping ring outside the images of shape "
+            f"{tuple(image_shape)} (height x width; cx is a column, cy a row): "
+            "every panorama pixel would be 0 and all images would look the same. "
+            "Estimate the geometry with estimate_mirror_geometry."
+        )
+
+
 @lru_cache(maxsize=16)
 def _unwrap_maps(cx, cy, inner, outer, height, width):
     """``(map_x, map_y)`` float32 of shape ``(height, width)``: panorama -> donut."""
@@ -95,7 +116,8 @@ def _unwrap_maps(cx, cy, inner, outer, height, width):
     theta = 2.0 * np.pi * np.arange(width) / width
     map_x = cx + radius[:, None] * np.cos(theta)[None, :]
     map_y = cy + radius[:, None] * np.sin(theta)[None, :]
-    map_x, map_y = map_x.astype(np.float32), map_y.astype(np.float32)
+    with np.errstate(over="ignore"):  # beyond float32: outside any image
+        map_x, map_y = map_x.astype(np.float32), map_y.astype(np.float32)
     map_x.flags.writeable = False
     map_y.flags.writeable = False
     return map_x, map_y
@@ -122,9 +144,23 @@ def _wrap_maps(cx, cy, inner, outer, pano_h, pano_w, img_h, img_w):
     return maps[0], maps[1], mask
 
 
+def _check_interpolation(interpolation):
+    if not isinstance(interpolation, str) or interpolation not in _INTERPOLATIONS:
+        raise ValueError(
+            f"interpolation must be one of {sorted(_INTERPOLATIONS)}, "
+            f"got {interpolation!r}"
+        )
+
+
 def _as_image_batch(images, name="images"):
     """Return ``(batch, single)``: a ``(n, H, W[, C])`` array and whether one was given."""
-    arr = np.asarray(images)
+    try:
+        arr = np.asarray(images)
+    except ValueError:
+        raise ValueError(
+            f"{name} must be a rectangular array of numbers; got a ragged sequence "
+            "(images or rows of different sizes)"
+        ) from None
     if arr.dtype == object or not (
         np.issubdtype(arr.dtype, np.number) or arr.dtype == bool
     ):
@@ -195,6 +231,13 @@ def unwrap_panorama(
     panoramas : ndarray of shape (n, rows, columns[, C]) or (rows, columns[, C])
         Same dtype as ``images``; pixels that fall outside the image are 0.
 
+    Raises
+    ------
+    ValueError
+        When the ring of ``center`` and the radii misses the images
+        altogether (every panorama pixel would be 0), naming them and the
+        image shape.
+
     See Also
     --------
     wrap_panorama : the forward (panorama -> donut) mapping.
@@ -210,12 +253,9 @@ def unwrap_panorama(
     """
     cx, cy, inner, outer = _check_geometry(center, inner_radius, outer_radius)
     height, width = _check_shape2(panorama_shape, "panorama_shape", _MAX_SIDE)
-    if interpolation not in _INTERPOLATIONS:
-        raise ValueError(
-            f"interpolation must be one of {sorted(_INTERPOLATIONS)}, "
-            f"got {interpolation!r}"
-        )
+    _check_interpolation(interpolation)
     batch, single = _as_image_batch(images)
+    _check_ring_inside((cx, cy, inner, outer), (height, width), batch.shape[1:3])
     map_x, map_y = _unwrap_maps(cx, cy, inner, outer, height, width)
     flag = _INTERPOLATIONS[interpolation]
     dtype = batch.dtype
@@ -285,11 +325,7 @@ def wrap_panorama(
     """
     cx, cy, inner, outer = _check_geometry(center, inner_radius, outer_radius)
     img_h, img_w = _check_shape2(image_shape, "image_shape", _MAX_SIDE)
-    if interpolation not in _INTERPOLATIONS:
-        raise ValueError(
-            f"interpolation must be one of {sorted(_INTERPOLATIONS)}, "
-            f"got {interpolation!r}"
-        )
+    _check_interpolation(interpolation)
     batch, single = _as_image_batch(panoramas, "panoramas")
     _check_fill(fill, batch.dtype)
     pano_h, pano_w = batch.shape[1:3]
@@ -411,6 +447,11 @@ def estimate_mirror_geometry(images, center=None, *, smooth=3.0):
     if not np.all(np.isfinite(mean)):
         raise ValueError("images contain NaN or infinity")
     h, w = mean.shape
+    if smooth > max(h, w):
+        raise ValueError(
+            f"smooth={smooth!r} exceeds the image size ({h} x {w}): a Gaussian that "
+            "wide flattens the radial profile; use a few pixels"
+        )
     if center is not None:
         cx, cy = _check_geometry(center, 0.0, 1.0)[:2]
         if not (0 <= cx <= w - 1 and 0 <= cy <= h - 1):

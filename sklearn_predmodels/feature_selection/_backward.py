@@ -1,5 +1,6 @@
 """Backward sequential feature elimination for localization (seed section 2.3)."""
 
+import math
 from numbers import Integral
 
 import numpy as np
@@ -14,6 +15,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from ..metrics._localization import localization_rmse
 from ..utils._fit import fit_context
+from ..utils._param_checks import NumberInterval
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import check_array, validate_data
@@ -24,6 +26,8 @@ _BLOCK_BYTES = 64 * 2**20
 _TERM_CACHE_BYTES = 768 * 2**20
 # the no-refit path's running sum of terms is recomputed every _REFRESH removals
 _REFRESH = 16
+# magnitudes above this square to more than double precision holds
+_HUGE = 1e154
 
 
 def _as_2d(y):
@@ -48,6 +52,63 @@ def _subset_rmse(estimator, folds, features):
             localization_rmse(_as_2d(y_va), _as_2d(model.predict(X_va[:, features])))
         )
     return float(np.mean(scores))
+
+
+def _n_subsets(m, stop):
+    """Candidate subsets the path from ``m`` features down to ``stop`` scores.
+
+    Every step from ``k`` features scores the ``k`` subsets without one of
+    them, for ``k = m, m - 1, ..., stop + 1``; plus the full set.
+    """
+    return (m * (m + 1) - stop * (stop + 1)) // 2 + 1
+
+
+def _smallest_stop(m, max_subsets):
+    """The smallest ``stop`` for which ``_n_subsets(m, stop) <= max_subsets``."""
+    # stop (stop + 1) >= m (m + 1) - 2 (max_subsets - 1)
+    need = m * (m + 1) - 2 * (max_subsets - 1)
+    if need <= 0:
+        return 1
+    stop = max(1, int((math.isqrt(4 * need + 1) - 1) // 2))
+    while stop * (stop + 1) < need:
+        stop += 1
+    return min(stop, m)
+
+
+class _WrappedEstimatorErrors:
+    """A failure of the wrapped estimator re-raised naming it (and huge data).
+
+    A reusable context manager. Values whose squares overflow double
+    precision (above about ``1e154``) break most estimators deep inside their
+    linear algebra; the message then says that ``X`` or ``y`` needs rescaling.
+    """
+
+    def __init__(self, estimator, X, y):
+        self.estimator, self.X, self.y = estimator, X, y
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, traceback):
+        if exc is None or not isinstance(exc, (ValueError, ArithmeticError)):
+            return False
+        name = type(self.estimator).__name__
+        hint = ""
+        for label, data in (("X", self.X), ("y", self.y)):
+            finite = np.abs(data[np.isfinite(data)])
+            peak = float(finite.max()) if finite.size else 0.0
+            if peak > _HUGE:
+                hint += (
+                    f" {label} holds values up to {peak:.3g} in magnitude, whose "
+                    "squares overflow double precision: rescale it (e.g. with "
+                    "StandardScaler)."
+                )
+        text = str(exc).rstrip()
+        raise ValueError(
+            f"the wrapped estimator {name} failed on a subset of the features of "
+            f"X during the elimination: {text}{'' if text.endswith('.') else '.'}"
+            + hint
+        ) from exc
 
 
 def _supports_no_refit(estimator):
@@ -152,6 +213,14 @@ class BackwardElimination(
         ``refine=False`` and no ``feature_subset``): the estimator is fitted
         once per fold and removing a feature subtracts its cached term. "auto"
         uses it when supported; True requires it; False always refits.
+    max_subsets : int or None, default=100_000
+        Most candidate subsets the elimination may score: the path from ``m``
+        features down to ``k`` scores ``(m (m + 1) - k (k + 1)) / 2 + 1`` of
+        them (each refitted in every fold on the refit path, or scored on the
+        cached maps of the no-refit path), quadratic in ``m``. ``fit`` raises
+        a ``ValueError`` naming ``n_features``, ``n_features_to_select`` and
+        ``max_subsets`` before any fit when the path needs more. None removes
+        the bound.
     n_jobs : int or None, default=None
         Parallel refits over candidate features (refit path only).
     random_state : int, RandomState instance or None, default=None
@@ -217,6 +286,11 @@ class BackwardElimination(
     estimator for ``m`` features (8,255 for 128); the no-refit path over a
     ``GPFieldLocalizer`` fits once and ran 128 -> 1 features with 100 validation
     points on a 50 x 50 grid in 18 s (``benchmarks/bench_backward_elimination.py``).
+    Either path scores a number of candidate subsets quadratic in ``m``;
+    ``max_subsets`` bounds it (the default allows the full path up to 446
+    features), and ``n_features_to_select`` stops the path earlier. A failure
+    of the wrapped estimator is re-raised as a ``ValueError`` that names it
+    (and ``X`` or ``y`` when they hold values whose squares overflow).
 
     References
     ----------
@@ -240,13 +314,14 @@ class BackwardElimination(
         "estimator": [HasMethods(["fit", "predict"]), None],
         "n_features_to_select": [
             None,
-            Interval(RealNotInt, 0, 1, closed="right"),
-            Interval(Integral, 1, None, closed="left"),
+            NumberInterval(RealNotInt, 0, 1, closed="right"),
+            NumberInterval(Integral, 1, None, closed="left"),
         ],
         "validation_fraction": [Interval(RealNotInt, 0, 1, closed="neither")],
         "cv": ["cv_object", None],
         "no_refit": ["boolean", StrOptions({"auto"})],
-        "n_jobs": [None, Integral],
+        "max_subsets": [NumberInterval(Integral, 1, None, closed="left"), None],
+        "n_jobs": [None, NumberInterval(Integral, None, None, closed="neither")],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -259,6 +334,7 @@ class BackwardElimination(
         validation_fraction=0.25,
         cv=None,
         no_refit="auto",
+        max_subsets=100_000,
         n_jobs=None,
         random_state=None,
         verbose=0,
@@ -268,6 +344,7 @@ class BackwardElimination(
         self.validation_fraction = validation_fraction
         self.cv = cv
         self.no_refit = no_refit
+        self.max_subsets = max_subsets
         self.n_jobs = n_jobs
         self.random_state = random_state
         self.verbose = verbose
@@ -278,6 +355,24 @@ class BackwardElimination(
 
             return GPFieldLocalizer()
         return self.estimator
+
+    def _check_work(self, m, stop):
+        """Refuse a path that scores more than ``max_subsets`` candidate subsets."""
+        if self.max_subsets is None:
+            return
+        n_subsets = _n_subsets(m, stop)
+        if n_subsets <= self.max_subsets:
+            return
+        smallest = _smallest_stop(m, self.max_subsets)
+        raise ValueError(
+            f"backward elimination from n_features={m} down to {stop} feature(s) "
+            f"(n_features_to_select={self.n_features_to_select!r}) scores "
+            f"{n_subsets:,} candidate subsets, above max_subsets="
+            f"{self.max_subsets:,}: the work grows as n_features**2. Set "
+            f"n_features_to_select to at least {smallest} (the elimination stops "
+            "there), reduce the features first (e.g. WhiteningSVD(n_components=...)),"
+            " or raise max_subsets (None removes the bound)."
+        )
 
     def _splits(self, X, y, X_val, y_val):
         """List of (X_train, y_train, X_val, y_val) folds."""
@@ -350,6 +445,11 @@ class BackwardElimination(
         if (X_val is None) != (y_val is None):
             raise ValueError("give both X_val and y_val, or neither.")
         if X_val is not None:
+            X_val = check_array(  # errors name X_val
+                X_val,
+                input_name="X_val",
+                ensure_all_finite=not tags.input_tags.allow_nan,
+            )
             X_val = validate_data(
                 self,
                 X_val,
@@ -375,6 +475,7 @@ class BackwardElimination(
             stop = self.n_features_to_select
         else:
             stop = max(1, int(m * self.n_features_to_select))
+        self._check_work(m, stop)
         estimator = self._base_estimator()
         if getattr(estimator, "feature_subset", None) is not None:
             raise ValueError(
@@ -394,8 +495,10 @@ class BackwardElimination(
         path[0] = float(np.mean([median_rmse(f[3]) for f in folds]))
         current = np.arange(m)
         order = []
+        errors = _WrappedEstimatorErrors(estimator, X, np.asarray(y, dtype=float))
         if use_no_refit:
-            models = [clone(estimator).fit(Xt, yt) for Xt, yt, _, _ in folds]
+            with errors:
+                models = [clone(estimator).fit(Xt, yt) for Xt, yt, _, _ in folds]
             cache = [
                 _SeparableFold(mod, Xv, yv)
                 for mod, (_, _, Xv, yv) in zip(models, folds)
@@ -403,7 +506,8 @@ class BackwardElimination(
             ll = [c.total(current) for c in cache]
             path[m] = float(np.mean([c.rmse(ll_f) for c, ll_f in zip(cache, ll)]))
         else:
-            path[m] = _subset_rmse(estimator, folds, current)
+            with errors:
+                path[m] = _subset_rmse(estimator, folds, current)
         report = VerboseReporter("BackwardElimination", self.verbose)
         report(f"step 0: {m} features, validation RMSE {path[m]:.6g}")
         while current.size > stop:
@@ -413,12 +517,15 @@ class BackwardElimination(
                     axis=0,
                 )
             else:
-                scores = np.array(
-                    Parallel(n_jobs=self.n_jobs)(
-                        delayed(_subset_rmse)(estimator, folds, np.delete(current, i))
-                        for i in range(current.size)
+                with errors:
+                    scores = np.array(
+                        Parallel(n_jobs=self.n_jobs)(
+                            delayed(_subset_rmse)(
+                                estimator, folds, np.delete(current, i)
+                            )
+                            for i in range(current.size)
+                        )
                     )
-                )
             best = int(np.argmin(scores))
             removed = int(current[best])
             current = np.delete(current, best)
@@ -461,7 +568,8 @@ class BackwardElimination(
         if use_no_refit and explicit:
             self.estimator_ = models[0]._select_features(selected)
         else:
-            self.estimator_ = clone(estimator).fit(X[:, selected], y)
+            with errors:
+                self.estimator_ = clone(estimator).fit(X[:, selected], y)
         return self
 
     def _get_support_mask(self):

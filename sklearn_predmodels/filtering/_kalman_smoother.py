@@ -2,6 +2,7 @@
 
 import math
 import time
+from dataclasses import dataclass
 from numbers import Integral, Real
 
 import numpy as np
@@ -9,11 +10,12 @@ from scipy.optimize import least_squares, minimize
 from sklearn.base import BaseEstimator, RegressorMixin, clone
 from sklearn.model_selection import KFold, cross_val_predict
 from sklearn.utils import check_random_state
-from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
+from sklearn.utils._param_validation import HasMethods, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
+from ..utils._param_checks import NumberInterval, float_parameter
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
@@ -93,6 +95,29 @@ def length_unit(*arrays):
     return float(2.0 ** round(math.log2(peak)))
 
 
+def _check_steps(steps):
+    """``steps`` as a list of ints (row numbers), or an error naming it."""
+    try:
+        values = list(steps)
+    except TypeError:
+        raise TypeError(f"steps must be an iterable of ints; got {steps!r}.") from None
+    out = []
+    for value in values:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, Integral):
+            raise TypeError(f"steps must hold ints (row numbers); got {value!r}.")
+        out.append(int(value))
+    return out
+
+
+def _positive_definite(P):
+    """Whether the symmetric matrix ``P`` is positive definite (Cholesky succeeds)."""
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
 def _default_P0(sigma_e):
     return np.diag([sigma_e**2, sigma_e**2, _DEFAULT_HEADING_STD**2])
 
@@ -165,6 +190,22 @@ def initial_pose(observations, controls, model, wheelbase, beacons, scale):
     x0 = best.x.copy()
     x0[2] = (x0[2] + np.pi) % (2 * np.pi) - np.pi
     return x0
+
+
+@dataclass(frozen=True, eq=False)
+class _Settings:
+    """The parameters ``predict`` uses, validated and fixed by ``fit``."""
+
+    composed: bool
+    method: str
+    motion_model: str
+    wheelbase: float
+    beacons: np.ndarray | None  # (n_beacons, 2), in the data's units
+    initial_state: np.ndarray | None  # (3,), in the data's units
+    initial_covariance: np.ndarray | None  # (3, 3), in the data's units
+    n_particles: int
+    n_runs: int
+    resampling: object
 
 
 # --------------------------------------------------------------------------- #
@@ -243,7 +284,9 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         A callable ``f(weights) -> indexes`` is applied to each run's weights,
         e.g. ``filterpy.monte_carlo.systematic_resample`` itself; filterpy's
         functions draw from NumPy's global generator, which ``random_state``
-        does not seed.
+        does not seed. Its output must be ``n_particles`` integer indexes in
+        ``[0, n_particles)`` (else a ``TypeError`` or ``ValueError`` naming
+        ``resampling``).
     random_state : int, RandomState instance or None, default=None
         Seeds the particle filter and the composed-mode folds.
     verbose : int, default=0
@@ -282,6 +325,12 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
     (3.14). The extended RTS smoother reuses the forward Jacobians. The
     particle filter is a bootstrap filter that resamples (``resampling``,
     systematic by default) at every observed row; rows without observations keep uniform weights (seed 3.5.1).
+
+    Parameters. ``fit`` validates and fixes every parameter the output
+    methods use (``method``, the motion model, ``beacons``, the prior, the
+    particle-filter settings): ``set_params`` on a fitted model changes
+    ``predict``, ``predict_states``, ``predict_runs`` and ``predict_particles``
+    only after the next ``fit``. ``verbose`` is read by each call.
 
     Noise estimation. ``sigma_e`` follows the seed (the RMS error of the
     observations against ``y``). The seed leaves ``Sigma_omega`` open; here it
@@ -357,14 +406,14 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         "estimator": [HasMethods(["fit", "predict"]), None],
         "method": [StrOptions({"rts", "ekf", "pf", "open_loop"})],
         "motion_model": [StrOptions(set(MOTION_MODELS))],
-        "wheelbase": [Interval(Real, 0, None, closed="neither")],
+        "wheelbase": [NumberInterval(Real, 0, None, closed="neither")],
         "beacons": ["array-like", None],
-        "observation_noise": [Interval(Real, 0, None, closed="neither"), None],
+        "observation_noise": [NumberInterval(Real, 0, None, closed="neither"), None],
         "process_noise": ["array-like", None],
         "initial_state": ["array-like", None],
         "initial_covariance": ["array-like", None],
-        "n_particles": [Interval(Integral, 1, None, closed="left")],
-        "n_runs": [Interval(Integral, 1, None, closed="left")],
+        "n_particles": [NumberInterval(Integral, 1, None, closed="left")],
+        "n_runs": [NumberInterval(Integral, 1, None, closed="left")],
         "resampling": [StrOptions(set(RESAMPLING_SCHEMES)), callable],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
@@ -404,37 +453,76 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.verbose = verbose
 
     # ---------------------------------------------------------------- input
-    def _beacons(self):
-        if self.beacons is None:
-            return None
-        beacons = np.asarray(self.beacons, dtype=float)
-        if beacons.ndim != 2 or beacons.shape[1] != 2 or len(beacons) == 0:
-            raise ValueError(
-                f"beacons must have shape (n_beacons, 2); got {beacons.shape}."
+    def _settings(self):
+        """The validated parameters that ``predict`` reads (after ``fit``)."""
+        beacons = x0 = P0 = None
+        if self.beacons is not None:
+            beacons = float_parameter(self.beacons, "beacons", finite=False)
+            if beacons.ndim != 2 or beacons.shape[1] != 2 or len(beacons) == 0:
+                raise ValueError(
+                    f"beacons must have shape (n_beacons, 2); got {beacons.shape}."
+                )
+            if not np.all(np.isfinite(beacons)):
+                raise ValueError("beacons must be finite.")
+        if self.initial_state is not None:
+            x0 = float_parameter(self.initial_state, "initial_state", finite=False)
+            x0 = x0.reshape(-1)
+            if x0.shape != (3,) or not np.all(np.isfinite(x0)):
+                raise ValueError("initial_state must be 3 finite numbers (x, y, psi).")
+        if self.initial_covariance is not None:
+            P0 = float_parameter(
+                self.initial_covariance, "initial_covariance", finite=False
             )
-        if not np.all(np.isfinite(beacons)):
-            raise ValueError("beacons must be finite.")
+            if P0.shape == (3,):
+                P0 = np.diag(P0)
+            if P0.shape != (3, 3) or not np.all(np.isfinite(P0)):
+                raise ValueError(
+                    "initial_covariance must be finite, of shape (3,) or (3, 3); "
+                    f"got shape {P0.shape}."
+                )
+            if not np.allclose(P0, P0.T, rtol=1e-10, atol=0.0):
+                raise ValueError("initial_covariance must be symmetric.")
+            if not _positive_definite(P0):
+                raise ValueError("initial_covariance must be positive definite.")
+        return _Settings(
+            composed=self.estimator is not None,
+            method=self.method,
+            motion_model=self.motion_model,
+            wheelbase=float(self.wheelbase),
+            beacons=beacons,
+            initial_state=x0,
+            initial_covariance=P0,
+            n_particles=int(self.n_particles),
+            n_runs=int(self.n_runs),
+            resampling=self.resampling,
+        )
+
+    def _beacons(self):
+        beacons = self._settings_.beacons
+        if beacons is None:
+            return None
         return beacons / getattr(self, "_unit", 1.0)
 
-    def _check_sizes(self, n):
+    def _check_sizes(self, n, method=None):
         """Memory guard: the EKF/RTS passes over ``n`` rows and the particles."""
+        settings = self._settings_
         check_memory(
             _BYTES_PER_STEP * float(n),
             f"the filter and smoother passes over n_samples={n} rows",
             "filter the sequence in shorter pieces",
         )
-        if self.method == "pf":
-            runs, parts = float(self.n_runs), float(self.n_particles)
+        if (method or settings.method) == "pf":
+            runs, parts = float(settings.n_runs), float(settings.n_particles)
             check_memory(
                 8.0 * 3 * runs * (6.0 * parts + float(n)),
-                f"the particle filter's n_runs={self.n_runs} x "
-                f"n_particles={self.n_particles} particles over {n} rows",
+                f"the particle filter's n_runs={settings.n_runs} x "
+                f"n_particles={settings.n_particles} particles over {n} rows",
                 "lower n_particles or n_runs",
             )
 
     def _wheelbase(self):
         """``wheelbase`` in the internal length unit."""
-        return float(self.wheelbase) / getattr(self, "_unit", 1.0)
+        return self._settings_.wheelbase / getattr(self, "_unit", 1.0)
 
     def _scaled_controls(self, C):
         """Controls with the speed ``u`` in the internal length unit."""
@@ -476,7 +564,7 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     def _check_width(self, n_obs_cols):
         beacons = self._beacons()
-        if self.estimator is not None:
+        if self._settings_.composed:
             if n_obs_cols < 1:
                 raise ValueError(
                     "composed mode needs X = [features..., u, eta, dt] with at "
@@ -499,7 +587,7 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     def _observations(self, Z):
         """Observation matrix (NaN where missing) from the observation columns."""
-        if self.estimator is None:
+        if not self._settings_.composed:
             return Z
         obs = np.full((len(Z), 2), np.nan)
         rows = np.isfinite(Z).all(axis=1)
@@ -509,7 +597,7 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     @staticmethod
     def _check_y(y, n):
-        y = np.asarray(y, dtype=float)
+        y = float_parameter(y, "y", finite=False)
         if y.ndim != 2 or y.shape != (n, 2):
             raise ValueError(
                 "y must hold the true planar positions, shape (n_samples, 2); "
@@ -520,24 +608,7 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
     # ------------------------------------------------------------- the model
     def _given_prior(self):
         """Validated ``initial_state`` and ``initial_covariance`` (None when not given)."""
-        x0 = P0 = None
-        if self.initial_state is not None:
-            x0 = np.asarray(self.initial_state, dtype=float).reshape(-1)
-            if x0.shape != (3,) or not np.all(np.isfinite(x0)):
-                raise ValueError("initial_state must be 3 finite numbers (x, y, psi).")
-        if self.initial_covariance is not None:
-            P0 = np.asarray(self.initial_covariance, dtype=float)
-            if P0.shape == (3,):
-                P0 = np.diag(P0)
-            if P0.shape != (3, 3) or not np.all(np.isfinite(P0)):
-                raise ValueError(
-                    "initial_covariance must be finite, of shape (3,) or (3, 3); "
-                    f"got shape {P0.shape}."
-                )
-            if not np.allclose(P0, P0.T, rtol=1e-10, atol=0.0):
-                raise ValueError("initial_covariance must be symmetric.")
-            if np.any(np.linalg.eigvalsh(P0) <= 0):
-                raise ValueError("initial_covariance must be positive definite.")
+        x0, P0 = self._settings_.initial_state, self._settings_.initial_covariance
         unit = getattr(self, "_unit", 1.0)
         if unit != 1.0:
             d = np.array([unit, unit, 1.0])
@@ -553,7 +624,12 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         if x0 is None or positions:
             beacons = None if positions else self._beacons()
             x0 = initial_pose(
-                obs, C, self.motion_model, self._wheelbase(), beacons, sigma_e
+                obs,
+                C,
+                self._settings_.motion_model,
+                self._wheelbase(),
+                beacons,
+                sigma_e,
             )
         if P0 is None:
             P0 = _default_P0(sigma_e)
@@ -564,12 +640,23 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         x0, P0 = self._prior(obs, C, sigma_e, positions) if prior is None else prior
         Q = process_covariances(C, q)
         R = sigma_e**2 * np.eye(obs.shape[1])
+        model = self._settings_.motion_model
         return vehicle_ekf_filter(
-            x0, P0, C, self.motion_model, self._wheelbase(), obs, Q, R, beacons, keep
+            x0, P0, C, model, self._wheelbase(), obs, Q, R, beacons, keep
         )
 
-    def _check_noise_scale(self, q):
-        """Given noises within 1e150 of the data's length unit (squares representable)."""
+    def _check_noise_scale(self, q, lengths):
+        """Given noises within 1e150 of the data's length unit (squares representable).
+
+        ``lengths`` maps the inputs that set the unit to their values; the
+        message names the largest.
+        """
+        peaks = {
+            key: float(np.max(np.abs(v[np.isfinite(v)]), initial=0.0))
+            for key, v in lengths.items()
+            if v is not None
+        }
+        largest = max(peaks, key=peaks.get) if peaks else "the data"
         for name, value in (
             ("observation_noise", self.observation_noise),
             ("process_noise[0] (q_position)", None if q is None else q[0]),
@@ -580,7 +667,8 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
             if not 1e-150 <= ratio <= 1e150:
                 raise ValueError(
                     f"{name}={float(value):.3g} is out of range for data whose "
-                    f"lengths are of magnitude {self._unit:.3g}: the noise must lie "
+                    f"lengths are of magnitude {self._unit:.3g} (the largest in "
+                    f"{largest}): the noise must lie "
                     "within a factor 1e150 of them (its square would overflow or "
                     "underflow double precision); check the units."
                 )
@@ -591,7 +679,7 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
             )
 
     def _process_noise(self, noise):
-        q = np.asarray(noise, dtype=float).reshape(-1)
+        q = float_parameter(noise, "process_noise", finite=False).reshape(-1)
         if q.shape != (2,) or not np.all(np.isfinite(q)) or np.any(q < 0):
             raise ValueError(
                 "process_noise must be two non-negative numbers (q_position, "
@@ -643,7 +731,8 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         what = "true track" if positions else "observations"
 
         def prior0(s_):
-            return P0 if self.initial_covariance is not None else _default_P0(s_)
+            given = self._settings_.initial_covariance is not None
+            return P0 if given else _default_P0(s_)
 
         def sequential(theta, keep=()):
             s_, q_ = unpack(theta)
@@ -679,7 +768,8 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
                 },
             )
 
-        blocked = (positions or self.beacons is None) and n >= _BLOCK_MIN_STEPS
+        ranges = self._settings_.beacons is not None
+        blocked = (positions or not ranges) and n >= _BLOCK_MIN_STEPS
         if not blocked:
             res = nelder_mead(nll, start, 2.0, 60 * len(start))
             n_fev = res.nfev
@@ -717,7 +807,8 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         def make_nll(x_p, P_p, chosen):
             rows = (chosen[:, None] * L + np.arange(L)).ravel()
             rows = rows[rows < n]
-            layout = block_layout(C[rows], self.motion_model, wheelbase, obs[rows], L)
+            model = self._settings_.motion_model
+            layout = block_layout(C[rows], model, wheelbase, obs[rows], L)
             first = chosen[0] == 0
 
             def nll(theta):
@@ -775,11 +866,13 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
                 multi_output=True,
                 y_numeric=True,
             )
+        # the parameters predict reads, fixed here (set_params waits for a refit)
+        self._settings_ = self._settings()
         self._unit = 1.0
         self._check_sizes(len(X))
         Z, C = self._split(X)
         self._check_width(Z.shape[1])
-        x0_given, _ = self._given_prior()  # validates the prior parameters
+        x0_given, _ = self._given_prior()
         q_given = (
             None
             if self.process_noise is None
@@ -791,14 +884,15 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
             y = self._check_y(y, n)
             if not np.all(np.isfinite(y)):
                 raise ValueError("y must be finite.")
-        self._unit = unit = length_unit(
-            None if self.estimator is not None else Z,
-            y,
-            self._beacons(),
-            C[:, 0] * C[:, 2],
-            None if x0_given is None else x0_given[:2],
-        )
-        self._check_noise_scale(q_given)
+        lengths = {
+            "the observations in X": None if self.estimator is not None else Z,
+            "y": y,
+            "beacons": self._beacons(),
+            "the steps u * dt": C[:, 0] * C[:, 2],
+            "initial_state": None if x0_given is None else x0_given[:2],
+        }
+        self._unit = unit = length_unit(*lengths.values())
+        self._check_noise_scale(q_given, lengths)
         beacons = self._beacons()
 
         if self.estimator is not None:
@@ -868,15 +962,40 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         return self
 
     # ------------------------------------------------------------ prediction
-    def _prepare(self, X):
+    def _prepare(self, X, method=None):
         check_is_fitted(self)
         X = validate_data(
             self, X, reset=False, ensure_all_finite="allow-nan", dtype=float
         )
-        self._check_sizes(len(X))
+        self._check_sizes(len(X), method)
         Z, C = self._split(X)
         self._check_width(Z.shape[1])
-        return self._observations(Z) / self._unit, self._scaled_controls(C)
+        obs = self._observations(Z) / self._unit
+        C = self._scaled_controls(C)
+        self._check_prediction_scale(obs, C)
+        return obs, C
+
+    def _check_prediction_scale(self, obs, C):
+        """Refuse lengths far outside the fitted unit (their squares overflow).
+
+        ``fit`` chose the internal length unit from its data; observations or
+        steps ``u * dt`` more than ``1e150`` times larger in that unit would
+        overflow the covariances (the noises are within ``1e150`` of it).
+        """
+        for what, values in (
+            ("observations", obs),
+            ("steps u * dt", C[:, 0] * C[:, 2]),
+        ):
+            finite = np.abs(values[np.isfinite(values)])
+            peak = float(finite.max()) if finite.size else 0.0
+            if peak > 1e150:
+                raise ValueError(
+                    f"X holds {what} up to {peak * self._unit:.3g}, more than 1e150 "
+                    f"times the lengths the model was fitted on (magnitude "
+                    f"{self._unit:.3g}): their squares overflow double precision. "
+                    "Give X in the units of the training data, or fit on data in "
+                    "these units."
+                )
 
     def _to_units(self, states, covariances=None):
         """States (and covariances) from the internal length unit to the data's."""
@@ -892,11 +1011,13 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         VerboseReporter("KalmanSmoother", self.verbose)(message, level)
 
     def _run_pf(self, obs, C, snapshot_steps=()):
+        settings = self._settings_
         x0, P0 = self._prior(obs, C, self._sigma)
         m = obs.shape[1]
-        scheme = getattr(self.resampling, "__name__", self.resampling)
+        scheme = getattr(settings.resampling, "__name__", settings.resampling)
         self._report(
-            f"particle filter: {self.n_runs} run(s) x {self.n_particles} particles "
+            f"particle filter: {settings.n_runs} run(s) x {settings.n_particles} "
+            "particles "
             f"over {len(obs)} rows ({int(np.isfinite(obs).any(axis=1).sum())} "
             f"observed), {scheme} resampling"
         )
@@ -908,14 +1029,14 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
             obs,
             process_covariances(C, self._q),
             self._sigma**2 * np.eye(m),
-            model=self.motion_model,
+            model=settings.motion_model,
             wheelbase=self._wheelbase(),
             beacons=self._beacons(),
-            n_particles=self.n_particles,
-            n_runs=self.n_runs,
+            n_particles=settings.n_particles,
+            n_runs=settings.n_runs,
             rng=np.random.default_rng(self._pf_seed),
             snapshot_steps=snapshot_steps,
-            resampling=self.resampling,
+            resampling=settings.resampling,
         )
         self._report(f"particle filter: done in {time.perf_counter() - start:.2f} s")
         return result
@@ -936,20 +1057,25 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
             Their covariances (open loop: propagated by (3.11) without updates;
             pf: the spread of the run means, zero for one run).
         """
-        obs, C = self._prepare(X)
-        if self.method == "pf":
+        check_is_fitted(self)
+        return self._states(X, self._settings_.method)
+
+    def _states(self, X, method):
+        """:meth:`predict_states` by ``method`` (the fitted one, or another)."""
+        obs, C = self._prepare(X, method)
+        if method == "pf":
             est, _ = self._run_pf(obs, C)
             dev = est - est.mean(axis=0)
             cov = np.einsum("rni,rnj->nij", dev, dev) / max(len(est) - 1, 1)
             return self._to_units(est.mean(axis=0), cov)
-        if self.method == "open_loop":
+        if method == "open_loop":
             prior = self._prior(obs, C, self._sigma)
             result = self._run_ekf(
                 np.full_like(obs, np.nan), C, self._sigma, self._q, prior
             )
             return self._to_units(result["x_filt"], result["P_filt"])
         result = self._run_ekf(obs, C, self._sigma, self._q)
-        if self.method == "ekf":
+        if method == "ekf":
             return self._to_units(result["x_filt"], result["P_filt"])
         return self._to_units(*rts_smooth(result))
 
@@ -965,7 +1091,7 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         positions : ndarray of shape (n_runs, n_samples, 2)
         """
         obs, C = self._prepare(X)
-        if self.method == "pf":
+        if self._settings_.method == "pf":
             return self._run_pf(obs, C)[0][..., :2] * self._unit
         return self.predict(X)[None]
 
@@ -990,7 +1116,19 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         """
         runs = self.predict_runs(X)
         y = self._check_y(y, runs.shape[1])
-        rmse = np.sqrt(np.mean(np.sum((runs - y[None]) ** 2, axis=2), axis=1))
+        if not np.all(np.isfinite(y)):
+            raise ValueError("y must be finite.")
+        err = runs - y[None]
+        # divided by the largest error first: positions in any units square
+        # without overflow
+        peak = float(np.max(np.abs(err))) if err.size else 0.0
+        peak = peak if 0 < peak < np.inf else 1.0
+        if not np.isfinite(np.max(np.abs(err), initial=0.0)):
+            raise ValueError(
+                "the errors runs - y overflow double precision: y is far from the "
+                "predicted positions (check its units)."
+            )
+        rmse = peak * np.sqrt(np.mean(np.sum((err / peak) ** 2, axis=2), axis=1))
         return float(rmse.mean()), float(rmse.std())
 
     def predict_particles(self, X, steps):
@@ -1008,8 +1146,8 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         -------
         snapshots : dict of int to (particles (n_particles, 3), weights (n_particles,))
         """
-        obs, C = self._prepare(X)
-        steps = [int(s) for s in steps]
+        obs, C = self._prepare(X, "pf")
+        steps = _check_steps(steps)
         if any(s < 0 or s >= len(obs) for s in steps):
             raise ValueError(f"steps must lie in [0, {len(obs)}); got {steps}.")
         snapshots = self._run_pf(obs, C, snapshot_steps=steps)[1]
@@ -1029,12 +1167,18 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
         -------
         positions : ndarray of shape (n_samples, 2)
         """
-        if self.method == "open_loop":
-            obs, C = self._prepare(X)
+        check_is_fitted(self)
+        return self._positions(X, self._settings_.method)
+
+    def _positions(self, X, method):
+        """:meth:`predict` by ``method`` (the fitted one, or another)."""
+        if method == "open_loop":
+            obs, C = self._prepare(X, method)
             x0, _ = self._prior(obs, C, self._sigma)
-            track = dead_reckoning(x0, C, self.motion_model, self._wheelbase())
+            model = self._settings_.motion_model
+            track = dead_reckoning(x0, C, model, self._wheelbase())
             return track[:, :2] * self._unit
-        return self.predict_states(X)[0][:, :2]
+        return self._states(X, method)[0][:, :2]
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

@@ -18,23 +18,72 @@ of the state at the *first* scan time ``tau_0``, before its observation; there a
 (``pairwise_covs[0]`` is zero).
 """
 
+import math
 from numbers import Real
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 from sklearn.utils import Bunch
-from threadpoolctl import threadpool_limits
 
+from ..utils._param_checks import float_parameter
 from ..utils._progress import log_progress
+from ..utils._threadpool import single_threaded_blas
 
 __all__ = ["kalman_smooth_diagonal", "em_diagonal", "kalman_smooth_block", "em_block"]
 
 _LOG_2PI = np.log(2.0 * np.pi)
 _TINY = 1e-300
+# observations and means above this magnitude square (innovations, the
+# log-likelihood) beyond double precision; variances above _MAX_VARIANCE add up
+# beyond it
+_MAX_LEVEL = 1e150
+_MAX_VARIANCE = 1e300
+
+
+def _check_magnitude(values, name, limit, what):
+    """Refuse ``values`` whose magnitude would overflow the recursions."""
+    values = np.abs(np.asarray(values, dtype=float))
+    values = values[~np.isnan(values)]  # NaN: a missing observation
+    peak = float(values.max()) if values.size else 0.0
+    if peak > limit:
+        raise ValueError(
+            f"{name} holds {what} up to {peak:.3g}, above {limit:.0e}: the "
+            "Kalman recursions would overflow double precision; rescale the "
+            "data (y, the means and the variances together)."
+        )
+
+
+def _check_levels(deltas, growth_rate, initial_mean, variances):
+    """Magnitude checks of one smoother call's inputs (``variances``: name -> values)."""
+    _check_magnitude(initial_mean, "initial_mean", _MAX_LEVEL, "values")
+    gap = float(deltas.max()) if deltas.size else 0.0
+    with np.errstate(over="ignore"):
+        steps = np.asarray(growth_rate) * gap
+    _check_magnitude(
+        steps,
+        "growth_rate",
+        _MAX_LEVEL,
+        f"steps growth_rate * (times[t] - times[t-1]) (largest gap {gap:.3g})",
+    )
+    for name, (values, factor) in variances.items():
+        with np.errstate(over="ignore"):
+            scaled = np.asarray(values) * factor
+        _check_magnitude(scaled, name, _MAX_VARIANCE, "variances")
+
+
+def _check_rates(rates, deltas, y):
+    """The finite-difference rates that start EM must be finite."""
+    if np.any(np.isinf(rates)):
+        gap = float(deltas.min())
+        raise ValueError(
+            "the finite-difference rates (y[t] - y[t-1]) / (times[t] - times[t-1]) "
+            f"overflow double precision (smallest gap in times {gap:.3g}, largest "
+            f"|y| {float(np.nanmax(np.abs(y))):.3g}); rescale times or y."
+        )
 
 
 def _check_times(times, n_steps):
-    times = np.asarray(times, dtype=float)
+    times = float_parameter(times, "times", finite=False)
     if times.ndim != 1 or times.shape[0] != n_steps:
         raise ValueError(
             f"times must be a 1-D array of length {n_steps} (one per scan); "
@@ -48,7 +97,7 @@ def _check_times(times, n_steps):
 
 
 def _as_2d_observations(y):
-    y = np.asarray(y, dtype=float)
+    y = float_parameter(y, "y", finite=False)
     if y.ndim == 1:
         y = y[:, None]
     if y.ndim != 2:
@@ -59,11 +108,12 @@ def _as_2d_observations(y):
         raise ValueError(
             "y must not contain infinite values (NaN marks a missing one)."
         )
+    _check_magnitude(y, "y", _MAX_LEVEL, "observations")
     return y
 
 
 def _broadcast_sites(value, n_sites, name, ndim_time=None):
-    arr = np.asarray(value, dtype=float)
+    arr = float_parameter(value, name, finite=False)
     try:
         if ndim_time is None:
             arr = np.broadcast_to(arr, (n_sites,))
@@ -144,6 +194,13 @@ def kalman_smooth_diagonal(
         raise ValueError("process_var and initial_var must be non-negative.")
 
     deltas = np.diff(times)
+    gap = float(deltas.max()) if deltas.size else 0.0
+    _check_levels(
+        deltas,
+        a,
+        m0,
+        {"obs_var": (r, 1.0), "process_var": (q, gap**2), "initial_var": (p0, 1.0)},
+    )
     shape = (n_times, n_sites)
     m_pred, p_pred = np.empty(shape), np.empty(shape)
     m_filt, p_filt = np.empty(shape), np.empty(shape)
@@ -195,14 +252,27 @@ def _m_step_diagonal(res, times, growth_rate, update_order):
     return a_new, q_new
 
 
+def _is_number(value):
+    return isinstance(value, Real) and not isinstance(value, (bool, np.bool_))
+
+
 def _check_em_options(n_iter, tol, update_order, n_times, min_process_var):
-    if not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
+    if (
+        isinstance(n_iter, (bool, np.bool_))
+        or not isinstance(n_iter, (int, np.integer))
+        or n_iter < 0
+    ):
         raise ValueError(f"n_iter must be a non-negative integer; got {n_iter!r}.")
-    if tol is not None and (not isinstance(tol, Real) or not tol >= 0):
-        raise ValueError(f"tol must be a non-negative number or None; got {tol!r}.")
-    if not isinstance(min_process_var, Real) or not min_process_var >= 0:
+    if tol is not None and (
+        not _is_number(tol) or not (tol >= 0 and math.isfinite(tol))
+    ):
         raise ValueError(
-            f"min_process_var must be a non-negative number; got {min_process_var!r}."
+            f"tol must be a non-negative number or None, and finite; got {tol!r}."
+        )
+    if not _is_number(min_process_var) or not (0 <= min_process_var <= _MAX_VARIANCE):
+        raise ValueError(
+            f"min_process_var must be a number in [0, {_MAX_VARIANCE:.0e}]; got "
+            f"{min_process_var!r}."
         )
     if update_order not in ("joint", "pykalman"):
         raise ValueError(
@@ -294,8 +364,9 @@ def em_diagonal(
     # start from the M-step applied to the observations themselves: the mean
     # finite-difference rate and the mean squared rate (a generous Sigma_w, so
     # that EM does not start locked on a straight line)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         rates = np.diff(y, axis=0) / deltas[:, None]
+        _check_rates(rates, deltas, y)
         has_rate = np.any(~np.isnan(rates), axis=0)
         a_init = np.where(has_rate, np.nanmean(np.where(has_rate, rates, 0), 0), 0.0)
         q_init = np.where(has_rate, np.nanmean(np.where(has_rate, rates, 0) ** 2, 0), 0)
@@ -344,7 +415,7 @@ def _sym(a):
 
 
 def _block_inputs(y, obs_cov, growth_rate, process_cov, initial_mean, initial_cov):
-    y = np.asarray(y, dtype=float)
+    y = float_parameter(y, "y", finite=False)
     if y.ndim == 2:
         y = y[None]
     if y.ndim != 3:
@@ -358,7 +429,12 @@ def _block_inputs(y, obs_cov, growth_rate, process_cov, initial_mean, initial_co
         raise ValueError(
             "y must not contain infinite values (NaN marks a missing one)."
         )
-    r = np.asarray(obs_cov, dtype=float)
+    _check_magnitude(y, "y", _MAX_LEVEL, "observations")
+    r = float_parameter(obs_cov, "obs_cov", finite=False)
+    growth_rate = float_parameter(growth_rate, "growth_rate", finite=False)
+    process_cov = float_parameter(process_cov, "process_cov", finite=False)
+    initial_mean = float_parameter(initial_mean, "initial_mean", finite=False)
+    initial_cov = float_parameter(initial_cov, "initial_cov", finite=False)
     if r.shape in ((n_times, m), (n_blocks, n_times, m)):  # diagonal variances
         r = np.broadcast_to(r, (n_blocks, n_times, m))
         r = r[..., :, None] * np.eye(m)
@@ -441,6 +517,13 @@ def kalman_smooth_block(
     n_blocks, n_times, m = y.shape
     times = _check_times(times, n_times)
     deltas = np.diff(times)
+    gap = float(deltas.max()) if deltas.size else 0.0
+    _check_levels(
+        deltas,
+        a,
+        m0,
+        {"obs_cov": (r, 1.0), "process_cov": (q, gap**2), "initial_cov": (p0, 1.0)},
+    )
     mshape, pshape = (n_blocks, n_times, m), (n_blocks, n_times, m, m)
     out = Bunch(
         filtered_means=np.empty(mshape),
@@ -454,8 +537,9 @@ def kalman_smooth_block(
     )
     # one block at a time: LAPACK on each (m, m) matrix is much faster than
     # numpy's batched linalg for the block sizes used here; single-threaded BLAS
-    # avoids oversubscription on these small matrices (parallelise over blocks)
-    with threadpool_limits(limits=1, user_api="blas"):
+    # avoids oversubscription on these small matrices (parallelise over blocks);
+    # the limit is shared by concurrent calls and restored by the last one out
+    with single_threaded_blas():
         for b in range(n_blocks):
             _smooth_one_block(y[b], r[b], deltas, a[b], q[b], m0[b], p0[b], out, b)
     return out
@@ -581,8 +665,9 @@ def em_block(
     _check_em_options(n_iter, tol, update_order, n_times, min_process_var)
     deltas = np.diff(times)
     eye = np.eye(m)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):
         rates = np.diff(y, axis=1) / deltas[None, :, None]
+        _check_rates(rates, deltas, y)
         has_rate = np.any(~np.isnan(rates), axis=1)
         a_init = np.where(
             has_rate, np.nanmean(np.where(has_rate[:, None], rates, 0), 1), 0

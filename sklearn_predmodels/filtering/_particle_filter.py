@@ -152,6 +152,32 @@ def residual_resample(weights, uniforms):
     return indexes
 
 
+def _check_indexes(indexes, n, scheme):
+    """The output of a ``resampling`` callable as ``n`` particle indexes in [0, n)."""
+    name = getattr(scheme, "__name__", type(scheme).__name__)
+    try:
+        arr = np.asarray(indexes)
+    except ValueError:
+        arr = np.asarray(indexes, dtype=object)
+    if arr.dtype.kind not in "iu":
+        raise TypeError(
+            f"resampling={name} must return integer particle indexes; got "
+            f"dtype {arr.dtype}."
+        )
+    if arr.shape != (n,):
+        raise ValueError(
+            f"resampling={name} must return {n} indexes (one per particle) for "
+            f"weights of shape ({n},); got shape {arr.shape}."
+        )
+    if n and (arr.min() < 0 or arr.max() >= n):
+        raise ValueError(
+            f"resampling={name} returned indexes outside [0, {n}) (from "
+            f"{int(arr.min())} to {int(arr.max())}): they must index the "
+            f"{n} particles."
+        )
+    return arr.astype(np.int64, copy=False)
+
+
 def resample(weights, scheme, rng):
     """Indexes of the resampled particles of every run, by ``scheme``.
 
@@ -163,7 +189,9 @@ def resample(weights, scheme, rng):
         One of :data:`RESAMPLING_SCHEMES` (batched, draws from ``rng``), or a
         callable ``scheme(w) -> indexes`` applied to each run's weights, e.g.
         ``filterpy.monte_carlo.systematic_resample`` (which draws from
-        NumPy's global generator).
+        NumPy's global generator). Its output must be ``n_particles`` integer
+        indexes in ``[0, n_particles)``: other dtypes raise a ``TypeError``,
+        other shapes and values a ``ValueError``, naming ``resampling``.
     rng : numpy.random.Generator
 
     Returns
@@ -172,7 +200,7 @@ def resample(weights, scheme, rng):
     """
     n_runs, n = weights.shape
     if callable(scheme):
-        return np.stack([np.asarray(scheme(w), dtype=np.int64) for w in weights])
+        return np.stack([_check_indexes(scheme(w), n, scheme) for w in weights])
     if scheme == "systematic":
         return systematic_resample(weights, rng.random(n_runs))
     uniforms = rng.random((n_runs, n))

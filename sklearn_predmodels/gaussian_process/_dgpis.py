@@ -1,11 +1,12 @@
 """Dynamic Gaussian-process implicit surfaces (seed chapter 4, Appendices A and B)."""
 
 import itertools
+import os
 import warnings
 from numbers import Integral, Real
 
 import numpy as np
-from joblib import Parallel, delayed
+from joblib import Parallel, delayed, effective_n_jobs
 from scipy.spatial import cKDTree
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
@@ -15,8 +16,10 @@ from sklearn.utils.validation import check_is_fitted
 
 from ..filtering._linear_gaussian import em_block, em_diagonal, kalman_smooth_diagonal
 from ..utils._fit import fit_context
+from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
+from ..utils._threadpool import single_threaded_blas
 from ..utils._validation import validate_data
 from ._dgpis_field import ScanFields, median_spacing, signed_observations
 from ._dgpis_growth import drift_statistics, shrunk_growth_rate
@@ -45,6 +48,15 @@ _AUTO_SITES = 64_000
 # the joint spatio-temporal GP (step 2 of fit) is dense; the signed field uses it
 # only for predict_gp_field, the "st_gp" baseline and sample_fields
 _MAX_JOINT_POINTS = 2000
+# spatial extents (data units) whose squares float64 holds with room for sums
+_MAX_EXTENT = 1e150
+# field values, the prior mean and the scan times: their squares, variances and
+# squared horizons must stay representable through the Kalman smoother
+_MAX_VALUE = 1e100
+_MAX_TIME_SPAN = 1e100
+_MIN_TIME_GAP = 1e-100
+# hyperparameters in field units and in unit coordinates (squares representable)
+_HYPER_RANGE = (1e-150, 1e150)
 
 #: default hyperparameter bounds per field: sigma_f and sigma_eps in field
 #: units, sigma_t in median scan gaps, length scales in fractions of the
@@ -99,9 +111,42 @@ def _is_numeric(value):
     return arr.dtype.kind in "iuf"
 
 
+def _check_real(value, name, *, allow_none=False):
+    """``value`` as a float: TypeError unless a real number (not a bool),
+    ValueError unless finite; None passes when ``allow_none``."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a finite real number; got {value!r}.")
+    value = float(value)
+    if not np.isfinite(value):
+        raise ValueError(f"{name} must be a finite real number; got {value!r}.")
+    return value
+
+
+def _robust_std(values):
+    """Standard deviation that neither overflows nor underflows (0 for constants)."""
+    values = np.asarray(values, dtype=float)
+    peak = float(np.max(np.abs(values), initial=0.0))
+    if peak == 0.0:
+        return 0.0
+    return peak * float(np.std(values / peak))
+
+
+def _n_workers(n_jobs, n_tasks):
+    """Workers for ``n_tasks`` tasks: joblib's count, at most the CPUs and the tasks."""
+    cap = max(1, min(int(n_tasks), os.cpu_count() or 1))
+    return max(1, min(effective_n_jobs(n_jobs), cap))
+
+
 def _assign_scans(time, n_bins):
-    """Scan time of each row: its distinct time, or the mean of its time-quantile bin."""
-    if n_bins is None:
+    """Scan time of each row: its distinct time, or the mean of its time-quantile bin.
+
+    With at least as many bins as rows every distinct time has a bin of its own
+    (the quantile edges then separate consecutive distinct times), so that case
+    is the distinct times, without building the edges.
+    """
+    if n_bins is None or n_bins >= len(time):
         return np.unique(time, return_inverse=True)
     edges = np.quantile(time, np.linspace(0.0, 1.0, n_bins + 1))
     labels = np.clip(np.searchsorted(edges, time, side="right") - 1, 0, n_bins - 1)
@@ -143,14 +188,17 @@ def _fit_block_batch(gp, axes, blocks, taus, times, prior_mean, factor, options)
         last_cov = covs[:, -1]
         history = [0.0]
     else:
-        res = em_block(
-            means,
-            covs,
-            times,
-            initial_mean=np.full((len(blocks), m), prior_mean),
-            initial_cov=factor * priors,
-            **options,
-        )
+        # the block smoother runs on one BLAS thread; the shared, counted limit
+        # restores the process's limits when the last concurrent fit leaves
+        with single_threaded_blas():
+            res = em_block(
+                means,
+                covs,
+                times,
+                initial_mean=np.full((len(blocks), m), prior_mean),
+                initial_cov=factor * priors,
+                **options,
+            )
         s = res.smoother
         a, q, sm = res.growth_rate, res.process_cov, s.smoothed_means
         sc = np.diagonal(s.smoothed_covs, axis1=-2, axis2=-1)
@@ -228,12 +276,15 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         Parallel jobs (joblib's convention; None is 1 unless a
         ``parallel_backend`` context says otherwise): threads over the scans'
         fields (signed field), and processes over block batches
-        (``covariance="block"``).
+        (``covariance="block"``). At most ``os.cpu_count()`` workers run, and
+        no more than there are tasks.
     last_k_scans : int or None, default=None
         Train on the last ``k`` scans only (the seed's "Last-3"); None uses all.
     n_time_bins : int or None, default=None
         None: every distinct value of the last column is a scan. An int groups
-        the rows into that many time-quantile bins (for continuous times).
+        the rows into that many time-quantile bins (for continuous times); with
+        at least as many bins as rows every distinct time is a scan, as with
+        None.
     n_subsample : int, default=400
         Observations used to fit the hyperparameters by maximum likelihood.
     max_points : int, default=1000
@@ -416,6 +467,17 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     8 simulated patients with ``n_jobs=2`` (12-66 s with ``n_jobs=None``), the
     longest where the length scales are short (cohort P2 and P6: 50-75 exact
     cells per scan), and are more accurate than ``max_points=600`` on all 8.
+    The sizes the parameters set (the grid's fields, the blocks' covariances,
+    the likelihood subsample, the joint GP, the candidate thresholds, and the
+    draws of :meth:`sample_fields`) are estimated first and refused above the
+    memory budget (:func:`sklearn_predmodels.utils.memory_budget`) with a
+    :class:`~sklearn_predmodels.utils.MemoryBudgetError`. Coordinates must span at
+    most 1e150, field values and the prior mean stay within 1e100 in magnitude,
+    and the scan times span at most 1e100 with gaps of at least 1e-100 (their
+    squares and rates must be representable); outside, ``fit`` raises a
+    ValueError naming the input. Output methods use what ``fit`` fixed
+    (``test_threshold``, ``n_thresholds``, ``slice_axis``, ``chunk_size``):
+    ``set_params`` changes them at the next fit.
 
     References
     ----------
@@ -546,9 +608,14 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     # ------------------------------------------------------------------ #
 
     def _per_axis(self, value, name, n_dims, minimum):
+        if isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"{name} must be an int or a tuple of ints; got {value!r}.")
         if isinstance(value, (tuple, list)):
             if len(value) != n_dims or not all(
-                isinstance(v, Integral) and v >= minimum for v in value
+                isinstance(v, Integral)
+                and not isinstance(v, (bool, np.bool_))
+                and v >= minimum
+                for v in value
             ):
                 raise ValueError(
                     f"{name} must be an int >= {minimum} or a tuple of {n_dims} such "
@@ -561,12 +628,16 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     def _bounds(value, name):
         ok = (
             len(value) == 2
-            and all(isinstance(v, Real) for v in value)
-            and 0 < value[0] <= value[1]
+            and all(
+                isinstance(v, Real) and not isinstance(v, (bool, np.bool_))
+                for v in value
+            )
+            and 0 < value[0] <= value[1] < np.inf
         )
         if not ok:
             raise ValueError(
-                f"{name} must be a tuple (low, high) with 0 < low <= high; got {value!r}."
+                f"{name} must be a tuple (low, high) of finite numbers with "
+                f"0 < low <= high; got {value!r}."
             )
         return np.log(np.asarray(value, dtype=float))
 
@@ -580,12 +651,73 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     def _check_scalar_parameters(self):
         """Errors naming the parameter for values the constraints let through."""
-        for name in ("n_subsample", "max_points"):
-            if isinstance(getattr(self, name), bool):
+        for name in (
+            "n_subsample",
+            "max_points",
+            "n_jobs",
+            "last_k_scans",
+            "n_time_bins",
+            "n_restarts_optimizer",
+            "max_iter",
+            "n_thresholds",
+            "slice_axis",
+            "chunk_size",
+        ):
+            if isinstance(getattr(self, name), (bool, np.bool_)):
                 raise TypeError(f"{name} must be an int, got {getattr(self, name)!r}.")
+        for name in ("offset", "padding", "prior_mean", "tol", "initial_var_factor"):
+            if isinstance(getattr(self, name), (bool, np.bool_)):
+                raise TypeError(
+                    f"{name} must be a real number, got {getattr(self, name)!r}."
+                )
         if self.prior_mean is not None and not np.isfinite(self.prior_mean):
             raise ValueError(
                 f"prior_mean must be finite or None, got {self.prior_mean!r}."
+            )
+        if self.prior_mean is not None and abs(self.prior_mean) > _MAX_VALUE:
+            raise ValueError(
+                f"prior_mean={self.prior_mean!r} is out of range: the field's "
+                f"variances must be representable, which needs |prior_mean| <= "
+                f"{_MAX_VALUE:g}."
+            )
+
+    @staticmethod
+    def _check_data_range(X, y):
+        """ValueError naming ``X`` or ``y`` when their scale leaves float64's range."""
+        space = X[:, :-1]
+        with np.errstate(over="ignore", invalid="ignore"):
+            extent = space.max(axis=0) - space.min(axis=0)
+        bad = ~(extent <= _MAX_EXTENT)
+        if np.any(bad):
+            j = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"X[:, {j}] spans {extent[j]:.3g}: squared distances between the "
+                "points must be finite in float64, which needs the spatial columns "
+                f"of X to span at most {_MAX_EXTENT:g}; rescale the coordinates "
+                "(e.g. to millimetres)."
+            )
+        peak = float(np.max(np.abs(y), initial=0.0))
+        if peak > _MAX_VALUE:
+            raise ValueError(
+                f"y is out of range: max |y| = {peak:.3g}, but the field's variances "
+                f"must be representable, which needs max |y| <= {_MAX_VALUE:g}; "
+                "rescale y."
+            )
+
+    @staticmethod
+    def _check_scan_times(scan_times):
+        """ValueError naming X's time column when its gaps or span are not usable."""
+        span = float(scan_times[-1] - scan_times[0])
+        gaps = np.diff(scan_times)
+        if not span <= _MAX_TIME_SPAN or (
+            len(gaps) and float(gaps.min()) < _MIN_TIME_GAP
+        ):
+            raise ValueError(
+                f"the scan times (the last column of X) span {span:.3g} with gaps "
+                f"down to {float(gaps.min()) if len(gaps) else 0.0:.3g}: the growth "
+                "model's rates and variances must be representable, which needs a "
+                f"span of at most {_MAX_TIME_SPAN:g} and gaps of at least "
+                f"{_MIN_TIME_GAP:g}; rescale the times (e.g. to years)."
             )
 
     @fit_context(prefer_skip_nested_validation=True)
@@ -616,10 +748,24 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 self, X, y, ensure_min_features=2, dtype=np.float64, y_numeric=True
             )
             y = np.asarray(y, dtype=float)
+        self._check_data_range(X, y)
         rng = check_random_state(self.random_state)
         n_dims = X.shape[1] - 1
         self._signed = self.field == "signed"
         self._prior = self._prior_mean()
+        # what the output methods use, fixed at fit (set_params changes nothing
+        # until the next fit)
+        self._options = {
+            "test_threshold": self.test_threshold,
+            "n_thresholds": int(self.n_thresholds),
+            "slice_axis": self.slice_axis,
+            "chunk_size": int(self.chunk_size),
+        }
+        check_memory(
+            8.0 * 4 * self.n_thresholds,
+            f"the n_thresholds={self.n_thresholds} candidate thresholds",
+            "lower n_thresholds (the default is 40)",
+        )
         log_bounds = self._log_bounds(n_dims)
         if self.grid_shape is not None:
             shape = self._per_axis(self.grid_shape, "grid_shape", n_dims, 2)
@@ -631,6 +777,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 )
         space, time, y, scan_times, scan_of_row = self._select_scans(X, y)
         n_scans = len(scan_times)
+        self._check_scan_times(scan_times)
         self.scan_times_ = scan_times
         self._set_box(space, scan_times)
         self._log(f"{len(y)} observations, {n_scans} scans")
@@ -642,14 +789,12 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         self._log(f"hyperparameters {self.hyperparameters_}")
         shape = self._grid(n_dims, ls)
         n_sites = int(np.prod(shape))
+        self._check_grid_memory(n_sites, n_scans, len(obs[2]))
 
         # 2. the joint spatio-temporal GP (4.5)-(4.6) on max_points observations
         # choice without replacement permutes all rows whatever the size: the
         # cap leaves every later draw of rng unchanged
-        cap = (
-            min(self.max_points, _MAX_JOINT_POINTS) if self._signed else self.max_points
-        )
-        post = rng.choice(len(obs[2]), min(len(obs[2]), cap), replace=False)
+        post = rng.choice(len(obs[2]), self._joint_points(len(obs[2])), replace=False)
         gp = SpatioTemporalGP(
             obs[0][post], obs[1][post], obs[2][post], theta, self._prior
         )
@@ -659,7 +804,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             # one field per scan, independent: threads share the observations,
             # and the Cholesky factorisations release the GIL
             fields = ScanFields(
-                Parallel(n_jobs=self.n_jobs, prefer="threads")(
+                Parallel(n_jobs=_n_workers(self.n_jobs, n_scans), prefer="threads")(
                     delayed(scan_field)(
                         obs[0][obs[3] == k], obs[2][obs[3] == k], sf, ls, sn, 0.0
                     )
@@ -727,6 +872,50 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     # fit steps                                                            #
     # ------------------------------------------------------------------ #
 
+    def _joint_points(self, n_obs):
+        """Observations of the joint spatio-temporal GP (step 2 of fit)."""
+        cap = (
+            min(self.max_points, _MAX_JOINT_POINTS) if self._signed else self.max_points
+        )
+        return int(min(n_obs, cap))
+
+    def _check_grid_memory(self, n_sites, n_scans, n_obs):
+        """Refuse grid, block, chunk and joint-GP sizes above the memory budget."""
+        shape = self._shape
+        check_memory(
+            8.0 * n_sites * (16.0 * n_scans + 8.0),
+            f"the fields of {n_scans} scans on the grid of {n_sites:.3g} sites "
+            f"(grid_shape={shape})",
+            "use a coarser grid_shape, or fewer scans (last_k_scans)",
+        )
+        p = self._joint_points(n_obs)
+        check_memory(
+            8.0 * 6.0 * p * p,
+            f"the joint spatio-temporal GP of {p} observations (max_points="
+            f"{self.max_points})",
+            "lower max_points",
+        )
+        if not self._signed:
+            chunk = min(self.chunk_size, n_sites)
+            check_memory(
+                8.0 * 4.0 * chunk * p,
+                f"the GP posterior in chunks of chunk_size={self.chunk_size} sites "
+                f"against {p} observations",
+                "lower chunk_size",
+            )
+        if self.covariance == "block":
+            size = self._per_axis(self.block_size, "block_size", len(shape), 1)
+            m = float(np.prod([min(b, n) for b, n in zip(size, shape)]))
+            n_blocks = float(np.prod([-(-n // min(b, n)) for b, n in zip(size, shape)]))
+            workers = _n_workers(self.n_jobs, -(-n_blocks // 16))
+            batch = min(16.0, n_blocks)
+            check_memory(
+                8.0 * m * m * (8.0 * n_scans * batch * workers + 2.0 * n_blocks),
+                f"the block covariances of {m:.3g} sites per block "
+                f"(block_size={self.block_size}, {n_scans} scans)",
+                "lower block_size (covariances grow with its square)",
+            )
+
     def _prior_mean(self):
         if self.prior_mean is not None:
             return float(self.prior_mean)
@@ -760,8 +949,24 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         """Padded bounding box (scaled coordinates live in [0, 1]) and time unit."""
         lo, hi = space.min(axis=0), space.max(axis=0)
         extent = np.where(hi - lo > 0, hi - lo, 1.0)
+        with np.errstate(over="ignore"):
+            padded = extent * (1.0 + 2.0 * self.padding)
+        if not np.all(padded <= _MAX_EXTENT):
+            raise ValueError(
+                f"padding={self.padding!r} makes the grid's box span "
+                f"{float(np.max(padded)):.3g}, beyond {_MAX_EXTENT:g} (squared "
+                "distances overflow); use a padding of a fraction of the extent "
+                "(the default is 0.1)."
+            )
+        if self.offset is not None and self.offset > np.max(padded):
+            raise ValueError(
+                f"offset={self.offset!r} exceeds the grid's box (largest side "
+                f"{float(np.max(padded)):.3g}): the pseudo-observations would lie "
+                "outside it; the offset is a distance in the units of X, a few "
+                "point spacings."
+            )
         self._lo = lo - self.padding * extent
-        self._extent = extent * (1.0 + 2.0 * self.padding)
+        self._extent = padded
         self._t0 = scan_times[0]
         # time unit of the scaled GP: the median gap between scans
         gaps = np.diff(scan_times)
@@ -828,7 +1033,13 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     def _fit_theta(self, obs, log_bounds, n_dims, rng):
         u, tau, y, _ = obs
-        sub = rng.choice(len(y), min(len(y), self.n_subsample), replace=False)
+        n_sub = min(len(y), self.n_subsample)
+        check_memory(
+            8.0 * 10.0 * n_sub * n_sub,
+            f"the likelihood of n_subsample={n_sub} observations",
+            "lower n_subsample",
+        )
+        sub = rng.choice(len(y), n_sub, replace=False)
         theta0 = self._initial_theta(log_bounds, n_dims, y[sub])
         if self.optimizer is None:
             theta = theta0
@@ -990,7 +1201,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         theta = np.array(
             [np.log(1.0), mid[1]] + list(mid[2 : 2 + n_dims]) + [np.log(0.05)]
         )
-        spread = 0.0 if y is None else float(np.std(np.asarray(y) - self._prior))
+        spread = 0.0 if y is None else _robust_std(np.asarray(y) - self._prior)
         if spread > 0:
             theta = np.array(
                 [np.log(spread), np.log(10.0)]
@@ -1006,6 +1217,17 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             theta[2 : 2 + n_dims] = np.log(ls / self._extent)
         if "noise_std" in init:
             theta[-1] = np.log(init["noise_std"])
+        lo, hi = np.log(_HYPER_RANGE)
+        given = {"signal_std": [0], "time_scale": [1], "noise_std": [len(theta) - 1]}
+        given["length_scales"] = list(range(2, 2 + n_dims))
+        for key in init:
+            if not np.all((theta[given[key]] >= lo) & (theta[given[key]] <= hi)):
+                raise ValueError(
+                    f"hyperparameters[{key!r}] = {init[key]!r} is out of range: "
+                    "its square (for time_scale and length_scales, relative to the "
+                    "scan gaps and the padded extent) must be representable, within "
+                    f"[{_HYPER_RANGE[0]:g}, {_HYPER_RANGE[1]:g}]."
+                )
         if not np.all(np.isfinite(theta)):
             raise ValueError("hyperparameters must be positive and finite.")
         if self.optimizer is not None:
@@ -1024,7 +1246,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             for start in range(0, len(group), 16):
                 batches.append(group[start : start + 16])
         self._log(f"{len(blocks)} blocks in {len(batches)} batches")
-        results = Parallel(n_jobs=self.n_jobs)(
+        results = Parallel(n_jobs=_n_workers(self.n_jobs, len(batches)))(
             delayed(_fit_block_batch)(
                 gp,
                 self._axes_unit,
@@ -1109,9 +1331,17 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         return mean, np.maximum(var, 0.0)
 
     def _check_time(self, t):
-        if not isinstance(t, Real) or not np.isfinite(t):
-            raise TypeError(f"t must be a finite real number; got {t!r}.")
-        return float(t)
+        return _check_real(t, "t")
+
+    @staticmethod
+    def _check_moments(mean, var, name):
+        """ValueError naming ``name`` when the moments overflowed (a far horizon)."""
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(var))):
+            raise ValueError(
+                f"{name} is too far from the training scans: the predictive mean or "
+                "variance (which grows with the horizon squared) is not "
+                "representable in float64."
+            )
 
     def predict_field(self, t):
         """Mean and variance of the field on the grid at time ``t`` ((4.10) after the last scan).
@@ -1128,7 +1358,9 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         check_is_fitted(self)
         t = self._check_time(t)
         sites = np.arange(int(np.prod(self._shape)))
-        mean, var = self._moments(sites, t)
+        with np.errstate(over="ignore", invalid="ignore"):
+            mean, var = self._moments(sites, t)
+        self._check_moments(mean, var, f"t={t!r}")
         return mean.reshape(self._shape), var.reshape(self._shape)
 
     def predict_gp_field(self, t):
@@ -1144,16 +1376,21 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         check_is_fitted(self)
         t = self._check_time(t)
         tau = np.array([(t - self._t0) / self._span])
-        mean, var = self._gp.grid_moments(self._axes_unit, tau, self.chunk_size)
+        chunk = self._options["chunk_size"]
+        check_memory(
+            8.0 * 4.0 * min(chunk, self.scan_fields_[0].size) * len(self._gp.alpha),
+            f"the GP posterior in chunks of chunk_size={chunk} sites",
+            "fit with a lower chunk_size",
+        )
+        mean, var = self._gp.grid_moments(self._axes_unit, tau, chunk)
         return mean.reshape(self._shape), var.reshape(self._shape)
 
     def _gp_grid_mean(self, t):
         """Mean of :meth:`predict_gp_field` alone (no grid variance)."""
         check_is_fitted(self)
         tau = (self._check_time(t) - self._t0) / self._span
-        return self._gp.grid_mean(self._axes_unit, tau, self.chunk_size).reshape(
-            self._shape
-        )
+        chunk = self._options["chunk_size"]
+        return self._gp.grid_mean(self._axes_unit, tau, chunk).reshape(self._shape)
 
     def predict(self, X, return_std=False):
         """Field mean at rows ``(x_1..x_d, t)`` (multilinear on the grid).
@@ -1174,8 +1411,10 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         check_is_fitted(self)
         X = validate_data(self, X, reset=False, dtype=np.float64)
         space, t = X[:, :-1], X[:, -1]
-        u = np.clip((space - self._lo) / self._extent, 0.0, 1.0)
-        mean, var = self._grid_interp(u, t)
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = np.clip((space - self._lo) / self._extent, 0.0, 1.0)
+            mean, var = self._grid_interp(u, t)
+        self._check_moments(mean, var, "a time in X (its last column)")
         if self._signed:
             # the continuous GP mean of the nearest scan plus the grid
             # correction of the growth model (sub-voxel detail of that scan)
@@ -1216,9 +1455,11 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     # ------------------------------------------------------------------ #
 
     def _test_threshold(self, field_flat):
-        if self.test_threshold == "train":
+        if self._options["test_threshold"] == "train":
             return self.threshold_
-        cands = candidate_thresholds(field_flat, self._prior, self.n_thresholds)
+        cands = candidate_thresholds(
+            field_flat, self._prior, self._options["n_thresholds"]
+        )
         lam, _ = matching_threshold(self._sm[-1], self.threshold_, field_flat, cands)
         return lam
 
@@ -1227,11 +1468,8 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         sel = boundary_mask(field_flat <= lam, self._shape)
         pts = self._sites()[sel]
         if postprocess and pts.shape[1] == 3 and len(pts):
-            axis = (
-                int(np.argmax(self._extent))
-                if self.slice_axis is None
-                else self.slice_axis
-            )
+            slice_axis = self._options["slice_axis"]
+            axis = int(np.argmax(self._extent)) if slice_axis is None else slice_axis
             if axis > 2:
                 raise ValueError(f"slice_axis must be 0, 1 or 2; got {axis}.")
             pts = postprocess_slices(pts, axis, self._spacing(), self._seed)
@@ -1289,7 +1527,11 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     def _check_n_points(self, n_points):
         if n_points is None:
             return self._n_points
-        if not isinstance(n_points, Integral) or n_points < 1:
+        if (
+            isinstance(n_points, (bool, np.bool_))
+            or not isinstance(n_points, Integral)
+            or n_points < 1
+        ):
             raise ValueError(f"n_points must be a positive int; got {n_points!r}.")
         return int(n_points)
 
@@ -1304,13 +1546,10 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         """
         if len(points) == 0 or points.shape[1] < 2:
             return points
-        axis = (
-            int(np.argmax(self._extent)) if self.slice_axis is None else self.slice_axis
-        )
+        slice_axis = self._options["slice_axis"]
+        axis = int(np.argmax(self._extent)) if slice_axis is None else slice_axis
         if axis >= points.shape[1]:
-            raise ValueError(
-                f"slice_axis must be < {points.shape[1]}; got {self.slice_axis}."
-            )
+            raise ValueError(f"slice_axis must be < {points.shape[1]}; got {axis}.")
         k = len(self.scan_times_) - 1 if t is None else int(self._ref_scan(t)[0])
         s = self._scan_points[k][:, axis]
         out = points.copy()
@@ -1365,6 +1604,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         points : ndarray of shape (n_points, n_features - 1)
         """
         check_is_fitted(self)
+        threshold = _check_real(threshold, "threshold", allow_none=True)
         given = field is not None
         if not given:
             if t is None:
@@ -1376,9 +1616,11 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             raise ValueError(
                 f"field must have the grid's shape {self._shape}; got {field.shape}."
             )
+        if not np.all(np.isfinite(field)):
+            raise ValueError("field contains NaN or infinity.")
         if self._signed:
             n_points = self._check_n_points(n_points)
-            level = 0.0 if threshold is None else float(threshold)
+            level = 0.0 if threshold is None else threshold
             pts = self._level_set(field, t, n_points, level, base=not given)[0]
             return self._clip_axial(pts, t) if clip else pts
         return self._extract(field.ravel(), threshold, postprocess)
@@ -1426,6 +1668,14 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             raise ValueError("predict_mesh needs 3 spatial axes (X with 4 columns).")
         if isinstance(refine, bool) or not isinstance(refine, Integral) or refine < 1:
             raise ValueError(f"refine must be an int >= 1; got {refine!r}.")
+        level = _check_real(level, "level", allow_none=True)
+        if self._signed and refine > 1:
+            n_fine = float(np.prod([refine * (n - 1) + 1.0 for n in self._shape]))
+            check_memory(
+                8.0 * 8.0 * n_fine,
+                f"the field on a grid refine={refine} times finer ({n_fine:.3g} sites)",
+                "lower refine",
+            )
         t = self._check_time(t)
         mean, _ = self.predict_field(t)
         if level is None:
@@ -1433,7 +1683,7 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 self.threshold_ if self._signed else self._test_threshold(mean.ravel())
             )
         else:
-            lam = float(level)
+            lam = level
         if not mean.min() < lam < mean.max():
             raise ValueError(
                 f"level {lam} is outside the field's range [{mean.min()}, {mean.max()}]."
@@ -1484,7 +1734,9 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         t : float
             Time.
         n_samples : int, default=100
-            Number of realisations (the seed uses 100).
+            Number of realisations (the seed uses 100); their memory is checked
+            against the memory budget
+            (:func:`sklearn_predmodels.utils.memory_budget`) first.
         random_state : int, RandomState instance or None, default=None
             Seed of the draws.
 
@@ -1494,8 +1746,20 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         """
         check_is_fitted(self)
         t = self._check_time(t)
-        if not isinstance(n_samples, Integral) or n_samples < 1:
+        if (
+            isinstance(n_samples, (bool, np.bool_))
+            or not isinstance(n_samples, Integral)
+            or n_samples < 1
+        ):
             raise ValueError(f"n_samples must be a positive int; got {n_samples!r}.")
+        n_sites = self.scan_fields_[0].size
+        # the draws, their correlated copy and the result: three (n_samples,
+        # n_sites) arrays at the peak
+        check_memory(
+            8.0 * 3.0 * n_samples * n_sites,
+            f"n_samples={n_samples} fields of {n_sites} sites",
+            "draw fewer n_samples at a time",
+        )
         rng = check_random_state(random_state)
         mean, var = self.predict_field(t)
         if self._block_index is not None and t >= self.scan_times_[-1]:
@@ -1570,19 +1834,24 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         t : float
             Time.
         eps : float, default=1e-3
-            Relative regularisation of the gradient norm.
+            Relative regularisation of the gradient norm (finite, >= 0).
 
         Returns
         -------
         velocity : ndarray of shape (``*grid_shape``, n_features - 1)
         """
+        if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, Real):
+            raise TypeError(f"eps must be a finite number >= 0; got {eps!r}.")
+        if not (np.isfinite(eps) and eps >= 0):
+            raise ValueError(f"eps must be a finite number >= 0; got {eps!r}.")
         mean, _ = self.predict_field(t)
         grads = np.gradient(mean, *self._spacing())
         if len(self._shape) == 1:
             grads = [grads]
         grad = np.stack(grads, axis=-1)
         norm2 = np.sum(grad**2, axis=-1)
-        reg = (eps * np.sqrt(norm2.max())) ** 2 + 1e-300
+        with np.errstate(over="ignore"):
+            reg = (eps * np.sqrt(norm2.max())) ** 2 + 1e-300
         return -(self.growth_rate_ / (norm2 + reg))[..., None] * grad
 
     def __sklearn_tags__(self):

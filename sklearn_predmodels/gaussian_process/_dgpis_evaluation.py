@@ -1,5 +1,7 @@
 """Scoring a DGPIS surface forecast against the true scan and the baselines."""
 
+from numbers import Integral, Real
+
 import numpy as np
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -53,15 +55,41 @@ def point_cloud_max_diameter(points, axis=None, slab=3.0, min_points=12):
     -------
     diameter : float
     """
+    if (
+        isinstance(min_points, (bool, np.bool_))
+        or not isinstance(min_points, Integral)
+        or min_points < 3
+    ):
+        raise ValueError(f"min_points must be an int >= 3; got {min_points!r}.")
+    if isinstance(slab, (bool, np.bool_)) or not isinstance(slab, Real):
+        raise TypeError(f"slab must be a positive number; got {slab!r}.")
+    if not (np.isfinite(slab) and slab > 0):
+        raise ValueError(f"slab must be a finite number > 0; got {slab!r}.")
+    if axis is not None and (
+        isinstance(axis, (bool, np.bool_))
+        or not isinstance(axis, Integral)
+        or not 0 <= axis < 3
+    ):
+        raise ValueError(f"axis must be 0, 1, 2 or None; got {axis!r}.")
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < min_points:
         raise ValueError(
             f"points must have shape (n >= {min_points}, 3); got {points.shape}."
         )
+    if not np.all(np.isfinite(points)):
+        raise ValueError("points contain NaN or infinity.")
     axis = int(np.argmax(np.ptp(points, axis=0))) if axis is None else int(axis)
+    s = points[:, axis]
+    with np.errstate(over="ignore"):
+        n_slabs = float(np.ptp(s)) / slab
+    if not n_slabs < 2**53:
+        raise ValueError(
+            f"slab={slab!r} cuts the cloud's extent {float(np.ptp(s)):.3g} along "
+            f"axis {axis} into more slabs than can be counted; slab is in the units "
+            "of the points."
+        )
     other = [r for r in range(3) if r != axis]
     link = 5.0 * float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
-    s = points[:, axis]
     keys = np.floor((s - s.min()) / slab).astype(np.int64)
     best = 0.0
     for key in np.unique(keys):
@@ -69,7 +97,7 @@ def point_cloud_max_diameter(points, axis=None, slab=3.0, min_points=12):
         if len(xy) < min_points:
             continue
         tree = cKDTree(xy)
-        graph = tree.sparse_distance_matrix(tree, max(link, 1e-9))
+        graph = tree.sparse_distance_matrix(tree, max(link, np.finfo(float).tiny))
         _, labels = connected_components(graph, directed=False)
         for lab in np.unique(labels):
             part = xy[labels == lab]
@@ -199,6 +227,12 @@ def evaluate_surface_forecast(
     for name, arr in (("true_points", true), ("last_points", last)):
         if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) < 12:
             raise ValueError(f"{name} must have shape (n >= 12, 3); got {arr.shape}.")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} contains NaN or infinity.")
+    if isinstance(t, (bool, np.bool_)) or not isinstance(t, Real):
+        raise TypeError(f"t must be a finite real number; got {t!r}.")
+    if not isinstance(baselines, (bool, np.bool_)):
+        raise TypeError(f"baselines must be True or False; got {baselines!r}.")
     if (true_mesh is None) != (last_mesh is None):
         raise ValueError("give both true_mesh and last_mesh, or neither.")
     use_mesh = true_mesh is not None

@@ -10,11 +10,12 @@ import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
-from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils._param_validation import StrOptions
 from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
+from ..utils._param_checks import NumberInterval, float_parameter
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
@@ -51,16 +52,15 @@ _MAX_SCALE = 1e60
 # beyond that a space-filling subset of _AUTO_SUBSET_SAMPLES
 _AUTO_ALL_SAMPLES = 1000
 _AUTO_SUBSET_SAMPLES = 400
+# |log hyperparameter| beyond which exp(2 theta) leaves double precision
+_MAX_LOG = 300.0
 # bytes of one (features, queries, n_samples) temporary in the refinement
 _REFINE_BLOCK_BYTES = 2 * 2**20
 
 
 def _as_float_array(value, name):
-    """``np.asarray(value, dtype=float)`` with an error naming ``name``."""
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be numeric; got {value!r:.100}.") from exc
+    """``value`` as a float array (NaN kept), with errors naming ``name``."""
+    return float_parameter(value, name, finite=False)
 
 
 def _check_scales(Z, S):
@@ -89,6 +89,21 @@ def _check_scales(Z, S):
         )
 
 
+def _check_query_scales(Z):
+    """Refuse query features beyond the range of the fits (their squares overflow)."""
+    peak = np.max(np.abs(Z), axis=0) if Z.size else np.zeros(Z.shape[1])
+    bad = peak > _MAX_SCALE
+    if np.any(bad):
+        j = int(np.argmax(bad))
+        raise ValueError(
+            f"feature X[:, {j}] has magnitude {peak[j]:.3g}, above {_MAX_SCALE:g}: "
+            "its squared residuals (2.10) overflow double precision, so every "
+            "candidate position would score -inf; give X in the units of the "
+            "training features."
+        )
+    return Z
+
+
 def _bounds_or_auto(value, name):
     if isinstance(value, str):
         return None
@@ -108,7 +123,13 @@ def _as_subset(feature_subset, n_features):
     """Indices ``Omega`` from None, a boolean mask or integer indices."""
     if feature_subset is None:
         return np.arange(n_features)
-    subset = np.asarray(feature_subset)
+    try:
+        subset = np.asarray(feature_subset)
+    except ValueError:
+        raise ValueError(
+            "feature_subset must be a 1-D boolean mask or 1-D integer indices; got "
+            f"a ragged sequence: {feature_subset!r:.100}."
+        ) from None
     if subset.ndim == 1 and subset.size == 0:
         raise ValueError(
             "feature_subset selects no feature; at least one is needed to localize."
@@ -126,7 +147,8 @@ def _as_subset(feature_subset, n_features):
             )
         if subset.size and (subset.min() < -n_features or subset.max() >= n_features):
             raise ValueError(
-                f"feature_subset has indices out of range for {n_features} features."
+                f"feature_subset has indices out of range for {n_features} features "
+                f"(from {int(subset.min())} to {int(subset.max())})."
             )
         subset = np.unique(np.mod(subset, n_features))
     if subset.size == 0:
@@ -158,12 +180,14 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         Explicit candidate positions ``S`` of (2.9).
     refine : bool, default=False
         Refine each grid maximiser by a bounded continuous maximisation of (2.11)
-        (analytic gradients) inside the bounding box of the candidates.
+        (analytic gradients) inside the bounding box of the candidates. A
+        prediction-time option (see *Parameters* in the Notes).
     feature_subset : array-like of int or bool, or None, default=None
         The subset ``Omega`` of features used by ``predict``, ``score``,
-        ``predict_log_likelihood`` and ``bic``. It is read at prediction time, so
-        ``set_params(feature_subset=...)`` on a fitted model needs no refit.
-        None uses every feature.
+        ``predict_log_likelihood`` and ``bic``. A prediction-time option:
+        ``fit`` checks it against the features of ``X`` and fits every
+        feature, and ``set_params(feature_subset=...)`` on a fitted model needs
+        no refit (see *Parameters* in the Notes). None uses every feature.
     signal_std_bounds : "auto" or (float, float), default="auto"
         Bounds on ``sigma_f``; "auto" is ``(1e-3, 1e2)`` times the feature's
         standard deviation.
@@ -260,6 +284,14 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     Notes
     -----
+    *Parameters.* ``fit`` reads every parameter except ``refine`` and
+    ``feature_subset``, which only choose how the fitted maps are used: which
+    features' terms (2.10) enter the sum (2.11), and whether its grid
+    maximiser is refined (seed section 2.3 compares subsets of one fitted
+    model). The output methods read those two at each call, after checking
+    ``feature_subset`` against ``n_features_in_``; every other parameter
+    changes the output only after the next ``fit``.
+
     *Limits.* The fits are equivariant in the units of the positions (the
     length-scale bounds and starts scale with them) for position extents in
     ``[1e-60, 1e60]``, and in the units of the features for feature standard
@@ -284,7 +316,11 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     and inverse plus one ``n x n`` product per length scale, in work arrays
     reused across the fit. The hyperparameters of a feature therefore do not
     depend on which other features are fitted with it (without restarts; up to
-    rounding, which the optimiser's tolerance bounds).
+    rounding, which the optimiser's tolerance bounds). On at most 16 positions
+    the GPs of all features are evaluated together in batched array
+    operations (a LAPACK call per feature would cost more in interpreter
+    overhead than in arithmetic there), and so are their predictive maps:
+    many features on few positions cost time in proportion to the features.
 
     *Starts.* (2.4) has local maxima (typically a long-length-scale, mostly
     noise optimum beside a shorter-length-scale one), and a single start finds
@@ -378,25 +414,28 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     """
 
     _parameter_constraints: dict = {
-        "grid_resolution": [Interval(Integral, 2, None, closed="left"), "array-like"],
+        "grid_resolution": [
+            NumberInterval(Integral, 2, None, closed="left"),
+            "array-like",
+        ],
         "grid": ["array-like", None],
         "refine": ["boolean"],
         "feature_subset": ["array-like", None],
         "signal_std_bounds": [StrOptions({"auto"}), "array-like"],
         "noise_std_bounds": [StrOptions({"auto"}), "array-like"],
         "length_scale_bounds": [StrOptions({"auto"}), "array-like"],
-        "n_screened_starts": [Interval(Integral, 0, None, closed="left")],
-        "n_restarts": [Interval(Integral, 0, None, closed="left")],
+        "n_screened_starts": [NumberInterval(Integral, 0, None, closed="left")],
+        "n_restarts": [NumberInterval(Integral, 0, None, closed="left")],
         "max_optimization_samples": [
             StrOptions({"auto"}),
-            Interval(Integral, 2, None, closed="left"),
+            NumberInterval(Integral, 2, None, closed="left"),
             None,
         ],
-        "max_iter": [Interval(Integral, 1, None, closed="left")],
-        "tol": [Interval(Real, 0, None, closed="left")],
+        "max_iter": [NumberInterval(Integral, 1, None, closed="left")],
+        "tol": [NumberInterval(Real, 0, None, closed="left")],
         "n_jobs": [
-            Interval(Integral, None, -1, closed="right"),
-            Interval(Integral, 1, None, closed="left"),
+            NumberInterval(Integral, None, -1, closed="right"),
+            NumberInterval(Integral, 1, None, closed="left"),
             None,
         ],
         "random_state": ["random_state"],
@@ -479,7 +518,10 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
             if not np.all(np.isfinite(grid)):
                 raise ValueError("grid contains NaN or infinity.")
             return grid.copy(), None
-        res = np.asarray(self.grid_resolution)
+        try:
+            res = np.asarray(self.grid_resolution)
+        except ValueError:  # a ragged sequence
+            res = np.asarray(self.grid_resolution, dtype=object)
         if res.ndim == 0:
             res = np.full(d, res)
         if (
@@ -533,6 +575,8 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
                 f"GPFieldLocalizer needs at least 2 samples; got n_samples={n}."
             )
         d = S.shape[1]
+        # read again by predict (a prediction-time option), refused here already
+        _as_subset(self.feature_subset, m)
         _check_scales(Z, S)
         variance = Z.var(axis=0)
         tiny = (variance > 0) & (variance < 100 * _JITTER)
@@ -710,6 +754,12 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
             )
         if not np.all(np.isfinite(theta)):
             raise ValueError("theta contains NaN or infinity.")
+        if np.max(np.abs(theta)) > _MAX_LOG:
+            raise ValueError(
+                f"theta holds log hyperparameters up to {np.max(np.abs(theta)):.3g} "
+                f"in magnitude, beyond {_MAX_LOG:g}: their exponentials overflow "
+                "or underflow double precision."
+            )
         Z = self.X_train_
         return se_ard_log_marginal_likelihood(
             theta, self.positions_, Z, jitter=_JITTER, eval_gradient=eval_gradient
@@ -735,19 +785,17 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         )
         return mean.T, var.T
 
-    def _check_positions(self, S):
-        S = _as_float_array(S, "positions")
+    def _check_positions(self, S, name="positions"):
+        S = _as_float_array(S, name)
         d = self.positions_.shape[1]
         if S.ndim == 1 and d == 1:
             S = S[:, None]
         if S.ndim != 2 or S.shape[1] != d:
-            raise ValueError(f"positions must have shape (n, {d}); got {S.shape}.")
+            raise ValueError(f"{name} must have shape (n, {d}); got {S.shape}.")
         if S.shape[0] == 0:
-            raise ValueError(
-                f"positions must have at least one row; got shape {S.shape}."
-            )
+            raise ValueError(f"{name} must have at least one row; got shape {S.shape}.")
         if not np.all(np.isfinite(S)):
-            raise ValueError("positions contain NaN or infinity.")
+            raise ValueError(f"{name} contains NaN or infinity.")
         return S
 
     def predict_log_likelihood(self, X):
@@ -764,7 +812,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
             ``grid_``.
         """
         check_is_fitted(self)
-        Z = validate_data(self, X, reset=False, dtype=np.float64)
+        Z = _check_query_scales(validate_data(self, X, reset=False, dtype=np.float64))
         subset = self._subset()
         return field_log_likelihood(
             Z[:, subset], self.mean_map_[subset], self._total_variance(subset)
@@ -782,7 +830,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         S_hat : ndarray of shape (n_queries, d) or (n_queries,) when fitted on 1-D y
         """
         check_is_fitted(self)
-        Z = validate_data(self, X, reset=False, dtype=np.float64)
+        Z = _check_query_scales(validate_data(self, X, reset=False, dtype=np.float64))
         subset = self._subset()
         mean, var = self.mean_map_[subset], self._total_variance(subset)
         n_grid = self.grid_.shape[0]
@@ -881,8 +929,8 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
             criterion is undefined.
         """
         check_is_fitted(self)
-        Z = validate_data(self, X, reset=False, dtype=np.float64)
-        S = self._check_positions(y)
+        Z = _check_query_scales(validate_data(self, X, reset=False, dtype=np.float64))
+        S = self._check_positions(y, "y")
         if S.shape[0] != Z.shape[0]:
             raise ValueError(
                 f"X and y have different numbers of samples: {Z.shape[0]} and {S.shape[0]}."

@@ -5,7 +5,9 @@ Pure numerical functions on arrays, used by
 works on ``m`` independent scalar GPs (one per feature, seed section 2.2) that
 share the training positions: the distance stacks are computed once, and each
 feature's ``(n, n)`` matrices are formed in work arrays reused from feature to
-feature (see :class:`_SEARDEvaluator`).
+feature (see :class:`_SEARDEvaluator`); on at most ``BATCH_MAX_SAMPLES``
+positions the features' matrices are stacked and evaluated at once instead
+(:class:`_BatchedSEARDEvaluator`).
 
 Parametrisation. The hyperparameters of feature ``rho`` are
 ``(sigma_f, sigma_eps, l_1, ..., l_d)`` (seed eqs. (2.2)-(2.3)); the optimiser
@@ -17,15 +19,12 @@ The covariance of the noisy observations is
 (seed eqs. (2.2)-(2.3)); ``jitter`` plays the role of scikit-learn's ``alpha``.
 """
 
-import threading
-from contextlib import contextmanager
-
 import numpy as np
 from joblib import Parallel, delayed, effective_n_jobs
 from scipy.linalg import blas, lapack
-from threadpoolctl import threadpool_limits
 
 from ..utils._progress import VerboseReporter
+from ..utils._threadpool import single_threaded_blas
 
 LOG_2PI = np.log(2.0 * np.pi)
 # second-round starts more than this many nats below the first round's optimum
@@ -267,33 +266,181 @@ class _SEARDEvaluator:
         return 0.5 * (H + H.T)
 
 
-_BLAS_LOCK = threading.Lock()
-_BLAS_STATE = {"users": 0, "limiter": None}
+# up to this many positions the searches evaluate the GPs of all features at
+# once (:class:`_BatchedSEARDEvaluator`): for such small matrices a LAPACK
+# call per feature costs far more in interpreter overhead than in arithmetic
+BATCH_MAX_SAMPLES = 16
 
 
-@contextmanager
-def single_threaded_blas():
-    """BLAS limited to one thread while any caller is inside; restored after the last.
+class _BatchedSEARDEvaluator:
+    """:class:`_SEARDEvaluator` for a batch of small GPs at once (few positions).
 
-    ``threadpool_limits`` is process-wide and restores what it saw on entry,
-    so two threads fitting at once (e.g. under ``BackwardElimination`` or
-    ``GridSearchCV`` with a threading backend) would, with one block each,
-    leave whichever limit the later exit restores: 1 for good if the first to
-    enter leaves first. Here the first caller in sets the limit and the last
-    one out restores the limits found by the first.
+    The same log marginal likelihood (2.4), gradient (2.5) and exact Hessian,
+    with every ``(n, n)`` quantity of ``k`` problems stacked into ``(k, n, n)``
+    arrays and NumPy's batched linear algebra; each problem is computed on its
+    own (no quantity mixes problems), so a problem's result does not depend on
+    the others in the batch. The batch is cut into chunks of about
+    ``_CHUNK_BYTES`` of ``(k, d, n, n)`` work arrays.
+
+    Parameters
+    ----------
+    S, jitter
+        The training positions ``(n, d)`` and the diagonal jitter, as for
+        :class:`_SEARDEvaluator`.
     """
-    with _BLAS_LOCK:
-        if _BLAS_STATE["users"] == 0:
-            _BLAS_STATE["limiter"] = threadpool_limits(limits=1, user_api="blas")
-        _BLAS_STATE["users"] += 1
-    try:
-        yield
-    finally:
-        with _BLAS_LOCK:
-            _BLAS_STATE["users"] -= 1
-            if _BLAS_STATE["users"] == 0:
-                _BLAS_STATE["limiter"].restore_original_limits()
-                _BLAS_STATE["limiter"] = None
+
+    def __init__(self, S, jitter):
+        # the stacks of squared differences of the per-feature evaluator
+        single = _SEARDEvaluator(S, jitter)
+        self.n, self.d, self.jitter = single.n, single.d, single.jitter
+        self.pairs, self.D_sums, self.D = single.pairs, single.D_sums, single.D
+        n, d = self.n, self.d
+        self.chunk = max(1, _CHUNK_BYTES // (8 * max(d, 1) * n * n))
+
+    def _chunks(self, k):
+        return [slice(lo, min(lo + self.chunk, k)) for lo in range(0, k, self.chunk)]
+
+    def _factorise(self, theta):
+        """``Kf``, the Cholesky factors of ``R`` (identity where not PD), ``ok``, noise."""
+        n, d = self.n, self.d
+        coef = np.empty((theta.shape[0], d + 1))
+        coef[:, 0] = 2.0 * theta[:, 0]
+        coef[:, 1:] = -0.5 * np.exp(-2.0 * theta[:, 2:])
+        Kf = np.exp(coef @ self.D_sums[: d + 1]).reshape(-1, n, n)
+        noise = np.exp(2.0 * theta[:, 1]) + self.jitter
+        R = Kf.copy()
+        R.reshape(-1, n * n)[:, :: n + 1] += noise[:, None]
+        ok = np.ones(theta.shape[0], dtype=bool)
+        try:
+            L = np.linalg.cholesky(R)
+        except np.linalg.LinAlgError:  # some problem is not positive definite
+            L = np.empty_like(R)
+            for i in range(R.shape[0]):
+                try:
+                    L[i] = np.linalg.cholesky(R[i])
+                except np.linalg.LinAlgError:
+                    L[i], ok[i] = np.eye(n), False
+        return Kf, L, ok, noise
+
+    def value(self, theta, Z):
+        """Log marginal likelihood of each problem: ``theta`` (k, p), ``Z`` (k, n)."""
+        out = np.empty(theta.shape[0])
+        for rows in self._chunks(theta.shape[0]):
+            _, L, ok, _ = self._factorise(theta[rows])
+            v = np.linalg.solve(L, Z[rows][:, :, None])[:, :, 0]
+            logdet = 2.0 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)
+            lml = -0.5 * np.einsum("kn,kn->k", v, v) - 0.5 * logdet
+            out[rows] = np.where(ok, lml - 0.5 * self.n * LOG_2PI, -np.inf)
+        return out
+
+    def __call__(self, theta, Z, need_hessian):
+        """``(lml, grad, hess)`` of each problem; ``hess`` rows only where needed.
+
+        ``need_hessian(index, f, g)`` gets the rows of the feasible problems
+        with their negated values and gradients (``-lml``, ``-grad``) and
+        returns a boolean mask over them (or one bool), as
+        :func:`batched_minimize`'s lazy predicate; the Hessian rows it leaves
+        out (and those of infeasible problems) are zero.
+        """
+        k, p = theta.shape[0], self.d + 2
+        lml = np.full(k, -np.inf)
+        grad = np.zeros((k, p))
+        hess = np.zeros((k, p, p))
+        states = []
+        for rows in self._chunks(k):
+            state = self._gradient(theta[rows], Z[rows])
+            lml[rows], grad[rows] = state["lml"], state["grad"]
+            states.append((rows, state))
+        feasible = np.isfinite(lml)
+        need = np.zeros(k, dtype=bool)
+        if feasible.any():
+            index = np.flatnonzero(feasible)
+            need[index] = np.broadcast_to(
+                need_hessian(index, -lml[index], -grad[index]), index.shape
+            )
+        for rows, state in states:
+            mask = need[rows]
+            if mask.any():
+                hess[rows][mask] = self._hessian(state, mask)
+        return lml, grad, hess
+
+    def _gradient(self, theta, Z):
+        n, d = self.n, self.d
+        Kf, L, ok, noise = self._factorise(theta)
+        logdet = 2.0 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)
+        L_inv = np.linalg.inv(L)
+        R_inv = np.matmul(L_inv.transpose(0, 2, 1), L_inv)
+        alpha = np.matmul(R_inv, Z[:, :, None])[:, :, 0]
+        lml = -0.5 * np.einsum("kn,kn->k", Z, alpha) - 0.5 * logdet
+        lml = np.where(ok, lml - 0.5 * n * LOG_2PI, -np.inf)
+        se2 = np.exp(2.0 * theta[:, 1])
+        inv_l2 = np.exp(-2.0 * theta[:, 2:])
+        W = (alpha[:, :, None] * alpha[:, None, :] - R_inv) * Kf
+        sums = W.reshape(-1, n * n) @ self.D_sums.T  # (k, rows)
+        aa = np.einsum("kn,kn->k", alpha, alpha)
+        tr_inv = np.trace(R_inv, axis1=1, axis2=2)
+        grad = np.empty((theta.shape[0], d + 2))
+        grad[:, 0] = sums[:, 0]
+        grad[:, 1] = se2 * (aa - tr_inv)
+        grad[:, 2:] = 0.5 * inv_l2 * sums[:, 1 : 1 + d]
+        grad[~ok] = 0.0
+        return {
+            "lml": lml,
+            "grad": grad,
+            "Kf": Kf,
+            "R_inv": R_inv,
+            "alpha": alpha,
+            "noise": noise,
+            "se2": se2,
+            "inv_l2": inv_l2,
+            "sums": sums,
+            "aa": aa,
+            "tr_inv": tr_inv,
+        }
+
+    def _hessian(self, state, mask):
+        """The Hessians of the problems ``mask`` of one evaluated chunk."""
+        n, d = self.n, self.d
+        p = d + 2
+        Kf, R_inv, alpha = state["Kf"][mask], state["R_inv"][mask], state["alpha"][mask]
+        noise, se2, inv_l2 = (
+            state["noise"][mask],
+            state["se2"][mask],
+            state["inv_l2"][mask],
+        )
+        sums, aa, tr_inv = state["sums"][mask], state["aa"][mask], state["tr_inv"][mask]
+        k = Kf.shape[0]
+        s_all, s_lin, s_quad = sums[:, 0], sums[:, 1 : 1 + d], sums[:, 1 + d :]
+        H = np.zeros((k, p, p))
+        H[:, 0, 0] = 2.0 * s_all
+        H[:, 1, 1] = 2.0 * se2 * (aa - tr_inv)
+        H[:, 0, 2:] = H[:, 2:, 0] = inv_l2 * s_lin
+        for q, (a, b) in enumerate(self.pairs):
+            value = 0.5 * inv_l2[:, a] * inv_l2[:, b] * s_quad[:, q]
+            H[:, 2 + a, 2 + b] = H[:, 2 + b, 2 + a] = value
+            if a == b:
+                H[:, 2 + a, 2 + a] -= inv_l2[:, a] * s_lin[:, a]
+        G = Kf[:, None] * self.D[None]  # Kf o D_l, (k, d, n, n)
+        V = np.empty((k, p, n))
+        V[:, 0] = 2.0 * np.matmul(Kf, alpha[:, :, None])[:, :, 0]
+        V[:, 1] = 2.0 * se2[:, None] * alpha
+        V[:, 2:] = inv_l2[:, :, None] * np.matmul(G, alpha[:, None, :, None])[..., 0]
+        H -= np.matmul(V, np.matmul(R_inv, V.transpose(0, 2, 1)))
+        B = np.matmul(R_inv[:, None], G)  # R^-1 (Kf o D_l)
+        fro = np.einsum("kij,kij->k", R_inv, R_inv)
+        tr_B = np.trace(B, axis1=2, axis2=3)
+        tr_inv_B = np.einsum("klij,kij->kl", B, R_inv)
+        T = np.empty((k, p, p))
+        T[:, 0, 0] = 4.0 * (n - 2.0 * noise * tr_inv + noise**2 * fro)
+        T[:, 0, 1] = T[:, 1, 0] = 4.0 * se2 * (tr_inv - noise * fro)
+        T[:, 1, 1] = 4.0 * se2**2 * fro
+        T[:, 0, 2:] = T[:, 2:, 0] = 2.0 * inv_l2 * (tr_B - noise[:, None] * tr_inv_B)
+        T[:, 1, 2:] = T[:, 2:, 1] = 2.0 * (se2[:, None] * inv_l2) * tr_inv_B
+        T[:, 2:, 2:] = np.einsum("kaij,kbji->kab", B, B) * (
+            inv_l2[:, :, None] * inv_l2[:, None, :]
+        )
+        H += 0.5 * T
+        return 0.5 * (H + H.transpose(0, 2, 1))
 
 
 def _feature_groups(m, n_jobs):
@@ -440,7 +587,9 @@ def batched_minimize(
         With ``hessian``, ``fun`` receives as ``need_hessian`` a callable
         ``need_hessian(i, f_i, g_i) -> bool`` for row ``i`` of ``x``, to be
         asked once that row's value and gradient are known, and leaves row
-        ``i`` of ``H`` unset (any value) where it answers False. It answers
+        ``i`` of ``H`` unset (any value) where it answers False (``i`` may be
+        an integer array of rows, with their values and gradients stacked:
+        the answer is then a boolean mask). It answers
         False where the Hessian would not be used: at a trial point the line
         search rejects, and at a point where the problem stops (gradient or
         relative-decrease test). That saves the last Hessian of every problem
@@ -492,12 +641,19 @@ def batched_minimize(
         return (np.max(np.abs(pg_new), axis=-1) < gtol) | rel
 
     def lazy(rows, x_new, armijo=None):
-        """``need_hessian`` at ``x_new``: accepted (Armijo) and not where they stop."""
+        """``need_hessian`` at ``x_new``: accepted (Armijo) and not where they stop.
+
+        ``i`` is a row of ``x_new`` (with its ``f_i`` and ``g_i``), or an
+        integer array of rows (with theirs): the answer is a bool, or a mask.
+        """
 
         def need_hessian(i, f_i, g_i):
-            if armijo is not None and not (np.isfinite(f_i) and f_i <= armijo[i]):
-                return False
-            return not stops_at(rows[i], x_new[i], f[rows[i]], f_i, g_i)
+            i = np.asarray(i)
+            f_i = np.asarray(f_i, dtype=float)
+            need = ~stops_at(rows[i], x_new[i], f[rows[i]], f_i, np.asarray(g_i))
+            if armijo is not None:
+                need &= np.isfinite(f_i) & (f_i <= armijo[i])
+            return need
 
         return need_hessian
 
@@ -716,6 +872,9 @@ def _fit_se_ard_group(
     m, p = theta0.shape[1:]
     Zt = np.ascontiguousarray(Z.T)
     evaluator = _SEARDEvaluator(S, jitter)
+    batched = (
+        _BatchedSEARDEvaluator(S, jitter) if S.shape[0] <= BATCH_MAX_SAMPLES else None
+    )
     calls = [0]
     iterations = [0]  # over both rounds
     report = VerboseReporter("GPFieldLocalizer", verbose)
@@ -737,6 +896,8 @@ def _fit_se_ard_group(
 
         def fun(x, index, need_hessian):
             calls[0] += 1
+            if batched is not None:
+                return batched_fun(x, index, need_hessian)
             f = np.empty(index.size)
             g = np.empty((index.size, p))
             # need_hessian is batched_minimize's lazy predicate: the Hessian
@@ -751,7 +912,15 @@ def _fit_se_ard_group(
                 report(f"{label}: evaluation {calls[0]}, {index.size} GPs evaluated", 3)
             return f, g, Hs
 
+        def batched_fun(x, index, need_hessian):
+            lml, grad, hess = batched(x, Zt[feat[index]], need_hessian)
+            if report.enabled(3):
+                report(f"{label}: evaluation {calls[0]}, {index.size} GPs evaluated", 3)
+            return -lml, -grad, -hess
+
         def value(x, index):
+            if batched is not None:
+                return -batched.value(x, Zt[feat[index]])
             return np.array(
                 [-evaluator.value(x[i], Zt[feat[row]]) for i, row in enumerate(index)]
             )
@@ -790,12 +959,17 @@ def _fit_se_ard_group(
             # ... and whose best extra start is not already far below the
             # optimum found (one Cholesky each): from more than RERUN_MARGIN
             # nats below, a run rarely climbs past it
-            start_f = np.array(
-                [
-                    [-evaluator.value(extra_starts[i, c], Zt[c]) for c in cols]
-                    for i in range(extra_starts.shape[0])
-                ]
-            ).min(axis=0)
+            if batched is not None:
+                start_f = np.array(
+                    [-batched.value(extra[cols], Zt[cols]) for extra in extra_starts]
+                ).min(axis=0)
+            else:
+                start_f = np.array(
+                    [
+                        [-evaluator.value(extra_starts[i, c], Zt[c]) for c in cols]
+                        for i in range(extra_starts.shape[0])
+                    ]
+                ).min(axis=0)
             cols = cols[start_f < f[cols] + RERUN_MARGIN]
         if cols.size:
             more = run(extra_starts[:, cols], cols)
@@ -887,19 +1061,52 @@ def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
         q = S_new.shape[0]
         step = max(1, _CHUNK_BYTES // (8 * n))
         blocks = [(start, min(start + step, q)) for start in range(0, q, step)]
-        D_new = np.moveaxis((S[:, None, :] - S_new[None, :, :]) ** 2, -1, 0)  # (d,n,q)
+        with np.errstate(over="ignore"):  # far positions: kernel 0, exactly
+            D_new = np.moveaxis((S[:, None, :] - S_new[None, :, :]) ** 2, -1, 0)
     width = max(hi - lo for lo, hi in blocks)
 
     def maps_of(features):
         """Mean and variance maps of ``features``, returned (not written in
         place) so that a backend running tasks in other processes works."""
-        Ct_buffer = np.empty(n * width)
-        V_buffer = np.empty(n * width)
         mean = np.empty((len(features), q))
         var = np.empty((len(features), q))
+        if n <= BATCH_MAX_SAMPLES:
+            # few positions: blocks of features at once (per-feature calls
+            # would cost more in interpreter overhead than in arithmetic)
+            step = max(1, _CHUNK_BYTES // (8 * n * width))
+            for lo in range(0, len(features), step):
+                block = np.asarray(features[lo : lo + step])
+                for b_lo, b_hi in blocks:
+                    cut = slice(lo, lo + block.size)
+                    block_maps(block, b_lo, b_hi, mean[cut], var[cut])
+            return mean, var
+        Ct_buffer = np.empty(n * width)
+        V_buffer = np.empty(n * width)
         for i, j in enumerate(features):
             feature_maps(j, Ct_buffer, V_buffer, mean[i], var[i])
         return mean, var
+
+    def block_maps(features, lo, hi, mean, var):
+        """The maps of a block of features at the positions ``lo:hi`` (batched)."""
+        sf2 = np.exp(2.0 * theta[features, 0])
+        coef = -0.5 * np.exp(-2.0 * theta[features, 2:])  # (k, d)
+        if axes is not None:
+            # the Cartesian product of the per-axis factors, the last axis last
+            Ct = np.ones((features.size, n, 1))
+            for j, D_l in enumerate(D_axes):
+                if j == 0:
+                    D_l = D_l[:, lo // inner : hi // inner]
+                E = np.exp(coef[:, j, None, None] * D_l[None])
+                Ct = (Ct[:, :, :, None] * E[:, :, None, :]).reshape(
+                    features.size, n, -1
+                )
+        else:
+            Ct = np.exp(np.einsum("kd,dnq->knq", coef, D_new[:, :, lo:hi]))
+        Ct *= sf2[:, None, None]
+        L_inv = np.linalg.inv(L[features])
+        mean[:, lo:hi] = np.matmul(alpha[features, None, :], Ct)[:, 0]
+        V = np.matmul(L_inv, Ct)
+        var[:, lo:hi] = sf2[:, None] - np.einsum("knq,knq->kq", V, V)
 
     def feature_maps(j, Ct_buffer, V_buffer, mean_j, var_j):
         sf2 = np.exp(2.0 * theta[j, 0])

@@ -14,6 +14,18 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from sklearn.cluster import KMeans
 
 
+def _distinct_patterns(field, thresholds):
+    """Index of the first threshold of each distinct pattern, and each one's group.
+
+    ``field <= lambda`` depends on ``lambda`` only through how many field values
+    it reaches, so thresholds with the same count select the same sites: there
+    are at most ``field.size + 1`` distinct patterns however many thresholds.
+    """
+    counts = np.searchsorted(np.sort(np.ravel(field)), thresholds, side="right")
+    _, first, inverse = np.unique(counts, return_index=True, return_inverse=True)
+    return first, inverse.ravel()
+
+
 def candidate_thresholds(field, prior_mean, n_thresholds):
     """Thresholds from the field's minimum up to the prior mean (the seed raises 0 -> 1)."""
     lo = float(np.min(field))
@@ -67,12 +79,15 @@ def training_threshold(
     if len(points) > max_points:
         points = points[rng.choice(len(points), max_points, replace=False)]
     tree = cKDTree(points)
-    dists = np.array(
+    # one evaluation per distinct site pattern (equal patterns, equal distances)
+    first, inverse = _distinct_patterns(field, thresholds)
+    distinct = np.array(
         [
             _hausdorff_to_tree(sites[boundary_mask(field <= lam, shape)], tree, points)
-            for lam in thresholds
+            for lam in np.asarray(thresholds)[first]
         ]
     )
+    dists = distinct[inverse]
     if not np.any(np.isfinite(dists)):
         raise ValueError("no threshold selects any grid site; the field is degenerate.")
     return float(thresholds[int(np.argmin(dists))]), dists
@@ -92,7 +107,11 @@ def matching_threshold(field_ref, threshold_ref, field_new, thresholds):
     one with the *highest* index, which is what is chosen here.
     """
     ref = field_ref <= threshold_ref
-    scores = np.array([jaccard_index(ref, field_new <= lam) for lam in thresholds])
+    first, inverse = _distinct_patterns(field_new, thresholds)
+    distinct = np.array(
+        [jaccard_index(ref, field_new <= lam) for lam in np.asarray(thresholds)[first]]
+    )
+    scores = distinct[inverse]
     return float(thresholds[int(np.argmax(scores))]), scores
 
 

@@ -7,11 +7,11 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.linear_model import MultiTaskLasso, enet_path
 from sklearn.model_selection import ShuffleSplit, check_cv
 from sklearn.utils import check_random_state
-from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
+from ..utils._param_checks import NumberInterval, float_parameter
 from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import check_array, validate_data
@@ -19,6 +19,10 @@ from ..utils._validation import check_array, validate_data
 __all__ = ["GroupLassoLocalizer"]
 
 _MAX_ITER = 2**31 - 1
+# cyclic coordinate descent draws no random numbers, but scikit-learn seeds its
+# C solver from ``random_state`` (NumPy's global generator when None): a fixed
+# seed keeps every fit off the global generator and changes no result
+_SOLVER_SEED = 0
 
 
 # --------------------------------------------------------------------------- #
@@ -109,6 +113,7 @@ def group_lasso_path(X, Y, alphas, *, max_iter=1000, tol=1e-4, return_n_iter=Fal
         check_input=True,
         copy_X=False,  # X is our own standardised copy
         return_n_iter=True,
+        random_state=_SOLVER_SEED,
     )
     coefs = np.moveaxis(coefs, -1, 0)
     return (coefs, np.asarray(n_iters)) if return_n_iter else coefs
@@ -280,16 +285,16 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     """
 
     _parameter_constraints: dict = {
-        "alpha": [Interval(Real, 0, None, closed="left"), None],
-        "alphas": [Interval(Integral, 1, None, closed="left"), "array-like"],
-        "eps": [Interval(Real, 0, 1, closed="neither")],
-        "validation_fraction": [Interval(Real, 0, 1, closed="neither")],
+        "alpha": [NumberInterval(Real, 0, None, closed="left"), None],
+        "alphas": [NumberInterval(Integral, 1, None, closed="left"), "array-like"],
+        "eps": [NumberInterval(Real, 0, 1, closed="neither")],
+        "validation_fraction": [NumberInterval(Real, 0, 1, closed="neither")],
         "cv": ["cv_object"],
         "refit": ["boolean"],
-        "threshold": [Interval(Real, 0, None, closed="left")],
+        "threshold": [NumberInterval(Real, 0, None, closed="left")],
         # coordinate descent counts iterations in a C int
-        "max_iter": [Interval(Integral, 1, _MAX_ITER, closed="both")],
-        "tol": [Interval(Real, 0, None, closed="neither")],
+        "max_iter": [NumberInterval(Integral, 1, _MAX_ITER, closed="both")],
+        "tol": [NumberInterval(Real, 0, None, closed="neither")],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -321,14 +326,26 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.random_state = random_state
         self.verbose = verbose
 
-    def _alpha_grid(self, Xs, Ys):
-        if isinstance(self.alphas, Integral):
-            amax = max(alpha_max(Xs, Ys), np.finfo(float).tiny)
-            return np.geomspace(amax, amax * self.eps, int(self.alphas))
-        alphas = np.asarray(self.alphas, dtype=float).ravel()
+    def _given_alphas(self):
+        """``alphas`` as a 1-D float array (None for a number of penalties)."""
+        if isinstance(self.alphas, Integral) and not isinstance(self.alphas, bool):
+            return None
+        alphas = float_parameter(self.alphas, "alphas", finite=False).ravel()
         if alphas.size == 0 or not np.all(np.isfinite(alphas)) or np.any(alphas < 0):
             raise ValueError("alphas must be non-negative finite penalties.")
         return np.sort(alphas)[::-1]
+
+    def _alpha_grid(self, Xs, Ys, given):
+        if given is not None:
+            return given
+        amax = max(alpha_max(Xs, Ys), np.finfo(float).tiny)
+        if not amax * self.eps > 0:
+            raise ValueError(
+                f"eps={self.eps:.3g} is too small: the end of the path, eps times "
+                f"alpha_max={amax:.3g}, underflows to 0 in double precision; use a "
+                "larger eps or give the penalties in alphas."
+            )
+        return np.geomspace(amax, amax * self.eps, int(self.alphas))
 
     def _solve(self, Xs, Ys, alpha, coef_init=None):
         """MultiTaskLasso on standardised data: (coef (n_targets, n_features), n_iter).
@@ -343,6 +360,7 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
             max_iter=self.max_iter,
             tol=self.tol,
             warm_start=coef_init is not None,
+            random_state=_SOLVER_SEED,
         )
         if coef_init is not None:
             model.coef_ = np.array(coef_init, order="F")
@@ -382,11 +400,8 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
             alphas = np.array([float(self.alpha)])
             rmse_path = None
         else:
-            n_alphas = (
-                float(self.alphas)
-                if isinstance(self.alphas, Integral)
-                else float(np.size(self.alphas))
-            )
+            given = self._given_alphas()
+            n_alphas = float(self.alphas) if given is None else float(given.size)
             check_memory(
                 8.0 * n_alphas * (Y.shape[1] * (X.shape[1] + X.shape[0]) + 1),
                 f"the penalty path of alphas={n_alphas:.3g} penalties (coefficients "
@@ -394,8 +409,9 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
                 f"{Y.shape[1]} targets)",
                 "use fewer alphas",
             )
-            alphas = self._alpha_grid(Xs_all, Ys_all)
+            alphas = self._alpha_grid(Xs_all, Ys_all, given)
             if X_val is not None:
+                X_val = check_array(X_val, input_name="X_val")  # errors name it
                 X_val = validate_data(self, X_val, reset=False).astype(float)
                 Y_val = check_array(
                     y_val, ensure_2d=False, dtype=float, input_name="y_val"

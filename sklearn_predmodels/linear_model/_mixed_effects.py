@@ -31,6 +31,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
+from ..utils._memory import check_memory
 from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
@@ -411,8 +412,121 @@ def _outer(v):
         return np.outer(v, v)
 
 
+# --------------------------------------------------------------------------- #
+# Group labels                                                                 #
+# --------------------------------------------------------------------------- #
+
+# integers up to this magnitude are exact in float64
+_EXACT_INT = 2**53
+
+
+def _first_column(X):
+    """Column 0 of ``X`` as given (before any conversion to float), or None."""
+    if hasattr(X, "iloc"):  # a pandas DataFrame
+        return np.asarray(X.iloc[:, 0]) if X.shape[1] else None
+    if isinstance(X, np.ndarray):
+        return X[:, 0] if X.ndim == 2 and X.shape[1] else None
+    if hasattr(X, "toarray") or hasattr(X, "tocsr"):  # sparse: refused by validation
+        return None
+    try:
+        arr = np.asarray(X, dtype=object)
+    except (TypeError, ValueError):
+        return None
+    return arr[:, 0] if arr.ndim == 2 and arr.shape[1] else None
+
+
+def group_labels(values, name="groups"):
+    """Group labels as exact keys: a float64 array when that is exact, else objects.
+
+    Labels are compared as labels, never rounded: integers beyond ``2**53`` that
+    float64 would merge (``2**60`` and ``2**60 + 1``) are kept as Python ints in
+    an object array. Labels must be finite real numbers.
+
+    Parameters
+    ----------
+    values : array-like of shape (n,)
+    name : str, default="groups"
+        The argument's name, for the messages.
+
+    Returns
+    -------
+    labels : ndarray of shape (n,)
+        ``float64`` when every label is exactly a float64, else ``object``.
+    """
+    values = np.asarray(values)
+    kind = values.dtype.kind
+    if kind in "fb":
+        labels = values.astype(np.float64)
+        if not np.all(np.isfinite(labels)):
+            raise ValueError(f"{name} contains NaN or infinity.")
+        return labels
+    if kind in "iu":
+        if values.size == 0 or (
+            int(values.min()) >= -_EXACT_INT and int(values.max()) <= _EXACT_INT
+        ):
+            return values.astype(np.float64)
+        keys = [int(v) for v in values.tolist()]
+    elif kind == "O":
+        keys = []
+        for v in values.tolist():
+            if isinstance(v, numbers.Integral):
+                keys.append(int(v))
+            elif isinstance(v, numbers.Real) and np.isfinite(v):
+                keys.append(float(v))
+            elif isinstance(v, numbers.Real):
+                raise ValueError(f"{name} contains NaN or infinity.")
+            else:
+                raise ValueError(
+                    f"{name} must be numeric labels (e.g. patient ids); got {v!r}."
+                )
+    else:
+        raise ValueError(
+            f"{name} must be numeric labels (e.g. patient ids); got dtype "
+            f"{values.dtype}."
+        )
+    if all(_exact_in_float(k) for k in keys):  # distinct labels stay distinct
+        return np.array(keys, dtype=np.float64)
+    out = np.empty(len(keys), dtype=object)
+    out[:] = keys
+    return out
+
+
+def _exact_in_float(key):
+    try:
+        return float(key) == key
+    except OverflowError:  # an int beyond float64's range
+        return False
+
+
+def label_codes(known, labels):
+    """Index of each of ``labels`` in the sorted unique ``known``, -1 where absent."""
+    if len(known) == 0:
+        return np.full(len(labels), -1, dtype=np.int64)
+    if known.dtype != object and labels.dtype != object:
+        idx = np.clip(np.searchsorted(known, labels), 0, len(known) - 1)
+        return np.where(known[idx] == labels, idx, -1).astype(np.int64)
+    lookup = {key: i for i, key in enumerate(known.tolist())}
+    return np.array([lookup.get(k, -1) for k in labels.tolist()], dtype=np.int64)
+
+
+def joint_codes(first, second):
+    """Integer codes of two label arrays in one shared label space."""
+    both = np.concatenate([first, second])
+    if both.size == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
+    _, codes = np.unique(both, return_inverse=True)
+    codes = codes.ravel().astype(np.int64)
+    return codes[: len(first)], codes[len(first) :]
+
+
 def _normal_sf(z):
     return 0.5 * scipy.special.erfc(z / np.sqrt(2.0))
+
+
+def _check_bool(value, name):
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False; got {value!r}.")
 
 
 # --------------------------------------------------------------------------- #
@@ -492,7 +606,9 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
         ``"curve"``: powers of ``t`` that carry the random effects.
         ``"conditional"``: columns of the design (0: offset, 2: rate, 3: rate x).
     groups_ : ndarray of shape (n_groups,)
-        Sorted labels of the groups seen in ``fit``.
+        Sorted labels of the groups seen in ``fit``: float64, or an object array
+        of Python numbers when float64 would merge labels (integer ids beyond
+        ``2**53``).
     groups_in_X_ : bool
         Whether the groups were read from ``X[:, 0]`` (``fit`` without ``groups``).
     last_value_centre_ : float
@@ -526,7 +642,15 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
     and ``predict``/``forecast`` take ``groups`` (``groups_history``) the same way.
     With ``sklearn.set_config(enable_metadata_routing=True)``,
     ``set_fit_request(groups=True)`` routes a Pipeline's or a GridSearchCV's
-    ``groups`` here (the same ``groups`` that GroupKFold splits on).
+    ``groups`` here (the same ``groups`` that GroupKFold splits on). Labels are
+    compared as labels, never rounded: they are read from ``X`` as given (before
+    its conversion to float), so integer ids that float64 cannot tell apart
+    (``2**60`` and ``2**60 + 1``, as ints, an object array or a DataFrame column)
+    remain different patients.
+
+    **Fitted state.** ``predict``, ``forecast`` and ``forecast_proba`` use the
+    ``design`` and ``degree`` of the last ``fit``: ``set_params`` changes
+    nothing until the next one.
 
     **Curve design.** Predictions add a group's BLUP random effects when the
     group was seen in ``fit``, and use the fixed effects alone otherwise;
@@ -653,8 +777,12 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
             return self.random_effects
         return "intercept+slope" if self.design == "curve" else "slope"
 
-    def _split(self, X, groups=None, in_X=None, name="groups"):
-        """``(group, t, covariates)`` from ``X`` (and ``groups`` when given)."""
+    def _split(self, X, groups=None, in_X=None, name="groups", raw=None, x_name="X"):
+        """``(group labels, t, covariates)`` from ``X`` (and ``groups`` when given).
+
+        ``raw`` is column 0 of ``X`` as given (before the float conversion of
+        the validation), read for exact group labels.
+        """
         in_X = groups is None if in_X is None else in_X
         if in_X:
             if groups is not None:
@@ -667,7 +795,9 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
                     "X must have at least 2 columns [group, t, covariates...]; got "
                     f"{X.shape[1]} feature(s) (or pass groups= to fit)."
                 )
-            return X[:, 0], X[:, 1], X[:, 2:]
+            exact = raw is not None and np.asarray(raw).dtype.kind in "iuO"
+            labels = group_labels(raw if exact else X[:, 0], f"{x_name}[:, 0]")
+            return labels, X[:, 1], X[:, 2:]
         if groups is None:
             raise ValueError(
                 f"this model was fitted with groups=...; pass {name} (one label "
@@ -679,18 +809,22 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
                 f"{name} must be 1-D with one label per row of X ({len(X)}); got "
                 f"shape {groups.shape}."
             )
-        try:
-            groups = groups.astype(np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"{name} must be numeric labels (e.g. patient ids); got dtype "
-                f"{groups.dtype}."
-            ) from None
-        if not np.all(np.isfinite(groups)):
-            raise ValueError(f"{name} contains NaN or infinity.")
+        groups = group_labels(groups, name)
         if X.shape[1] < 1:
             raise ValueError("X must have at least 1 column [t, covariates...].")
         return groups, X[:, 0], X[:, 1:]
+
+    def _check_design_memory(self, n_samples, n_covariates, n_targets):
+        """Refuse a fixed-effects design whose moment sums exceed the memory budget."""
+        extra = 1 if self.design == "curve" else 4
+        p = float(self.degree) + extra + n_covariates
+        # the per-row outer products X_i X_i' and X_i y_i' of the moment sums
+        check_memory(
+            8.0 * 2.0 * n_samples * p * (p + n_targets),
+            f"the per-scan moments of {p:.3g} fixed effects (degree={self.degree}, "
+            f"{n_covariates} covariate(s)) over {n_samples} scans",
+            "lower degree or the number of covariate columns",
+        )
 
     # --------------------------------------------------------------------- fit
     @fit_context(prefer_skip_nested_validation=True)
@@ -714,12 +848,22 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
         self : object
             Fitted estimator.
         """
+        for name in ("degree", "max_iter", "tol"):
+            if isinstance(getattr(self, name), (bool, np.bool_)):
+                raise TypeError(
+                    f"{name} must be a number, not the bool {getattr(self, name)!r}."
+                )
+        raw = _first_column(X) if groups is None else None
         X, y = validate_data(
             self, X, y, multi_output=True, y_numeric=True, dtype=np.float64
         )
+        # what the output methods use, fixed at fit (set_params changes nothing
+        # until the next fit)
+        self._design, self._degree = self.design, int(self.degree)
         self.groups_in_X_ = groups is None
-        g, t, covariates = self._split(X, groups)
+        g, t, covariates = self._split(X, groups, raw=raw)
         Y = y.reshape(len(y), -1).astype(np.float64)
+        self._check_design_memory(len(Y), covariates.shape[1], Y.shape[1])
         if self.design == "curve":
             result = self._fit_curve(g, t, covariates, Y)
         else:
@@ -859,7 +1003,8 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
             "y_scale": float(y_scale),
             "first_mean": float(np.mean(ys[first])),
             "first_var": float(np.var(ys[first])) if first.sum() > 1 else 0.0,
-            "history": (g.copy(), t, covariates.copy(), ys),
+            # the training scans by group code (index into groups_)
+            "history": (group_index.copy(), t, covariates.copy(), ys),
             "t_scale": t_scale,
         }
         # y-power of each design column: [1, x, dt x^0..x^K, delta, w]
@@ -907,7 +1052,7 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.aic_ = pick(-2.0 * loglik + 2.0 * k)
         self.bic_ = pick(-2.0 * loglik + k * np.log(n))
         self.n_iter_ = fit["n_iter"]
-        if self.design == "conditional":
+        if self._design == "conditional":
             c = self._conditional
             self.last_value_centre_ = c["centre"] * c["y_scale"]
             self.first_scan_mean_ = c["first_mean"] * c["y_scale"]
@@ -937,34 +1082,38 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
             scans of its group before it.
         """
         check_is_fitted(self)
+        _check_bool(random_effects, "random_effects")
+        raw = _first_column(X) if self.groups_in_X_ else None
         X = validate_data(self, X, reset=False, dtype=np.float64)
         if not self.groups_in_X_ and groups is None:
-            if self.design == "conditional":
+            if self._design == "conditional":
                 raise ValueError(
                     "design='conditional' forecasts from a group's earlier scans: "
                     "pass groups (one label per row of X)."
                 )
             groups, random_effects = np.zeros(len(X)), False
-        g, t, covariates = self._split(X, groups, in_X=self.groups_in_X_)
-        if self.design == "conditional":
+        g, t, covariates = self._split(X, groups, in_X=self.groups_in_X_, raw=raw)
+        # the group of each row among those seen in fit (-1: not seen)
+        codes = label_codes(self.groups_, g)
+        if self._design == "conditional":
             hg, ht, hc, hy = self._conditional["history"]
             mean, _ = self._forecast_conditional(
                 hg,
                 ht,
                 hc,
                 hy,
-                g,
+                codes,
                 t / self._conditional["t_scale"],
                 covariates,
                 random_effects=random_effects,
             )
             return mean * self._conditional["y_scale"]
-        X_fixed = _fixed_design(t, covariates, self.degree)
+        X_fixed = _fixed_design(t, covariates, self._degree)
         beta = np.atleast_2d(self.fixed_effects_)  # (S, p)
         pred = X_fixed @ beta.T  # (n, S)
         if random_effects and len(self.groups_):
-            idx = np.clip(np.searchsorted(self.groups_, g), 0, len(self.groups_) - 1)
-            seen = self.groups_[idx] == g
+            seen = codes >= 0
+            idx = np.maximum(codes, 0)
             blup = self.random_effects_.reshape(beta.shape[0], len(self.groups_), -1)
             Z = t[:, None] ** np.asarray(self.random_effects_powers_)[None, :]
             contrib = np.einsum("nq,snq->ns", Z, blup[:, idx, :])
@@ -1032,13 +1181,23 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
             Only when ``return_std`` is True.
         """
         check_is_fitted(self)
+        _check_bool(return_std, "return_std")
+        raw_history = _first_column(X_history) if self.groups_in_X_ else None
+        raw = _first_column(X) if self.groups_in_X_ else None
         X_history, y_history = self._check_history(X_history, y_history)
         X = validate_data(self, X, reset=False, dtype=np.float64)
         hg, ht, hc = self._split(
-            X_history, groups_history, in_X=self.groups_in_X_, name="groups_history"
+            X_history,
+            groups_history,
+            in_X=self.groups_in_X_,
+            name="groups_history",
+            raw=raw_history,
+            x_name="X_history",
         )
-        g, t, covariates = self._split(X, groups, in_X=self.groups_in_X_)
-        if self.design == "conditional":
+        g, t, covariates = self._split(X, groups, in_X=self.groups_in_X_, raw=raw)
+        # the history's groups and X's in one label space of integer codes
+        hg, g = joint_codes(hg, g)
+        if self._design == "conditional":
             s, ts = self._conditional["y_scale"], self._conditional["t_scale"]
             mean, var = self._forecast_conditional(
                 hg, ht / ts, hc, y_history[:, 0] / s, g, t / ts, covariates
@@ -1055,13 +1214,13 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
         S = beta.shape[0]
         powers = np.asarray(self.random_effects_powers_)
         labels, index = np.unique(hg, return_inverse=True)
-        residuals = y_history - _fixed_design(ht, hc, self.degree) @ beta.T
+        residuals = y_history - _fixed_design(ht, hc, self._degree) @ beta.T
         re_cov = np.reshape(self.random_effects_cov_, (S, len(powers), len(powers)))
         scale = np.reshape(self.scale_, (S,))
         post_mean, post_cov = random_effects_posterior(
             ht[:, None] ** powers[None, :], residuals, index, len(labels), re_cov, scale
         )
-        X_fixed = _fixed_design(t, covariates, self.degree)
+        X_fixed = _fixed_design(t, covariates, self._degree)
         Z = t[:, None] ** powers[None, :]
         mean = X_fixed @ beta.T
         beta_cov = np.reshape(self.fixed_effects_cov_, (S,) + (beta.shape[1],) * 2)
@@ -1087,7 +1246,7 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
         labels, index = np.unique(hg, return_inverse=True)
         pairs = pair_features(index, ht, hy, hc, c["centre"])
         design = conditional_columns(
-            pairs["x"], pairs["delta"], pairs["dt"], pairs["covariates"], self.degree
+            pairs["x"], pairs["delta"], pairs["dt"], pairs["covariates"], self._degree
         )
         residuals = pairs["increment"] - design @ c["beta"]
         post_mean, post_cov = random_effects_posterior(
@@ -1101,7 +1260,7 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
         found, last, t_last, delta = last_before(hg, ht, hy, g, t)
         x = np.where(found, last - c["centre"], 0.0)
         dt = np.where(found, t - t_last, 0.0)
-        rows = conditional_columns(x, delta, dt, covariates, self.degree)
+        rows = conditional_columns(x, delta, dt, covariates, self._degree)
         Z = rows[:, re_cols]
         gi = np.clip(np.searchsorted(labels, g), 0, max(len(labels) - 1, 0))
         b_mean = post_mean[0, gi] if len(labels) else np.zeros_like(Z)
@@ -1153,7 +1312,11 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
         -------
         proba : ndarray of shape (n_samples,) or (n_samples, n_targets)
         """
-        if not isinstance(threshold, numbers.Real) or not np.isfinite(threshold):
+        if isinstance(threshold, (bool, np.bool_)) or not isinstance(
+            threshold, numbers.Real
+        ):
+            raise TypeError(f"threshold must be a finite number; got {threshold!r}.")
+        if not np.isfinite(threshold):
             raise ValueError(f"threshold must be a finite number; got {threshold!r}.")
         mean, std = self.forecast(
             X_history,

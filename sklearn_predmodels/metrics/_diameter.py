@@ -25,6 +25,8 @@ __all__ = ["maximum_diameter_curve"]
 
 # the dense surface sampling is refused beyond this many lattice points (memory)
 _MAX_SURFACE_POINTS = 10_000_000
+# the smoothing Gaussian's width is capped at this many path lengths
+_MAX_SMOOTHING_LENGTHS = 10
 
 
 def _as_mesh(mesh):
@@ -60,6 +62,7 @@ def _as_mesh(mesh):
         raise ValueError("mesh vertices contain NaN or infinity.")
     faces = faces.astype(np.int64)
     _check_closed(faces)
+    _check_volume(vertices, faces)
     return vertices, faces
 
 
@@ -89,6 +92,26 @@ def _check_closed(faces):
             f"{n_open} edges belong to one face only (open boundary) and {n_over} "
             "to more than two; cap the open ends (e.g. trimesh's fill_holes or "
             "vmtk's capping) before computing the maximum diameter curve."
+        )
+
+
+def _check_volume(vertices, faces):
+    """Raise when the closed surface encloses no volume (a flat or collapsed mesh).
+
+    The enclosed volume is compared with the cube of the bounding box's longest
+    side, in units of that side (so the test is the same at any scale); a mesh
+    flattened onto a plane or a line has no interior for inscribed spheres.
+    """
+    side = float(np.max(np.ptp(vertices, axis=0)))
+    if not side > 0:
+        raise ValueError("the mesh vertices coincide: the mesh encloses no volume.")
+    unit = (vertices - vertices.min(axis=0)) / side
+    v0, v1, v2 = unit[faces[:, 0]], unit[faces[:, 1]], unit[faces[:, 2]]
+    volume = abs(np.einsum("ij,ij->", v0, np.cross(v1 - v0, v2 - v0))) / 6.0
+    if not volume > 1e-9:
+        raise ValueError(
+            "the mesh encloses no volume (it is flat: all its vertices lie on a "
+            "plane or a line), so it has no interior for inscribed spheres."
         )
 
 
@@ -125,7 +148,12 @@ def _dense_surface_points(vertices, faces, spacing):
         bary = np.column_stack([i[keep], j[keep], k - i[keep] - j[keep]]) / k
         sel = tri[levels == k]
         points.append(np.einsum("bk,fkd->fbd", bary, sel).reshape(-1, 3))
-    return np.unique(np.round(np.vstack(points), 9), axis=0)
+    # shared edges give each point once per triangle: merge points that agree
+    # to 1e-10 of the mesh's size (any length unit)
+    points = np.vstack(points)
+    quantum = 1e-10 * float(np.max(np.ptp(vertices, axis=0)))
+    _, first = np.unique(np.round(points / quantum), axis=0, return_index=True)
+    return points[np.sort(first)]
 
 
 def _interior_voronoi(vertices, normals, surface_tree):
@@ -209,8 +237,9 @@ def maximum_diameter_curve(
     mesh : trimesh.Trimesh or (vertices, faces)
         A closed triangulated surface (e.g. a capped vessel), in any length unit;
         the diameters come back in that unit. Every edge must be shared by exactly
-        two faces (faces with a repeated vertex are ignored); an open surface
-        raises a ValueError.
+        two faces (faces with a repeated vertex are ignored); an open surface, or
+        one that encloses no volume (flattened onto a plane), raises a
+        ValueError.
     n_points : int, default=221
         Number of arclength samples (221 in the seed).
     source, target : array-like of shape (3,), default=None
@@ -232,7 +261,9 @@ def maximum_diameter_curve(
     smoothing : float, default=1.0
         Standard deviation (mesh units; the default suits millimetres) of the
         Gaussian that smooths the Voronoi path before resampling; 0 turns it off.
-        A value above a quarter of the centerline length warns (wrong unit?).
+        A value above a quarter of the centerline length warns (wrong unit?);
+        widths beyond ten centerline lengths act as ten (the path is flat by
+        then).
     return_centerline : bool, default=False
         Also return the centerline points and their arclength.
 
@@ -314,18 +345,23 @@ def maximum_diameter_curve(
             raise TypeError(
                 f"{name} must be a real number; got {type(value).__name__}."
             )
-    if not spacing > 0:
-        raise ValueError(f"spacing must be > 0; got {spacing}.")
-    if not smoothing >= 0:
-        raise ValueError(f"smoothing must be >= 0; got {smoothing}.")
+    if not (spacing > 0 and np.isfinite(spacing)):
+        raise ValueError(f"spacing must be finite and > 0; got {spacing}.")
+    if not (smoothing >= 0 and np.isfinite(smoothing)):
+        raise ValueError(f"smoothing must be finite and >= 0; got {smoothing}.")
+    if max_edge is not None:
+        if isinstance(max_edge, bool) or not isinstance(max_edge, numbers.Real):
+            raise TypeError(
+                f"max_edge must be a real number or None; got {type(max_edge).__name__}."
+            )
+        if not (max_edge > 0 and np.isfinite(max_edge)):
+            raise ValueError(f"max_edge must be finite and > 0; got {max_edge}.")
     vertices, faces = _as_mesh(mesh)
     edges = np.linalg.norm(
         vertices[faces] - vertices[np.roll(faces, 1, axis=1)], axis=2
     )
     if max_edge is None:
         max_edge = float(np.median(edges))
-    elif not max_edge > 0:
-        raise ValueError(f"max_edge must be > 0; got {max_edge}.")
     if edges.max() > max_edge:
         from trimesh.remesh import subdivide_to_size
 
@@ -396,7 +432,10 @@ def maximum_diameter_curve(
     u = np.linspace(0.0, s[-1], max(int(np.ceil(s[-1] / step)) + 1, 2))
     Q = np.column_stack([np.interp(u, s, P[:, k]) for k in range(3)])
     if smoothing > 0:
-        Q = gaussian_filter1d(Q, smoothing / (u[1] - u[0]), axis=0, mode="nearest")
+        # a Gaussian wider than many path lengths has flattened the path
+        # already: its width is capped there, which bounds the filter's kernel
+        sigma = min(smoothing / (u[1] - u[0]), _MAX_SMOOTHING_LENGTHS * len(u))
+        Q = gaussian_filter1d(Q, sigma, axis=0, mode="nearest")
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Q, axis=0), axis=1))])
     arclength = np.linspace(0.0, s[-1], n_points)
     points = np.column_stack([np.interp(arclength, s, Q[:, k]) for k in range(3)])

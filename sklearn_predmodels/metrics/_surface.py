@@ -30,22 +30,37 @@ def _as_point_pair(P, O):  # noqa: E741 (the seed's names)
     return P, O
 
 
-def _common_scale(a, b):
-    """A power of two that brings both clouds' coordinates near 1 (exact rescaling).
+def _common_frame(a, b):
+    """Both clouds centred on their common box and divided by a power of two.
 
     The k-d tree squares coordinate differences, which overflow beyond ~1e154 and
-    underflow below ~1e-154; dividing by a power of two first and multiplying the
-    distances back is exact, so any finite coordinates work.
+    underflow below ~1e-154. Centring on the middle of the common bounding box
+    (computed without overflow) keeps differences of nearby points exact however
+    far from the origin they lie, and dividing by a power of two that brings the
+    coordinates near 1 is exact, so any finite coordinates work. Returns the two
+    clouds in that frame and the scale to multiply the distances back by.
     """
+    lo = np.minimum(a.min(axis=0), b.min(axis=0))
+    hi = np.maximum(a.max(axis=0), b.max(axis=0))
+    centre = 0.5 * lo + 0.5 * hi
+    a, b = a - centre, b - centre
     top = max(float(np.max(np.abs(a))), float(np.max(np.abs(b))))
     if top == 0.0:
-        return 1.0
-    return float(2.0 ** np.frexp(top)[1])
+        return a, b, 1.0
+    scale = float(np.ldexp(1.0, int(np.frexp(top)[1]) - 1))
+    return a / scale, b / scale, scale
 
 
 def _nearest_distances(source, target):
-    scale = _common_scale(source, target)
-    return cKDTree(target / scale).query(source / scale, k=1)[0] * scale
+    source, target, scale = _common_frame(source, target)
+    with np.errstate(over="ignore"):
+        distances = cKDTree(target).query(source, k=1)[0] * scale
+    if not np.all(np.isfinite(distances)):
+        raise ValueError(
+            "a distance between P and O exceeds float64's range (points on "
+            "opposite sides near +-1e308); rescale the coordinates."
+        )
+    return distances
 
 
 def directed_hausdorff_distance(P, O):  # noqa: E741 (the seed's names)

@@ -11,6 +11,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
+from ..utils._memory import check_memory
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
 from . import _dbn_torch as _dt
@@ -41,6 +42,16 @@ _NUMERIC_PARAMS = (
 
 # "auto" early stopping needs at least this many validation rows
 _MIN_AUTO_VALIDATION = 100
+
+# fitted attributes a stored (pickled) fitted model must hold besides net_
+_FITTED_STATE = (
+    "input_mean_",
+    "input_scale_",
+    "target_min_",
+    "target_range_",
+    "n_outputs_",
+    "_single_output",
+)
 
 
 def _import_deep():
@@ -217,8 +228,9 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         layer's multiply-adds per mini-batch are below 4e6 (small networks, whose
         operations are too short to share: extra threads only wait on each other,
         and collapse on a busy machine), else ``min(physical cores, 4)``. None
-        keeps torch's setting. torch's count is process-wide: concurrent fits in
-        several Python threads share the last one requested.
+        keeps torch's setting. An int above ``os.cpu_count()`` is capped to it
+        (extra threads only wait for a CPU). torch's count is process-wide:
+        concurrent fits in several Python threads share the last one requested.
     random_state : int, RandomState instance or None, default=None
         Seeds a ``torch.Generator`` owned by the fit, the only source of the RBM
         initialisation and CD sampling, the validation split, the output-layer
@@ -452,6 +464,23 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             batch_size = max(batch_size, self.pretrain_batch_size)
         return _dt.resolve_threads(self.n_threads, widest, batch_size)
 
+    def _check_network_memory(self, n_samples, n_features, n_outputs, fine_tune=True):
+        """Refuse a network (or its activations) above the memory budget.
+
+        float32 weights with their gradients and Adam's two moments (16 bytes a
+        weight) plus the float64 draw of their initialisation, and the hidden
+        activations of every training row that pre-training passes up the stack.
+        """
+        fan = [n_features, *self._layer_sizes()] + ([n_outputs] if fine_tune else [])
+        n_weights = float(sum(a * b for a, b in zip(fan[:-1], fan[1:])))
+        n_hidden = float(max(self._layer_sizes()))
+        check_memory(
+            24.0 * n_weights + 4.0 * 3.0 * n_samples * n_hidden,
+            f"the network of hidden_layer_sizes={self.hidden_layer_sizes!r} "
+            f"({n_weights:.3g} weights) on {n_samples} rows",
+            "use fewer or smaller hidden layers",
+        )
+
     def _validation_rows(self, n_samples):
         """Number of validation rows of this fit (0 without early stopping)."""
         n_valid = math.ceil(self.validation_fraction * n_samples)
@@ -519,6 +548,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         torch, _ = _import_deep()
         device = _check_device(torch, self.device)
         X = validate_data(self, X, dtype=np.float64)
+        self._check_network_memory(X.shape[0], X.shape[1], 0, fine_tune=False)
         self._set_input_scaling(X)
         threads = self._threads(X.shape[1], self.pretrain_batch_size)
         with verbose_logging(self.verbose), _dt.torch_threads(torch, threads):
@@ -590,6 +620,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             reset=not (reuse_net or reuse_rbms),
         )
         Y = y.reshape(-1, 1) if y.ndim == 1 else y
+        self._check_network_memory(X.shape[0], X.shape[1], Y.shape[1])
         if reuse_net:
             self._check_warm_network(torch, Y)
         else:
@@ -772,10 +803,16 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         X = validate_data(self, X, reset=False, dtype=np.float64)
         torch, _ = _import_deep()
         module = self.net_.module_
+        sizes, _ = _dt.module_architecture(torch, module)
+        # the float32 input, and two layers' activations alive at a time
+        check_memory(
+            4.0 * X.shape[0] * (sizes[0] + 2.0 * max(sizes[1:])),
+            f"the network's activations on {X.shape[0]} rows",
+            "predict fewer rows at a time",
+        )
         module.eval()
-        threads = self.n_threads if isinstance(self.n_threads, Integral) else None
-        if self.n_threads == "auto":
-            threads = getattr(self, "n_threads_", None)
+        # the threads of the last fit (set_params changes nothing until a refit)
+        threads = getattr(self, "n_threads_", None)
         with torch.no_grad(), _dt.torch_threads(torch, threads):
             inputs = torch.from_numpy(self._standardise(X)).to(self.net_.device)
             out = module(inputs).cpu().numpy().astype(np.float64)
@@ -793,8 +830,16 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         return state
 
     def __setstate__(self, state):
-        net_state = state.get("net_")
-        if isinstance(net_state, dict):
+        if "net_" in state:
+            net_state = state["net_"]
+            _dt.check_net_state(net_state)
+            missing = [key for key in _FITTED_STATE if key not in state]
+            if missing:
+                raise ValueError(
+                    "the stored state of the fitted DBNRegressor is damaged: it "
+                    f"lacks {', '.join(map(repr, missing))}; refit the model or load "
+                    "an undamaged file."
+                )
             torch, skorch = _import_deep()
             device = state.get("device", "cpu")
             if str(device).startswith("cuda") and not torch.cuda.is_available():

@@ -39,6 +39,11 @@ def _busy_cores():
         return 0.0
 
 
+def max_threads():
+    """The most intra-op threads a fit uses: the CPUs of the machine."""
+    return max(1, os.cpu_count() or 1)
+
+
 def resolve_threads(n_threads, widest_layer, batch_size):
     """Intra-op torch threads for a fit: ``n_threads`` or the "auto" rule.
 
@@ -48,10 +53,14 @@ def resolve_threads(n_threads, widest_layer, batch_size):
     busy, at least one. A thread that has to wait for a busy core stalls every
     operation of the others: measured on 2 cores at load 10, pre-training
     5,120 x 663 took 0.7 s in one thread and 20 s in two. None keeps torch's
-    current setting; an int is used as given.
+    current setting; an int is used up to :func:`max_threads` (more threads
+    than CPUs only wait on each other, and an OpenMP runtime asked for
+    millions of threads aborts the process).
     """
-    if n_threads is None or not isinstance(n_threads, str):
-        return n_threads
+    if n_threads is None:
+        return None
+    if not isinstance(n_threads, str):
+        return int(min(n_threads, max_threads()))
     if widest_layer * batch_size < _SMALL_WORK:
         return 1
     cores = min(physical_cores(), 4)
@@ -288,8 +297,68 @@ def net_to_state(torch, net):
     }
 
 
+_STATE_KEYS = (
+    "sizes",
+    "dropout",
+    "module_state",
+    "optimizer",
+    "optimizer_state",
+    "lr",
+    "batch_size",
+    "history",
+)
+
+
+def check_net_state(state):
+    """ValueError naming what is missing or malformed in a stored network state.
+
+    ``state`` is the dictionary of :func:`net_to_state` as found in a pickle or a
+    ``skops`` file; a damaged or tampered one is refused before any of it is used.
+    """
+    what = "the stored network state (net_) of the DBNRegressor"
+    if not isinstance(state, dict):
+        raise ValueError(f"{what} must be a dict; got {type(state).__name__}.")
+    missing = [key for key in _STATE_KEYS if key not in state]
+    if missing:
+        raise ValueError(
+            f"{what} is damaged: it lacks {', '.join(map(repr, missing))}; refit "
+            "the model or load an undamaged file."
+        )
+    sizes = state["sizes"]
+    if (
+        not isinstance(sizes, (list, tuple))
+        or len(sizes) < 2
+        or not all(
+            isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 1
+            for s in sizes
+        )
+    ):
+        raise ValueError(f"{what} is damaged: 'sizes' is {sizes!r}.")
+    dropout = state["dropout"]
+    if not isinstance(dropout, (int, float)) or not 0.0 <= float(dropout) < 1.0:
+        raise ValueError(f"{what} is damaged: 'dropout' is {dropout!r}.")
+    if state["optimizer"] not in ("adam", "sgd"):
+        raise ValueError(f"{what} is damaged: 'optimizer' is {state['optimizer']!r}.")
+    module_state = state["module_state"]
+    # weights (out, in) and biases (out,) of the linear layers, in any order
+    expected = []
+    for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+        expected += [(int(fan_out), int(fan_in)), (int(fan_out),)]
+    if not isinstance(module_state, dict) or not all(
+        isinstance(value, np.ndarray) for value in module_state.values()
+    ):
+        raise ValueError(f"{what} is damaged: 'module_state' must map names to arrays.")
+    shapes = [tuple(value.shape) for value in module_state.values()]
+    if sorted(shapes) != sorted(expected):
+        raise ValueError(
+            f"{what} is damaged: the layer weights in 'module_state' do not match "
+            f"the layer sizes {list(sizes)}."
+        )
+
+
 def state_to_net(torch, skorch, state, device):
     """Rebuild the skorch net stored by :func:`net_to_state` on ``device``."""
+    check_net_state(state)
     sizes = state["sizes"]
     layers = [
         (
@@ -316,16 +385,22 @@ def state_to_net(torch, skorch, state, device):
         verbose=0,
     )
     net.initialize()
-    net.module_.load_state_dict(
-        {
-            key: torch.from_numpy(np.array(value))
-            for key, value in state["module_state"].items()
-        }
-    )
-    net.optimizer_.load_state_dict(
-        _to_tensor_tree(torch, state["optimizer_state"], "cpu")
-    )
-    net.history = skorch.history.History(state["history"])
+    try:
+        net.module_.load_state_dict(
+            {
+                key: torch.from_numpy(np.array(value))
+                for key, value in state["module_state"].items()
+            }
+        )
+        net.optimizer_.load_state_dict(
+            _to_tensor_tree(torch, state["optimizer_state"], "cpu")
+        )
+        net.history = skorch.history.History(state["history"])
+    except (KeyError, RuntimeError, TypeError, ValueError, IndexError) as exc:
+        raise ValueError(
+            "the stored network state (net_) of the DBNRegressor is damaged: "
+            f"{exc}; refit the model or load an undamaged file."
+        ) from None
     return net
 
 

@@ -342,6 +342,13 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     keeping the per-site profile ``shape_std_`` of the first fit; the new
     windows also selected the blend, so that quantile is slightly optimistic.
 
+    **Fitted state.** The forecasts use the ``shape_blend`` and ``shape_target``
+    of the last ``fit``: ``set_params`` changes nothing until the next one (a
+    warm fit after ``set_params(shape_blend=None)`` fine-tunes the network
+    alone). The blend's errors are computed in units of the windows' typical
+    scale and the SD by ``hypot``, so curves of any magnitude (1e-300 to 1e300)
+    give the same forecast, rescaled.
+
     Sample weights: ``fit`` takes no ``sample_weight``: the scale and the shape
     models would both need them, and the calibration of the predictive SD;
     not implemented.
@@ -432,6 +439,15 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     def _check_layout(self, X, Y, warm):
         n_sites = Y.shape[1]
+        if isinstance(self.n_intervals, (bool, np.bool_)):
+            raise TypeError(
+                f"n_intervals must be 'auto' or an int; got {self.n_intervals!r}."
+            )
+        if self.n_intervals != "auto" and self.n_intervals >= X.shape[1]:
+            raise ValueError(
+                f"n_intervals={self.n_intervals} leaves no curve columns in X "
+                f"({X.shape[1]} columns)."
+            )
         if warm and n_sites != self.n_sites_:
             raise ValueError(
                 f"y has {n_sites} sites but the fitted forecaster has "
@@ -475,7 +491,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         fit_target = target[:, 0] if self._single_output else target
         self.shape_estimator_.fit(inputs[1][train], fit_target[train])
         held = slice(n - n_cal, n) if split else train
-        if self.shape_blend is not None:
+        if self._shape_blend is not None:
             self._ridge_factors = ridge_path_factors(inputs[1][train], target[train])
             gcv = None
             if not split:  # no held-out rows: the penalty by GCV, w in-sample
@@ -495,7 +511,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.std_factor_ = 1.0
         mean, sd = self._forecast(*inputs, return_std=True)
         z = np.abs(Y - mean)[sd > 0] / sd[sd > 0]
-        if self.shape_blend is not None:
+        if self._shape_blend is not None:
             self.std_factor_ = conformal_factor(z)
         elif z.size:
             self.std_factor_ = float(max(np.quantile(z, 0.9) / _Z90, 1e-3))
@@ -507,7 +523,12 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         training windows, the weight is chosen in-sample).
         """
         scale_in, shape_in, last_shape = inputs
+        # errors in units of the windows' typical scale: their squares stay
+        # representable for curves of any magnitude (one common factor, so the
+        # choice is that of the errors in curve units)
+        unit = float(np.median(curve_scale(Y)))
         v, _ = self._predict_scale(scale_in, False)
+        v, Y = v / unit, Y / unit
         net = self._network_output(shape_in)
         errors = np.empty((BLEND_ALPHAS.size, BLEND_WEIGHTS.size, len(Y)))
         for i, alpha in enumerate(BLEND_ALPHAS):
@@ -515,10 +536,11 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
             linear = shape_in @ coef + intercept
             for j, w in enumerate(BLEND_WEIGHTS):
                 shape = (1 - w) * linear + w * net
-                if self.shape_target == "residual":
+                if self._shape_target == "residual":
                     shape = shape + last_shape
                 errors[i, j] = np.mean((shape * v[:, None] - Y) ** 2, axis=1)
-        self.blend_errors_ = errors.mean(axis=2)
+        with np.errstate(over="ignore", under="ignore"):
+            self.blend_errors_ = errors.mean(axis=2) * unit * unit
         if gcv is not None:
             errors[np.arange(BLEND_ALPHAS.size) != np.argmin(gcv)] = np.inf
         a, w = select_blend(errors)
@@ -544,7 +566,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         return out.reshape(len(shape_in), self.n_sites_)
 
     def _shape_model_output(self, shape_in):
-        if self.shape_blend is None:
+        if self._shape_blend is None:
             return self._network_output(shape_in)
         w = self.blend_weight_
         shape = (1 - w) * (shape_in @ self.ridge_coef_ + self.ridge_intercept_)
@@ -566,10 +588,18 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         -------
         self : MDCForecaster
         """
+        if isinstance(self.calibration_fraction, (bool, np.bool_)):
+            raise TypeError(
+                "calibration_fraction must be a number, not the bool "
+                f"{self.calibration_fraction!r}."
+            )
         warm = self.warm_start and hasattr(self, "shape_estimator_")
         X, y = validate_data(
             self, X, y, multi_output=True, y_numeric=True, reset=not warm
         )
+        # what the output methods use, fixed at fit (set_params changes nothing
+        # until the next fit)
+        self._shape_blend, self._shape_target = self.shape_blend, self.shape_target
         Y = y.reshape(-1, 1) if y.ndim == 1 else y
         layout = self._check_layout(X, Y, warm)
         self.n_sites_, self.n_lags_, self.n_intervals_ = layout
@@ -580,7 +610,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         scale_in, shape_in, last_shape = self._inputs(X)
         target_scale = curve_scale(Y)
         target_shape = Y / target_scale[:, None]
-        if self.shape_target == "residual":
+        if self._shape_target == "residual":
             target_shape = target_shape - last_shape
 
         if not warm:
@@ -590,7 +620,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
             )
         report = VerboseReporter("MDCForecaster", self.verbose)
         inputs = (scale_in, shape_in, last_shape)
-        validate = warm and self.shape_blend is not None
+        validate = warm and self._shape_blend is not None
         if validate:  # held out of every model: validate before correcting the scale
             self._validate_blend(inputs, Y)
             report(
@@ -660,6 +690,14 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         proba : ndarray of shape (n_samples,)
         """
         v, sd = self.predict_scale(X, return_std=True)
+        try:
+            kind = np.asarray(threshold).dtype.kind
+        except (TypeError, ValueError):
+            kind = "O"
+        if kind not in "iuf":  # bools, strings and objects are not thresholds
+            raise TypeError(
+                f"threshold must be a number or an array of numbers; got {threshold!r}."
+            )
         threshold = np.asarray(threshold, dtype=float)
         if threshold.ndim > 1 or threshold.size not in (1, len(v)):
             raise ValueError(
@@ -668,7 +706,8 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
             )
         if not np.all(np.isfinite(threshold)):
             raise ValueError("threshold must be finite.")
-        z = (threshold - v) / np.maximum(sd, np.finfo(float).tiny)
+        with np.errstate(over="ignore"):  # a far threshold: z = +-inf, P = 0 or 1
+            z = (threshold - v) / np.maximum(sd, np.finfo(float).tiny)
         return norm.sf(z)
 
     def predict(self, X, return_std=False):
@@ -695,12 +734,13 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     def _forecast(self, scale_in, shape_in, last_shape, return_std=False):
         v, v_sd = self._predict_scale(scale_in, return_std)
         shape = self._shape_model_output(shape_in)
-        if self.shape_target == "residual":
+        if self._shape_target == "residual":
             shape = shape + last_shape
         y = shape * v[:, None]
         if not return_std:
             return y
-        sd = np.sqrt((shape * v_sd[:, None]) ** 2 + (v[:, None] * self.shape_std_) ** 2)
+        # hypot: no overflow or underflow of the squares at any curve scale
+        sd = np.hypot(shape * v_sd[:, None], v[:, None] * self.shape_std_)
         return y, self.std_factor_ * sd
 
     def __sklearn_tags__(self):

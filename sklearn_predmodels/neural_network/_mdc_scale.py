@@ -22,6 +22,7 @@ from sklearn.linear_model import RidgeCV
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
+from ..utils._memory import check_memory
 from ..utils._validation import validate_data
 
 _ALPHAS = np.logspace(-6, 4, 21)
@@ -123,6 +124,18 @@ class _LogGrowthRidge(RegressorMixin, BaseEstimator):
 
     def _features(self, X):
         L = self.n_scales
+        if X.shape[1] in (L, 2 * L):
+            # 4 L growth features and their pairwise products: the expansion
+            # and its standardised copy are alive together at the peak
+            n_features = 4.0 * L
+            n_columns = n_features + n_features * (n_features + 1) / 2
+            check_memory(
+                8.0 * 3.0 * X.shape[0] * n_columns,
+                f"the scale model's {n_columns:.3g} quadratic growth features of "
+                f"{X.shape[0]} windows with n_lags={L} curves each",
+                "use fewer lagged curves per window (n_lags), or a scale_estimator "
+                "of your own",
+            )
         if X.shape[1] not in (L, 2 * L):
             raise ValueError(
                 f"X has {X.shape[1]} columns; the scale model expects n_scales={L} "

@@ -5,6 +5,7 @@ from numbers import Integral
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
+from ..utils._memory import check_memory
 from ._base import as_float, check_matplotlib_support, style
 
 __all__ = ["GPFieldDisplay"]
@@ -28,14 +29,29 @@ def _feature_index(estimator, feature):
     return index, str(names[index]) if names is not None else f"feature {index}"
 
 
-def _grid_axes(positions, resolution, bounds):
-    if isinstance(resolution, bool):
+def _resolution(resolution):
+    """``resolution`` as two Python ints >= 2, or an error naming it."""
+    values = (
+        resolution
+        if isinstance(resolution, (list, tuple, np.ndarray))
+        else [resolution]
+    )
+    values = list(np.ravel(np.asarray(values, dtype=object)))
+    if len(values) == 1:
+        values = values * 2
+    if len(values) != 2 or any(
+        isinstance(v, (bool, np.bool_)) or not isinstance(v, Integral) for v in values
+    ):
         raise TypeError(f"resolution must be an int or two ints; got {resolution!r}.")
-    res = np.broadcast_to(np.asarray(resolution), (2,))
-    if not np.issubdtype(res.dtype, np.integer) or np.any(res < 2):
+    if min(values) < 2:
         raise ValueError(
             f"resolution must be an int >= 2 or two such ints; got {resolution!r}."
         )
+    return [int(v) for v in values]
+
+
+def _grid_axes(positions, resolution, bounds):
+    res = _resolution(resolution)
     if bounds is None:
         lo, hi = positions.min(axis=0), positions.max(axis=0)
     else:
@@ -45,8 +61,15 @@ def _grid_axes(positions, resolution, bounds):
                 "bounds must be ((x_min, y_min), (x_max, y_max)) with max > min; "
                 f"got {bounds!r}."
             )
+        with np.errstate(over="ignore"):
+            extent = b[1] - b[0]
+        if not np.all(np.isfinite(extent)):
+            raise ValueError(
+                f"bounds must span a finite region; got {bounds!r} (x_max - x_min "
+                "or y_max - y_min overflows)."
+            )
         lo, hi = b
-    return [np.linspace(lo[k], hi[k], int(res[k])) for k in range(2)]
+    return [np.linspace(lo[k], hi[k], res[k]) for k in range(2)]
 
 
 class GPFieldDisplay:
@@ -229,7 +252,9 @@ class GPFieldDisplay:
         feature : int or str, default=0
             Column index, or name when the estimator saw feature names.
         resolution : int or (int, int), default=50
-            Grid points along x and y.
+            Grid points along x and y. The memory guard
+            (:func:`sklearn_predmodels.utils.memory_budget`) refuses a grid
+            whose maps exceed the budget before they are computed.
         bounds : ((x_min, y_min), (x_max, y_max)) or None, default=None
             Region drawn; None is the bounding box of the training positions.
         ax : sequence of two Axes or None, default=None
@@ -254,7 +279,16 @@ class GPFieldDisplay:
                 f"positions of shape {positions.shape}."
             )
         index, name = _feature_index(estimator, feature)
-        gx, gy = _grid_axes(positions, resolution, bounds)
+        res = _resolution(resolution)
+        n_grid = float(res[0]) * float(res[1])
+        n_train, m = positions.shape[0], estimator.n_features_in_
+        check_memory(
+            8.0 * n_grid * (5.0 + 4.0 * n_train + 2.0 * m),
+            f"the {res[0]} x {res[1]} grid of resolution={resolution!r} and the "
+            f"maps of {m} features on it ({n_train} training positions)",
+            "lower resolution",
+        )
+        gx, gy = _grid_axes(positions, res, bounds)
         xx, yy = np.meshgrid(gx, gy)  # (n_y, n_x)
         mean, var = estimator.predict_field(np.column_stack([xx.ravel(), yy.ravel()]))
         display = cls(

@@ -36,6 +36,38 @@ def aggregate_sobol(first_order, total, variance):
     return first_order[:, keep] @ w, total[:, keep] @ w
 
 
+# rounding slack of indices computed as ratios of sums of squares
+_INDEX_TOL = 1e-9
+
+
+def _check_indices(first, total):
+    """ValueError unless ``0 <= first_order <= total <= 1`` (NaN: zero variance).
+
+    The first-order index counts the variance of one input's own terms, the
+    total index adds its interactions, and both are shares of the variance.
+    """
+    known = ~(np.isnan(first) | np.isnan(total))
+    if np.any(np.isnan(first) != np.isnan(total)):
+        raise ValueError(
+            "first_order and total must be NaN at the same inputs (an output of "
+            "zero variance has neither)."
+        )
+    f, t = first[known], total[known]
+    for name, values in (("first_order", f), ("total", t)):
+        if np.any((values < -_INDEX_TOL) | (values > 1 + _INDEX_TOL)):
+            raise ValueError(
+                f"{name} must hold Sobol indices in [0, 1] (shares of the output "
+                f"variance); got {values.tolist()}."
+            )
+    bad = f > t + _INDEX_TOL
+    if np.any(bad):
+        i = int(np.flatnonzero(known)[np.flatnonzero(bad)[0]])
+        raise ValueError(
+            f"first_order[{i}] = {first[i]:.6g} exceeds total[{i}] = {total[i]:.6g}: "
+            "a total index includes the first-order one (first_order <= total)."
+        )
+
+
 class SobolDisplay:
     """Bar chart of the first-order and total Sobol indices of each input.
 
@@ -118,6 +150,7 @@ class SobolDisplay:
                 f"first_order and total must have the same shape; got {first.shape} "
                 f"and {total.shape}."
             )
+        _check_indices(first, total)
         names = self.feature_names
         if names is None:
             names = [f"x{i}" for i in range(len(first))]

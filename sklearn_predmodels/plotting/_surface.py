@@ -31,8 +31,12 @@ def _section(mean, var, grid, slice_axis, slice_value):
     if slice_value is None:
         index = len(axis_grid) // 2
     else:
-        if isinstance(slice_value, bool) or not isinstance(slice_value, Real):
+        if isinstance(slice_value, (bool, np.bool_)) or not isinstance(
+            slice_value, Real
+        ):
             raise TypeError(f"slice_value must be a number; got {slice_value!r}.")
+        if not np.isfinite(slice_value):
+            raise ValueError(f"slice_value must be finite; got {slice_value!r}.")
         lo, hi = axis_grid[0], axis_grid[-1]
         if not lo <= slice_value <= hi:
             raise ValueError(
@@ -180,9 +184,11 @@ class SurfaceSectionDisplay:
                 )
         if np.any(std < 0):
             raise ValueError("std must be non-negative.")
-        if isinstance(self.level, bool) or not isinstance(self.level, Real):
+        if isinstance(self.level, (bool, np.bool_)) or not isinstance(self.level, Real):
             raise TypeError(f"level must be a number; got {self.level!r}.")
         level = float(self.level)
+        if not np.isfinite(level):
+            raise ValueError(f"level must be a finite number; got {self.level!r}.")
         ax, fig = get_axes(ax)
         self.mesh_ = ax.pcolormesh(
             gu, gv, mean, cmap=cmap, **style({"shading": "auto"}, kwargs)

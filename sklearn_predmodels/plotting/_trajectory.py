@@ -1,6 +1,5 @@
 """TrajectoryDisplay: estimated trajectories with covariance ellipses (seed ch. 3)."""
 
-import copy
 import math
 
 import numpy as np
@@ -13,6 +12,31 @@ __all__ = ["TrajectoryDisplay", "ellipse_geometry"]
 _CONTROL_NAMES = ("u", "eta", "dt")
 
 
+def _check_covariances(covariances, name="covariances"):
+    """Refuse covariances that are not symmetric positive semi-definite.
+
+    Symmetric and PSD up to rounding: a relative tolerance of 1e-10 of each
+    matrix's largest entry (a zero matrix, the spread of one particle-filter
+    run, is a valid covariance: its ellipse is a point).
+    """
+    cov = np.asarray(covariances, dtype=float)
+    scale = np.max(np.abs(cov), axis=(1, 2)) if cov.size else np.zeros(0)
+    tol = 1e-10 * scale
+    asym = np.max(np.abs(cov - np.swapaxes(cov, 1, 2)), axis=(1, 2)) > tol
+    with np.errstate(over="ignore", invalid="ignore"):
+        lowest = np.linalg.eigvalsh(0.5 * (cov + np.swapaxes(cov, 1, 2)))[:, 0]
+    bad = asym | ~(lowest >= -tol)
+    if bad.any():
+        i = int(np.argmax(bad))
+        what = "symmetric" if asym[i] else "positive semi-definite"
+        raise ValueError(
+            f"{name}[{i}] is not {what}: {cov[i].tolist()} (smallest eigenvalue "
+            f"{lowest[i]:.3g}); a covariance matrix is symmetric with no negative "
+            f"eigenvalue ({int(bad.sum())} of {len(cov)} matrices affected)."
+        )
+    return cov
+
+
 def ellipse_geometry(covariances, n_std=2.0):
     """Angle and semi-axes of the ``n_std``-sigma ellipse of each 2 x 2 covariance.
 
@@ -23,7 +47,8 @@ def ellipse_geometry(covariances, n_std=2.0):
     Parameters
     ----------
     covariances : ndarray of shape (n, 2, 2)
-        Symmetric positive semi-definite position covariances.
+        Symmetric positive semi-definite position covariances (else a
+        ``ValueError`` naming ``covariances``).
     n_std : float, default=2.0
         Number of standard deviations of the ellipse.
 
@@ -36,12 +61,19 @@ def ellipse_geometry(covariances, n_std=2.0):
     """
     from filterpy.stats import covariance_ellipse
 
+    covariances = _check_covariances(covariances)
     out = np.empty((len(covariances), 3))
     for i, P in enumerate(covariances):
         # covariance_ellipse takes an integer ``deviations`` in its docstring but
         # only multiplies by it, so a float is exact
         out[i] = covariance_ellipse(0.5 * (P + P.T), deviations=n_std)
     return out[:, 0], out[:, 1], out[:, 2]
+
+
+def _fitted_setting(estimator, name):
+    """The value of parameter ``name`` that the fitted ``estimator`` uses."""
+    settings = getattr(estimator, "_settings_", None)
+    return getattr(settings, name) if settings is not None else getattr(estimator, name)
 
 
 def _observation_columns(estimator, X):
@@ -64,7 +96,7 @@ def _observed_positions(estimator, X):
         if rows.any():
             obs[rows] = np.asarray(estimator.estimator_.predict(Z[rows]), dtype=float)
         return obs
-    if estimator.beacons is not None or Z.shape[1] != 2:
+    if _fitted_setting(estimator, "beacons") is not None or Z.shape[1] != 2:
         return None
     return Z
 
@@ -87,7 +119,9 @@ class TrajectoryDisplay:
     estimate : array-like of shape (n_steps, 2)
         Estimated positions.
     covariances : array-like of shape (n_steps, 2, 2) or None, default=None
-        Their position covariances; None draws no ellipses.
+        Their position covariances, symmetric positive semi-definite (else
+        ``plot`` raises a ``ValueError`` naming the first bad one); None draws
+        no ellipses.
     truth : array-like of shape (n_steps, 2) or None, default=None
         True positions.
     observations : array-like of shape (n_steps, 2) or None, default=None
@@ -182,6 +216,7 @@ class TrajectoryDisplay:
                 raise ValueError(
                     f"covariances must have shape ({n}, 2, 2); got {cov.shape}."
                 )
+            cov = _check_covariances(cov)
         arrays["covariances"] = cov
         beacons = self.beacons
         if beacons is not None:
@@ -340,8 +375,9 @@ class TrajectoryDisplay:
         y : array-like of shape (n_steps, 2) or None, default=None
             True positions.
         open_loop : bool, default=False
-            Also draw the dead-reckoning track of the same fitted model
-            (``method="open_loop"``, the start fitted to the observations).
+            Also draw the dead-reckoning track of the same fitted model (what
+            it predicts with ``method="open_loop"``, the start fitted to the
+            observations).
         ax : matplotlib Axes or None, default=None
         name : str or None, default=None
             Label of the estimate; None uses the class name and ``method``.
@@ -364,17 +400,17 @@ class TrajectoryDisplay:
         observations = _observed_positions(estimator, X_arr)
         track = None
         if open_loop:
-            model = copy.deepcopy(estimator).set_params(method="open_loop")
-            track = model.predict(X)
+            track = estimator._positions(X, "open_loop")
         if name is None:
-            name = f"{type(estimator).__name__} ({estimator.method})"
+            method = _fitted_setting(estimator, "method")
+            name = f"{type(estimator).__name__} ({method})"
         display = cls(
             estimate=states[:, :2],
             covariances=cov[:, :2, :2],
             truth=None if y is None else np.asarray(y, dtype=float),
             observations=observations,
             open_loop=track,
-            beacons=estimator.beacons,
+            beacons=_fitted_setting(estimator, "beacons"),
             estimator_name=name,
         )
         return display.plot(ax=ax, **kwargs)

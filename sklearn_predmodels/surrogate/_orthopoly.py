@@ -53,6 +53,12 @@ def _frozen_info(dist):
         raise ValueError(
             f"distribution {dist.dist.name!r} has no usable location/scale."
         )
+    if scale < np.finfo(float).tiny:
+        raise ValueError(
+            f"distribution {dist.dist.name!r} has a spread of {scale:.3g}, below "
+            f"the smallest normal float64 ({np.finfo(float).tiny:.3g}): its nodes "
+            "and weights would lose their precision; rescale the input."
+        )
     return lower, upper, center, scale
 
 

@@ -52,6 +52,28 @@ _TAIL_SHARE = 1e-8
 _ZERO_VARIANCE = 1e-24
 
 
+def _check_within_reach(X, bases, orders):
+    """ValueError naming the column of ``X`` whose polynomials overflow there.
+
+    Column ``j`` enters through polynomials of degree ``orders[j] - 1`` in the
+    standardised variable ``z = (x - center) / scale``; where ``|z|`` to that
+    power leaves float64 the design matrix holds infinities.
+    """
+    for j, (basis, order) in enumerate(zip(bases, orders)):
+        degree = int(order) - 1
+        if degree < 1:
+            continue
+        with np.errstate(over="ignore", invalid="ignore"):
+            z = np.max(np.abs((X[:, j] - basis["center"]) / basis["scale"]))
+        if not (np.isfinite(z) and degree * np.log10(max(z, 1.0)) < 300.0):
+            raise ValueError(
+                f"X[:, {j}] lies so far outside distributions[{j}] (up to {z:.3g} "
+                f"of its spreads from its centre) that its degree-{degree} "
+                "polynomials are not representable in float64; check the units of "
+                "X against the input distributions."
+            )
+
+
 class UnderdeterminedFitWarning(UserWarning):
     """Fewer (independent) samples than polynomial terms: a minimum-norm fit."""
 
@@ -239,7 +261,12 @@ def least_squares_coefficients(X, Y, bases, orders):
         "lower the order or give fewer samples (or fit at collocation_points())",
     )
     K = design_matrix(X, bases, orders)
-    coef, _, rank, _ = linalg.lstsq(K, Y, lapack_driver="gelsd")
+    # numerical rank as numpy.linalg.matrix_rank defines it: singular values
+    # below max(n, p) * eps * s_max are zero. (LAPACK's default cutoff, eps *
+    # s_max, sits at the rounding level of an exactly rank-deficient design,
+    # so its rank would depend on the BLAS kernel.)
+    cond = max(K.shape) * np.finfo(float).eps
+    coef, _, rank, _ = linalg.lstsq(K, Y, cond=cond, lapack_driver="gelsd")
     return coef, int(rank)
 
 
@@ -544,6 +571,18 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
         return dists
 
     def _checked_orders(self, n_inputs):
+        order = self.order
+        if (
+            isinstance(order, (bool, np.bool_))
+            or (isinstance(order, np.ndarray) and order.dtype == bool)
+            or (
+                isinstance(order, (list, tuple))
+                and any(isinstance(o, (bool, np.bool_)) for o in order)
+            )
+        ):
+            raise TypeError(
+                f"order must be an int or hold ints, not bools; got {self.order!r}."
+            )
         if isinstance(self.order, Integral):
             orders = np.full(n_inputs, int(self.order))
         else:
@@ -672,6 +711,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
             f"{n_terms} polynomial terms (orders {orders.tolist()})"
         )
 
+        _check_within_reach(X, bases, orders)
         perm = match_collocation_design(X, bases)
         if perm is not None:
             coef = collocation_coefficients(_RowsOf(Y, perm), bases)
@@ -714,6 +754,12 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
         Returns
         -------
         y : ndarray of shape (n_samples,) or (n_samples, n_outputs)
+
+        Raises
+        ------
+        ValueError
+            Naming the row of ``X`` where the expansion is not representable in
+            float64 (far outside the input distributions).
         """
         check_is_fitted(self)
         X = validate_data(self, X, reset=False)
@@ -725,10 +771,19 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
         )
         out = np.empty((X.shape[0], n_outputs))
         # at least 32 rows per block: each block reads all of coef_ once
-        for rows, K in _design_blocks(X, self.bases_, self.orders_, 32):
-            # as coef^T K^T: OpenBLAS runs this 2-20x faster than K @ coef for
-            # short, wide blocks (32 x 156,250 times 156,250 x 221: 0.22 s vs 0.50 s)
-            out[rows] = (self.coef_.T @ K.T).T
+        with np.errstate(over="ignore", invalid="ignore"):
+            for rows, K in _design_blocks(X, self.bases_, self.orders_, 32):
+                # as coef^T K^T: OpenBLAS runs this 2-20x faster than K @ coef for
+                # short, wide blocks (32 x 156,250 times 156,250 x 221: 0.22 s vs
+                # 0.50 s)
+                out[rows] = (self.coef_.T @ K.T).T
+        if not np.all(np.isfinite(out)):
+            row = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
+            raise ValueError(
+                f"X[{row}] lies so far outside the input distributions that the "
+                "polynomial expansion there is not representable in float64; the "
+                "surrogate holds on the support of distributions_."
+            )
         return out[:, 0] if self._y_1d else out
 
     def sobol_indices(self):
