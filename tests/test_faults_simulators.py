@@ -1100,3 +1100,14 @@ def test_nan_and_infinite_estimates_are_above_every_budget():
         check_memory(10**400, "an int estimate beyond the float range")
     with memory_budget(None):
         check_memory(math.nan, "the guard is off")
+
+
+def test_two_hundred_closely_spaced_scans_are_built_in_blocks():
+    """200 scans 0.05 years apart: one grid per scan, built in float32 blocks."""
+    times = list(np.arange(200) * 0.05)
+    data = make_aaa_scans(times, n_points=40, random_state=0)
+    np.testing.assert_allclose(data.times, times)
+    np.testing.assert_array_equal(np.bincount(data.scan_index, minlength=200), 40)
+    assert np.all(np.isfinite(data.points))
+    # the scans grow: the last maximum diameter exceeds the first
+    assert data.max_diameters[-1] > data.max_diameters[0]
