@@ -249,7 +249,12 @@ _CLASSES = dict(all_estimators())
 KNOWN_FAILURES = {}
 
 
-def _estimator_params():
+# each example fits the smoother's noise levels by maximum likelihood: these get
+# half the examples (the fault tests cover their bad inputs case by case)
+SLOW_FITS = {"KalmanSmoother"}
+
+
+def _estimator_params(slow=False):
     return [
         pytest.param(
             name,
@@ -258,6 +263,7 @@ def _estimator_params():
             else [],
         )
         for name in sorted(CASES)
+        if (name in SLOW_FITS) == slow
     ]
 
 
@@ -291,6 +297,16 @@ def test_mixed_effects_singular_design_is_a_named_error():
 @PROPERTY
 @given(data=st.data())
 def test_random_data_gives_a_result_or_a_documented_error(name, data):
+    params, method, strategy = CASES[name]
+    X, y = data.draw(strategy)
+    _outcome(_CLASSES[name](**params), X, y, method)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", _estimator_params(slow=True))
+@settings(PROPERTY, max_examples=max(1, N_EXAMPLES // 2))
+@given(data=st.data())
+def test_random_sequences_give_a_result_or_a_documented_error(name, data):
     params, method, strategy = CASES[name]
     X, y = data.draw(strategy)
     _outcome(_CLASSES[name](**params), X, y, method)

@@ -5,7 +5,7 @@
   113-patient subset with at least three scans of 30 mm or more.
 * :func:`load_vmtk_aorta`: a CT-derived abdominal aorta from ``vmtk-test-data``:
   the surface (STL, through trimesh), vmtk's centerline with its maximum
-  inscribed sphere radii (``.vtp``, parsed here without vtk by :func:`read_vtp`)
+  inscribed sphere radii (``.vtp``, parsed here without vtk by ``read_vtp``)
   and those diameters resampled at 221 arclength samples per branch.
 
 The data are never shipped with the package: every loader takes the folder.
@@ -864,7 +864,7 @@ def _cells(ctx, piece, tag, n_cells, n_points):
 
 
 def _read_vtp(file, n_points=None):
-    """:func:`read_vtp`, refusing early a file whose NumberOfPoints is not ``n_points``."""
+    """``read_vtp``, refusing early a file whose NumberOfPoints is not ``n_points``."""
     file = Path(_path_text(file, "file"))
     if not file.exists():
         raise FileNotFoundError(f"no such file: {file}")
@@ -1227,7 +1227,7 @@ def load_vmtk_aorta(path):
         directory; and naming the file, when it is empty, larger than the
         published file can be, truncated (a binary STL shorter or longer than
         its header announces, a CSV with ragged rows or another number of rows
-        than 221), header-only, random bytes, a .vtp that :func:`read_vtp`
+        than 221), header-only, random bytes, a .vtp that ``read_vtp``
         refuses (among others a header that declares sizes the file's counts do
         not need, or a zlib block that inflates beyond its declared size, both
         refused before decompressing) or that lacks
