@@ -128,3 +128,23 @@ def test_float16_input_is_computed_in_a_supported_precision(cls):
         assert got.dtype != np.float16, f"{method} returned float16"
         # float16 data may be computed in float32: its rounding, not float16's
         np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-5, err_msg=method)
+
+
+# image transformers name the images' shapes instead
+RAGGED = r"X is a ragged sequence|images must all have the same shape"
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=IDS)
+def test_ragged_and_string_input_is_refused_naming_x(cls):
+    X, y = get_spec(cls).make_data(0)
+    rows = np.asarray(X, dtype=float).tolist()
+    ragged = [rows[0][:-1], *rows[1:]]
+    with pytest.raises(ValueError, match=RAGGED):
+        _instance(cls).fit(ragged, y)
+    with pytest.raises(TypeError, match=r"\bX\b"):
+        _instance(cls).fit("not an array", y)
+    fitted = _instance(cls).fit(X, y)
+    for method in OUTPUT_METHODS:
+        if hasattr(fitted, method):
+            with pytest.raises(ValueError, match=RAGGED):
+                getattr(fitted, method)(ragged)

@@ -50,9 +50,27 @@ def _widen_half(value):
     return value
 
 
+def _as_rectangular(value, name):
+    """A list or tuple as an array, with a ValueError naming ``name`` when ragged."""
+    try:
+        return np.asarray(value)
+    except ValueError:
+        raise ValueError(
+            f"{name} is a ragged sequence (rows of different lengths); give a "
+            "rectangular array of shape (n_samples, n_features)."
+        ) from None
+
+
 def _prepare(value, name):
-    if isinstance(value, str) or value is None:  # "no_validation" or absent
+    if value is None or (isinstance(value, str) and value == "no_validation"):
         return value
+    if isinstance(value, (str, bytes)):
+        raise TypeError(
+            f"{name} must be an array-like of numbers; got the {type(value).__name__} "
+            f"{value!r:.60}."
+        )
+    if isinstance(value, (list, tuple)):
+        value = _as_rectangular(value, name)
     reject_time_dtypes(value, name)
     return _widen_half(value)
 
