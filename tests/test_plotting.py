@@ -80,12 +80,27 @@ def test_ellipse_geometry_matches_eigendecomposition():
     )
 
 
-def test_ellipse_geometry_uses_filterpy():
+def test_ellipse_geometry_equals_filterpy():
+    """filterpy's covariance_ellipse (an SVD per matrix) is the reference."""
     from filterpy.stats import covariance_ellipse
 
-    P = np.array([[2.0, 0.6], [0.6, 0.5]])
-    angle, width, height = ellipse_geometry(P[None], n_std=3.0)
-    assert (angle[0], width[0], height[0]) == covariance_ellipse(P, deviations=3.0)
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(30, 2, 2))
+    P = np.concatenate(
+        [[[[2.0, 0.6], [0.6, 0.5]], [[1.0, 0.0], [0.0, 3.0]]], A @ np.swapaxes(A, 1, 2)]
+    )
+    angle, width, height = ellipse_geometry(P, n_std=3.0)
+    for i, Pi in enumerate(P):
+        ref_angle, ref_width, ref_height = covariance_ellipse(Pi, deviations=3.0)
+        # eigh and SVD agree to rounding on these well-separated eigenvalues
+        np.testing.assert_allclose(
+            [width[i], height[i]], [ref_width, ref_height], rtol=1e-12
+        )
+        # an axis has no sign: the angles agree modulo pi
+        np.testing.assert_allclose(np.sin(angle[i] - ref_angle), 0.0, atol=1e-12)
+    assert np.all((angle > -np.pi / 2) & (angle <= np.pi / 2))
+    empty = ellipse_geometry(np.zeros((0, 2, 2)))
+    assert all(a.shape == (0,) for a in empty)
 
 
 def test_trajectory_from_estimator(smoother_case):

@@ -228,13 +228,9 @@ def _parametric_mesh(max_diameter, resolution):
     run from the origin towards ``(+-25, 0, -60)``. Closed by flat caps at
     z = -50 and z = 105 mm, like a segmented CT surface.
     """
-    try:
-        from skimage.measure import marching_cubes
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        raise ImportError(
-            "the parametric geometry of make_aaa_scans needs scikit-image; install "
-            "the 'mesh' extra: pip install 'sklearn_predmodels[mesh]'."
-        ) from exc
+    from ..utils._optional import optional_import
+
+    marching_cubes = optional_import("skimage.measure").marching_cubes
     import trimesh
 
     field, xs, zs = _parametric_field(max_diameter, resolution)

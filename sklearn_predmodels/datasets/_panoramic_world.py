@@ -683,7 +683,9 @@ def make_panoramic_world(
     map_x = map_x + 1.0
     elev = (np.deg2rad(e_lo), np.deg2rad(e_hi))
 
-    import cv2
+    from ..utils._optional import optional_import
+
+    cv2 = optional_import("cv2")
 
     # a bank of pixel noise, read at a random offset per image (in [0, 1] units);
     # beyond 8 (2040 grey levels) every pixel saturates, so the bank is clipped

@@ -11,8 +11,9 @@ index one texture atlas, sampled by a single OpenCV ``remap``.
 from dataclasses import dataclass, field
 from functools import cached_property
 
-import cv2
 import numpy as np
+
+from ..utils._optional import cv2
 
 PIXELS_PER_METRE = 40.0
 # OpenCV's remap reads images of at most SHRT_MAX - 1 pixels a side

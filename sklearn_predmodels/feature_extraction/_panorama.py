@@ -5,7 +5,6 @@ import time
 from dataclasses import dataclass
 from numbers import Integral, Real
 
-import cv2
 import numpy as np
 from joblib import Parallel, delayed, effective_n_jobs
 from sklearn.base import BaseEstimator, TransformerMixin
@@ -15,6 +14,7 @@ from sklearn.utils.validation import _check_feature_names_in, check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
+from ..utils._optional import cv2
 from ..utils._param_checks import NumberInterval
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin

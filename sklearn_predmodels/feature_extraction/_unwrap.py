@@ -17,13 +17,15 @@ import math
 from functools import lru_cache
 from numbers import Integral, Real
 
-import cv2
 import numpy as np
 
+from ..utils._optional import cv2
+
+# OpenCV's flag of each interpolation, looked up when used (cv2 loads lazily)
 _INTERPOLATIONS = {
-    "nearest": cv2.INTER_NEAREST,
-    "linear": cv2.INTER_LINEAR,
-    "cubic": cv2.INTER_CUBIC,
+    "nearest": "INTER_NEAREST",
+    "linear": "INTER_LINEAR",
+    "cubic": "INTER_CUBIC",
 }
 
 
@@ -257,7 +259,7 @@ def unwrap_panorama(
     batch, single = _as_image_batch(images)
     _check_ring_inside((cx, cy, inner, outer), (height, width), batch.shape[1:3])
     map_x, map_y = _unwrap_maps(cx, cy, inner, outer, height, width)
-    flag = _INTERPOLATIONS[interpolation]
+    flag = getattr(cv2, _INTERPOLATIONS[interpolation])
     dtype = batch.dtype
     out = []
     for image in batch:
@@ -330,7 +332,7 @@ def wrap_panorama(
     _check_fill(fill, batch.dtype)
     pano_h, pano_w = batch.shape[1:3]
     map_x, map_y, mask = _wrap_maps(cx, cy, inner, outer, pano_h, pano_w, img_h, img_w)
-    flag = _INTERPOLATIONS[interpolation]
+    flag = getattr(cv2, _INTERPOLATIONS[interpolation])
     dtype = batch.dtype
     out = []
     for pano in batch:

@@ -1660,8 +1660,8 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
 
         if find_spec("skimage") is None:  # pragma: no cover - depends on the install
             raise ImportError(
-                "predict_mesh needs scikit-image; install the 'mesh' extra: "
-                "pip install 'sklearn_predmodels[mesh]'."
+                "predict_mesh needs scikit-image; install the 'aaa' extra: "
+                "pip install 'sklearn_predmodels[aaa]'."
             )
         check_is_fitted(self)
         if len(self._shape) != 3:
@@ -1696,8 +1696,10 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     def _mesh(self, field, level, spacing=None, largest_component=False):
         """Closed marching-cubes mesh of ``{field = level}`` in data units."""
         import trimesh
-        from skimage.measure import marching_cubes
 
+        from ..utils._optional import optional_import
+
+        marching_cubes = optional_import("skimage.measure").marching_cubes
         spacing = self._spacing() if spacing is None else spacing
         # the field rises outwards: one cell of "outside" around the grid closes it
         outside = max(float(field.max()), level) + 1.0

@@ -40,9 +40,10 @@ def _check_covariances(covariances, name="covariances"):
 def ellipse_geometry(covariances, n_std=2.0):
     """Angle and semi-axes of the ``n_std``-sigma ellipse of each 2 x 2 covariance.
 
-    Uses filterpy's :func:`filterpy.stats.covariance_ellipse` (an SVD of the
-    covariance): the semi-axes are ``n_std`` times the square roots of the
-    eigenvalues, the angle is that of the principal eigenvector.
+    The semi-axes are ``n_std`` times the square roots of the eigenvalues of
+    the covariance, the angle is that of the principal eigenvector: the
+    geometry of filterpy's ``filterpy.stats.covariance_ellipse``, batched over
+    the matrices (one ``eigh`` of the stack).
 
     Parameters
     ----------
@@ -59,15 +60,20 @@ def ellipse_geometry(covariances, n_std=2.0):
     width, height : ndarray of shape (n,)
         Major and minor semi-axes (``width >= height``).
     """
-    from filterpy.stats import covariance_ellipse
-
     covariances = _check_covariances(covariances)
-    out = np.empty((len(covariances), 3))
-    for i, P in enumerate(covariances):
-        # covariance_ellipse takes an integer ``deviations`` in its docstring but
-        # only multiplies by it, so a float is exact
-        out[i] = covariance_ellipse(0.5 * (P + P.T), deviations=n_std)
-    return out[:, 0], out[:, 1], out[:, 2]
+    if len(covariances) == 0:
+        empty = np.zeros(0)
+        return empty, empty.copy(), empty.copy()
+    values, vectors = np.linalg.eigh(
+        0.5 * (covariances + np.swapaxes(covariances, 1, 2))
+    )
+    values = np.clip(values, 0.0, None)  # PSD up to rounding
+    major = vectors[:, :, 1]
+    angle = np.arctan2(major[:, 1], major[:, 0])
+    # the axis has no sign: report the angle in (-pi/2, pi/2]
+    angle = np.where(angle > np.pi / 2, angle - np.pi, angle)
+    angle = np.where(angle <= -np.pi / 2, angle + np.pi, angle)
+    return angle, n_std * np.sqrt(values[:, 1]), n_std * np.sqrt(values[:, 0])
 
 
 def _fitted_setting(estimator, name):
@@ -107,8 +113,7 @@ class TrajectoryDisplay:
     The picture of the seed's Figure 3.5 (true track, localizer observations,
     filtered/smoothed track) with the position uncertainty of Figure 3.3 drawn
     as ``n_std``-sigma ellipses of the state covariances ``P_i`` of (3.11)-(3.15)
-    (their position block). The ellipse geometry is filterpy's
-    :func:`~filterpy.stats.covariance_ellipse`.
+    (their position block), by :func:`ellipse_geometry`.
 
     Build it with :meth:`from_estimator` (a fitted
     :class:`~sklearn_predmodels.filtering.KalmanSmoother`) or from arrays with
