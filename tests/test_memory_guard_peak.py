@@ -187,3 +187,21 @@ def test_estimate_is_within_twice_the_measured_peak(case, monkeypatch):
     estimate, peak = _estimate_and_peak(module, call, monkeypatch)
     assert peak > 1e6, "too small a case: fixed overheads would dominate"
     assert 0.5 <= estimate / peak <= 2.0, (estimate, peak)
+
+
+@pytest.mark.parametrize("cached", [False, True], ids=["first call", "cached filters"])
+@pytest.mark.parametrize("n_orientations", [2, 8, 16])
+def test_pyramid_estimate_counts_the_filters_of_a_new_shape(
+    cached, n_orientations, monkeypatch
+):
+    """One image: building the filters of a new shape is most of the peak."""
+    image = IMAGES[0]
+    steerable._PLANS.clear()
+    if cached:
+        steerable_pyramid(image, height=3, n_orientations=n_orientations)
+    estimate, peak = _estimate_and_peak(
+        steerable,
+        lambda: steerable_pyramid(image, height=3, n_orientations=n_orientations),
+        monkeypatch,
+    )
+    assert 0.5 <= estimate / peak <= 2.0, (estimate, peak)

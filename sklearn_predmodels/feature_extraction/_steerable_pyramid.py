@@ -20,7 +20,8 @@ With ``r`` the radial frequency (Nyquist = 1) and ``theta`` its angle:
 """
 
 import math
-from functools import lru_cache
+import threading
+from collections import OrderedDict
 from numbers import Integral
 
 import numpy as np
@@ -108,9 +109,40 @@ def _half(mask):
     )
 
 
-@lru_cache(maxsize=32)
+def _plan_bytes(shape, n_orientations):
+    """Peak bytes of building one :func:`_plan`: the largest scale's complex
+    filters (full plane) beside their half-plane copies, and a few real grids."""
+    pixels = float(np.prod([float(v) for v in shape[-2:]]))
+    return pixels * (24.0 * float(n_orientations) + 48.0)
+
+
+_PLANS = OrderedDict()  # (shape, height, n_orientations) -> plan, least recent first
+_MAX_PLANS = 32
+_PLANS_LOCK = threading.Lock()
+
+
+def _plan_is_cached(shape, height, n_orientations):
+    with _PLANS_LOCK:
+        return (tuple(shape), height, n_orientations) in _PLANS
+
+
 def _plan(shape, height, n_orientations):
-    """Masks and crop indices for one image shape (computed once, cached).
+    """The cached :func:`_build_plan` of one image shape (the 32 most recent)."""
+    key = (tuple(shape), height, n_orientations)
+    with _PLANS_LOCK:
+        if key in _PLANS:
+            _PLANS.move_to_end(key)
+            return _PLANS[key]
+    plan = _build_plan(*key)
+    with _PLANS_LOCK:
+        _PLANS[key] = plan
+        while len(_PLANS) > _MAX_PLANS:
+            _PLANS.popitem(last=False)
+    return plan
+
+
+def _build_plan(shape, height, n_orientations):
+    """Masks and crop indices for one image shape.
 
     Built on the fftshifted full plane exactly as pyrtools does, then stored
     in the unshifted half plane of ``rfft2``: the filters are Hermitian, so
@@ -137,11 +169,11 @@ def _plan(shape, height, n_orientations):
     dims = np.array(shape)
     for level in range(height):
         hi = _high(log_rad, -1.0 - level)
-        angular = []
+        # filled in place: a list then a stack would hold every band twice
+        filters = np.empty((n_orientations, *hi.shape), dtype=complex)
         for k in range(n_orientations):
             a = np.cos(angle - np.pi * k / n_orientations) ** order
-            angular.append(np.sqrt(const) * a * hi * (-1j) ** order)
-        filters = np.stack(angular)
+            filters[k] = np.sqrt(const) * a * hi * (-1j) ** order
         ctr = np.ceil((dims + 0.5) / 2).astype(int)
         lodims = np.ceil((dims - 0.5) / 2).astype(int)
         loctr = np.ceil((lodims + 0.5) / 2).astype(int)
@@ -243,7 +275,9 @@ def steerable_pyramid(image, height=4, n_orientations=6):
             f"a {shape[0]} x {shape[1]} image is 1 x 1 (further scales would "
             "repeat it)"
         )
-    check_pyramid_memory(x.shape, n_orientations, "steerable_pyramid", "n_orientations")
+    check_pyramid_memory(
+        x.shape, n_orientations, "steerable_pyramid", "n_orientations", height=height
+    )
     return _analysis(x, height, n_orientations, with_highpass=True)
 
 
@@ -252,14 +286,19 @@ def max_useful_height(shape):
     return int(math.ceil(math.log2(max(max(shape), 1)))) + 1
 
 
-def check_pyramid_memory(shape, n_orientations, what, hint_param):
+def check_pyramid_memory(shape, n_orientations, what, hint_param, height=None):
     """Refuse (memory guard) a pyramid whose subbands would not fit the budget.
 
     The bands of all scales hold about ``4/3 n_orientations`` complex copies of
-    the batch ``shape`` while they are computed, plus the image's DFT.
+    the batch ``shape`` while they are computed, plus the image's DFT; with
+    ``height`` given, building the filters of a shape not yet cached adds
+    their peak (:func:`_plan_bytes`).
     """
     pixels = float(np.prod([float(v) for v in shape]))
     n_bytes = 16.0 * pixels * (4.0 / 3.0 * float(n_orientations) + 3.0)
+    image_shape = tuple(int(v) for v in shape[-2:])
+    if height is not None and not _plan_is_cached(image_shape, height, n_orientations):
+        n_bytes += _plan_bytes(image_shape, n_orientations)
     check_memory(
         n_bytes,
         f"{what}: the subbands of {n_orientations} orientation(s) of images of "
