@@ -20,7 +20,6 @@ import base64
 import binascii
 import csv
 import io
-import os
 import re
 import struct
 import xml.etree.ElementTree as ET
@@ -32,6 +31,7 @@ import numpy as np
 from sklearn.utils import Bunch
 
 from ..utils._memory import check_memory
+from ._files import data_folder, path_text, regular_file
 
 __all__ = ["load_aneurysm_screening", "load_vmtk_aorta"]
 
@@ -44,51 +44,6 @@ _AORTA_DIAMETERS = "aorta_centerline_MISdiameter_221.csv"
 # --------------------------------------------------------------------------- #
 # Paths and files                                                              #
 # --------------------------------------------------------------------------- #
-
-
-def _path_text(path, name):
-    """``path`` as a non-empty str; TypeError or ValueError naming ``name``."""
-    if not isinstance(path, (str, os.PathLike)):
-        raise TypeError(
-            f"{name} must be a str or os.PathLike; got {type(path).__name__}."
-        )
-    text = os.fspath(path)
-    if not isinstance(text, str):
-        raise TypeError(
-            f"{name} must be a str or os.PathLike of str; got {type(text).__name__}."
-        )
-    if not text:
-        raise ValueError(f"{name} is an empty string; pass the data folder.")
-    if "\x00" in text:
-        raise ValueError(f"{name} contains a NUL character: {text!r}.")
-    return text
-
-
-def _regular_file(file):
-    """Refuse a directory or a special file (FIFO, device) in place of a file."""
-    if file.is_dir():
-        raise ValueError(f"{file} is a directory, not a file.")
-    if file.exists() and not file.is_file():
-        raise ValueError(f"{file} is not a regular file.")
-
-
-def _folder(path, required):
-    folder = Path(_path_text(path, "path"))
-    if not folder.exists():
-        raise FileNotFoundError(f"not a folder: {folder} does not exist.")
-    if not folder.is_dir():
-        raise ValueError(
-            f"path must be a folder; {folder} is a file (pass the folder that "
-            f"holds {', '.join(required)})."
-        )
-    missing = []
-    for name in required:
-        _regular_file(folder / name)
-        if not (folder / name).is_file():
-            missing.append(name)
-    if missing:
-        raise FileNotFoundError(f"{folder} lacks {', '.join(missing)}")
-    return folder
 
 
 def _file_size(file, max_bytes, what):
@@ -434,7 +389,7 @@ def load_aneurysm_screening(path):
     >>> data.full.target.shape, data.full.n_missing_diameter  # doctest: +SKIP
     ((4327,), 10)
     """
-    folder = _folder(path, [_SCREENING_FULL, _SCREENING_SUBSET])
+    folder = data_folder(path, [_SCREENING_FULL, _SCREENING_SUBSET])
     sub = _read_screening(folder / _SCREENING_SUBSET, extra=("t", "d0"))
     order = np.lexsort((sub["t"], sub["ptnum"]))
     sub = {name: values[order] for name, values in sub.items()}
@@ -865,10 +820,10 @@ def _cells(ctx, piece, tag, n_cells, n_points):
 
 def _read_vtp(file, n_points=None):
     """``read_vtp``, refusing early a file whose NumberOfPoints is not ``n_points``."""
-    file = Path(_path_text(file, "file"))
+    file = Path(path_text(file, "file"))
     if not file.exists():
         raise FileNotFoundError(f"no such file: {file}")
-    _regular_file(file)
+    regular_file(file)
     size = _file_size(file, float("inf"), "")
     check_memory(4.0 * size, f"parsing {file} ({size} bytes)")
     content, appended, encoding = _split_appended(file, file.read_bytes())
@@ -1249,7 +1204,7 @@ def load_vmtk_aorta(path):
     >>> aorta.diameter.shape  # doctest: +SKIP
     (2, 221)
     """
-    folder = _folder(path, [_AORTA_SURFACE, _AORTA_CENTERLINE, _AORTA_DIAMETERS])
+    folder = data_folder(path, [_AORTA_SURFACE, _AORTA_CENTERLINE, _AORTA_DIAMETERS])
     # the small files first: the surface goes through trimesh
     polydata, radius = _read_centerline(folder / _AORTA_CENTERLINE)
     table = _read_diameters(folder / _AORTA_DIAMETERS)

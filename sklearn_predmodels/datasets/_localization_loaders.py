@@ -12,53 +12,18 @@ so a damaged or hostile file is refused with a ``ValueError`` that names it
 before any large allocation.
 """
 
-import os
 import re
 import struct
 import zlib
 from decimal import Decimal, InvalidOperation
-from pathlib import Path
 
 import numpy as np
 from sklearn.utils import Bunch
 
 from ..utils._memory import check_memory
+from ._files import data_folder
 
 __all__ = ["load_victoria_park", "load_tuc_labyrinth"]
-
-
-def _folder(path, required):
-    if not isinstance(path, (str, os.PathLike)):
-        raise TypeError(
-            f"path must be a str or os.PathLike; got {type(path).__name__}."
-        )
-    text = os.fspath(path)
-    if not isinstance(text, str):
-        raise TypeError(
-            f"path must be a str or os.PathLike of str; got {type(text).__name__}."
-        )
-    if not text or "\x00" in text:
-        raise ValueError(f"path must be a non-empty folder name; got {text!r}.")
-    folder = Path(text)
-    if not folder.exists():
-        raise FileNotFoundError(f"data folder not found: {folder}")
-    if not folder.is_dir():
-        raise ValueError(
-            f"path must be a folder; {folder} is a file (pass the folder that "
-            f"holds {required})."
-        )
-    missing = []
-    for name in required:
-        file = folder / name
-        if file.is_dir():
-            raise ValueError(f"{file} is a directory, not a file.")
-        if file.exists() and not file.is_file():
-            raise ValueError(f"{file} is not a regular file.")
-        if not file.is_file():
-            missing.append(name)
-    if missing:
-        raise FileNotFoundError(f"{folder} lacks {missing}")
-    return folder
 
 
 def _check_bool(value, name):
@@ -447,7 +412,7 @@ def load_victoria_park(path, *, speed_correction=True):
     speed_correction = _check_bool(speed_correction, "speed_correction")
     from scipy.io import loadmat
 
-    folder = _folder(path, ["aa3_dr.mat", "aa3_gpsx.mat"])
+    folder = data_folder(path, ["aa3_dr.mat", "aa3_gpsx.mat"])
     dr_file, gps_file = folder / "aa3_dr.mat", folder / "aa3_gpsx.mat"
     dr = _load_mat(loadmat, dr_file, ["time", "speed", "steering"])
     gps = _load_mat(loadmat, gps_file, ["timeGps", "Lo_m", "La_m"])
@@ -695,7 +660,7 @@ def load_tuc_labyrinth(path):
     >>> data.X.shape  # doctest: +SKIP
     (233, 7)
     """
-    folder = _folder(path, ["Indoor_UWB_Input.txt", "Indoor_UWB_GT.txt"])
+    folder = data_folder(path, ["Indoor_UWB_Input.txt", "Indoor_UWB_GT.txt"])
     input_file, gt_file = folder / "Indoor_UWB_Input.txt", folder / "Indoor_UWB_GT.txt"
     text = _text(input_file)
     range_rows, range_lines = _records(input_file, "range2", 6, text)
