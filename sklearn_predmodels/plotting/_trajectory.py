@@ -113,7 +113,7 @@ class TrajectoryDisplay:
     The picture of the seed's Figure 3.5 (true track, localizer observations,
     filtered/smoothed track) with the position uncertainty of Figure 3.3 drawn
     as ``n_std``-sigma ellipses of the state covariances ``P_i`` of (3.11)-(3.15)
-    (their position block), by :func:`ellipse_geometry`.
+    (their position block), by ``ellipse_geometry``.
 
     Build it with :meth:`from_estimator` (a fitted
     :class:`~sklearn_predmodels.filtering.KalmanSmoother`) or from arrays with
