@@ -66,3 +66,5 @@ numpydoc_validation_checks = set()
 myst_enable_extensions = ["dollarmath", "amsmath"]
 html_theme = "alabaster"
 suppress_warnings = ["myst.header", "config.cache"]
+html_static_path = ["_static"]
+html_css_files = ["predmodels.css"]
