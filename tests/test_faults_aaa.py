@@ -1613,3 +1613,29 @@ def test_clone_of_a_fitted_model_is_unfitted():
     for model in (_dgpis(), _mixed(), _mdc(), _pcm()):
         with pytest.raises(NotFittedError):
             clone(model).predict(_input_of(model))
+
+
+@pytest.mark.parametrize("value", [1e308, -1e308, 1e200])
+def test_mdc_forecast_that_overflows_names_x(value):
+    from sklearn_predmodels.utils._test_common import get_spec
+
+    spec = get_spec(MDCForecaster)
+    X, y = spec.make_data(0)
+    model = MDCForecaster(**spec.init_params).fit(X, y)
+    bad = np.array(X, dtype=float)
+    bad[1, 0] = value
+    with pytest.raises(ValueError, match=r"X's row\(s\) \[1\] overflows"):
+        model.predict(bad)
+    np.testing.assert_array_equal(model.predict(X[:1]), model.predict(bad[:1]))
+
+
+@pytest.mark.parametrize("value", [1e308, -1e308, 1e200])
+def test_mdc_next_curve_far_beyond_the_others_names_y(value):
+    from sklearn_predmodels.utils._test_common import get_spec
+
+    spec = get_spec(MDCForecaster)
+    X, y = spec.make_data(0)
+    bad = np.array(y, dtype=float)
+    bad.flat[1] = value
+    with pytest.raises(ValueError, match=r"^y holds values up to"):
+        MDCForecaster(**spec.init_params).fit(X, bad)

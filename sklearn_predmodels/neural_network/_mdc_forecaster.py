@@ -179,6 +179,35 @@ def _accepts_return_std(estimator):
         return False
 
 
+# curves whose values exceed the typical curve's scale by more than this have
+# squared errors (of the blend selection and the intervals) beyond double precision
+_MAX_SPREAD = 1e150
+
+
+def _check_curve_spread(Y, scales):
+    """Refuse next curves ``y`` whose values dwarf the typical curve's scale."""
+    unit = float(np.median(scales))
+    peak = float(np.max(np.abs(Y)))
+    if not unit > 0 or peak / unit > _MAX_SPREAD:
+        raise ValueError(
+            f"y holds values up to {peak:.3g}, more than {_MAX_SPREAD:g} times the "
+            f"typical curve scale {unit:.3g}: their squared errors overflow double "
+            "precision. Check y for corrupted entries or mixed units."
+        )
+
+
+def _check_finite_forecast(mean):
+    """Refuse forecasts that overflowed: X was far beyond the training curves."""
+    bad = ~np.all(np.isfinite(mean), axis=1)
+    if np.any(bad):
+        rows = np.flatnonzero(bad)
+        raise ValueError(
+            f"the forecast of X's row(s) {rows[:5].tolist()} overflows double "
+            "precision: their curves are far beyond the scale of the training "
+            "curves; give X in the units of the curves the model was fitted on."
+        )
+
+
 class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Forecast the next maximum diameter curve from the previous ones (seed Fig. 5.2).
 
@@ -609,6 +638,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
             self.scale_unit_ = float(np.median(curve_scale(blocks[:, -1])))
         scale_in, shape_in, last_shape = self._inputs(X)
         target_scale = curve_scale(Y)
+        _check_curve_spread(Y, target_scale)
         target_shape = Y / target_scale[:, None]
         if self._shape_target == "residual":
             target_shape = target_shape - last_shape
@@ -727,6 +757,7 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
         check_is_fitted(self)
         X = validate_data(self, X, reset=False)
         out = self._forecast(*self._inputs(X), return_std=return_std)
+        _check_finite_forecast(out[0] if return_std else out)
         if self._single_output:
             return (out[0][:, 0], out[1][:, 0]) if return_std else out[:, 0]
         return out
