@@ -89,3 +89,37 @@ def test_grid_search_on_a_dask_cluster_equals_serial(name, dask_client):
         dask.cv_results_["mean_test_score"], serial.cv_results_["mean_test_score"]
     )
     assert dask.best_params_ == serial.best_params_
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "PanoramaFeatures",
+        "KalmanSmoother",
+        "DGPISRegressor",
+        "MixedEffectsGrowth",
+        "MDCForecaster",
+    ],
+)
+def test_pickles_without_the_fitted_settings_load_and_predict_identically(name):
+    """Models pickled before fit froze its settings get them from the parameters."""
+    import pickle
+
+    cls = dict(all_estimators())[name]
+    spec = get_spec(cls)
+    X, y = spec.make_data(0)
+    model = cls(**spec.init_params).fit(X, y)
+    method = model.predict if hasattr(model, "predict") else model.transform
+    expected = method(X)
+    missing = set(cls._fitted_settings)
+    assert missing and missing <= set(vars(model))
+
+    class Old:  # what an earlier release pickled: the state without those attributes
+        def __reduce__(self):
+            state = {k: v for k, v in model.__getstate__().items() if k not in missing}
+            return (cls.__new__, (cls,), state)
+
+    loaded = pickle.loads(pickle.dumps(Old()))
+    assert isinstance(loaded, cls) and missing <= set(vars(loaded))
+    restored = loaded.predict if hasattr(loaded, "predict") else loaded.transform
+    np.testing.assert_array_equal(restored(X), expected)

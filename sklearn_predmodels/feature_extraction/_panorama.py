@@ -12,7 +12,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import StrOptions
 from sklearn.utils.validation import _check_feature_names_in, check_is_fitted
 
-from ..utils._fit import fit_context
+from ..utils._fit import FittedSettingsMixin, fit_context
 from ..utils._memory import check_memory
 from ..utils._optional import cv2
 from ..utils._param_checks import NumberInterval
@@ -261,7 +261,9 @@ class _Settings:
         return names
 
 
-class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
+class PanoramaFeatures(
+    FittedSettingsMixin, DocLinkMixin, TransformerMixin, BaseEstimator
+):
     """Unwrap omnidirectional images and extract global appearance features.
 
     The image front end of the seed's chapters 2 and 3: an optional inverse
@@ -408,6 +410,9 @@ class PanoramaFeatures(DocLinkMixin, TransformerMixin, BaseEstimator):
     >>> pf.get_feature_names_out()[[0, 128, 284]].tolist()
     ['fft_row_1', 'hist_1', 'sp_s1_o1_top']
     """
+
+    # a model pickled before fit stored its settings (see FittedSettingsMixin)
+    _fitted_settings = {"_settings_": lambda self: self._check_settings()}
 
     _parameter_constraints: dict = {
         "features": [tuple, list, str],

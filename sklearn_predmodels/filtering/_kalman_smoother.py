@@ -13,7 +13,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import HasMethods, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from ..utils._fit import fit_context
+from ..utils._fit import FittedSettingsMixin, fit_context
 from ..utils._memory import check_memory
 from ..utils._param_checks import NumberInterval, float_parameter
 from ..utils._progress import VerboseReporter
@@ -213,7 +213,7 @@ class _Settings:
 # --------------------------------------------------------------------------- #
 
 
-class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
+class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstimator):
     """Filter or smooth noisy positions with unicycle or bicycle kinematics.
 
     Post-processes a time-ordered sequence of noisy position observations (or
@@ -401,6 +401,9 @@ class KalmanSmoother(DocLinkMixin, RegressorMixin, BaseEstimator):
     >>> bool(rmse(model.predict(X)) < rmse(obs))
     True
     """
+
+    # a model pickled before fit stored its settings (see FittedSettingsMixin)
+    _fitted_settings = {"_settings_": lambda self: self._settings()}
 
     _parameter_constraints: dict = {
         "estimator": [HasMethods(["fit", "predict"]), None],

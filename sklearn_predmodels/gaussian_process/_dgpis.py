@@ -15,7 +15,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
 from ..filtering._linear_gaussian import em_block, em_diagonal, kalman_smooth_diagonal
-from ..utils._fit import fit_context
+from ..utils._fit import FittedSettingsMixin, fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
@@ -218,7 +218,7 @@ def _fit_block_batch(gp, axes, blocks, taus, times, prior_mean, factor, options)
     )
 
 
-class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
+class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstimator):
     """Dynamic Gaussian-process implicit surfaces for shape growth (seed chapter 4).
 
     Surface points ``(x_1..x_d, t)`` observe an implicit field ``f(x, t)``:
@@ -504,6 +504,16 @@ class DGPISRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     >>> bool(var.mean() > model.predict_field(2.0)[1].mean())
     True
     """
+
+    # a model pickled before fit stored its settings (see FittedSettingsMixin)
+    _fitted_settings = {
+        "_options": lambda self: {
+            "test_threshold": self.test_threshold,
+            "n_thresholds": int(self.n_thresholds),
+            "slice_axis": self.slice_axis,
+            "chunk_size": int(self.chunk_size),
+        }
+    }
 
     _parameter_constraints: dict = {
         "field": [StrOptions({"signed", "unsigned"})],

@@ -30,7 +30,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from ..utils._fit import fit_context
+from ..utils._fit import FittedSettingsMixin, fit_context
 from ..utils._memory import check_memory
 from ..utils._progress import log_progress
 from ..utils._repr import DocLinkMixin
@@ -534,7 +534,9 @@ def _check_bool(value, name):
 # --------------------------------------------------------------------------- #
 
 
-class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
+class MixedEffectsGrowth(
+    FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstimator
+):
     """Growth model with per-group random effects (linear mixed model).
 
     Two designs share one (RE)ML fitter and one interface:
@@ -741,6 +743,12 @@ class MixedEffectsGrowth(DocLinkMixin, RegressorMixin, BaseEstimator):
     >>> nxt.forecast_proba(history, scans, [[99.0, 3.0]], threshold=47.5).round(2)
     array([0.22])
     """
+
+    # a model pickled before fit stored its settings (see FittedSettingsMixin)
+    _fitted_settings = {
+        "_design": lambda self: self.design,
+        "_degree": lambda self: int(self.degree),
+    }
 
     _parameter_constraints: dict = {
         "design": [StrOptions({"curve", "conditional"})],

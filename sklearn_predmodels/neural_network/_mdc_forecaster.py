@@ -12,7 +12,7 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from sklearn.utils._param_validation import HasMethods, Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from ..utils._fit import fit_context
+from ..utils._fit import FittedSettingsMixin, fit_context
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
@@ -208,7 +208,7 @@ def _check_finite_forecast(mean):
         )
 
 
-class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
+class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstimator):
     """Forecast the next maximum diameter curve from the previous ones (seed Fig. 5.2).
 
     Each row of ``X`` holds ``n_lags`` consecutive curves ``[f_{t-2}, f_{t-1}, f_t]``
@@ -415,6 +415,12 @@ class MDCForecaster(DocLinkMixin, RegressorMixin, BaseEstimator):
     >>> sd.shape
     (12, 21)
     """
+
+    # a model pickled before fit stored its settings (see FittedSettingsMixin)
+    _fitted_settings = {
+        "_shape_blend": lambda self: self.shape_blend,
+        "_shape_target": lambda self: self.shape_target,
+    }
 
     _parameter_constraints: dict = {
         "shape_estimator": [HasMethods(["fit", "predict"]), None],

@@ -73,3 +73,25 @@ def fit_context(*, prefer_skip_nested_validation, deep=None):
         return wrapper
 
     return decorator
+
+
+class FittedSettingsMixin:
+    """Load models pickled before their fit stored the settings its outputs read.
+
+    An estimator whose output methods read settings frozen by ``fit`` (so that
+    ``set_params`` changes nothing until the next fit) lists them in
+    ``_fitted_settings``: a dict from the private attribute to a function of
+    the estimator that computes it from the parameters, as ``fit`` does. A
+    pickle of a fitted model that lacks one gets it from its stored
+    parameters, which are those its outputs read when it was saved.
+    """
+
+    _fitted_settings: dict = {}
+
+    def __setstate__(self, state):
+        super().__setstate__(state)
+        if "n_features_in_" not in state:
+            return
+        for attr, compute in self._fitted_settings.items():
+            if attr not in state:
+                setattr(self, attr, compute(self))
