@@ -773,9 +773,8 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
         # at least 32 rows per block: each block reads all of coef_ once
         with np.errstate(over="ignore", invalid="ignore"):
             for rows, K in _design_blocks(X, self.bases_, self.orders_, 32):
-                # as coef^T K^T: OpenBLAS runs this 2-20x faster than K @ coef for
-                # short, wide blocks (32 x 156,250 times 156,250 x 221: 0.22 s vs
-                # 0.50 s)
+                # as coef^T K^T: for short, wide blocks of K, OpenBLAS runs this
+                # product faster than K @ coef
                 out[rows] = (self.coef_.T @ K.T).T
         if not np.all(np.isfinite(out)):
             row = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
