@@ -10,12 +10,10 @@
   values given in ``float64``, up to single-precision rounding).
 """
 
-import logging
-
 import numpy as np
 import pytest
+from _state import assert_unchanged, global_state
 from sklearn.base import clone
-from threadpoolctl import threadpool_info
 
 from sklearn_predmodels.utils import all_estimators
 from sklearn_predmodels.utils._test_common import get_spec
@@ -36,39 +34,16 @@ def _outputs(estimator, X):
     }
 
 
-def _global_state():
-    package = logging.getLogger("sklearn_predmodels")
-    root = logging.getLogger()
-    return {
-        "rng": repr(np.random.get_state()),  # noqa: NPY002 (the state under test)
-        "blas": {info["filepath"]: info["num_threads"] for info in threadpool_info()},
-        "logging": (
-            root.level,
-            tuple(root.handlers),
-            package.level,
-            tuple(package.handlers),
-            package.propagate,
-            package.disabled,
-            logging.root.manager.disable,
-        ),
-    }
-
-
 @pytest.mark.parametrize("cls", CLASSES, ids=IDS)
 def test_fit_and_predict_leave_global_state_unchanged(cls):
     X, y = get_spec(cls).make_data(0)
     np.random.seed(1)  # noqa: NPY002 (the state under test)
-    before = _global_state()
+    before = global_state()
     estimator = _instance(cls).fit(X, y)
     _outputs(estimator, X)
     if "verbose" in estimator.get_params():
         clone(estimator).set_params(verbose=2).fit(X, y)
-    after = _global_state()
-    assert after["rng"] == before["rng"], "numpy's global RNG was advanced"
-    # a library loaded during the call (torch's OpenMP) is new, not changed
-    blas = {path: after["blas"][path] for path in before["blas"]}
-    assert blas == before["blas"], "thread-pool limits were not restored"
-    assert after["logging"] == before["logging"], "logging configuration changed"
+    assert_unchanged(before)
 
 
 def _changed(value, choices):

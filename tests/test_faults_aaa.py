@@ -17,7 +17,6 @@ are never modified.
 
 import copy
 import functools
-import logging
 import os
 import pickle
 import threading
@@ -26,10 +25,10 @@ from importlib.util import find_spec
 
 import numpy as np
 import pytest
+from _state import assert_unchanged, global_state
 from scipy import stats
 from sklearn.base import clone
 from sklearn.linear_model import Ridge
-from threadpoolctl import threadpool_info
 
 from sklearn_predmodels.gaussian_process import (
     DGPISRegressor,
@@ -1443,31 +1442,6 @@ def test_large_integer_ids_seen_and_unseen_in_predict():
 # --------------------------------------------------------------------------- #
 
 
-def _global_state():
-    package = logging.getLogger("sklearn_predmodels")
-    root = logging.getLogger()
-    return {
-        "rng": repr(np.random.get_state()),  # noqa: NPY002 (the state under test)
-        "blas": {i["filepath"]: i["num_threads"] for i in threadpool_info()},
-        "logging": (
-            root.level,
-            tuple(root.handlers),
-            package.level,
-            tuple(package.handlers),
-            package.propagate,
-            logging.root.manager.disable,
-        ),
-    }
-
-
-def _check_unchanged(before):
-    after = _global_state()
-    assert after["rng"] == before["rng"], "numpy's global RNG was advanced"
-    blas = {path: after["blas"][path] for path in before["blas"]}
-    assert blas == before["blas"], "thread-pool limits were not restored"
-    assert after["logging"] == before["logging"], "logging configuration changed"
-
-
 def _block_fit():
     return _fit_dgpis(covariance="block", block_size=1)
 
@@ -1476,18 +1450,18 @@ def test_block_covariance_fit_restores_blas_limits_in_threads():
     """Block fits serially, in four threads at once and under a threading backend."""
     from joblib import parallel_backend
 
-    before = _global_state()
+    before = global_state()
     _block_fit()
-    _check_unchanged(before)
+    assert_unchanged(before)
     threads = [threading.Thread(target=_block_fit) for _ in range(4)]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
-    _check_unchanged(before)
+    assert_unchanged(before)
     with parallel_backend("threading", n_jobs=2):
         _fit_dgpis(covariance="block", block_size=1, n_jobs=2)
-    _check_unchanged(before)
+    assert_unchanged(before)
 
 
 def _dgpis_calls():
@@ -1546,11 +1520,11 @@ CALLS = [
 def test_output_methods_leave_global_state_unchanged(calls, capsys):
     calls()  # models built, libraries loaded
     np.random.seed(3)  # noqa: NPY002 (the state under test)
-    before = _global_state()
+    before = global_state()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         calls()
-    _check_unchanged(before)
+    assert_unchanged(before)
     capsys.readouterr()
 
 
