@@ -13,12 +13,12 @@ scikit-learn's parameter validation lets two kinds of bad numbers through:
 """
 
 import math
-from numbers import Real
+from numbers import Integral, Real
 
 import numpy as np
 from sklearn.utils._param_validation import Interval
 
-__all__ = ["NumberInterval", "float_parameter"]
+__all__ = ["NumberInterval", "N_JOBS_CONSTRAINT", "float_parameter"]
 
 
 class NumberInterval(Interval):
@@ -39,6 +39,17 @@ class NumberInterval(Interval):
 
     def __str__(self):
         return f"{super().__str__()} (finite, not a bool)"
+
+
+#: ``_parameter_constraints`` entry of every ``n_jobs`` parameter: ``None`` (one
+#: worker unless a :func:`joblib.parallel_config` context says otherwise), a
+#: positive number of workers, or a negative one counted back from the number of
+#: CPUs as joblib does (``-1``: all of them); ``0`` and booleans are refused.
+N_JOBS_CONSTRAINT = [
+    None,
+    NumberInterval(Integral, 1, None, closed="left"),
+    NumberInterval(Integral, None, -1, closed="right"),
+]
 
 
 def _holds_bool(value):
