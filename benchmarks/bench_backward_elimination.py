@@ -30,14 +30,8 @@ from _timing import Report  # noqa: E402
 from bench_gp_field import smooth_fields  # noqa: E402
 
 
-def main():
-    quick = "--quick" in sys.argv
-    warnings.simplefilter("ignore", ConvergenceWarning)
-    report = Report(
-        "backward_elimination", "BackwardElimination: no-refit path against refits"
-    )
-    m, n_learn, n_val, res = (32, 100, 50, 25) if quick else (128, 200, 100, 50)
-    Z, S = smooth_fields(n_learn + n_val, m, random_state=0)
+def full_path(report, Z, S, m, n_learn, n_val, res):
+    """The full no-refit path against the estimated cost of the refit path."""
     Z_learn, S_learn, Z_val, S_val = Z[:n_learn], S[:n_learn], Z[n_learn:], S[n_learn:]
     gp = GPFieldLocalizer(grid_resolution=res)
     start = time.perf_counter()
@@ -84,7 +78,10 @@ def main():
         f"Kept {sel.n_features_} features; validation RMSE {sel.rmse_path_[-1]:.3f} with "
         f"all, {sel.rmse_path_[sel.n_features_]:.3f} with the kept subset."
     )
-    # small case, run for real
+
+
+def small_case(report, Z, S, n_learn, n_val, quick):
+    """A small selection run for real by sklearn's selector and both our paths."""
     k_small, k_keep = (8, 3) if quick else (12, 4)
     Zs = Z[:, :k_small]
     fold = np.r_[-np.ones(n_learn, dtype=int), np.zeros(n_val, dtype=int)]
@@ -102,7 +99,7 @@ def main():
     t_sfs = time.perf_counter() - start
     start = time.perf_counter()
     refit = BackwardElimination(
-        small_gp, n_features_to_select=k_keep, cv=split, no_refit=False
+        small_gp, n_features_to_select=k_keep, cv=split, refit=True
     ).fit(Zs, S)
     t_refit = time.perf_counter() - start
     start = time.perf_counter()
@@ -122,6 +119,18 @@ def main():
         ],
     )
     report.text(f"Same subset selected by all three: {same}.")
+
+
+def main():
+    quick = "--quick" in sys.argv
+    warnings.simplefilter("ignore", ConvergenceWarning)
+    report = Report(
+        "backward_elimination", "BackwardElimination: no-refit path against refits"
+    )
+    m, n_learn, n_val, res = (32, 100, 50, 25) if quick else (128, 200, 100, 50)
+    Z, S = smooth_fields(n_learn + n_val, m, random_state=0)
+    full_path(report, Z, S, m, n_learn, n_val, res)
+    small_case(report, Z, S, n_learn, n_val, quick)
     report.finish()
 
 

@@ -1,9 +1,9 @@
-"""DGPIS (seed ch. 4) timings: ours against pykalman, side by side.
+"""DGPIS (dissertation chapter 4) timings: ours against pykalman, side by side.
 
-1. Full pipeline, seed P1's 7 scans x 2,000 points (6 for training), 40^3
+1. Full pipeline, the dissertation's patient P1's 7 scans x 2,000 points (6 for training), 40^3
    grid, the example's settings (``max_points=600``): fit +
    ``predict_point_cloud`` (the forecast of the held-out scan), diagonal and
-   block (8^3 blocks of 5^3 sites) covariance; and the seed's unsigned
+   block (8^3 blocks of 5^3 sites) covariance; and the dissertation's unsigned
    pipeline (``field="unsigned"``, ``max_points=1000``) side by side; wall time
    and peak traced memory (numpy allocations, via tracemalloc). One BLAS
    thread (two oversubscribe a shared 2-core machine).
@@ -29,7 +29,7 @@ from sklearn_predmodels.gaussian_process import DGPISRegressor
 
 QUICK = "--quick" in sys.argv
 GRID = 20 if QUICK else 40
-TIMES = [0, 1.07, 5.76, 6.70, 7.68, 8.64, 9.10]  # seed P1
+TIMES = [0, 1.07, 5.76, 6.70, 7.68, 8.64, 9.10]  # the dissertation's patient P1
 
 
 def timed(fn):

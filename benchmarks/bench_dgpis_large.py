@@ -1,9 +1,9 @@
-"""DGPIS (seed ch. 4) on scans of 10,000 points: local scan fields against a subsample.
+"""DGPIS (dissertation chapter 4) on scans of 10,000 points: local scan fields against a subsample.
 
-A simulated patient (seed P1's 7 scan times, 10,000 points per scan; the first 6
+A simulated patient (the dissertation's patient P1's 7 scan times, 10,000 points per scan; the first 6
 for training, the 7th the truth), 40^3 grid, default settings otherwise:
 ``DGPISRegressor(max_points=10_000)``, whose per-scan fields (~20,000
-observations with the pseudo-observations of seed eq. (4.7)) are
+observations with the pseudo-observations of the dissertation's eq. (4.7)) are
 :class:`~sklearn_predmodels.gaussian_process._dgpis_local_field.LocalScanField`
 (partition of unity over exact or inducing-point cells), against
 ``max_points=600`` (exact fields on a subsample). Prints the wall time of
@@ -11,14 +11,15 @@ observations with the pseudo-observations of seed eq. (4.7)) are
 ratio, where the time goes (scan fields, grid moments, EM, the joint
 spatio-temporal GP, the level set), and the forecast's accuracy against the
 true next scan beside the last scan's (Hausdorff and mean surface distance,
-seed Appendix B). One BLAS thread; the 10,000-point fit runs twice, with
+the dissertation's Appendix B). One BLAS thread; the 10,000-point fit runs twice, with
 ``n_jobs=None`` and ``n_jobs=2`` (threads over the scans' fields), and the
 target is checked on the faster.
 
-``--patients N`` adds the first ``N`` patients of ``make_aaa_cohort`` (seed
-Table 4.1 schedules, 10,000 points per scan); ``--quick`` uses 4,000 points per
-scan and a 20^3 grid. The joint spatio-temporal GP (4.5)-(4.6) of ``fit`` step 2
-is dense; with the signed field it conditions on at most 2,000 observations.
+``--patients N`` adds the first ``N`` patients of ``make_aaa_cohort`` (the
+dissertation's Table 4.1 schedules, 10,000 points per scan); ``--quick`` uses 4,000 points per
+scan and a 20^3 grid. The joint spatio-temporal GP (4.5)-(4.6) is dense; with the
+signed field ``fit`` does not build it (``predict_gp_field`` does) and it conditions
+on at most 2,000 observations.
 
 Run: ``python benchmarks/bench_dgpis_large.py [--quick] [--patients N] [--write]``
 """
@@ -34,13 +35,13 @@ from _timing import Report
 from threadpoolctl import threadpool_limits
 
 from sklearn_predmodels.datasets import make_aaa_cohort, make_aaa_scans
-from sklearn_predmodels.gaussian_process import DGPISRegressor, _dgpis
+from sklearn_predmodels.gaussian_process import DGPISRegressor, _dgpis_path
 from sklearn_predmodels.metrics import hausdorff_distance, mean_surface_distance
 
 QUICK = "--quick" in sys.argv
 N_POINTS = 4000 if QUICK else 10_000
 GRID = 20 if QUICK else 40
-TIMES = [0, 1.07, 5.76, 6.70, 7.68, 8.64, 9.10]  # seed P1
+TIMES = [0, 1.07, 5.76, 6.70, 7.68, 8.64, 9.10]  # the dissertation's patient P1
 
 
 def _option(name, default):
@@ -54,7 +55,7 @@ N_PATIENTS = _option("--patients", 0)
 
 @contextlib.contextmanager
 def stage_timer():
-    """Wall time per fit stage, by wrapping the callables ``_dgpis`` uses."""
+    """Wall time per fit stage, by wrapping the callables ``_dgpis_path`` uses."""
     times = collections.defaultdict(float)
     saved = []
 
@@ -70,17 +71,17 @@ def stage_timer():
         saved.append((owner, name, fn))
         setattr(owner, name, timed)
 
-    wrap(_dgpis, "SpatioTemporalGP", "joint GP (step 2)")
-    wrap(_dgpis, "scan_field", "scan fields")
-    wrap(_dgpis, "signed_observations", "normals + pseudo-obs")
-    wrap(_dgpis, "fit_hyperparameters", "hyperparameters")
     for name, label in [
-        ("_scan_moments", "grid moments"),
-        ("_em_diag", "EM"),
-        ("_growth", "growth rate"),
-        ("_level_set", "level set"),
+        ("SpatioTemporalGP", "joint GP"),
+        ("scan_field", "scan fields"),
+        ("signed_observations", "normals + pseudo-obs"),
+        ("fit_hyperparameters", "hyperparameters"),
+        ("scan_moments", "grid moments"),
+        ("em_diag", "EM"),
+        ("forecast_growth", "growth rate"),
     ]:
-        wrap(DGPISRegressor, name, label)
+        wrap(_dgpis_path, name, label)
+    wrap(DGPISRegressor, "_level_set", "level set")
     try:
         yield times
     finally:
@@ -115,7 +116,7 @@ def run(data, max_points, n_jobs=None):
         n_obs=n_obs,
         kinds=kinds,
         factor=factor,
-        joint=len(model._gp.x),
+        joint=len(model._joint.y),
         msd=mean_surface_distance(pred, truth),
         hausdorff=hausdorff_distance(pred, truth),
         msd_last=mean_surface_distance(previous, truth),
@@ -171,7 +172,7 @@ def main():
                         for k in (
                             "normals + pseudo-obs",
                             "hyperparameters",
-                            "joint GP (step 2)",
+                            "joint GP",
                             "scan fields",
                             "grid moments",
                             "EM",

@@ -180,7 +180,7 @@ def large(report, quick):
     t = time.perf_counter() - start
     k = ours.optimization_samples_.size
     report.text(
-        f'Fit {m} GPs on {n} positions (default `max_optimization_samples="auto"`: '
+        f'Fit {m} GPs on {n} positions (default `subsample="auto"`: '
         f"hyperparameters on a space-filling subset of {k} positions, then one "
         f"factorisation per feature on all {n}): **{t:.1f} s** (target < 60 s at "
         "2,000 x 128: " + ("**met**" if t < 60 else "**not met**") + ")."

@@ -1,9 +1,9 @@
 """GroupLassoLocalizer (validation-selected) against MultiTaskLassoCV, same path size.
 
-Both fit the same l1/l2 problem (seed eq. (3.6)) with scikit-learn's multi-task
+Both fit the same l1/l2 problem (the dissertation's eq. (3.6)) with scikit-learn's multi-task
 coordinate descent along a 100-penalty path; ours scores one held-out split
-by position RMSE (the seed's protocol), MultiTaskLassoCV the same split by MSE.
-The seed reports 2,061.7 s (indoor) and 1,861.8 s (outdoor) of Matlab training.
+by position RMSE (the dissertation's protocol), MultiTaskLassoCV the same split by MSE.
+The dissertation reports 2,061.7 s (indoor) and 1,861.8 s (outdoor) of Matlab training.
 
 Run: ``python benchmarks/bench_group_lasso.py [--write]``
 """
@@ -71,9 +71,9 @@ def main():
     )
     report.text(
         "Best of 3. Both run scikit-learn's multi-task coordinate descent along a "
-        "100-penalty path; ours scores the held-out split by position RMSE (the seed's "
+        "100-penalty path; ours scores the held-out split by position RMSE (the dissertation's "
         "criterion), `MultiTaskLassoCV` by MSE on the standardised targets, hence slightly "
-        "different penalties. Target: within 1.5x of `MultiTaskLassoCV`. The seed reports "
+        "different penalties. Target: within 1.5x of `MultiTaskLassoCV`. The dissertation reports "
         "2,061.7 s (indoor) and 1,861.8 s (outdoor) of Matlab training."
     )
     report.finish()

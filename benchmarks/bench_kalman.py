@@ -29,8 +29,7 @@ from filterpy.monte_carlo import systematic_resample
 from sklearn_predmodels.datasets import load_victoria_park
 from sklearn_predmodels.filtering import KalmanSmoother
 from sklearn_predmodels.filtering._ekf import rts_smooth, vehicle_ekf_filter
-from sklearn_predmodels.filtering._kalman_smoother import process_covariances
-from sklearn_predmodels.filtering._motion_models import transition, transition_jacobian
+from sklearn_predmodels.filtering._motion_models import process_covariances, transition
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "localization"
 
@@ -38,6 +37,18 @@ DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "localiz
 def victoria_park():
     d = load_victoria_park(DATA / "victoria_park")
     return d.X, d.wheelbase
+
+
+def _transition_jacobian(x, controls):
+    """The anchor's Jacobian of the bicycle step at ``x`` (the dissertation's eq. (3.12))."""
+    step = controls[2] * controls[0]
+    return np.array(
+        [
+            [1.0, 0.0, -step * np.sin(x[2])],
+            [0.0, 1.0, step * np.cos(x[2])],
+            [0.0, 0.0, 1.0],
+        ]
+    )
 
 
 class _EKF(ExtendedKalmanFilter):
@@ -56,7 +67,7 @@ def filterpy_ekf(X, x0, P0, Q, R, wheelbase):
     out = np.empty((len(X), 3))
     for i in range(len(X)):
         if i > 0:
-            ekf.F = transition_jacobian(ekf.x, X[i, 2:])
+            ekf.F = _transition_jacobian(ekf.x, X[i, 2:])
             ekf.Q = Q[i]
             ekf.predict(u=X[i, 2:])
         if np.isfinite(X[i, 0]):
@@ -92,7 +103,12 @@ def filterpy_style_pf(X, x0, P0, Q, R, n_particles, n_runs, seed=0):
 
 def main():
     print(f"{platform.platform()}, {os.cpu_count()} CPUs, load {os.getloadavg()}")
-    # ---- 1. EKF + RTS on Victoria Park
+    bench_victoria_park()
+    bench_particle_filter()
+
+
+def bench_victoria_park():
+    """Part 1: EKF + RTS on Victoria Park against filterpy's EKF loop."""
     X, L = victoria_park()
     q, sigma = (0.5, 0.05), 2.0
     C = X[:, 2:]
@@ -130,7 +146,9 @@ def main():
         f"ratio filterpy/ours (EKF) {t_fp / t_ekf:.1f}x; max |diff| {err:.1e}"
     )
 
-    # ---- 2. particle filter, 800 particles x 100 runs x 400 steps
+
+def bench_particle_filter():
+    """Part 2: particle filter, 800 particles x 100 runs x 400 steps."""
     rng = np.random.default_rng(0)
     n = 400
     Cp = np.c_[np.full(n, 1.0), 0.2 * np.sin(np.arange(n) / 30), np.full(n, 0.5)]

@@ -1,17 +1,17 @@
-"""MDCForecaster's scale model: ours (log-growth ridge) against the seed's GP.
+"""MDCForecaster's scale model: ours (log-growth ridge) against the dissertation's GP.
 
 The scale model predicts the next curve's maximum ``v = max f_{t+1}`` from the
-recent maxima ``u`` and the scan intervals (seed section 5.2). Windows come from
+recent maxima ``u`` and the scan intervals (the dissertation's section 5.2). Windows come from
 the growth-and-remodeling simulator through a PCM surrogate of the maximum
 diameter, on irregular schedules drawn like the Chichester trial's
 (``make_scan_schedules``), with 0.05 cm measurement noise.
 
 1. Cost: fit + predict time and peak traced memory (``tracemalloc``, numpy's
-   allocations included) at 1k, 10k and 100k windows for ours; the seed's GP
-   (``seed_scale_estimator``) at the sizes it survives. Both in this run.
+   allocations included) at 1k, 10k and 100k windows for ours; the dissertation's GP
+   (``gp_scale_estimator``) at the sizes it survives. Both in this run.
 2. Choice by cross-validation: 5-fold GroupKFold (groups = simulated patients)
    RMSE of the next maximum for the candidates: the last maximum (persistence),
-   the seed's GP on ``u``, a GP on ``(u, intervals)``, and the ridge on the log
+   the dissertation's GP on ``u``, a GP on ``(u, intervals)``, and the ridge on the log
    growth with and without the intervals, and without its quadratic terms (on
    1,000 windows, 500 with --quick, where the GPs run).
 
@@ -38,7 +38,7 @@ from sklearn_predmodels.datasets import (
     resample_mdc_times,
     simulate_mdc_growth,
 )
-from sklearn_predmodels.neural_network._mdc_forecaster import seed_scale_estimator
+from sklearn_predmodels.neural_network import gp_scale_estimator
 from sklearn_predmodels.neural_network._mdc_scale import (
     _LogGrowthRidge,
     growth_features,
@@ -155,11 +155,13 @@ def main():
         )
     for n in gp_sizes:
         X, y, _ = data[n]
-        seconds, peak = cost(seed_scale_estimator(), X[:, :3], y)
-        rows.append(["seed GP on u", f"{n:,}", f"{seconds:.2f}", f"{peak:.1f}"])
+        seconds, peak = cost(gp_scale_estimator(), X[:, :3], y)
+        rows.append(
+            ["dissertation's GP on u", f"{n:,}", f"{seconds:.2f}", f"{peak:.1f}"]
+        )
     report.text(
         "Fit + predict of the scale model alone (inputs `[u, intervals]`, 6 columns); "
-        "peak memory traced by tracemalloc. The seed's GP is O(n^3) time and O(n^2) "
+        "peak memory traced by tracemalloc. The dissertation's GP is O(n^3) time and O(n^2) "
         "memory (its gradient holds n x n x n_hyperparameters); at 10,000 windows it "
         "was killed at 7.2 GB, so it runs here at the sizes it survives."
     )
@@ -168,7 +170,7 @@ def main():
     X, y, groups = data[CV_SIZE]
     candidates = [
         ("persistence (last maximum)", _Persistence(), slice(None)),
-        ("seed GP on u", seed_scale_estimator(), slice(0, 3)),
+        ("dissertation's GP on u", gp_scale_estimator(), slice(0, 3)),
         ("GP (ARD) on (u, intervals)", gp_with_intervals(), slice(None)),
         ("log-growth ridge without intervals", _LogGrowthRidge(3), slice(0, 3)),
         ("log-growth ridge, linear terms only", _LinearOnly(), slice(None)),

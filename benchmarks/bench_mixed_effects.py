@@ -1,9 +1,9 @@
 """MixedEffectsGrowth against statsmodels MixedLM: fit time on dietox, ratio.
 
-Also times a curve of many sites (the seed applies the model per centerline
-site): our one vectorised fit against a loop of MixedLM fits; and the
-conditional (next-scan) design on the whole Chichester trial against MixedLM
-fitted to the same consecutive-pair design.
+Also times a curve of many sites (the dissertation applies the model per
+centerline site): our one vectorised fit against a loop of MixedLM fits; and
+NextScanMixedEffects on the whole Chichester trial against MixedLM fitted to the
+same consecutive-pair design.
 
 Run: python benchmarks/bench_mixed_effects.py [--write]
 """
@@ -18,7 +18,7 @@ import statsmodels
 import statsmodels.formula.api as smf
 from _timing import Report, best_of
 
-from sklearn_predmodels import MixedEffectsGrowth
+from sklearn_predmodels.linear_model import MixedEffectsGrowth, NextScanMixedEffects
 
 
 def statsmodels_fit(frame, formula, re_formula, reml):
@@ -28,14 +28,8 @@ def statsmodels_fit(frame, formula, re_formula, reml):
         return model.fit(reml=reml)
 
 
-def main():
-    report = Report("mixed_effects", "MixedEffectsGrowth vs statsmodels `MixedLM`")
-    path = os.path.join(
-        os.path.dirname(statsmodels.__file__), "regression/tests/results/dietox.csv"
-    )
-    frame = pd.read_csv(path)
-    X = frame[["Pig", "Time"]].to_numpy(float)
-    y = frame["Weight"].to_numpy(float)
+def dietox_rows(frame, X, y):
+    """Rows of the table for the dietox fits: ours against MixedLM."""
     cases = [
         (
             "ML, int+slope, quad",
@@ -56,19 +50,12 @@ def main():
             None,
         ),
         (
-            "ML, seed t+t^2 effects",
+            "ML, dissertation's t+t^2 effects",
             dict(random_effects="slope+quadratic"),
             "Weight ~ Time + I(Time**2)",
             "0 + Time + I(Time**2)",
         ),
     ]
-    report.text(
-        f"Fit time on statsmodels' dietox data ({len(y)} rows, "
-        f"{len(np.unique(X[:, 0]))} pigs); best of 5 (ours) and of 3 (MixedLM) fits; "
-        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')} (on a loaded "
-        "machine, BLAS threads contending for the cores slow our many small "
-        "per-group solves far more than MixedLM; run with OMP_NUM_THREADS=1 there)."
-    )
     rows = []
     for name, params, formula, re_formula in cases:
         ours, _ = best_of(lambda p=params: MixedEffectsGrowth(**p).fit(X, y), repeat=5)
@@ -91,8 +78,11 @@ def main():
                 f"{abs(llf_ours - llf_ref):.1e}",
             ]
         )
+    return rows
 
-    # many sites: one vectorised fit against a MixedLM loop (a row of the table)
+
+def many_sites_row(frame, X, y):
+    """One vectorised fit of 221 sites against a loop of MixedLM fits."""
     rng = np.random.default_rng(0)
     n_sites = 221
     Y = y[:, None] * rng.uniform(0.5, 1.5, n_sites) + rng.normal(size=(len(y), n_sites))
@@ -103,17 +93,34 @@ def main():
         site = frame.assign(Weight=Y[:, j])
         statsmodels_fit(site, "Weight ~ Time + I(Time**2)", "~Time", False)
     per_site = (time.perf_counter() - start) / n_loop
-    rows.append(
-        [
-            f"{n_sites} curve sites, ML, int+slope, quad",
-            f"{1e3 * ours:.0f} (one vectorised fit)",
-            f"{1e3 * per_site * n_sites:.0f} ({1e3 * per_site:.0f} per site, "
-            f"timed on {n_loop})",
-            f"{per_site * n_sites / ours:.0f}",
-            "",
-        ]
+    return [
+        f"{n_sites} curve sites, ML, int+slope, quad",
+        f"{1e3 * ours:.0f} (one vectorised fit)",
+        f"{1e3 * per_site * n_sites:.0f} ({1e3 * per_site:.0f} per site, "
+        f"timed on {n_loop})",
+        f"{per_site * n_sites / ours:.0f}",
+        "",
+    ]
+
+
+def main():
+    report = Report("mixed_effects", "MixedEffectsGrowth vs statsmodels `MixedLM`")
+    path = os.path.join(
+        os.path.dirname(statsmodels.__file__), "regression/tests/results/dietox.csv"
     )
-    rows.append(chichester_conditional())
+    frame = pd.read_csv(path)
+    X = frame[["Pig", "Time"]].to_numpy(float)
+    y = frame["Weight"].to_numpy(float)
+    report.text(
+        f"Fit time on statsmodels' dietox data ({len(y)} rows, "
+        f"{len(np.unique(X[:, 0]))} pigs); best of 5 (ours) and of 3 (MixedLM) fits; "
+        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')} (on a loaded "
+        "machine, BLAS threads contending for the cores slow our many small "
+        "per-group solves far more than MixedLM; run with OMP_NUM_THREADS=1 there)."
+    )
+    rows = dietox_rows(frame, X, y)
+    rows.append(many_sites_row(frame, X, y))
+    rows.append(chichester_next_scan())
     report.table(
         ["model", "ours [ms]", "MixedLM [ms]", "MixedLM / ours", "abs. diff. log L"],
         rows,
@@ -121,7 +128,7 @@ def main():
     report.text(
         "The profiled deviance needs only per-group moment sums, computed once, and has "
         "an analytic gradient; the sites are optimised together in one L-BFGS-B "
-        "problem. The conditional design (Chichester whole trial, artificial first "
+        "problem. NextScanMixedEffects (Chichester whole trial, artificial first "
         "rows removed) is compared with MixedLM fitted to the same consecutive-pair "
         "design (`inc ~ x + dt + dt:x + dt:I(x**2) + delta`, random slope on `dt`); "
         "its random-slope variance is on the boundary (ML estimate 0), where "
@@ -131,8 +138,8 @@ def main():
     report.finish()
 
 
-def chichester_conditional():
-    """design='conditional' on the whole trial against MixedLM on the pair design."""
+def chichester_next_scan():
+    """NextScanMixedEffects on the whole trial against MixedLM on the pair design."""
     from pathlib import Path
 
     from sklearn_predmodels.datasets import load_aneurysm_screening
@@ -141,14 +148,12 @@ def chichester_conditional():
         Path(__file__).resolve().parents[2] / "shared" / "data" / "aaa" / "msm_aneur"
     )
     if not folder.is_dir():
-        return ["conditional design: Chichester data not found", "", "", "", ""]
+        return ["NextScanMixedEffects: Chichester data not found", "", "", "", ""]
     full = load_aneurysm_screening(folder).full
     keep = ~full.artificial
     X = np.column_stack([full.patient[keep], full.age[keep]]).astype(float)
     y = full.target[keep]
-    ours, model = best_of(
-        lambda: MixedEffectsGrowth(design="conditional").fit(X, y), repeat=5
-    )
+    ours, model = best_of(lambda: NextScanMixedEffects().fit(X, y), repeat=5)
     frame = pd.DataFrame({"g": X[:, 0], "t": X[:, 1], "y": y})
     frame["last"] = frame.groupby("g")["y"].shift(1)
     frame["prev"] = frame.groupby("g")["y"].shift(2)
@@ -170,7 +175,7 @@ def chichester_conditional():
 
     anchor, ref = best_of(anchor_fit, repeat=3)
     return [
-        f"design='conditional', Chichester ({len(pairs)} pairs, "
+        f"NextScanMixedEffects, Chichester ({len(pairs)} pairs, "
         f"{pairs['g'].nunique()} men)",
         f"{1e3 * ours:.1f}",
         f"{1e3 * anchor:.1f}",

@@ -1,6 +1,6 @@
 """PCMSurrogate against chaospy's fit_quadrature: same predictions, time ratio.
 
-Order 8 in 3 inputs (the seed's 512 collocation runs), 221 outputs (one
+Order 8 in 3 inputs (the dissertation's 512 collocation runs), 221 outputs (one
 maximum-diameter curve per run). Both build the tensor-product orthonormal basis
 and the Gauss design; chaospy projects by quadrature (``fit_quadrature``), we
 solve (5.11) axis by axis. At the Gauss design the two are the same expansion,
@@ -175,13 +175,19 @@ def _old_lstsq(X, Y, pcm):
 
 
 def scale():
-    import chaospy
-
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores,"
         f" load {os.getloadavg()[0]:.2f}"
     )
     rng = np.random.default_rng(0)
+    _least_squares_table(rng)
+    _memory_table(rng)
+
+
+def _least_squares_table(rng):
+    """Time the least-squares fit against gelsd and chaospy at 5 and 8 inputs."""
+    import chaospy
+
     print("least squares (uniform inputs on [-1, 1], 2 samples per term, 2 outputs);")
     print("gelsd: the previous solver alone, on the bases of our fit")
     print(
@@ -213,6 +219,43 @@ def scale():
         )
         print(f"       load {os.getloadavg()[0]:.2f}")
 
+
+def _previous_pcm(rev):
+    """``PCMSurrogate`` of commit ``rev`` (read with ``git show``)."""
+    import importlib.util
+    import pathlib
+    import subprocess
+
+    source = subprocess.run(
+        [
+            "git",
+            "show",
+            f"{rev}:sklearn_predmodels/surrogate/_pcm.py",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    path = (
+        pathlib.Path(__file__).resolve().parents[1]
+        / "sklearn_predmodels"
+        / "surrogate"
+        / "_pcm_old.py"
+    )
+    path.write_text(source)
+    try:
+        spec = importlib.util.spec_from_file_location(
+            "sklearn_predmodels.surrogate._pcm_old", path
+        )
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        path.unlink()
+    return module.PCMSurrogate
+
+
+def _memory_table(rng):
+    """Peak memory of a collocation fit and a predict with 16,384 terms."""
     print(
         "memory: 4^7 = 16,384 terms x 221 outputs (Y: 29 MB), collocation fit, predict 5,000 rows"
     )
@@ -224,36 +267,9 @@ def scale():
     Xt = rng.uniform(-1, 1, (5000, 7))
     models = [("ours", PCMSurrogate)]
     if "--old" in sys.argv:
-        import importlib.util
-        import pathlib
-        import subprocess
-
-        source = subprocess.run(
-            [
-                "git",
-                "show",
-                f"{sys.argv[sys.argv.index('--old') + 1]}:sklearn_predmodels/surrogate/_pcm.py",
-            ],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
-        path = (
-            pathlib.Path(__file__).resolve().parents[1]
-            / "sklearn_predmodels"
-            / "surrogate"
-            / "_pcm_old.py"
+        models.append(
+            ("previous", _previous_pcm(sys.argv[sys.argv.index("--old") + 1]))
         )
-        path.write_text(source)
-        try:
-            spec = importlib.util.spec_from_file_location(
-                "sklearn_predmodels.surrogate._pcm_old", path
-            )
-            module = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(module)
-        finally:
-            path.unlink()
-        models.append(("previous", module.PCMSurrogate))
     for name, cls in models:
         model = cls(dists, order=4)
         t_fit, m_fit, _ = _peak(model.fit, X, Y)

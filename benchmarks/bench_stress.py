@@ -106,7 +106,7 @@ def _cases():
 
     def dbn(n):
         X, y = make_curve_windows(0, n, n_sites=20)
-        return sp.DBNRegressor(random_state=0, n_threads=1), X, y, "predict"
+        return sp.DBNRegressor(random_state=0, n_jobs=1), X, y, "predict"
 
     def mdc(n):
         X, y = make_curve_windows(0, n, n_sites=20)

@@ -1,6 +1,6 @@
 """Regenerate docs/api.rst from the public namespaces (run after adding a public name).
 
-``tests/test_docs.py`` fails when api.rst misses a public name.
+``tests/project/test_docs.py`` fails when api.rst misses a public name.
 """
 
 import pkgutil

@@ -1,18 +1,18 @@
 """Chapter 2: GP feature maps, maximum-likelihood localization and backward elimination.
 =====================================================================================
 
-Reproduces the experiment of seed section 2.4 (Tables 2.1-2.3, Figs. 2.5 and 2.7)
+Reproduces the experiment of the dissertation's section 2.4 (Tables 2.1-2.3, Figs. 2.5 and 2.7)
 on simulated omnidirectional images from
 :func:`sklearn_predmodels.datasets.make_panoramic_world`:
 
-* Case 1: a regular lattice of sites in a 7 x 2.7 m room (the seed's 207 indoor
+* Case 1: a regular lattice of sites in a 7 x 2.7 m room (the dissertation's 207 indoor
   sites), with exact and with noisy (0.3048 m) recorded positions;
 * Case 2: a driven route (the outdoor vehicle), with the camera turning with the
   heading ("unfixed") or kept at a constant yaw ("fixed"), and the unfixed route
   again with noisy (0.3048 m) recorded positions.
 
 For every feature family (FFT, histogram, steerable pyramid) the images are
-whitened (seed eq. (2.1)), one GP per whitened feature is learned on the 50 %
+whitened (the dissertation's eq. (2.1)), one GP per whitened feature is learned on the 50 %
 learning set (Algorithm 1), features are eliminated backwards on the 25 %
 validation set (2.12)-(2.14), and the test set (25 %) is localized by (2.11)
 (Algorithm 2). The bag-of-words baseline of section 2.4.3 (visual-word
@@ -23,6 +23,7 @@ error (2.15)) is run on the same splits.
 import os
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from sklearn.model_selection import train_test_split
@@ -57,7 +58,7 @@ ROUTE_ROOM = (12.0, 8.0)
 
 
 def split_indices(n, random_state):
-    """50 % learning, 25 % validation, 25 % test (seed section 2.4.1)."""
+    """50 % learning, 25 % validation, 25 % test (dissertation section 2.4.1)."""
     idx = np.arange(n)
     learn, rest = train_test_split(idx, train_size=0.5, random_state=random_state)
     val, test = train_test_split(rest, train_size=0.5, random_state=random_state)
@@ -105,7 +106,7 @@ def gp_case(world, family, options, splits, label):
 
 
 def bow_case(world, splits, radius, random_state=0):
-    """The bag-of-words baseline of seed section 2.4.3, error (2.15)."""
+    """The bag-of-words baseline of the dissertation's section 2.4.3, error (2.15)."""
     learn, val, test = splits
     train = np.concatenate([learn, val])  # every non-test image
     S = world.positions
@@ -119,7 +120,9 @@ def bow_case(world, splits, radius, random_state=0):
             outer_radius=world.outer_radius,
             random_state=random_state,
         )
-        H = bow.fit_transform(world.images)  # the seed clusters the whole data set
+        H = bow.fit_transform(
+            world.images
+        )  # the dissertation clusters the whole data set
         # relabel: a non-test image takes the label of the nearest test point
         # within `radius`; the others are dropped (Fig. 2.6)
         dist = np.linalg.norm(S[train][:, None, :] - S[test][None, :, :], axis=2)
@@ -152,11 +155,18 @@ def print_table(title, rows):
     print("(RMSE and e_max in metres against the true positions; BIC x 1e3)")
 
 
-def main():
-    start = time.perf_counter()
-    FIGURE_DIR.mkdir(parents=True, exist_ok=True)
-    rows1, rows2, table3 = [], [], {}
-    # ---------------------------------------------------------------- Case 1
+class RouteResults(NamedTuple):
+    """Case 2: Table 2.2's rows, Table 2.3's entries and the data of the figures."""
+
+    rows: list
+    table3: dict
+    route_figure: tuple
+    maps_figure: tuple
+
+
+def case1():
+    """Table 2.1's rows: the lattice, exact and noisy positions."""
+    rows1 = []
     for noisy in (False, True):
         world = make_panoramic_world(
             "grid",
@@ -170,10 +180,14 @@ def main():
             label = family + (" (noisy)" if noisy else "")
             row, *_ = gp_case(world, family, options, splits, label)
             rows1.append(row)
-    print_table("Table 2.1: Case 1 (lattice, 7 x 2.7 m)", rows1)
-    # ---------------------------------------------------------------- Case 2
+    return rows1
+
+
+def case2():
+    """Table 2.2's rows and Table 2.3's entries: the route, two yaw settings."""
+    rows2, table3 = [], {}
     route_figure = maps_figure = None
-    # the seed's two yaw settings, plus the route with
+    # the dissertation's two yaw settings, plus the route with
     # noisy recorded positions (0.3048 m, as in Case 1)
     for yaw, noisy in (("heading", False), ("fixed", False), ("heading", True)):
         world = make_panoramic_world(
@@ -189,7 +203,7 @@ def main():
         fixed = yaw == "fixed"
         for family in ROUTE_FAMILIES:
             if fixed and family == "hist":
-                continue  # the histogram ignores the yaw (the seed skips it too)
+                continue  # the histogram ignores the yaw (the dissertation skips it too)
             label = (
                 family + (" (fixed)" if fixed else "") + (" (noisy)" if noisy else "")
             )
@@ -208,10 +222,11 @@ def main():
             table3[("bow", fixed)] = bow_case(
                 world, splits, radius=0.1 * max(ROUTE_ROOM)
             )
-    print_table(
-        f"Table 2.2: Case 2 (route, {ROUTE_ROOM[0]:g} x {ROUTE_ROOM[1]:g} m)", rows2
-    )
-    # ----------------------------------------------------------- Table 2.3
+    return RouteResults(rows2, table3, route_figure, maps_figure)
+
+
+def print_table3(table3):
+    """Table 2.3: the GP with the selected features against the bag of words."""
     print("\nTable 2.3: GP (selected features) vs bag of words, test RMSE [m]")
     print(
         f"{'features':<10}{'opt unfixed':>12}{'opt fixed':>10}{'GP unfixed':>12}{'GP fixed':>10}"
@@ -228,7 +243,10 @@ def main():
             f"BoW ({'fixed' if fixed else 'unfixed'}): RMSE {rmse:.3f} m, "
             f"{n_words} words, classification rate {acc:.0%}"
         )
-    # ----------------------------------------------------------- the claims
+
+
+def print_claims(rows1, rows2, table3):
+    """Whether the dissertation's claims hold on the simulated data."""
     rows = rows1 + rows2
     kept = sum(r["be_V"] <= r["all_V"] + 1e-12 for r in rows)
     kept_test = sum(r["be_T"] <= 1.1 * r["all_T"] for r in rows)
@@ -236,29 +254,29 @@ def main():
     bic_better = sum(r["bic_opt"] < r["bic_all"] for r in rows)
     gp_best = min(table3[(f, False)]["be_T"] for f in ROUTE_FAMILIES)
     bow_rmse = table3[("bow", False)][1]
-    print("\nDo the seed's claims hold on these data?")
+    print("\nDo the dissertation's claims hold on these data?")
     print(
         f"- selection keeps or lowers the validation RMSE: {kept}/{len(rows)} cases "
         f"(by construction of (2.14)), compression {min(compressed):.1f}x-"
-        f"{max(compressed):.1f}x (seed: 1.2x-17x)"
+        f"{max(compressed):.1f}x (dissertation: 1.2x-17x)"
     )
     print(f"- test RMSE within 10 % of all features or better: {kept_test}/{len(rows)}")
-    print(f"- BIC lower after selection: {bic_better}/{len(rows)} (seed: all)")
+    print(f"- BIC lower after selection: {bic_better}/{len(rows)} (dissertation: all)")
     print(
         f"- GP beats BoW (Case 2, unfixed): {gp_best:.3f} m vs {bow_rmse:.3f} m -> "
         f"{'holds' if gp_best < bow_rmse else 'does not hold'}"
     )
-    # the seed: "For Case 1, the SP shows the lowest localization RMSE ... For
+    # the dissertation: "For Case 1, the SP shows the lowest localization RMSE ... For
     # Case 2, the histogram" (selected features, exact positions, unfixed yaw)
-    for case, case_rows, seed_best in (
+    for case, case_rows, reported_best in (
         ("Case 1", rows1, "sp"),
         ("Case 2", rows2, "hist"),
     ):
         plain = {r["case"]: r["be_T"] for r in case_rows if r["case"] in FAMILIES}
         best = min(plain, key=plain.get)
         print(
-            f"- lowest test RMSE in {case}: {best} ({plain[best]:.3f} m; seed: "
-            f"{seed_best}) -> {'holds' if best == seed_best else 'does not hold'}"
+            f"- lowest test RMSE in {case}: {best} ({plain[best]:.3f} m; dissertation: "
+            f"{reported_best}) -> {'holds' if best == reported_best else 'does not hold'}"
         )
     for case, case_rows in (("Case 1", rows1), ("Case 2", rows2)):
         noisy_rmse = np.mean([r["be_T"] for r in case_rows if "noisy" in r["case"]])
@@ -273,7 +291,10 @@ def main():
             f"- noisy positions degrade {case}: {exact_rmse:.3f} m -> {noisy_rmse:.3f} m "
             f"({'holds' if noisy_rmse > exact_rmse else 'does not hold'})"
         )
-    # -------------------------------------------------------------- figures
+
+
+def save_figures(maps_figure, route_figure):
+    """Figs. 2.5 and 2.7 and the elimination path, saved under FIGURE_DIR."""
     try:
         import matplotlib.pyplot as plt
     except ImportError:  # pragma: no cover
@@ -283,7 +304,7 @@ def main():
         fig, axes = plt.subplots(3, 2, figsize=(9, 10), layout="constrained")
         for j in range(min(3, full.n_features_in_)):
             GPFieldDisplay.from_estimator(
-                full, feature=j, resolution=GRID_RES, ax=axes[j]
+                full, feature=j, grid_resolution=GRID_RES, ax=axes[j]
             )
         fig.suptitle(
             "Fig. 2.5: GP mean and std of the first three whitened features (Case 2)"
@@ -304,6 +325,23 @@ def main():
         fig.savefig(FIGURE_DIR / "ch2_fig2_7_path.png", dpi=80)
         plt.close("all")
         print(f"\nfigures saved to {FIGURE_DIR}")
+
+
+def main():
+    start = time.perf_counter()
+    FIGURE_DIR.mkdir(parents=True, exist_ok=True)
+    # ---------------------------------------------------------------- Case 1
+    rows1 = case1()
+    print_table("Table 2.1: Case 1 (lattice, 7 x 2.7 m)", rows1)
+    # ---------------------------------------------------------------- Case 2
+    route = case2()
+    print_table(
+        f"Table 2.2: Case 2 (route, {ROUTE_ROOM[0]:g} x {ROUTE_ROOM[1]:g} m)",
+        route.rows,
+    )
+    print_table3(route.table3)
+    print_claims(rows1, route.rows, route.table3)
+    save_figures(route.maps_figure, route.route_figure)
     print(f"total time {time.perf_counter() - start:.1f} s")
 
 

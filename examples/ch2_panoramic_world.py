@@ -1,7 +1,7 @@
-"""Omnidirectional images and their global features (seed secs. 2.1, 2.4.1, 3.1).
+"""Omnidirectional images and their global features (dissertation secs. 2.1, 2.4.1, 3.1).
 ==============================================================================
 
-The seed unwraps donut-shaped omnidirectional images into panoramas (its Fig.
+The dissertation unwraps donut-shaped omnidirectional images into panoramas (its Fig.
 2.1 (a) -> (b)) and describes each by FFT magnitudes (128), a grey-level
 histogram (156) and steerable-pyramid responses (72). It claims that
 
@@ -12,7 +12,7 @@ histogram (156) and steerable-pyramid responses (72). It claims that
 
 This script:
 
-1. renders the seed's Case 1 with :func:`~sklearn_predmodels.datasets.make_panoramic_world` (207 positions,
+1. renders the dissertation's Case 1 with :func:`~sklearn_predmodels.datasets.make_panoramic_world` (207 positions,
    480 x 480 donuts) and shows a donut, its panorama and the three feature
    families (Fig. ``ch2_panoramic_world.png``);
 2. extracts the features with :class:`~sklearn_predmodels.feature_extraction.PanoramaFeatures` and checks the yaw
@@ -44,11 +44,11 @@ from sklearn_predmodels.datasets import make_panoramic_world
 from sklearn_predmodels.feature_extraction import (
     PanoramaFeatures,
     estimate_mirror_geometry,
+    read_ocam_calib,
     steerable_pyramid,
     unwrap_panorama,
     wrap_panorama,
 )
-from sklearn_predmodels.feature_extraction._unwrap import read_ocam_calib
 
 QUICK = os.environ.get("SKLEARN_PREDMODELS_QUICK") == "1"
 FIGURES = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
@@ -117,7 +117,7 @@ def yaw_invariance(world):
     scale = np.abs(base).max()
     print(
         f"FFT yaw invariance: max |change| {worst:.1e} (features up to {scale:.2f}) "
-        f"-> seed claim holds: {worst < 1e-9}"
+        f"-> dissertation's claim holds: {worst < 1e-9}"
     )
     return worst
 
@@ -162,7 +162,7 @@ def smoothness_and_localisation(world, feats, names):
     print(f"  (predicting the mean position: RMSE {np.sqrt(np.mean(chance**2)):.3f})")
     best = min(FAMILIES, key=rmse.get)
     print(
-        f"best single family: {best}; seed Table 2.1 (Case 1) found SP best -> "
+        f"best single family: {best}; dissertation Table 2.1 (Case 1) found SP best -> "
         f"{'holds' if best == 'sp' else 'does not hold here'}"
     )
     return results, rmse

@@ -1,20 +1,20 @@
-"""Chapter 3: group lasso localization filtered by vehicle kinematics (seed Table 3.1).
-====================================================================================
+"""Chapter 3: group lasso localization filtered by vehicle kinematics (Table 3.1).
+===============================================================================
 
-Reproduces the seed's experiment on simulated omnidirectional images
-(``make_panoramic_world``), with the seed's protocol:
+Reproduces the dissertation's experiment on simulated omnidirectional images
+(``make_panoramic_world``), with the dissertation's protocol:
 
 * indoor: a unicycle robot on one route; the rows are split at random into
   50 % training, 25 % validation and 25 % test; the filters run over the whole
-  route with observations only at the test rows (missing elsewhere, seed 3.5.1);
-  FFT + histogram features (60 in all, as in the seed);
+  route with observations only at the test rows (missing elsewhere, dissertation section 3.5.1);
+  FFT + histogram features (60 in all, as in the dissertation);
 * outdoor: a car (bicycle model) in a larger area; the first half of the route
   trains (50-50 training/validation), the second half is the separate test path;
-  FFT + histogram + steerable-pyramid features (200 in all, as in the seed).
+  FFT + histogram + steerable-pyramid features (200 in all, as in the dissertation).
 
 Methods: open loop (dead reckoning from the true start), group lasso, group
-lasso + EKF, + RTS (beyond the seed) and + PF (800 particles, Monte Carlo runs,
-"(mean, std)"). Prints Table 3.1 and whether the seed's ordering holds, and
+lasso + EKF, + RTS (beyond the dissertation) and + PF (800 particles, Monte Carlo runs,
+"(mean, std)"). Prints Table 3.1 and whether the dissertation's ordering holds, and
 draws Figures 3.3, 3.4, 3.5/3.8 and 3.10.
 """
 
@@ -87,17 +87,7 @@ def run_methods(F_fit, C_fit, y_fit, F_test, C_test, y_test, scored, start, mode
     q, s = ekf.process_noise_, ekf.observation_noise_
     rows = {}
 
-    ol = KalmanSmoother(
-        method="open_loop", process_noise=q, observation_noise=s, **common
-    )
-    ol.fit(np.c_[np.full((len(C_test), 2), np.nan), C_test])
-    t0 = time.perf_counter()
-    ol_pred = ol.predict(np.c_[np.full((len(C_test), 2), np.nan), C_test])
-    rows["Open-loop"] = (
-        rmse(ol_pred[scored], y_test[scored]),
-        None,
-        time.perf_counter() - t0,
-    )
+    ol_pred, rows["Open-loop"] = _open_loop(C_test, y_test, scored, q, s, common)
 
     t0 = time.perf_counter()
     gl_pred = gl.predict(F_test[scored])
@@ -118,6 +108,38 @@ def run_methods(F_fit, C_fit, y_fit, F_test, C_test, y_test, scored, start, mode
     obs[scored] = gl_pred
     X_obs = np.c_[obs, C_test]
     noises = dict(process_noise=q, observation_noise=s)
+    filtered = _standalone_filters(X_obs, y_test, scored, gl_time, noises, common)
+    rows.update(filtered["rows"])
+
+    out.update(
+        rows=rows,
+        train_time=train_time,
+        pred={"ol": ol_pred, "gl": gl_pred, "ekf": ekf_pred, "rts": filtered["rts"]},
+        best_run=filtered["best_run"],
+        pf_model=filtered["pf_model"],
+        X_test=X_test,
+        X_obs=X_obs,
+        sigma_e=s,
+        q=q,
+    )
+    return out
+
+
+def _open_loop(C_test, y_test, scored, q, s, common):
+    """Dead reckoning over the test sequence: its positions and Table 3.1 row."""
+    ol = KalmanSmoother(
+        method="open_loop", process_noise=q, observation_noise=s, **common
+    )
+    ol.fit(np.c_[np.full((len(C_test), 2), np.nan), C_test])
+    t0 = time.perf_counter()
+    ol_pred = ol.predict(np.c_[np.full((len(C_test), 2), np.nan), C_test])
+    row = (rmse(ol_pred[scored], y_test[scored]), None, time.perf_counter() - t0)
+    return ol_pred, row
+
+
+def _standalone_filters(X_obs, y_test, scored, gl_time, noises, common):
+    """RTS and particle-filter rows on the localizer's positions ``X_obs``."""
+    rows = {}
     rts = KalmanSmoother(method="rts", **noises, **common).fit(X_obs)
     t0 = time.perf_counter()
     rts_pred = rts.predict(X_obs)
@@ -135,19 +157,12 @@ def run_methods(F_fit, C_fit, y_fit, F_test, C_test, y_test, scored, start, mode
     pf_time = gl_time + (time.perf_counter() - t0) / N_RUNS
     run_rmse = np.array([rmse(r[scored], y_test[scored]) for r in runs])
     rows["Group LASSO+PF (MC)"] = (run_rmse.mean(), run_rmse.std(), pf_time)
-
-    out.update(
-        rows=rows,
-        train_time=train_time,
-        pred={"ol": ol_pred, "gl": gl_pred, "ekf": ekf_pred, "rts": rts_pred},
-        best_run=runs[int(np.argmin(run_rmse))],
-        pf_model=pf,
-        X_test=X_test,
-        X_obs=X_obs,
-        sigma_e=s,
-        q=q,
-    )
-    return out
+    return {
+        "rows": rows,
+        "rts": rts_pred,
+        "best_run": runs[int(np.argmin(run_rmse))],
+        "pf_model": pf,
+    }
 
 
 def print_table(name, res, n_features):
@@ -176,10 +191,12 @@ def ordering(res, outdoor):
         claims["group lasso below open loop"] = r["Group LASSO"] < r["Open-loop"]
     reduction = 100 * (1 - r["Group LASSO+EKF"] / r["Open-loop"])
     for claim, holds in claims.items():
-        print(f"  seed claim '{claim}': {'holds' if holds else 'does NOT hold'}")
+        print(
+            f"  dissertation claim '{claim}': {'holds' if holds else 'does NOT hold'}"
+        )
     print(
         f"  GL+EKF reduces the open-loop RMSE by {reduction:.1f}% "
-        f"(seed: {'30.6' if outdoor else '55'}%)"
+        f"(dissertation: {'30.6' if outdoor else '55'}%)"
     )
     return claims
 
@@ -338,13 +355,13 @@ def main():
     claims_out = ordering(out, outdoor=True)
     figures(ind, out)
     print(
-        "\nseed Table 3.1 for reference: indoor OL 0.7039, GL 0.4993, +EKF 0.3158, "
+        "\ndissertation Table 3.1 for reference: indoor OL 0.7039, GL 0.4993, +EKF 0.3158, "
         "+PF (0.39, 0.01), 27/60 features; outdoor OL 7.32, GL 22.13, +EKF 5.08, "
         "+PF (11.87, 2.93), 49/200 features; training 2061.7 s and 1861.8 s (Matlab)"
     )
     held = sum(claims_in.values()) + sum(claims_out.values())
     print(
-        f"{held}/{len(claims_in) + len(claims_out)} of the seed's ordering claims hold; "
+        f"{held}/{len(claims_in) + len(claims_out)} of the dissertation's ordering claims hold; "
         f"figures in {FIGURES}; total {time.perf_counter() - t0:.1f} s"
     )
 

@@ -1,7 +1,7 @@
-"""Chapter 4: forecasting the 3-D shape of a growing AAA with DGPIS (seed Table 4.2).
-==================================================================================
+"""Chapter 4: forecasting the 3-D shape of a growing AAA with DGPIS (dissertation Table 4.2).
+===========================================================================================
 
-A simulated 7-patient cohort with the seed's scan times (Table 4.1): a
+A simulated 7-patient cohort with the dissertation's scan times (Table 4.1): a
 parametric infrarenal aorta (trunk, fusiform bulge, iliac bifurcation, capped)
 whose maximal diameter grows as the MASS model with patient random effects.
 For each patient the last scan is held out and forecast from the previous
@@ -36,7 +36,7 @@ from threadpoolctl import threadpool_limits
 
 from sklearn_predmodels.datasets import make_aaa_cohort
 from sklearn_predmodels.datasets._aaa_scans import (
-    SEED_SCAN_TIMES,
+    PATIENT_SCAN_TIMES,
     fast_growth_scales,
 )
 from sklearn_predmodels.gaussian_process import (
@@ -53,14 +53,14 @@ threadpool_limits(limits=1, user_api="blas")
 if QUICK:
     # two patients at the full number of points on a 24^3 grid (about a minute)
     pids = ("P5", "P7")
-    settings = dict(grid_shape=24, n_subsample=300, max_points=400, max_iter=10)
+    settings = dict(grid_shape=24, subsample=300, max_points=400, max_iter=10)
     floor_points = 1000
     n_points, n_draws = 2000, 20
 else:
-    pids = tuple(SEED_SCAN_TIMES)
-    settings = dict(grid_shape=40, n_subsample=400, max_points=600, max_iter=20)
+    pids = tuple(PATIENT_SCAN_TIMES)
+    settings = dict(grid_shape=40, subsample=400, max_points=600, max_iter=20)
     # the floor at the default max_points: with 600 of 2,000 points a flat
-    # cap holds about 12 and its level set domes 5 mm beyond it (P1)
+    # cap holds too few points and its level set domes beyond it (user guide)
     floor_points = 1000
     n_points, n_draws = 2000, 100
 
@@ -206,7 +206,7 @@ def hyperparameter_table(rows):
         )
 
 
-schedule = {pid: SEED_SCAN_TIMES[pid] for pid in pids}
+schedule = {pid: PATIENT_SCAN_TIMES[pid] for pid in pids}
 sampling_floor(make_aaa_cohort(schedule, n_points=n_points, random_state=0))
 real_rows, fitted = run_cohort("MASS", schedule, 1.0)
 dg, ls, _ = summary("MASS", real_rows)
@@ -239,9 +239,9 @@ pid0 = real_rows[0]["pid"]
 model, data = fitted[pid0]
 t_last = model.scan_times_[-1]
 for h in (0.5, 1.0, 2.0):
-    v_dyn = model.predict_field(t_last + h)[1].mean()
+    v_dyn = np.mean(model.predict_field(t_last + h, return_std=True)[1] ** 2)
     print(f"{pid0}: horizon {h:.1f} y: mean variance DGPIS {v_dyn:.4f}")
-v_gp = model.predict_gp_field(t_last + 2.0)[1].mean()
+v_gp = np.mean(model.predict_gp_field(t_last + 2.0, return_std=True)[1] ** 2)
 print(f"{pid0}: horizon 2.0 y: mean variance of the GP alone {v_gp:.4f} (bounded)")
 
 try:

@@ -1,7 +1,8 @@
-"""Forecasting maximum diameter curves with a deep belief network (seed chapter 5).
-================================================================================
+"""Forecasting maximum diameter curves with a deep belief network (chapter 5).
+==========================================================================
 
-Reproduces, on a simulated six-patient cohort, the experiment of seed section 5.5:
+Reproduces, on a simulated six-patient cohort, the experiment of section 5.5 of
+the dissertation:
 
 1. a growth-and-remodeling simulator (``simulate_mdc_growth``) run at the
    collocation points of a probabilistic collocation surrogate (``PCMSurrogate``,
@@ -10,26 +11,31 @@ Reproduces, on a simulated six-patient cohort, the experiment of seed section 5.
    5,000 in quick mode; section 5.2), augmented by translation and second-peak
    merging (section 5.3.4) and read off on irregular scan schedules drawn like the
    Chichester screening trial's (``make_scan_schedules``), with measurement noise;
-2. six "patients" with the scan times of seed Table 5.1, patient-specific damage
-   parameters (two with a second enlargement, like the seed's P2 and P5) and
-   measurement noise; each patient's last scan is forecast from the three before;
+2. six "patients" with the scan times of the dissertation's Table 5.1,
+   patient-specific damage parameters (two with a second enlargement, like its
+   P2 and P5) and measurement noise; each patient's last scan is forecast from
+   the three before;
 3. the Fig. 5.2 pipeline (``MDCForecaster``: a DBN shape model and a scale model
    that knows the scan intervals, both given the intervals), pre-trained and
    fine-tuned on the artificial windows. The forecaster (``shape_blend="ridge"``)
    blends the DBN with a ridge shape model; the 8 patient windows that do not
-   contain a last scan choose the blend and re-scale the predictive interval
-   (held out of both shape models) and correct the scale model. The seed's
-   design (``shape_blend=None``) fine-tunes the DBN on those 8 windows instead;
+   contain a last scan go to the warm fit, which keeps the first stage unless
+   they are evidence against it (a shrunk growth-rate correction, a re-selected
+   blend only on a clear held-out win). The dissertation's design
+   (``shape_blend=None``) fine-tunes the DBN on those 8 windows instead;
 4. Table 5.2 (number of layers), Table 5.3 (nodes per layer), Fig. 5.5 (epochs of
-   real fine-tuning), all for the seed's design, and Table 5.4 (per-patient RMSE
-   and normalised error of the forecaster with a DBN, with dropout, without
-   pre-training, the seed's fine-tuned DBN, the mixed-effects growth model with
-   the seed's random effects and with a random intercept, and persistence), plus
-   the 90% predictive-interval coverage.
+   real fine-tuning), all for the dissertation's design, and Table 5.4
+   (per-patient RMSE and normalised error of the forecaster with a DBN, with
+   dropout, without pre-training, the dissertation's fine-tuned DBN, the
+   mixed-effects growth model with the dissertation's random effects and with a
+   random intercept, the per-site linear extrapolation, a pooled ridge on
+   ``[f_t, gap, f_t gap]`` and persistence), plus the 90% predictive-interval
+   coverage.
 
 The normalised error is the RMSE divided by the RMSE of the persistence forecast
-(the last observed curve), so values below 1 beat "no growth"; the seed does not
-define its normalisation.
+(the last observed curve), so values below 1 beat "no growth"; the dissertation
+does not define its normalisation. ``examples/ch5_cohort_seeds.py`` repeats the
+evaluation on ten cohorts.
 
 Run with ``SKLEARN_PREDMODELS_QUICK=1`` for a small, fast version.
 """
@@ -46,22 +52,26 @@ from sklearn_predmodels._demo._ch5_dbn import (
     N_SITES,
     cohort_windows,
     fine_tune_cv,
+    interaction_ridge_forecast,
+    linear_extrapolation_forecast,
     make_artificial_windows,
     make_cohort,
     mixed_effects_forecast,
     rmse_rows,
     two_stage_forecaster,
 )
-from sklearn_predmodels.neural_network import DBNRegressor, MDCForecaster
-from sklearn_predmodels.neural_network._mdc_forecaster import seed_scale_estimator
+from sklearn_predmodels.neural_network import (
+    DBNRegressor,
+    MDCForecaster,
+    gp_scale_estimator,
+)
 
 QUICK = os.environ.get("SKLEARN_PREDMODELS_QUICK") == "1"
 FIGURE_DIR = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
-SEED = 0
-OTHER_SEEDS = [1, 2]  # further cohorts (noise and surrogate draws) for the claims
+SEED = 0  # the cohort; examples/ch5_cohort_seeds.py repeats the claims on ten more
 
 # ----------------------------------------------------------------------------
-# settings (full: the seed's sizes; quick: about a minute of CPU). DBNRegressor
+# settings (full: the dissertation's sizes; quick: about a minute of CPU). DBNRegressor
 # stops the artificial-data fine-tuning early on 10% held-out windows (its
 # early_stopping="auto" above 1,000 rows), so ART_EPOCHS is a cap.
 # ----------------------------------------------------------------------------
@@ -86,19 +96,19 @@ def run_dbn(
     """Train the Fig. 5.2 pipeline in two stages; RMSE at fine-tuning checkpoints.
 
     ``shape_blend="ridge"``: the forecaster (the real windows select the blend;
-    no fine-tuning, so no checkpoints); None: the seed's fine-tuned DBN.
+    no fine-tuning, so no checkpoints); None: the dissertation's fine-tuned DBN.
     """
     X_art, y_art, X_train, y_train, X_test, y_test = data
     dbn = DBNRegressor(
         hidden,
         pretrain=pretrain,
         dropout=dropout,
-        max_epochs=ART_EPOCHS,
+        max_iter=ART_EPOCHS,
         batch_size=32,
-        learning_rate=LEARNING_RATE,
+        learning_rate_init=LEARNING_RATE,
         warm_start=True,
         random_state=SEED,
-        n_threads=1,  # small nets: one torch thread is fastest on a shared CPU
+        n_jobs=1,  # small nets: one torch thread is fastest on a shared CPU
     )
     checkpoints = [REAL_EPOCHS] if shape_blend or not checkpoints else checkpoints
     model, t_stage1, first = two_stage_forecaster(
@@ -113,7 +123,7 @@ def run_dbn(
     rows = [(checkpoints[0], 0.0, rmse_rows(pred, y_test), pred)]
     done, t_stage2 = checkpoints[0], 0.0
     for epochs in checkpoints[1:]:
-        model.shape_estimator_.set_params(max_epochs=epochs - done)
+        model.shape_estimator_.set_params(max_iter=epochs - done)
         start = time.perf_counter()
         model.fit(X_train, y_train)  # stage 2 continued: more real fine-tuning
         t_stage2 += time.perf_counter() - start
@@ -126,34 +136,8 @@ def run_dbn(
     )
 
 
-def check_seed(seed):
-    """The forecaster against the baselines on the cohort of another seed."""
-    rng = np.random.default_rng(seed)
-    cohort, scan_times = make_cohort(rng)
-    X_train, y_train, X_test, y_test = cohort_windows(cohort, scan_times)
-    X_art, y_art, _ = make_artificial_windows(N_ARTIFICIAL, rng, order=PCM_ORDER)
-    data = (X_art, y_art, X_train, y_train, X_test, y_test)
-    res = run_dbn(BEST, data, shape_blend="ridge")
-    rmse = res["rows"][-1][2]
-    mean, sd = res["model"].predict(X_test, return_std=True)
-    coverage = np.mean(np.abs(mean - y_test) <= 1.645 * sd)
-    cells = [f"forecaster {rmse.mean():.3f} cm"]
-    baselines = {
-        "last curve": X_test[:, 2 * N_SITES : 3 * N_SITES],
-        "ME": mixed_effects_forecast(cohort, "slope+quadratic"),
-        "ME+int": mixed_effects_forecast(cohort, "intercept+slope"),
-    }
-    for name, pred in baselines.items():
-        other = rmse_rows(pred, y_test)
-        cells.append(f"{name} {other.mean():.3f} ({int(np.sum(rmse < other))}/6)")
-    return (
-        f"seed {seed}: " + ", ".join(cells) + f"; DBN weight "
-        f"{res['model'].blend_weight_:g}; 90% interval covers {100 * coverage:.0f}%"
-    )
-
-
 def main():
-    # the seed GP's hyperparameters often sit at a bound with 8 training windows
+    # the dissertation GP's hyperparameters often sit at a bound with 8 training windows
     warnings.filterwarnings("ignore", module="sklearn.gaussian_process")
     rng = np.random.default_rng(SEED)
     t0 = time.perf_counter()
@@ -219,8 +203,8 @@ def main():
     best_epochs = min(best["rows"], key=lambda r: r[2].mean())[0]
 
     # ---------------- Table 5.4: the forecaster (DBN, DBN+DO, plain NN), the
-    # seed's fine-tuned DBN, mixed effects
-    seed_rmse = next(r[2] for r in best["rows"] if r[0] == REAL_EPOCHS)
+    # dissertation's fine-tuned DBN, mixed effects
+    diss_rmse = next(r[2] for r in best["rows"] if r[0] == REAL_EPOCHS)
     ours = run_dbn(BEST, data, shape_blend="ridge")
     model = ours["model"]
     dbn_rmse = ours["rows"][-1][2]
@@ -229,31 +213,53 @@ def main():
     nn_rmse = nn["rows"][-1][2]
     me_pred = mixed_effects_forecast(cohort, "slope+quadratic")
     me_rmse = {
-        "seed": rmse_rows(me_pred, y_test),
+        "diss": rmse_rows(me_pred, y_test),
         "+intercept": rmse_rows(
             mixed_effects_forecast(cohort, "intercept+slope"), y_test
         ),
     }
+    # the simplest baselines that use the gap: per-site linear extrapolation, and a
+    # pooled ridge on [f_t, gap, f_t * gap] over the surrogate and patient windows
+    linex_rmse = rmse_rows(linear_extrapolation_forecast(X_test), y_test)
+    ridge_rmse = rmse_rows(
+        interaction_ridge_forecast(
+            np.vstack([X_art, X_train]), np.vstack([y_art, y_train]), X_test
+        ),
+        y_test,
+    )
 
     print("\nTable 5.4  RMSE (cm) and normalised error (RMSE / persistence RMSE)")
     print(
         "  DBN, DBN+DO, NN: the forecaster (blend of the network and a ridge, chosen "
-        "on the 8 patient windows); seed: the seed's design (DBN fine-tuned on them)"
+        "on the 8 patient windows); diss: the dissertation's design (DBN fine-tuned on them)"
     )
-    header = ["DBN", "DBN+DO", "NN", "seed", "ME", "ME+int", "last"]
+    print("  lin.ex: per-site linear extrapolation; i.ridge: pooled interaction ridge")
+    header = [
+        "DBN",
+        "DBN+DO",
+        "NN",
+        "diss",
+        "ME",
+        "ME+int",
+        "lin.ex",
+        "i.ridge",
+        "last",
+    ]
     print(
         f"{'':>4} "
         + " ".join(f"{h:>7}" for h in header)
         + "   |  "
-        + " ".join(f"{h:>7}" for h in header[:6])
+        + " ".join(f"{h:>7}" for h in header[:-1])
     )
     cols = [
         dbn_rmse,
         do_rmse,
         nn_rmse,
-        seed_rmse,
-        me_rmse["seed"],
+        diss_rmse,
+        me_rmse["diss"],
         me_rmse["+intercept"],
+        linex_rmse,
+        ridge_rmse,
     ]
     for i, name in enumerate(names):
         values = [c[i] for c in cols] + [persistence[i]]
@@ -282,13 +288,15 @@ def main():
         f"blend selected on the other patients {cv['blend']:.3f}; DBN alone "
         + ", ".join(f"{e} epochs {v:.3f}" for e, v in cv.items() if e != "blend")
     )
-    # scale model: with the intervals (ours) against the seed's GP on 8 windows
-    gp = MDCForecaster(Ridge(1.0), seed_scale_estimator(), shape_target="curve")
+    # scale model: with the intervals (ours) against the dissertation's GP on 8 windows
+    gp = MDCForecaster(Ridge(1.0), gp_scale_estimator(), shape_target="curve")
     gp.fit(X_train[:, :-3], y_train)
     true_scale = y_test.max(axis=1)
     ours_scale = model.predict_scale(X_test)
     gp_scale = gp.predict_scale(X_test[:, :-3])
-    print("\nNext maximum diameter (cm), true / ours (intervals) / seed GP (no time):")
+    print(
+        "\nNext maximum diameter (cm), true / ours (intervals) / dissertation's GP (no time):"
+    )
     for i, name in enumerate(names):
         print(
             f"  {name} gap {X_test[i, -1]:.2f} y: {true_scale[i]:.3f} / "
@@ -296,7 +304,7 @@ def main():
         )
     print(
         f"  mean absolute error: ours {np.abs(ours_scale - true_scale).mean():.3f} cm, "
-        f"seed GP {np.abs(gp_scale - true_scale).mean():.3f} cm"
+        f"dissertation's GP {np.abs(gp_scale - true_scale).mean():.3f} cm"
     )
     X_check, y_check = X_art[-500:], y_art[-500:]
     mean_a, sd_a = model.predict(X_check, return_std=True)
@@ -308,22 +316,30 @@ def main():
     )
 
     wins_last = int(np.sum(dbn_rmse < persistence))
-    wins_me = int(np.sum(dbn_rmse < me_rmse["seed"]))
+    wins_me = int(np.sum(dbn_rmse < me_rmse["diss"]))
     wins_int = int(np.sum(dbn_rmse < me_rmse["+intercept"]))
-    reduction = 1.0 - dbn_rmse / me_rmse["seed"]
+    reduction = 1.0 - dbn_rmse / me_rmse["diss"]
     print(
-        f"\nForecaster vs mixed effects (seed model): mean per-patient RMSE reduction "
-        f"{100 * reduction.mean():.0f}% (seed: 45%); better for "
+        f"\nForecaster vs mixed effects (the dissertation's model): mean per-patient RMSE reduction "
+        f"{100 * reduction.mean():.0f}% (dissertation: 45%); better for "
         f"{wins_me}/{len(names)} patients; better than the last curve for "
         f"{wins_last}/{len(names)}."
     )
     print(
         f"Forecaster vs mixed effects with a random intercept: "
         f"{100 * (1 - dbn_rmse / me_rmse['+intercept']).mean():.0f}% reduction; "
-        f"better for {wins_int}/{len(names)} patients. The seed's fine-tuned DBN: "
-        f"{seed_rmse.mean():.3f} cm."
+        f"better for {wins_int}/{len(names)} patients. The dissertation's fine-tuned DBN: "
+        f"{diss_rmse.mean():.3f} cm."
     )
-    baselines = [persistence, me_rmse["seed"], me_rmse["+intercept"]]
+    print(
+        f"Forecaster vs the pooled interaction ridge: mean RMSE "
+        f"{dbn_rmse.mean():.3f} vs {ridge_rmse.mean():.3f} cm "
+        f"({'forecaster' if dbn_rmse.mean() < ridge_rmse.mean() else 'ridge'} wins), "
+        f"better for {int(np.sum(dbn_rmse < ridge_rmse))}/{len(names)} patients; "
+        f"vs the linear extrapolation {linex_rmse.mean():.3f} cm, better for "
+        f"{int(np.sum(dbn_rmse < linex_rmse))}/{len(names)}."
+    )
+    baselines = [persistence, me_rmse["diss"], me_rmse["+intercept"]]
     beats_mean = all(dbn_rmse.mean() < b.mean() for b in baselines)
     print(
         f"Claims: the forecaster beats persistence and both mixed-effects models on "
@@ -340,10 +356,10 @@ def main():
         f"{'holds' if dbn_rmse.mean() < nn_rmse.mean() else 'does not hold'}."
     )
 
-    # ---------------- the same claims on other cohort seeds
-    print("\nOther cohort seeds (new noise and surrogate windows; same settings):")
-    for seed in OTHER_SEEDS:
-        print("  " + check_seed(seed))
+    print(
+        "\nThe same evaluation on the ten cohort seeds 100-109, with the pooled "
+        "interaction ridge and the linear extrapolation: examples/ch5_cohort_seeds.py."
+    )
 
     try:
         import matplotlib.pyplot as plt

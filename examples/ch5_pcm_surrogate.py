@@ -1,7 +1,7 @@
-"""PCM surrogate of the growth-and-remodeling simulator (seed 5.1.2, 5.3, Figs. 5.1, 5.3).
+"""PCM surrogate of the growth-and-remodeling simulator (dissertation 5.1.2, 5.3, Figs. 5.1, 5.3).
 =======================================================================================
 
-The seed trains a probabilistic-collocation (PCM) surrogate on 512 runs of a
+The dissertation trains a probabilistic-collocation (PCM) surrogate on 512 runs of a
 growth-and-remodeling (G&R) code over the damage parameters (k_d, sigma_d, mu_d)
 of eq. (5.1) and uses it to generate a large set of artificial maximum-diameter
 curves (MDCs) for pre-training a deep network: "the G&R takes 2 days to run 512
@@ -97,7 +97,7 @@ def main():
     t_pcm_same = time.perf_counter() - start
     print(
         f"{len(design)} curve sets: simulator {t_sim:.2f} s vs PCM {t_pcm_same:.4f} s "
-        f"({t_sim / t_pcm_same:.0f}x); seed: 2 days vs 20 s (8,640x)"
+        f"({t_sim / t_pcm_same:.0f}x); dissertation: 2 days vs 20 s (8,640x)"
     )
 
     # a large artificial data set: N_CURVES curves = sets x years
@@ -125,7 +125,7 @@ def main():
 
     faster = t_sim / t_pcm_same > 10
     print(
-        f"seed claim 'PCM produces the same curves far faster than G&R': "
+        f"dissertation's claim 'PCM produces the same curves far faster than G&R': "
         f"{'holds' if faster else 'does not hold'} ({t_sim / t_pcm_same:.0f}x here, "
         f"our simulator being a vectorised 1-D model rather than a FEM code); "
         f"surrogate RMSE {10 * rmse:.3f} mm"

@@ -1,8 +1,8 @@
 """Real data for chapter 5: aneurysm growth forecasts on the Chichester screening trial.
 =====================================================================================
 
-Seed section 5.5.1 uses a mixed-effects growth curve as the baseline model of
-aneurysm growth. As a forecaster it loses to the last value: a population curve
+Section 5.5.1 of the dissertation uses a mixed-effects growth curve as the
+baseline model of aneurysm growth. As a forecaster it loses to the last value: a population curve
 in time since the first scan cannot say how fast a given aneurysm grows next.
 Here each patient's **last scan is forecast from the earlier ones**, patients
 split by 5-fold GroupKFold (no patient in both the training and the test folds),
@@ -17,12 +17,13 @@ Forecasters:
 * the last value ``d_{j-1}`` (persistence);
 * a ridge regression on the last value, the interval and the slope of the
   patient's history (a strong simple baseline);
-* :class:`~sklearn_predmodels.linear_model.MixedEffectsGrowth` with
-  ``design="curve"``: the seed's quadratic population curve with random
-  intercept and slope (ML), the patient's random effects from the earlier scans;
-* ``MixedEffectsGrowth(design="conditional")``: the next diameter given the last
-  one(s), the interval and the patient's random growth rate (which depends on
-  the current diameter), fitted by ML on consecutive scans;
+* :class:`~sklearn_predmodels.linear_model.MixedEffectsGrowth`: the
+  dissertation's quadratic population curve with random intercept and slope
+  (ML), the patient's random effects from the earlier scans;
+* :class:`~sklearn_predmodels.linear_model.NextScanMixedEffects`: the next
+  diameter given the last one(s), the interval and the patient's random growth
+  rate (which depends on the current diameter), fitted by ML on consecutive
+  scans;
 * the MASS growth model with its published parameters (no fitting), the same
   conditional forecast on the log scale.
 
@@ -45,11 +46,11 @@ from sklearn.linear_model import LogisticRegression, Ridge
 from sklearn.model_selection import GroupKFold
 
 from sklearn_predmodels.datasets import load_aneurysm_screening, load_vmtk_aorta
-from sklearn_predmodels.linear_model import MixedEffectsGrowth
-from sklearn_predmodels.linear_model._mixed_effects import conditional_random_effects
+from sklearn_predmodels.linear_model import MixedEffectsGrowth, NextScanMixedEffects
+from sklearn_predmodels.linear_model._mixed_model import conditional_random_effects
 from sklearn_predmodels.metrics import maximum_diameter_curve
 
-# quick mode (SKLEARN_PREDMODELS_QUICK=1) runs everything: the whole script takes ~25 s
+# quick mode (SKLEARN_PREDMODELS_QUICK=1) runs the same steps as the full mode
 FIGURES = Path(os.environ.get("SKLEARN_PREDMODELS_FIGURE_DIR", "figures"))
 # the real data folder: SKLEARN_PREDMODELS_DATA, else ../shared/data beside the checkout
 DATA = (
@@ -60,6 +61,8 @@ DATA = (
     / "aaa"
 )
 N_SPLITS = 5
+# the two mixed models, by the key of their forecasts in cross_validate's output
+MIXED_MODELS = {"curve": MixedEffectsGrowth, "conditional": NextScanMixedEffects}
 THRESHOLD = 55.0  # mm, the repair threshold
 Z90 = 1.6448536269514722  # 90% central normal interval: mean +- Z90 sd
 
@@ -117,22 +120,22 @@ def cross_validate(patient, t, d, mass):
     position = np.cumsum(is_last) - 1
     n = int(is_last.sum())
     out = {key: np.zeros(n) for key in ("truth", "last", "ridge", "mass", "logit")}
-    for design in ("curve", "conditional"):
+    for key in MIXED_MODELS:
         for suffix in ("", "_sd", "_p"):
-            out[design + suffix] = np.zeros(n)
+            out[key + suffix] = np.zeros(n)
     labels = np.unique(patient)
     for train, test in GroupKFold(n_splits=N_SPLITS).split(labels, groups=labels):
         tr, te = np.isin(patient, labels[train]), np.isin(patient, labels[test])
         hist, new = te & ~is_last, te & is_last
         k = position[new]
         out["truth"][k], out["last"][k] = d[new], d[te & before_last]
-        for design in ("curve", "conditional"):
-            model = MixedEffectsGrowth(design=design).fit(X[tr], d[tr])
-            out[design][k], out[design + "_sd"][k] = model.forecast(
+        for key, model_class in MIXED_MODELS.items():
+            model = model_class().fit(X[tr], d[tr])
+            out[key][k], out[key + "_sd"][k] = model.forecast(
                 X[hist], d[hist], X[new], return_std=True
             )
-            out[design + "_p"][k] = model.forecast_proba(
-                X[hist], d[hist], X[new], threshold=THRESHOLD
+            out[key + "_p"][k] = model.forecast_exceedance(
+                X[hist], d[hist], X[new], THRESHOLD
             )
         Xr, yr = ridge_rows(patient, t, d, tr)
         ridge = Ridge(alpha=1.0).fit(Xr, yr)
@@ -190,8 +193,8 @@ def report(name, out):
         "last": "last value",
         "ridge": "ridge (last, interval, history slope)",
         "mass": "MASS, published parameters (no fit)",
-        "curve": "MixedEffectsGrowth, design='curve' (seed)",
-        "conditional": "MixedEffectsGrowth, design='conditional'",
+        "curve": "MixedEffectsGrowth (dissertation)",
+        "conditional": "NextScanMixedEffects",
     }
     scores = {}
     for key, label in labels.items():
@@ -218,7 +221,7 @@ def report(name, out):
         and scores["conditional_brier"] < brier_logit
     )
     print(
-        f"  conditional design: {100 * gain:.1f}% below the last value, 90% coverage "
+        f"  NextScanMixedEffects: {100 * gain:.1f}% below the last value, 90% coverage "
         f"{scores['conditional_coverage']:.3f}, Brier {scores['conditional_brier']:.4f} "
         f"vs {brier_logit:.4f}: targets (>= 5%, [0.85, 0.95], below) "
         + ("met" if ok else "NOT met")
@@ -226,23 +229,9 @@ def report(name, out):
     return scores
 
 
-def main():
-    start = time.perf_counter()
-    data = load_aneurysm_screening(DATA / "msm_aneur")
-    mass = json.loads((DATA / "growth_parameters.json").read_text())[
-        "mass_log_linear_growth_men"
-    ]
-    print(
-        f"Chichester trial: {len(np.unique(data.full.patient))} men, "
-        f"{len(data.full.target)} recorded diameters "
-        f"({data.full.n_missing_diameter} missing ones, coded 0, dropped by the loader)"
-    )
-    results = {}
-    for name, (patient, t, d) in cohorts(data).items():
-        out = cross_validate(patient, t, d, mass)
-        results[name] = (out, report(name, out))
-
-    # the population quadratic (REFERENCE: 38.65 + 1.955 t + 0.160 t^2, SD 3.2)
+def fitted_models(data, mass):
+    """Fit the three models to all 113 patients, print them; the population curve."""
+    # the population quadratic (REFERENCE.md gives the published fit)
     d = data.diameter
     full = MixedEffectsGrowth().fit(data.data, d)
     a0, a1, a2 = full.fixed_effects_
@@ -251,10 +240,10 @@ def main():
         f"{a2:.3f} t^2 mm, residual SD {np.sqrt(full.scale_):.2f} mm, "
         f"log L {full.log_likelihood_:.2f}, AIC {full.aic_:.1f}"
     )
-    nxt = MixedEffectsGrowth(design="conditional").fit(data.data, d)
+    nxt = NextScanMixedEffects().fit(data.data, d)
     g = nxt.fixed_effects_[2:5]
     print(
-        "Conditional model, all 113 patients: growth rate "
+        "Next-scan model, all 113 patients: growth rate "
         f"{g[0]:.2f} + {g[1]:.3f} x + {g[2]:.4f} x^2 mm/yr at x = d - "
         f"{nxt.last_value_centre_:.1f} mm, random rate SD "
         f"{np.sqrt(nxt.random_effects_cov_[0, 0]):.2f} mm/yr, residual SD "
@@ -277,9 +266,11 @@ def main():
     }
     for key, value in fitted.items():
         print(f"  {key:<15} MASS {mass[key]:9.5f}   Chichester {value:9.5f}")
+    return a0, a1, a2
 
-    # maximum diameter curve on the real aorta against vmtk
-    aorta = load_vmtk_aorta(DATA / "vmtk_aorta")
+
+def compare_with_vmtk(aorta):
+    """maximum_diameter_curve on the real aorta against vmtk's diameters."""
     branch = aorta.centerline.branches[0]
     ends = aorta.centerline.points[branch[[0, -1]]]
     mdc, _, mdc_s = maximum_diameter_curve(
@@ -293,56 +284,83 @@ def main():
         + ("met" if np.median(err) <= 1.0 else "NOT met")
         + ")"
     )
+    return mdc, mdc_s
 
+
+def draw_figures(results, data, population, aorta, mdc, mdc_s):
+    """Reliability plots of both cohorts; growth curves and the aorta's MDC."""
     try:
         import matplotlib.pyplot as plt
     except ImportError:
-        plt = None
-    if plt is not None:
-        FIGURES.mkdir(parents=True, exist_ok=True)
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
-        for ax, (name, (out, _)) in zip(axes, results.items()):
-            exceeds = (out["truth"] > THRESHOLD).astype(float)
-            ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls=":", label="perfect")
-            for key, label, style in (
-                ("conditional_p", "MixedEffectsGrowth (conditional)", "o-"),
-                ("curve_p", "MixedEffectsGrowth (curve, seed)", "s--"),
-                ("logit", "logistic on last value", "^-."),
-            ):
-                rel = reliability(out[key], exceeds)
-                ax.plot(rel[:, 0], rel[:, 1], style, ms=5, label=label)
-            ax.set(
-                xlabel=f"predicted P(next scan > {THRESHOLD:g} mm)",
-                ylabel="observed frequency",
-                title=f"{name} ({len(exceeds)} patients)",
-                xlim=(0, 1),
-                ylim=(0, 1),
-            )
-            ax.legend(fontsize=8, loc="upper left")
-        fig.tight_layout()
-        fig.savefig(FIGURES / "ch5_screening_reliability.png", dpi=100)
-        plt.close(fig)
-
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-        patient, t = data.patient, data.t
-        for p in np.unique(patient)[:8]:
-            sel = patient == p
-            axes[0].plot(t[sel], d[sel], "o-", ms=3, lw=1)
-        tt = np.linspace(0, t.max(), 50)
-        axes[0].plot(tt, a0 + a1 * tt + a2 * tt**2, "k--", lw=2, label="population")
-        axes[0].set(xlabel="years since first scan >= 30 mm", ylabel="diameter (mm)")
-        axes[0].legend()
-        axes[1].plot(aorta.s[0], aorta.diameter[0], "k", label="vmtk")
-        axes[1].plot(mdc_s, mdc, "b--", label="maximum_diameter_curve")
-        axes[1].set(xlabel="arclength (mm)", ylabel="MIS diameter (mm)")
-        axes[1].legend()
-        fig.tight_layout()
-        fig.savefig(FIGURES / "ch5_screening_real_data.png", dpi=100)
-        plt.close(fig)
-        print(
-            f"\nfigures: {FIGURES / 'ch5_screening_reliability.png'} and "
-            f"{FIGURES / 'ch5_screening_real_data.png'}"
+        return
+    a0, a1, a2 = population
+    d = data.diameter
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for ax, (name, (out, _)) in zip(axes, results.items()):
+        exceeds = (out["truth"] > THRESHOLD).astype(float)
+        ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls=":", label="perfect")
+        for key, label, style in (
+            ("conditional_p", "NextScanMixedEffects", "o-"),
+            ("curve_p", "MixedEffectsGrowth (dissertation)", "s--"),
+            ("logit", "logistic on last value", "^-."),
+        ):
+            rel = reliability(out[key], exceeds)
+            ax.plot(rel[:, 0], rel[:, 1], style, ms=5, label=label)
+        ax.set(
+            xlabel=f"predicted P(next scan > {THRESHOLD:g} mm)",
+            ylabel="observed frequency",
+            title=f"{name} ({len(exceeds)} patients)",
+            xlim=(0, 1),
+            ylim=(0, 1),
         )
+        ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(FIGURES / "ch5_screening_reliability.png", dpi=100)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    patient, t = data.patient, data.t
+    for p in np.unique(patient)[:8]:
+        sel = patient == p
+        axes[0].plot(t[sel], d[sel], "o-", ms=3, lw=1)
+    tt = np.linspace(0, t.max(), 50)
+    axes[0].plot(tt, a0 + a1 * tt + a2 * tt**2, "k--", lw=2, label="population")
+    axes[0].set(xlabel="years since first scan >= 30 mm", ylabel="diameter (mm)")
+    axes[0].legend()
+    axes[1].plot(aorta.s[0], aorta.diameter[0], "k", label="vmtk")
+    axes[1].plot(mdc_s, mdc, "b--", label="maximum_diameter_curve")
+    axes[1].set(xlabel="arclength (mm)", ylabel="MIS diameter (mm)")
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(FIGURES / "ch5_screening_real_data.png", dpi=100)
+    plt.close(fig)
+    print(
+        f"\nfigures: {FIGURES / 'ch5_screening_reliability.png'} and "
+        f"{FIGURES / 'ch5_screening_real_data.png'}"
+    )
+
+
+def main():
+    start = time.perf_counter()
+    data = load_aneurysm_screening(DATA / "msm_aneur")
+    mass = json.loads((DATA / "growth_parameters.json").read_text())[
+        "mass_log_linear_growth_men"
+    ]
+    print(
+        f"Chichester trial: {len(np.unique(data.full.patient))} men, "
+        f"{len(data.full.target)} recorded diameters "
+        f"({data.full.n_missing_diameter} missing ones, coded 0, dropped by the loader)"
+    )
+    results = {}
+    for name, (patient, t, d) in cohorts(data).items():
+        out = cross_validate(patient, t, d, mass)
+        results[name] = (out, report(name, out))
+
+    population = fitted_models(data, mass)
+    aorta = load_vmtk_aorta(DATA / "vmtk_aorta")
+    mdc, mdc_s = compare_with_vmtk(aorta)
+    draw_figures(results, data, population, aorta, mdc, mdc_s)
     print(f"\ntotal time {time.perf_counter() - start:.1f} s")
 
 

@@ -39,7 +39,11 @@ __getattr__, __dir__, __all__ = attach(
         "decomposition": ["WhiteningSVD"],
         "gaussian_process": ["GPFieldLocalizer", "DGPISRegressor"],
         "feature_selection": ["BackwardElimination"],
-        "linear_model": ["GroupLassoLocalizer", "MixedEffectsGrowth"],
+        "linear_model": [
+            "GroupLassoLocalizer",
+            "MixedEffectsGrowth",
+            "NextScanMixedEffects",
+        ],
         "filtering": ["KalmanSmoother"],
         "surrogate": ["PCMSurrogate"],
         "neural_network": ["DBNRegressor", "MDCForecaster"],

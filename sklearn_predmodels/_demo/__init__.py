@@ -2,7 +2,7 @@
 
 # (module, title) in the order of the dissertation
 CHAPTERS = [
-    ("_features", "Panoramic image features (seed 2.1, 3.1)"),
+    ("_features", "Panoramic image features (sections 2.1, 3.1)"),
     ("_ch2", "Chapter 2: GP feature maps, ML localization, backward elimination"),
     ("_ch3", "Chapter 3: group lasso localization + EKF / particle filter"),
     ("_ch4", "Chapter 4: dynamic GP implicit surfaces of a growing AAA"),

@@ -1,4 +1,4 @@
-"""Demo: GP feature maps, ML localization and backward elimination (seed ch. 2)."""
+"""Demo: GP feature maps, ML localization and backward elimination (dissertation ch. 2)."""
 
 import time
 
@@ -6,7 +6,7 @@ import numpy as np
 
 
 def run(quick=True):
-    """Case 1 of seed section 2.4 (a lattice of sites) with histogram features, in seconds.
+    """Case 1 of the dissertation's section 2.4 (a lattice of sites) with histogram features, in seconds.
 
     Simulated donut images on a lattice in the 7 x 2.7 m room; histogram features
     whitened by (2.1); one GP per feature on a 50 % learning set (Algorithm 1);

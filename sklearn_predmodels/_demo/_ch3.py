@@ -1,4 +1,4 @@
-"""Demo: group lasso localization filtered by the unicycle kinematics (seed ch. 3)."""
+"""Demo: group lasso localization filtered by the unicycle kinematics (dissertation chapter 3)."""
 
 import time
 
@@ -10,7 +10,7 @@ def _rmse(a, b):
 
 
 def run(quick=True):
-    """Indoor experiment of seed 3.5.1 on a simulated route, in seconds.
+    """Indoor experiment of the dissertation's section 3.5.1 on a simulated route, in seconds.
 
     A unicycle route through the simulated room; FFT + histogram features
     (60); a random 75/25 split of the rows, the localizer choosing its penalty
@@ -79,12 +79,12 @@ def run(quick=True):
     results.update(n_selected=gl.n_selected_, n_features=F.shape[1])
     print(
         f"{n} images on a unicycle route; group lasso keeps "
-        f"{gl.n_selected_}/{F.shape[1]} features (seed: 27/60)"
+        f"{gl.n_selected_}/{F.shape[1]} features (dissertation: 27/60)"
     )
     print(
         "RMSE at the test rows [m]: open loop {rmse_open_loop:.3f}, group lasso "
         "{rmse_group_lasso:.3f}, +EKF {rmse_ekf:.3f}, +RTS {rmse_rts:.3f}, "
-        "+PF {rmse_pf:.3f} (seed: 0.704, 0.499, 0.316, 0.39)".format(**results)
+        "+PF {rmse_pf:.3f} (dissertation: 0.704, 0.499, 0.316, 0.39)".format(**results)
     )
     print(f"({time.perf_counter() - start:.1f} s)")
     return results

@@ -1,4 +1,4 @@
-"""Demo: dynamic GP implicit surfaces of a growing AAA (seed ch. 4)."""
+"""Demo: dynamic GP implicit surfaces of a growing AAA (dissertation chapter 4)."""
 
 import time
 
@@ -6,7 +6,7 @@ import time
 def run(quick=True):
     """Fit DGPIS to a simulated patient and forecast the held-out last scan.
 
-    A parametric aorta with the scan times of the seed's patient P7 (Table
+    A parametric aorta with the scan times of patient P7 of [1]_ (Table
     4.1) whose bulge grows fast (the MASS growth rate times 4: its radius
     grows about 4 mm over the year to the held-out scan), and the same
     patient with MASS growth. DGPIS is scored beside reusing the last scan
@@ -20,7 +20,13 @@ def run(quick=True):
         surface distance), ``hausdorff_winner``; and
         ``sigma_t_days``, ``variance_ratio_2y`` (mean predictive variance 2
         years ahead over that at the last scan), ``seconds``.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
+    import numpy as np
     from threadpoolctl import threadpool_limits
 
     from ..datasets import make_aaa_scans
@@ -43,7 +49,7 @@ def run(quick=True):
             model = DGPISRegressor(
                 grid_shape=grid,
                 max_points=min(n_points, 600),
-                n_subsample=300,
+                subsample=300,
                 max_iter=10,
                 random_state=0,
             ).fit(train)
@@ -71,10 +77,9 @@ def run(quick=True):
                 f"{r['hausdorff_last_mm']:.2f} mm -> {r['hausdorff_winner']} wins"
             )
         t_last = model.scan_times_[-1]
-        ratio = (
-            model.predict_field(t_last + 2.0)[1].mean()
-            / model.predict_field(t_last)[1].mean()
-        )
+        ratio = np.mean(
+            model.predict_field(t_last + 2.0, return_std=True)[1] ** 2
+        ) / np.mean(model.predict_field(t_last, return_std=True)[1] ** 2)
     results["sigma_t_days"] = float(model.hyperparameters_[1] * 365.25)
     results["variance_ratio_2y"] = float(ratio)
     results["seconds"] = time.perf_counter() - start

@@ -1,8 +1,8 @@
-"""Chapter 5 demo: forecasting maximum diameter curves with a DBN (seed Fig. 5.2).
+"""Chapter 5 demo: forecasting maximum diameter curves with a DBN (the dissertation's Fig. 5.2).
 
 Also the simulated cohort and artificial-data pipeline shared with
-``examples/ch5_dbn_forecasting.py``: six patients with the scan times of seed
-Table 5.1, and surrogate training windows on irregular schedules drawn like the
+``examples/ch5_dbn_forecasting.py``: six patients with the scan times of the
+dissertation's Table 5.1, and surrogate training windows on irregular schedules drawn like the
 Chichester screening trial's (``make_scan_schedules``).
 """
 
@@ -15,7 +15,7 @@ N_SITES = 221
 NOISE_CM = 0.05  # measurement noise of a reconstructed diameter (cm)
 GRID = np.arange(0.0, 14.01, 0.25)  # simulator / surrogate time grid (years)
 
-# seed Table 5.1: scan times (years) of the six patients
+# the dissertation's Table 5.1: scan times (years) of the six patients
 SCAN_TIMES = {
     "P1": [0, 1.07, 5.76, 6.70, 7.68, 8.64, 9.10],
     "P2": [0, 1.02, 2.04, 2.94, 3.94, 5.85],
@@ -25,7 +25,7 @@ SCAN_TIMES = {
     "P6": [0, 1.11, 2.15, 3.20],
 }
 # (k_d, sigma_d, mu_d), years from damage onset to the first scan, optional second
-# enlargement (k_d, sigma_d, mu_d) merged into the distal half (seed 5.3.4, P2, P5)
+# enlargement (k_d, sigma_d, mu_d) merged into the distal half (dissertation section 5.3.4, P2, P5)
 PATIENTS = {
     "P1": ((0.70, 2.2, 10.5), 2.5, None),
     "P2": ((0.78, 1.6, 9.5), 5.0, (0.72, 1.2, 14.0)),
@@ -82,7 +82,7 @@ def fine_tune_cv(stage1, X, y, groups, epochs=(0, 5, 20, 50), *, batch_size=8):
     ``stage1`` is an ``MDCForecaster(..., shape_blend="ridge", warm_start=True)``
     fitted on the artificial windows. For each patient, the other patients'
     windows either select the blend (``"blend"``) or fine-tune the network
-    alone for ``e`` epochs (the seed's design; 0: the first-stage network
+    alone for ``e`` epochs (the dissertation's design; 0: the first-stage network
     unchanged), and the held-out patient's windows are forecast. Returns
     ``{design: RMSE over the held-out windows}``.
     """
@@ -98,7 +98,7 @@ def fine_tune_cv(stage1, X, y, groups, epochs=(0, 5, 20, 50), *, batch_size=8):
             if design == "blend" or design > 0:
                 if design != "blend":
                     model.shape_estimator_.set_params(
-                        max_epochs=design, batch_size=batch_size
+                        max_iter=design, batch_size=batch_size
                     )
                 model.fit(X[train], y[train])
             else:
@@ -110,11 +110,11 @@ def fine_tune_cv(stage1, X, y, groups, epochs=(0, 5, 20, 50), *, batch_size=8):
 
 
 def make_artificial_windows(n_windows, rng, *, order=4, n_scans=8):
-    """Surrogate windows on irregular schedules (seed 5.3 and 5.3.4).
+    """Surrogate windows on irregular schedules (dissertation sections 5.3 and 5.3.4).
 
     The simulator runs at the PCM collocation points on ``GRID``; the surrogate
     then makes curves for random damage parameters, a third translated and a
-    third merged with a second enlargement (seed 5.3.4), read off at scan times
+    third merged with a second enlargement (section 5.3.4), read off at scan times
     drawn like the Chichester trial's (first scan 1-8 years after onset, scans
     after ``GRID[-1]`` dropped) and given the cohort's measurement noise.
     """
@@ -171,7 +171,7 @@ def make_artificial_windows(n_windows, rng, *, order=4, n_scans=8):
 
 
 def mixed_effects_forecast(curves, random_effects):
-    """Per-site mixed-effects forecast of each patient's last curve (seed 5.5.1)."""
+    """Per-site mixed-effects forecast of each patient's last curve (dissertation section 5.5.1)."""
     from ..linear_model import MixedEffectsGrowth
 
     X_hist, y_hist, X_last = [], [], []
@@ -200,7 +200,7 @@ def two_stage_forecaster(
 
     ``shape_blend="ridge"``: the real windows select the blend of a ridge and
     the network and re-scale the interval (the network is not refitted);
-    None: the seed's design, the network is fine-tuned on them for
+    None: the dissertation's design, the network is fine-tuned on them for
     ``real_epochs`` epochs in batches of ``real_batch``. Returns the model and
     the first stage's seconds, and with ``return_first_stage`` a copy of the
     model after the first stage.
@@ -216,7 +216,7 @@ def two_stage_forecaster(
     model.fit(*artificial)
     t_art = time.perf_counter() - start
     first = copy.deepcopy(model) if return_first_stage else None
-    model.shape_estimator_.set_params(max_epochs=real_epochs, batch_size=real_batch)
+    model.shape_estimator_.set_params(max_iter=real_epochs, batch_size=real_batch)
     model.fit(*real)
     return (model, t_art, first) if return_first_stage else (model, t_art)
 
@@ -225,99 +225,194 @@ def rmse_rows(pred, true):
     return np.sqrt(np.mean((pred - true) ** 2, axis=1))
 
 
+def interaction_ridge_forecast(X_fit, y_fit, X):
+    """Pooled ridge of the next curve on ``[f_t, d_f, f_t d_f]``.
+
+    One multi-output ``RidgeCV`` (standardised inputs, penalty by efficient
+    leave-one-out) on the last curve ``f_t``, the forecast gap ``d_f`` and
+    their products, fitted on every window given (surrogate and patient
+    windows pooled): the linear baseline that knows the gap.
+    """
+    from sklearn.linear_model import RidgeCV
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    def features(W):
+        last, gap = W[:, 2 * N_SITES : 3 * N_SITES], W[:, -1:]
+        return np.hstack([last, gap, last * gap])
+
+    model = make_pipeline(StandardScaler(), RidgeCV(alphas=np.logspace(-3, 4, 15)))
+    return model.fit(features(X_fit), y_fit).predict(features(X))
+
+
+def linear_extrapolation_forecast(X):
+    """Per-site linear extrapolation ``f_t + d_f (f_t - f_{t-1}) / d_t``."""
+    prev, last = X[:, N_SITES : 2 * N_SITES], X[:, 2 * N_SITES : 3 * N_SITES]
+    d_t, d_f = X[:, -2:-1], X[:, -1:]
+    return last + d_f * (last - prev) / d_t
+
+
+def exceedance_brier(model, X, y, thresholds):
+    """Brier scores of three rules for "the next maximum exceeds the threshold".
+
+    ``probability``: :meth:`MDCForecaster.predict_exceedance`; ``hard``: 1 when
+    the predicted maximum exceeds it, else 0; ``last``: 1 when the last observed
+    maximum does. Returns ``{threshold: {rule: squared errors per row}}`` and
+    the number of rows that exceed each threshold.
+    """
+    true_max = y.max(axis=1)
+    pred_max = model.predict_scale(X)
+    last_max = X[:, 2 * N_SITES : 3 * N_SITES].max(axis=1)
+    out = {}
+    for threshold in thresholds:
+        event = (true_max > threshold).astype(float)
+        rules = {
+            "probability": model.predict_exceedance(X, threshold),
+            "hard": (pred_max > threshold).astype(float),
+            "last": (last_max > threshold).astype(float),
+        }
+        out[threshold] = {k: (v - event) ** 2 for k, v in rules.items()}
+        out[threshold]["events"] = event
+    return out
+
+
+def quick_dbn(random_state=0):
+    """The quick protocol's shape network: a 256-128 DBN (the full one: 400-100)."""
+    from ..neural_network import DBNRegressor
+
+    return DBNRegressor(
+        (256, 128),
+        max_iter=60,  # DBNRegressor stops early on 10% held out
+        batch_size=32,
+        learning_rate_init=3e-3,
+        warm_start=True,
+        random_state=random_state,
+        n_jobs=1,
+    )
+
+
+def evaluate_cohort(seed=0, *, n_artificial=5_000, order=4, shape=None, n_check=500):
+    """The chapter's evaluation on the cohort drawn with ``seed``.
+
+    The cohort (six patients, noise) and the surrogate windows are drawn from
+    ``np.random.default_rng(seed)``; ``n_artificial`` windows train the first
+    stage and ``n_check`` further surrogate windows, never used in a fit,
+    check the interval. The forecaster's first stage, the two-stage forecaster
+    (the 8 patient windows that contain no last scan go to the warm fit) and
+    the baselines forecast each patient's last curve.
+
+    Returns
+    -------
+    result : dict
+        ``rmse``: ``{method: per-patient RMSE (cm)}`` for ``"forecaster"``,
+        ``"first stage"``, ``"last curve"``, ``"linear extrapolation"``,
+        ``"interaction ridge"``, ``"mixed effects"`` (the dissertation's random
+        slope + quadratic) and ``"ME + intercept"``; ``coverage``
+        (the 90% interval's coverage of the patients' last-scan sites) and
+        ``coverage_simulated`` (of the check windows' sites); ``exceedance``
+        (:func:`exceedance_brier` at the cohort's median next maximum and at
+        4.5 cm); ``model`` and ``blend_weight``.
+    """
+    import copy
+
+    rng = np.random.default_rng(seed)
+    curves, times = make_cohort(rng)
+    X_train, y_train, X_test, y_test = cohort_windows(curves, times)
+    X_all, y_all, _ = make_artificial_windows(n_artificial + n_check, rng, order=order)
+    X_art, y_art = X_all[:n_artificial], y_all[:n_artificial]
+    X_check, y_check = X_all[n_artificial:], y_all[n_artificial:]
+    shape = quick_dbn() if shape is None else shape
+    model, _, first = two_stage_forecaster(
+        shape, (X_art, y_art), (X_train, y_train), 50, return_first_stage=True
+    )
+    pred, sd = model.predict(X_test, return_std=True)
+    pooled_X, pooled_y = np.vstack([X_art, X_train]), np.vstack([y_art, y_train])
+    forecasts = {
+        "forecaster": pred,
+        "first stage": first.predict(X_test),
+        "last curve": X_test[:, 2 * N_SITES : 3 * N_SITES],
+        "linear extrapolation": linear_extrapolation_forecast(X_test),
+        "interaction ridge": interaction_ridge_forecast(pooled_X, pooled_y, X_test),
+        "mixed effects": mixed_effects_forecast(curves, "slope+quadratic"),
+        "ME + intercept": mixed_effects_forecast(curves, "intercept+slope"),
+    }
+    check_mean, check_sd = model.predict(X_check, return_std=True)
+    thresholds = (float(np.median(y_test.max(axis=1))), 4.5)
+    return {
+        "rmse": {k: rmse_rows(v, y_test) for k, v in forecasts.items()},
+        "coverage": float(np.mean(np.abs(pred - y_test) <= 1.645 * sd)),
+        "coverage_simulated": float(
+            np.mean(np.abs(check_mean - y_check) <= 1.645 * check_sd)
+        ),
+        "exceedance": exceedance_brier(model, X_test, y_test, thresholds),
+        "model": model,
+        "first_stage": copy.deepcopy(first),
+        "blend_weight": model.blend_weight_,
+    }
+
+
 def run(quick=True):
-    """Forecast six simulated patients' last curves, beside persistence and mixed effects.
+    """Forecast six simulated patients' last curves, beside the baselines.
 
     The Fig. 5.2 pipeline (``MDCForecaster``: a ``DBNRegressor`` blended with a
     ridge shape model, and the time-aware scale model) is trained on surrogate
     windows on irregular schedules (5,000 quick, 20,000 full); the cohort's
-    earlier windows select the blend, re-scale the interval and correct the
-    scale model. Each patient's last scan (seed Table 5.1 times) is forecast and
-    compared with the last curve (persistence), the seed's mixed-effects model
-    (random slope + quadratic) and the mixed-effects model with a random
-    intercept (and slope).
+    earlier windows go to the warm fit, which keeps the first stage unless they
+    show a clear win. Each patient's last scan (the dissertation's Table 5.1
+    times) is forecast and compared with the last curve (persistence), the
+    per-site linear extrapolation, the pooled interaction ridge, the
+    dissertation's mixed-effects model (random slope + quadratic) and the
+    mixed-effects model with a random intercept (and slope).
 
     Parameters
     ----------
     quick : bool, default=True
-        A 256-128 network on 5,000 windows (about 30 s of CPU; more wall time
-        on a busy machine); False: 400-100 on 20,000.
+        A 256-128 network on 5,000 windows, PCM order 4 (the configuration of
+        the README's table); False: 400-100 on 20,000, order 6.
 
     Returns
     -------
     results : dict
-        Per-patient ``rmse_dbn``, ``rmse_persistence``, ``rmse_mixed_effects``,
-        ``rmse_mixed_effects_intercept`` (cm), their means ``mean_*``,
-        ``coverage90`` (fraction of sites inside the 90% predictive interval),
-        ``blend_weight`` (the network's weight), ``n_artificial`` and
+        What :func:`evaluate_cohort` returns for cohort seed 0, with
         ``seconds``.
     """
     from ..neural_network import DBNRegressor
 
     start = time.perf_counter()
-    rng = np.random.default_rng(0)
-    curves, times = make_cohort(rng)
-    names = list(curves)
-    X_train, y_train, X_test, y_test = cohort_windows(curves, times)
-    n_art = 5_000 if quick else 20_000
-    X_art, y_art, _ = make_artificial_windows(n_art, rng, order=4 if quick else 6)
-    dbn = DBNRegressor(
-        (256, 128) if quick else (400, 100),
-        max_epochs=60 if quick else 100,  # DBNRegressor stops early on 10% held out
-        batch_size=32,
-        learning_rate=3e-3,
-        warm_start=True,
-        random_state=0,
-        n_threads=1,
-    )
-    model, _ = two_stage_forecaster(
-        dbn, (X_art, y_art), (X_train, y_train), 50 if quick else 200
-    )
-    pred, sd = model.predict(X_test, return_std=True)
-    last = X_test[:, 2 * N_SITES : 3 * N_SITES]
-    rmse = {
-        "dbn": rmse_rows(pred, y_test),
-        "persistence": rmse_rows(last, y_test),
-        "mixed_effects": rmse_rows(
-            mixed_effects_forecast(curves, "slope+quadratic"), y_test
-        ),
-        "mixed_effects_intercept": rmse_rows(
-            mixed_effects_forecast(curves, "intercept+slope"), y_test
-        ),
-    }
-    labels = {
-        "dbn": "forecaster",
-        "persistence": "last curve",
-        "mixed_effects": "mixed effects",
-        "mixed_effects_intercept": "ME + intercept",
-    }
+    if quick:
+        result = evaluate_cohort(0)
+    else:
+        dbn = DBNRegressor(
+            (400, 100),
+            max_iter=100,
+            batch_size=32,
+            learning_rate_init=3e-3,
+            warm_start=True,
+            random_state=0,
+            n_jobs=1,
+        )
+        result = evaluate_cohort(0, n_artificial=20_000, order=6, shape=dbn)
+    result["seconds"] = time.perf_counter() - start
+    rmse = result["rmse"]
     print(
-        f"ch5 forecast of each patient's last maximum diameter curve (MDCForecaster: "
-        f"DBN blended with a ridge (network weight {model.blend_weight_:g}, chosen on "
-        f"the cohort's earlier windows) x time-aware scale; {len(X_art):,} surrogate "
-        "windows on Chichester-like schedules):"
+        "ch5 forecast of each patient's last maximum diameter curve (MDCForecaster: "
+        f"DBN blended with a ridge, network weight {result['blend_weight']:g}, x "
+        "time-aware scale; "
+        + ("quick: 256-128 DBN, 5,000" if quick else "full: 400-100 DBN, 20,000")
+        + " surrogate windows on Chichester-like schedules, cohort seed 0):"
     )
-    for i, name in enumerate(names):
-        row = {k: v[i] for k, v in rmse.items()}
-        winner = labels[min(row, key=row.get)]
-        cells = ", ".join(f"{labels[k]} {v:.3f} cm" for k, v in row.items())
-        print(f"  {name} (gap {X_test[i, -1]:.2f} y): {cells} -> {winner} wins")
-    means = {k: float(v.mean()) for k, v in rmse.items()}
-    coverage = float(np.mean(np.abs(pred - y_test) <= 1.645 * sd))
-    results = {f"rmse_{k}": v for k, v in rmse.items()}
-    results.update({f"mean_{k}": v for k, v in means.items()})
-    results.update(
-        coverage90=coverage,
-        blend_weight=model.blend_weight_,
-        n_artificial=len(X_art),
-        seconds=time.perf_counter() - start,
+    for name, values in rmse.items():
+        print(f"  {name:<22} mean RMSE {values.mean():.3f} cm")
+    ours = rmse["forecaster"]
+    wins = ", ".join(
+        f"{k} {int(np.sum(ours < v))}/{ours.size}"
+        for k, v in rmse.items()
+        if k not in ("forecaster", "first stage")
     )
-    others = np.min([v for k, v in rmse.items() if k != "dbn"], axis=0)
     print(
-        "  mean: "
-        + ", ".join(f"{labels[k]} {v:.3f} cm" for k, v in means.items())
-        + f"; the forecaster wins on {int(np.sum(rmse['dbn'] < others))}"
-        f"/{len(names)} patients; 90% interval covers {100 * coverage:.0f}% of sites "
-        f"({results['seconds']:.1f} s)"
+        f"  the forecaster beats, per patient: {wins}; its 90% interval covers "
+        f"{100 * result['coverage']:.0f}% of the patients' sites and "
+        f"{100 * result['coverage_simulated']:.0f}% of held-out simulated sites "
+        f"({result['seconds']:.1f} s)"
     )
-    return results
+    return result

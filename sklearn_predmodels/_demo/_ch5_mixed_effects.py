@@ -1,4 +1,4 @@
-"""Demo: the mixed-effects growth baseline (seed 5.5.1) and its next-scan design."""
+"""Demo: the mixed-effects growth curve (dissertation 5.5.1) and the next-scan model."""
 
 import os
 import time
@@ -59,7 +59,7 @@ def _chichester_race():
     from sklearn.model_selection import GroupKFold
 
     from ..datasets import load_aneurysm_screening
-    from ..linear_model import MixedEffectsGrowth
+    from ..linear_model import MixedEffectsGrowth, NextScanMixedEffects
 
     folder = _chichester_folder()
     if folder is None:
@@ -75,16 +75,17 @@ def _chichester_race():
     is_last = np.r_[patient[1:] != patient[:-1], True]
     before = np.r_[is_last[1:], False]
     labels = np.unique(patient)
-    forecasts = {"conditional": np.zeros(len(d)), "curve": np.zeros(len(d))}
+    models = {"next scan": NextScanMixedEffects, "curve": MixedEffectsGrowth}
+    forecasts = {name: np.zeros(len(d)) for name in models}
     for _, test in GroupKFold(n_splits=5).split(labels, groups=labels):
         held = np.isin(patient, labels[test])
         hist, new = held & ~is_last, held & is_last
-        for design, out in forecasts.items():
-            model = MixedEffectsGrowth(design=design).fit(X[~held], d[~held])
+        for name, out in forecasts.items():
+            model = models[name]().fit(X[~held], d[~held])
             out[new] = model.forecast(X[hist], d[hist], X[new])
     rmse = {
-        f"mixed effects ({design})": _rmse(out[is_last], d[is_last])
-        for design, out in forecasts.items()
+        f"mixed effects ({name})": _rmse(out[is_last], d[is_last])
+        for name, out in forecasts.items()
     }
     rmse["last value"] = _rmse(d[before], d[is_last])
     _print_race(
@@ -92,26 +93,26 @@ def _chichester_race():
         rmse,
     )
     return {
-        "chichester_rmse_conditional_mm": rmse["mixed effects (conditional)"],
+        "chichester_rmse_conditional_mm": rmse["mixed effects (next scan)"],
         "chichester_rmse_curve_mm": rmse["mixed effects (curve)"],
         "chichester_rmse_last_mm": rmse["last value"],
     }
 
 
 def run(quick=True):
-    """Fit MixedEffectsGrowth to a MASS-simulated cohort; print the headlines.
+    """Fit the mixed-effects models to a MASS-simulated cohort; print the headlines.
 
     Returns
     -------
     results : dict
         ``beta1`` and ``sigmaW`` recovered (MASS: 0.0584, 0.0753), ``fit_s``,
-        ``rmse_mixed_mm``, ``rmse_conditional_mm`` and ``rmse_last_mm`` of
-        next-scan forecasts on held-out patients, ``sites_fit_s`` (a 221-site
-        curve fit), and when the Chichester data are found
-        ``chichester_rmse_{conditional,curve,last}_mm`` (whole trial, a third of
-        the patients held out).
+        ``rmse_mixed_mm`` (MixedEffectsGrowth), ``rmse_conditional_mm``
+        (NextScanMixedEffects) and ``rmse_last_mm`` of next-scan forecasts on
+        held-out patients, ``sites_fit_s`` (a 221-site curve fit), and when the
+        Chichester data are found ``chichester_rmse_{conditional,curve,last}_mm``
+        (whole trial, 5-fold GroupKFold over patients).
     """
-    from ..linear_model import MixedEffectsGrowth
+    from ..linear_model import MixedEffectsGrowth, NextScanMixedEffects
 
     rng = np.random.default_rng(0)
     n_patients = 120 if quick else 600
@@ -140,7 +141,7 @@ def run(quick=True):
         last.append(10 * np.exp(logd[rows[-2]]))
     truth, last = np.array(truth), np.array(last)
     forecast = 10 * np.exp(model.forecast(X[hist], logd[hist], X[new]))
-    conditional = MixedEffectsGrowth(design="conditional").fit(X[train], logd[train])
+    conditional = NextScanMixedEffects().fit(X[train], logd[train])
     forecast_c = 10 * np.exp(conditional.forecast(X[hist], logd[hist], X[new]))
     rmse_mixed = _rmse(forecast, truth)
     rmse_conditional = _rmse(forecast_c, truth)
@@ -149,13 +150,13 @@ def run(quick=True):
         f"MASS-simulated next scan, {len(test_ids)} held-out patients",
         {
             "mixed effects (curve, the true model here)": rmse_mixed,
-            "mixed effects (conditional)": rmse_conditional,
+            "mixed effects (next scan)": rmse_conditional,
             "last value": rmse_last,
         },
     )
     real = _chichester_race()
 
-    # per-site fit of a 221-site curve (the seed applies the model per site)
+    # per-site fit of a 221-site curve (the dissertation applies the model per site)
     sites = np.linspace(0, 1, 221)
     profile = 1 + 0.4 * np.exp(-((sites - 0.5) ** 2) / 0.02)
     curves = 10 * np.exp(logd)[:, None] * profile[None, :]

@@ -1,4 +1,4 @@
-"""Demo: PCM surrogate of the growth-and-remodeling simulator (seed 5.1.2, 5.3)."""
+"""Demo: PCM surrogate of the growth-and-remodeling simulator (dissertation 5.1.2, 5.3)."""
 
 import time
 
@@ -41,7 +41,7 @@ def run(quick=True):
     print(
         f"PCM order {order} ({len(design)} simulator runs): RMSE {rmse_mm:.4f} mm on 10 random "
         f"parameter sets; {len(design)} runs {t_sim:.2f} s vs PCM {t_pcm:.4f} s "
-        f"({t_sim / t_pcm:.0f}x; seed: 2 days vs 20 s)"
+        f"({t_sim / t_pcm:.0f}x; dissertation: 2 days vs 20 s)"
     )
 
     ishigami = PCMSurrogate([stats.uniform(-np.pi, 2 * np.pi)] * 3, order=10)

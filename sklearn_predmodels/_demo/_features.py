@@ -1,4 +1,4 @@
-"""Demo: panoramic image features on the simulated world (seed 2.1, 3.1)."""
+"""Demo: panoramic image features on the simulated world (dissertation 2.1, 3.1)."""
 
 import time
 

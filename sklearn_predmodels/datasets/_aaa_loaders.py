@@ -1,4 +1,4 @@
-"""Loaders for the real abdominal-aortic-aneurysm data (seed chapter 5).
+"""Loaders for the real abdominal-aortic-aneurysm data (dissertation chapter 5).
 
 * :func:`load_aneurysm_screening`: the Chichester (UK) AAA ultrasound screening
   trial (R package ``msm``, data set ``aneur``), the full 838-patient table and the

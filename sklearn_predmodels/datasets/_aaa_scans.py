@@ -1,4 +1,4 @@
-"""Simulated longitudinal AAA surface scans (seed chapter 4, Table 4.1).
+"""Simulated longitudinal AAA surface scans (dissertation chapter 4, Table 4.1).
 
 The maximal diameter grows as the MASS log-linear growth model for men with
 patient random effects; the surface is either a parametric infrarenal aorta
@@ -16,7 +16,7 @@ from sklearn.utils import Bunch, check_random_state
 from ..utils._memory import check_memory
 from ._validation import _check_array, _check_random_state, _check_scalar
 
-__all__ = ["make_aaa_scans", "make_aaa_cohort", "MASS_GROWTH_MEN", "SEED_SCAN_TIMES"]
+__all__ = ["make_aaa_scans", "make_aaa_cohort", "MASS_GROWTH_MEN", "PATIENT_SCAN_TIMES"]
 
 #: MASS trial log-linear growth model for men, ``log(D_cm) = beta0 + b0 +
 #: (beta1 + b1) t + eps``, ``(b0, b1) ~ N(0, [[s0^2, rho s0 s1], [., s1^2]])``,
@@ -31,8 +31,8 @@ MASS_GROWTH_MEN = {
     "sigmaW": 0.075256,
 }
 
-#: Scan times in years of the seed's 7 patients (seed Table 4.1).
-SEED_SCAN_TIMES = {
+#: Scan times in years of the dissertation's 7 patients (its Table 4.1), by patient id.
+PATIENT_SCAN_TIMES = {
     "P1": [0, 1.07, 5.76, 6.70, 7.68, 8.64, 9.10],
     "P2": [0, 1.02, 2.04, 2.94, 3.94, 5.85],
     "P3": [0, 1.06, 2.07, 3.07, 3.54],
@@ -352,12 +352,13 @@ def make_aaa_scans(
     growth_scale=1.0,
     random_state=None,
 ):
-    """Longitudinal surface point clouds of one simulated AAA patient (seed ch. 4).
+    """Longitudinal surface point clouds of one simulated AAA patient ([1]_ chapter 4).
 
     Parameters
     ----------
     scan_times : array-like of shape (n_scans,) or None, default=None
-        Scan times in years; None uses patient P1 of seed Table 4.1.
+        Scan times in years; None uses patient P1 of [1]_ Table 4.1
+        (``PATIENT_SCAN_TIMES["P1"]``).
     geometry : "parametric" or path-like, default="parametric"
         ``"parametric"``: a trunk (radius 10 mm) with a fusiform bulge and two
         iliac arteries, closed by flat caps like a segmented CT surface. A path: a closed surface mesh (e.g.
@@ -404,7 +405,7 @@ def make_aaa_scans(
 
     Notes
     -----
-    The MASS model describes the maximal diameter measured by ultrasound; its
+    The MASS model [2]_ describes the maximal diameter measured by ultrasound; its
     measurement error ``sigmaW`` is not added to the geometry (the scans'
     error is the point noise).
 
@@ -419,8 +420,10 @@ def make_aaa_scans(
 
     References
     ----------
-    Seed dissertation, section 4.1 and Table 4.1. MASS growth model as
-    parameterised in the AAA_DES_model (Sweeting et al.).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation; section 4.1 and Table 4.1.
+    .. [2] MASS growth model as parameterised in the AAA_DES_model (Sweeting
+       et al.).
 
     Examples
     --------
@@ -431,7 +434,7 @@ def make_aaa_scans(
     >>> bool(data.max_diameters[1] > data.max_diameters[0])
     True
     """
-    times = _check_times(SEED_SCAN_TIMES["P1"] if scan_times is None else scan_times)
+    times = _check_times(PATIENT_SCAN_TIMES["P1"] if scan_times is None else scan_times)
     n_points, noise, resolution = _check_options(n_points, noise, resolution)
     check_memory(
         _points_bytes(n_points, len(times)),
@@ -531,12 +534,13 @@ def make_aaa_cohort(
     growth_scale=1.0,
     random_state=None,
 ):
-    """A cohort of simulated patients, by default the seed's 7 (Table 4.1).
+    """A cohort of simulated patients, by default the 7 of [1]_ (Table 4.1).
 
     Parameters
     ----------
     scan_times : dict of str to array-like, or None, default=None
-        Patient id to scan times (years); None uses seed Table 4.1 (P1..P7).
+        Patient id to scan times (years); None uses [1]_ Table 4.1 (P1..P7,
+        ``PATIENT_SCAN_TIMES``).
     geometry, n_points, noise, growth_parameters, resolution
         As in :func:`make_aaa_scans`.
     growth_scale : float or dict of str to float, default=1.0
@@ -557,6 +561,11 @@ def make_aaa_cohort(
     surfaces and points, kept while the next one is simulated) is checked
     against the budget before the first patient is simulated.
 
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
+
     Examples
     --------
     >>> from sklearn_predmodels.datasets import make_aaa_cohort
@@ -565,7 +574,7 @@ def make_aaa_cohort(
     >>> sorted(cohort)
     ['A', 'B']
     """
-    schedule = SEED_SCAN_TIMES if scan_times is None else scan_times
+    schedule = PATIENT_SCAN_TIMES if scan_times is None else scan_times
     if not isinstance(schedule, dict) or not schedule:
         raise TypeError("scan_times must be a non-empty dict of patient id to times.")
     rng = _check_random_state(random_state)
@@ -638,7 +647,8 @@ def fast_growth_scales(scan_times=None, radial_mm=3.5, random_state=None):
     Parameters
     ----------
     scan_times : dict of str to array-like or None, default=None
-        Scan times (years) per patient; None means seed Table 4.1.
+        Scan times (years) per patient; None means [1]_ Table 4.1
+        (``PATIENT_SCAN_TIMES``).
     radial_mm : float, default=3.5
         Growth of the bulge radius between the last two scans.
     random_state : int, RandomState instance or None, default=None
@@ -646,8 +656,13 @@ def fast_growth_scales(scan_times=None, radial_mm=3.5, random_state=None):
     Returns
     -------
     scales : dict of str to float
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
-    schedule = SEED_SCAN_TIMES if scan_times is None else scan_times
+    schedule = PATIENT_SCAN_TIMES if scan_times is None else scan_times
     if not isinstance(schedule, dict) or not schedule:
         raise TypeError("scan_times must be a non-empty dict of patient id to times.")
     radial_mm = _check_scalar(radial_mm, "radial_mm", low=0, low_open=True)

@@ -1,4 +1,4 @@
-"""Loaders for two real localization recordings (seed ch. 3 experiments on real data).
+"""Loaders for two real localization recordings (dissertation ch. 3, on real data).
 
 Both return a :class:`~sklearn.utils.Bunch` whose ``X`` is ready for
 :class:`~sklearn_predmodels.filtering.KalmanSmoother`: observation columns,
@@ -348,6 +348,26 @@ def _nearest_rows(time, gps_time):
     return np.where(np.abs(time[nearest] - gps_time) <= half_period + 1e-9, nearest, -1)
 
 
+def _check_victoria_values(dr_file, gps_file, raw_time, speed, steering, gps_raw):
+    """Refuse GPS records of unequal lengths and implausible recorded values."""
+    if (
+        not (gps_raw[0].size == gps_raw[1].size == gps_raw[2].size)
+        or not gps_raw[0].size
+    ):
+        raise ValueError(
+            f"{gps_file}: timeGps, Lo_m and La_m must have the same length (>= 1); "
+            f"got {[v.size for v in gps_raw]}"
+        )
+    _check_bound(raw_time, _MAX_TIME, dr_file, "a time stamp (ms)")
+    _check_bound(gps_raw[0], _MAX_TIME, gps_file, "a GPS time stamp (ms)")
+    _check_increasing(raw_time, dr_file, "time stamps")
+    _check_increasing(gps_raw[0], gps_file, "GPS time stamps timeGps")
+    _check_bound(speed, _MAX_SPEED, dr_file, "a speed (m/s)")
+    _check_bound(steering, _MAX_STEERING, dr_file, "a steering angle (rad)")
+    _check_bound(gps_raw[1], _MAX_COORDINATE, gps_file, "a GPS coordinate Lo_m (m)")
+    _check_bound(gps_raw[2], _MAX_COORDINATE, gps_file, "a GPS coordinate La_m (m)")
+
+
 def load_victoria_park(path, *, speed_correction=True):
     """Victoria Park (Sydney) car run: 40 Hz speed and steering, GPS with gaps.
 
@@ -426,22 +446,7 @@ def load_victoria_park(path, *, speed_correction=True):
             f"got {raw_time.size}, {speed.size} and {steering.size}"
         )
     gps_raw = [_numeric(gps, gps_file, k) for k in ("timeGps", "Lo_m", "La_m")]
-    if (
-        not (gps_raw[0].size == gps_raw[1].size == gps_raw[2].size)
-        or not gps_raw[0].size
-    ):
-        raise ValueError(
-            f"{gps_file}: timeGps, Lo_m and La_m must have the same length (>= 1); "
-            f"got {[v.size for v in gps_raw]}"
-        )
-    _check_bound(raw_time, _MAX_TIME, dr_file, "a time stamp (ms)")
-    _check_bound(gps_raw[0], _MAX_TIME, gps_file, "a GPS time stamp (ms)")
-    _check_increasing(raw_time, dr_file, "time stamps")
-    _check_increasing(gps_raw[0], gps_file, "GPS time stamps timeGps")
-    _check_bound(speed, _MAX_SPEED, dr_file, "a speed (m/s)")
-    _check_bound(steering, _MAX_STEERING, dr_file, "a steering angle (rad)")
-    _check_bound(gps_raw[1], _MAX_COORDINATE, gps_file, "a GPS coordinate Lo_m (m)")
-    _check_bound(gps_raw[2], _MAX_COORDINATE, gps_file, "a GPS coordinate La_m (m)")
+    _check_victoria_values(dr_file, gps_file, raw_time, speed, steering, gps_raw)
     t0 = float(raw_time[0])
     time = (raw_time - t0) / 1000.0
     wheelbase, H, a, b = 2.83, 0.76, 0.95, 0.5
@@ -602,6 +607,78 @@ def _wheel_distance(file, odom):
     return float(distance[0])
 
 
+def _read_tuc_records(input_file, gt_file):
+    """The range2, odom2diff and point2 records of the Labyrinth files, parsed."""
+    text = _text(input_file)
+    range_rows, range_lines = _records(input_file, "range2", 6, text)
+    odom_rows, odom_lines = _records(input_file, "odom2diff", 5, text)
+    truth_rows, truth_lines = _records(gt_file, "point2", 3)
+    for file, tag, rows in (
+        (input_file, "range2", range_rows),
+        (input_file, "odom2diff", odom_rows),
+        (gt_file, "point2", truth_rows),
+    ):
+        if len(rows) == 0:
+            raise ValueError(f"{file} holds no {tag} record; the file is damaged")
+    ranges = _float_records(input_file, "range2", range_rows, range_lines, range(5))
+    anchor_ids = _label_records(
+        input_file, "range2", range_rows, range_lines, 5, "anchor id"
+    )
+    odom = _float_records(input_file, "odom2diff", odom_rows, odom_lines, range(5))
+    truth = _float_records(gt_file, "point2", truth_rows, truth_lines, range(3))
+    if len(odom) != len(truth):
+        raise ValueError(
+            f"{input_file} has {len(odom)} odom2diff records but {gt_file} has "
+            f"{len(truth)} point2 rows (one each per time stamp): a file is truncated"
+        )
+    return ranges, anchor_ids, odom, truth
+
+
+def _check_tuc_values(input_file, gt_file, ranges, odom, truth):
+    """Refuse implausible time stamps, positions, speeds, ranges and variances."""
+    _check_bound(truth[:, 0], _MAX_TIME, gt_file, "a point2 time stamp (s)")
+    _check_increasing(truth[:, 0], gt_file, "point2 time stamps")
+    _check_bound(truth[:, 1:3], _MAX_COORDINATE, gt_file, "a position (m)")
+    _check_bound(odom[:, 1:3], _MAX_SPEED, input_file, "a wheel speed (m/s)")
+    if not np.all((ranges[:, 1] >= 0) & (ranges[:, 1] <= _MAX_RANGE)):
+        i = int(np.flatnonzero((ranges[:, 1] < 0) | (ranges[:, 1] > _MAX_RANGE))[0])
+        raise ValueError(
+            f"{input_file}: range2 record {i + 1} has range {ranges[i, 1]:.6g} m, "
+            f"outside the plausible [0, {_MAX_RANGE:g}]; the file is damaged"
+        )
+    variance = ranges[:, 2]
+    bad = ~((variance >= _TINY) & (variance <= _MAX_RANGE**2))
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"{input_file}: range2 record {i + 1} has a variance of "
+            f"{variance[i]:.6g} m^2, not a positive normal number up to "
+            f"{_MAX_RANGE**2:g} (a variance <= 0 or denormal); the file is damaged"
+        )
+    _check_bound(ranges[:, 3:5], _MAX_COORDINATE, input_file, "an anchor position (m)")
+
+
+def _ground_truth_rows(time, t, tag, input_file, gt_file):
+    """The ground-truth row of each sensor time stamp ``t``, one record per row."""
+    idx = np.clip(np.searchsorted(time, t), 0, len(time) - 1)
+    prev = np.clip(idx - 1, 0, len(time) - 1)
+    idx = np.where(np.abs(time[prev] - t) < np.abs(time[idx] - t), prev, idx)
+    if np.max(np.abs(time[idx] - t)) > 1e-6:
+        raise ValueError(
+            f"the sensor time stamps of {input_file} do not match the ground "
+            f"truth ones of {gt_file}: a file is truncated or damaged"
+        )
+    counts = np.bincount(idx, minlength=len(time))
+    if np.any(counts > 1):
+        row = int(np.flatnonzero(counts > 1)[0])
+        raise ValueError(
+            f"{input_file}: two {tag} records have the time stamp "
+            f"{time[row]:.6g} s of ground-truth row {row + 1}; the file is "
+            "damaged"
+        )
+    return idx
+
+
 def load_tuc_labyrinth(path):
     """TU Chemnitz "Labyrinth" indoor robot: odometry, UWB ranges, ground truth.
 
@@ -662,74 +739,15 @@ def load_tuc_labyrinth(path):
     """
     folder = data_folder(path, ["Indoor_UWB_Input.txt", "Indoor_UWB_GT.txt"])
     input_file, gt_file = folder / "Indoor_UWB_Input.txt", folder / "Indoor_UWB_GT.txt"
-    text = _text(input_file)
-    range_rows, range_lines = _records(input_file, "range2", 6, text)
-    odom_rows, odom_lines = _records(input_file, "odom2diff", 5, text)
-    truth_rows, truth_lines = _records(gt_file, "point2", 3)
-    for file, tag, rows in (
-        (input_file, "range2", range_rows),
-        (input_file, "odom2diff", odom_rows),
-        (gt_file, "point2", truth_rows),
-    ):
-        if len(rows) == 0:
-            raise ValueError(f"{file} holds no {tag} record; the file is damaged")
-    ranges = _float_records(input_file, "range2", range_rows, range_lines, range(5))
-    anchor_ids = _label_records(
-        input_file, "range2", range_rows, range_lines, 5, "anchor id"
-    )
-    odom = _float_records(input_file, "odom2diff", odom_rows, odom_lines, range(5))
-    truth = _float_records(gt_file, "point2", truth_rows, truth_lines, range(3))
-    if len(odom) != len(truth):
-        raise ValueError(
-            f"{input_file} has {len(odom)} odom2diff records but {gt_file} has "
-            f"{len(truth)} point2 rows (one each per time stamp): a file is truncated"
-        )
-    _check_bound(truth[:, 0], _MAX_TIME, gt_file, "a point2 time stamp (s)")
-    _check_increasing(truth[:, 0], gt_file, "point2 time stamps")
-    _check_bound(truth[:, 1:3], _MAX_COORDINATE, gt_file, "a position (m)")
-    _check_bound(odom[:, 1:3], _MAX_SPEED, input_file, "a wheel speed (m/s)")
-    if not np.all((ranges[:, 1] >= 0) & (ranges[:, 1] <= _MAX_RANGE)):
-        i = int(np.flatnonzero((ranges[:, 1] < 0) | (ranges[:, 1] > _MAX_RANGE))[0])
-        raise ValueError(
-            f"{input_file}: range2 record {i + 1} has range {ranges[i, 1]:.6g} m, "
-            f"outside the plausible [0, {_MAX_RANGE:g}]; the file is damaged"
-        )
-    variance = ranges[:, 2]
-    bad = ~((variance >= _TINY) & (variance <= _MAX_RANGE**2))
-    if np.any(bad):
-        i = int(np.flatnonzero(bad)[0])
-        raise ValueError(
-            f"{input_file}: range2 record {i + 1} has a variance of "
-            f"{variance[i]:.6g} m^2, not a positive normal number up to "
-            f"{_MAX_RANGE**2:g} (a variance <= 0 or denormal); the file is damaged"
-        )
-    _check_bound(ranges[:, 3:5], _MAX_COORDINATE, input_file, "an anchor position (m)")
+    ranges, anchor_ids, odom, truth = _read_tuc_records(input_file, gt_file)
+    _check_tuc_values(input_file, gt_file, ranges, odom, truth)
     wheel_distance = _wheel_distance(input_file, odom)
 
     # one row per ground-truth time stamp; sensors matched by time stamp
     time = truth[:, 0]
-
-    def rows_of(t, tag):
-        idx = np.clip(np.searchsorted(time, t), 0, len(time) - 1)
-        prev = np.clip(idx - 1, 0, len(time) - 1)
-        idx = np.where(np.abs(time[prev] - t) < np.abs(time[idx] - t), prev, idx)
-        if np.max(np.abs(time[idx] - t)) > 1e-6:
-            raise ValueError(
-                f"the sensor time stamps of {input_file} do not match the ground "
-                f"truth ones of {gt_file}: a file is truncated or damaged"
-            )
-        counts = np.bincount(idx, minlength=len(time))
-        if np.any(counts > 1):
-            row = int(np.flatnonzero(counts > 1)[0])
-            raise ValueError(
-                f"{input_file}: two {tag} records have the time stamp "
-                f"{time[row]:.6g} s of ground-truth row {row + 1}; the file is "
-                "damaged"
-            )
-        return idx
-
+    files = (input_file, gt_file)
     beacon_ids, beacons, anchor = _beacons(input_file, ranges, anchor_ids)
-    r_rows = rows_of(ranges[:, 0], "range2")
+    r_rows = _ground_truth_rows(time, ranges[:, 0], "range2", *files)
     R = np.full((len(time), len(beacon_ids)), np.nan)
     R[r_rows, anchor] = ranges[:, 1]
     range_variance = np.full(len(time), np.nan)
@@ -737,7 +755,7 @@ def load_tuc_labyrinth(path):
     anchor_of_row = np.full(len(time), -1)
     anchor_of_row[r_rows] = anchor
 
-    o_rows = rows_of(odom[:, 0], "odom2diff")
+    o_rows = _ground_truth_rows(time, odom[:, 0], "odom2diff", *files)
     wheel_speeds = np.zeros((len(time), 2))
     wheel_speeds[o_rows] = odom[:, 1:3]
     u = wheel_speeds.mean(axis=1)

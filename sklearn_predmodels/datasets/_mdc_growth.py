@@ -1,4 +1,4 @@
-"""Maximum-diameter curves (MDCs) from a growth-and-remodeling simulator (seed 5.1.2, 5.3.4)."""
+"""Maximum-diameter curves (MDCs) from a growth-and-remodeling simulator (dissertation sections 5.1.2, 5.3.4)."""
 
 import math
 import warnings
@@ -48,9 +48,9 @@ _TINY = float(np.finfo(float).tiny)
 
 
 def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
-    """Elastin damage profile along the centerline (seed eq. (5.1)).
+    """Elastin damage profile along the centerline ([1]_ eq. (5.1)).
 
-    ``d(s) = k_d exp(-|s - mu_d|**alpha / (2 sigma_d**2))``, (5.1) as the seed
+    ``d(s) = k_d exp(-|s - mu_d|**alpha / (2 sigma_d**2))``, (5.1) as the dissertation
     writes it. For ``alpha = 2`` ``sigma_d`` is the Gaussian width (in the
     units of ``s``); for other ``alpha`` it carries the units ``s**(alpha/2)``
     (the half-width at ``d = k_d / e^(1/2)`` is ``sigma_d**(2/alpha)``).
@@ -63,7 +63,7 @@ def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
         Peak damage in [0, 1], width (cm, > 0) and centre (cm); finite, broadcast
         against ``s``.
     alpha : float, default=2
-        Shape exponent (the seed uses 2 or 4), positive and finite.
+        Shape exponent ([1]_ uses 2 or 4), positive and finite.
 
     Returns
     -------
@@ -78,6 +78,11 @@ def elastin_damage(s, k_d, sigma_d, mu_d, alpha=2):
         If an argument is NaN, infinite or out of range, or the arguments do not
         broadcast. Scales beyond the float range (tiny widths, huge distances) are
         evaluated through logarithms, so the result stays in [0, k_d].
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
     s = _check_array(s, "s")
     k_d = _check_array(k_d, "k_d", low=0.0, high=1.0)
@@ -161,9 +166,9 @@ def simulate_mdc_growth(
     dt=0.25,
     verbose=0,
 ):
-    """Simulate maximum-diameter curves of growing aneurysms (seed section 5.1.2).
+    """Simulate maximum-diameter curves of growing aneurysms ([1]_ section 5.1.2).
 
-    A simplified growth-and-remodeling (G&R) model stands in for the seed's finite-
+    A simplified growth-and-remodeling (G&R) model stands in for the dissertation's finite-
     element code [27] (not public): each of ``n_sites`` sites along the centerline
     is an axisymmetric membrane under blood pressure, made of elastin, smooth
     muscle and collagen. Elastin is lost by the damage function (5.1) and never
@@ -176,7 +181,7 @@ def simulate_mdc_growth(
     ----------
     parameters : array-like of shape (n_sets, 3) or (3,)
         Rows ``(k_d, sigma_d, mu_d)`` of (5.1): peak elastin damage ``k_d`` in
-        [0, 1] (the seed's range is [0, 1); 0 means healthy), the width
+        [0, 1] (the dissertation's range is [0, 1); 0 means healthy), the width
         ``sigma_d`` > 0 of the damaged region in cm (about 0.5-4 cm gives
         aneurysm-like curves) and its centre ``mu_d`` in cm along the centerline,
         in ``[0, centerline_length]``.
@@ -188,9 +193,9 @@ def simulate_mdc_growth(
         spline in time through its states there (:func:`resample_mdc_times`;
         within about 1e-4 cm of direct integration for the default ``dt``).
     n_sites : int, default=221
-        Number of sites, evenly spaced over the centerline (221 as in the seed).
+        Number of sites, evenly spaced over the centerline (221 as in [1]_).
     alpha : float, default=2
-        Exponent of (5.1) (the seed uses 2 or 4); see :func:`elastin_damage`.
+        Exponent of (5.1) ([1]_ uses 2 or 4); see :func:`elastin_damage`.
     centerline_length : float, default=22.0
         Centerline length in cm (0.1 cm between the 221 default sites).
     healthy_diameter : float, default=2.0
@@ -252,7 +257,7 @@ def simulate_mdc_growth(
 
     See Also
     --------
-    translate_mdc, merge_second_peak : the augmentations of seed section 5.3.4.
+    translate_mdc, merge_second_peak : the augmentations of [1]_ section 5.3.4.
     sklearn_predmodels.surrogate.PCMSurrogate : a fast surrogate of this simulator.
 
     Notes
@@ -290,11 +295,13 @@ def simulate_mdc_growth(
 
     References
     ----------
-    Seed dissertation, section 5.1.2 and eq. (5.1). Cyron, C. J. and Humphrey,
-    J. D. (2014), Vascular homeostasis and the concept of mechanobiological
-    stability, Int. J. Eng. Sci. 85. Cyron, C. J., Wilson, J. S. and Humphrey,
-    J. D. (2016), Homogenized constrained mixture models for anisotropic volumetric
-    growth and remodeling, J. R. Soc. Interface 13.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation, section 5.1.2 and eq. (5.1).
+    .. [2] Cyron, C. J. and Humphrey, J. D. (2014), Vascular homeostasis and the
+       concept of mechanobiological stability, Int. J. Eng. Sci. 85.
+    .. [3] Cyron, C. J., Wilson, J. S. and Humphrey, J. D. (2016), Homogenized
+       constrained mixture models for anisotropic volumetric growth and
+       remodeling, J. R. Soc. Interface 13.
 
     Examples
     --------
@@ -660,9 +667,9 @@ def _resample_bytes(n_series, n_grid, n_sites, n_times):
 
 
 def translate_mdc(curves, shift, *, offset=0.0):
-    """Translate maximum-diameter curves along the centerline (seed section 5.3.4).
+    """Translate maximum-diameter curves along the centerline ([1]_ section 5.3.4).
 
-    The augmentation of seed Figure 5.3 (dashed red line): real curves that were
+    The augmentation of [1]_ Figure 5.3 (dashed red line): real curves that were
     truncated in pre-processing do not start at the healthy diameter, which a
     curve shifted along the centerline reproduces. Sites are moved by ``shift``
     (linear interpolation for fractional shifts); sites uncovered at an end take
@@ -692,6 +699,11 @@ def translate_mdc(curves, shift, *, offset=0.0):
         A shift beyond the curve leaves the end's value everywhere.
     MemoryBudgetError
         If the broadcast result and its work arrays exceed the memory budget.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
 
     Examples
     --------
@@ -741,10 +753,10 @@ def _translate_bytes(src_shape, shape):
 
 
 def merge_second_peak(first, second, *, split=None, blend=10, shift=0.0):
-    """Merge two maximum-diameter curves into one with two enlargements (seed 5.3.4).
+    """Merge two maximum-diameter curves into one with two enlargements.
 
     The single damage function (5.1) gives one local enlargement; some patients
-    show a second one. As in seed Figure 5.3 (dotted black line), the merged
+    show a second one. As in [1]_ section 5.3.4, Figure 5.3 (dotted black line), the merged
     curve follows ``first`` on the first part of the centerline (so the two
     overlap there) and ``second`` (optionally translated by ``shift`` sites) on
     the rest, with a raised-cosine cross-fade of ``blend`` sites around the
@@ -779,6 +791,11 @@ def merge_second_peak(first, second, *, split=None, blend=10, shift=0.0):
         A ``blend`` much wider than the curves weighs both by one half.
     MemoryBudgetError
         If the broadcast result and its work arrays exceed the memory budget.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
 
     Examples
     --------

@@ -1,4 +1,4 @@
-"""Sliding windows of maximum diameter curves for forecasting (seed section 5.2)."""
+"""Sliding windows of maximum diameter curves for forecasting (dissertation section 5.2)."""
 
 import numpy as np
 
@@ -12,11 +12,11 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
     For each series (patient, or parameter set of the simulator) of curves
     ``f_0, f_1, ...`` every window of ``n_lags`` consecutive curves gives one row
     ``x_i = [f_{t-n_lags+1}, ..., f_t]`` (oldest first, concatenated) with target
-    ``y_i = f_{t+horizon}`` (seed section 5.2: with 221 sites, 663 inputs and 221
+    ``y_i = f_{t+horizon}`` ([1]_ section 5.2: with 221 sites, 663 inputs and 221
     outputs).
 
     With scan ``times``, every row also carries the intervals between its scans,
-    so that irregular surveillance schedules are data (the seed's section 5.2
+    so that irregular surveillance schedules are data (the dissertation's section 5.2
     assumes yearly scans; its patients' intervals vary from 0.27 to 4.69 years,
     Table 5.1). The column layout is then::
 
@@ -40,7 +40,7 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
         as long as its curves; a single 1-D array for a single series). None
         gives curve-only rows (equally spaced scans).
     n_lags : int, default=3
-        Curves per input row (the seed uses the three most recent).
+        Curves per input row ([1]_ uses the three most recent).
     horizon : int, default=1
         Steps ahead of the target (1: the next scan).
     return_groups : bool, default=False
@@ -74,7 +74,8 @@ def make_mdc_windows(curves, *, times=None, n_lags=3, horizon=1, return_groups=F
 
     References
     ----------
-    Seed dissertation, section 5.2 (prediction of the maximum diameter curve).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation, section 5.2 (prediction of the maximum diameter curve).
 
     Examples
     --------

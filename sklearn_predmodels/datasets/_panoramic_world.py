@@ -1,13 +1,14 @@
-"""Simulated omnidirectional-camera data sets (seed secs. 2.4, 3.5; eq. (3.9))."""
+"""Simulated omnidirectional-camera data sets (dissertation 2.4, 3.5; eq. (3.9))."""
 
 import math
 import warnings
 from numbers import Real
+from typing import NamedTuple
 
 import numpy as np
 from sklearn.utils import Bunch
 
-from ..feature_extraction._unwrap import _wrap_maps
+from ..feature_extraction import wrap_maps
 from ..utils._memory import check_memory
 from ._validation import (
     _TINY,
@@ -199,7 +200,7 @@ def _grid_shape(room_size, grid_shape, n_positions):
             )
         return (nx, ny), nx * ny
     if n_positions is None:
-        return (23, 9), 207  # seed Case 1: 207 sites on a 7 x 2.7 m lattice
+        return (23, 9), 207  # the dissertation's Case 1: 207 sites on 7 x 2.7 m
     _check_image_memory(n_positions, 16, f"n_positions={n_positions}")
     nx = max(1, int(round(math.sqrt(n_positions * lx / ly))))
     ny = max(1, int(math.ceil(n_positions / nx)))
@@ -231,7 +232,7 @@ def simulate_route(
     max_turn_rate=1.0,
     max_steering=0.6,
 ):
-    """Drive the kinematics of seed eq. (3.9) through random waypoints.
+    """Drive the kinematics of the dissertation's eq. (3.9) through random waypoints.
 
     Returns ``states (n, 3)`` = ``(x, y, psi)`` and ``controls (n, 3)`` =
     ``(u, eta, dt)``: ``states[i + 1] = f(states[i], u_i, eta_i) + omega_i``
@@ -306,7 +307,7 @@ def make_panoramic_world(
 ):
     """Render what a 360-degree mirror camera sees in a simulated room.
 
-    The library's embedded data set for chapters 2 and 3 of the seed: a 2.5-D
+    The library's embedded data set for chapters 2 and 3 of [1]_: a 2.5-D
     world (a rectangular room of textured walls, textured box obstacles,
     floor and ceiling) is ray-cast per azimuth column and elevation row into a
     panorama, which is mapped onto the donut of an omnidirectional image
@@ -317,9 +318,9 @@ def make_panoramic_world(
     Parameters
     ----------
     layout : {"grid", "route"}, default="grid"
-        ``"grid"``: a regular lattice over the area, like the seed's indoor
-        Case 1 (207 sites on 7 x 2.7 m); ``"route"``: a trajectory of
-        ``n_steps`` driven by the kinematics of seed eq. (3.9), like the
+        ``"grid"``: a regular lattice over the area, like the indoor
+        Case 1 of [1]_ (207 sites on 7 x 2.7 m); ``"route"``: a trajectory of
+        ``n_steps`` driven by the kinematics of [1]_ eq. (3.9), like the
         outdoor Case 2 and the experiments of chapter 3.
     n_positions : int or None, default=None
         Grid only: number of sites (a lattice with the area's aspect, visited
@@ -328,7 +329,7 @@ def make_panoramic_world(
         ``n_steps``).
     grid_shape : (int, int) or None, default=None
         Grid only: ``(nx, ny)`` sites; ``(23, 9)`` = 207 sites by default
-        (spacing 0.318 x 0.338 m, about the seed's 1 ft); ``"route"`` refuses
+        (spacing 0.318 x 0.338 m, about the 1 ft of [1]_); ``"route"`` refuses
         it.
     room_size : (float, float), default=(7.0, 2.7)
         ``(Lx, Ly)`` of the surveillance area in metres; positions lie in
@@ -343,7 +344,7 @@ def make_panoramic_world(
     motion_model : {"unicycle", "bicycle"}, default="unicycle"
         Route only: the two-wheel robot (``eta`` is the turn rate) or the
         front-wheel-driven car (``eta`` the steering angle, wheelbase ``L``)
-        of seed eq. (3.9).
+        of [1]_ eq. (3.9).
     n_steps : int, default=200
         Route only: number of images along the route.
     dt : float, default=0.5
@@ -376,7 +377,7 @@ def make_panoramic_world(
         radians. None: ``"fixed"`` for grid, ``"heading"`` for route.
     position_noise : float, default=0.0
         Standard deviation (m) of the noise added to ``recorded_positions``
-        (the seed's noisy case uses 0.3048 m).
+        (the noisy case of [1]_ uses 0.3048 m).
     textures : list of array-like or None, default=None
         Images (2-D or 3-D, uint8 on 0-255 or float on [0, 1]) stretched onto
         the walls and box faces in turn; None: procedural textures.
@@ -442,10 +443,11 @@ def make_panoramic_world(
 
     References
     ----------
-    Seed sec. 2.4.1 (Case 1: 207 sites on a 7 x 2.7 m lattice; Case 2: a
-    driven route), sec. 2.4 "Effect of localization noise" (0.3048 m),
-    sec. 3.4 eq. (3.9) (bicycle and unicycle kinematics), sec. 3.5.1
-    (recorded controls ``{u_i, eta_i, Delta_i}``).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation: section 2.4.1 (Case 1: 207 sites on a 7 x 2.7 m lattice;
+       Case 2: a driven route), section 2.4 "Effect of localization noise"
+       (0.3048 m), section 3.4 eq. (3.9) (bicycle and unicycle kinematics),
+       section 3.5.1 (recorded controls ``{u_i, eta_i, Delta_i}``).
 
     Examples
     --------
@@ -457,6 +459,189 @@ def make_panoramic_world(
     >>> route.controls.shape
     (5, 3)
     """
+    scene = _check_scene(
+        layout,
+        motion_model,
+        n_positions=n_positions,
+        grid_shape=grid_shape,
+        speed=speed,
+        wheelbase=wheelbase,
+        room_size=room_size,
+        image_size=image_size,
+        occluders=occluders,
+        n_obstacles=n_obstacles,
+        sensor_noise=sensor_noise,
+        illumination_change=illumination_change,
+        position_noise=position_noise,
+        margin=margin,
+        camera_height=camera_height,
+        ceiling_height=ceiling_height,
+        elevation_range=elevation_range,
+    )
+    yaw = _check_yaw(yaw, layout)
+    _check_textures(textures)
+    render_shape = _check_render_shape(render_shape)
+    capacity = _check_renderer_limits(scene, room_size)
+    rng = _check_random_state(random_state)
+    plan = _camera_plan(
+        scene,
+        layout,
+        grid_shape=grid_shape,
+        n_positions=n_positions,
+        n_steps=n_steps,
+        dt=dt,
+        render_shape=render_shape,
+        capacity=capacity,
+    )
+
+    gen = np.random.default_rng(rng.randint(0, 2**31 - 1))
+    world = _checked_world(gen, scene, textures)
+    track = _vehicle_track(
+        gen,
+        scene,
+        plan,
+        layout,
+        motion_model,
+        speed=speed,
+        wheelbase=wheelbase,
+        motion_noise=motion_noise,
+    )
+    with np.errstate(over="ignore"):
+        times = plan.dt * np.arange(plan.n)
+    if not np.isfinite(times[-1]):
+        raise ValueError(
+            f"dt={plan.dt} s times {plan.n} images overflows the float range"
+        )
+    cam_yaw = _camera_yaws(gen, yaw, track.headings, plan.n)
+    headings = cam_yaw.copy() if layout == "grid" else track.headings
+    images = _render_donuts(gen, world, scene, plan, track.positions, cam_yaw)
+    recorded = _recorded_positions(gen, track.positions, scene.position_noise)
+    return _world_bunch(
+        images=images,
+        track=track,
+        recorded=recorded,
+        headings=headings,
+        cam_yaw=cam_yaw,
+        times=times,
+        plan=plan,
+        scene=scene,
+        world=world,
+        layout=layout,
+        motion_model=motion_model,
+    )
+
+
+def _checked_world(gen, scene, textures):
+    """Build the room; refuse an atlas OpenCV cannot read, warn of boxes left out."""
+    world = build_world(
+        gen,
+        scene.room,
+        margin=scene.margin,
+        n_obstacles=scene.n_obstacles,
+        ceiling_height=scene.ceiling_height,
+        camera_height=scene.camera_height,
+        textures=textures,
+    )
+    if world.atlas.shape[0] > MAX_ATLAS_SIDE:
+        raise ValueError(
+            f"the textures of the room and its {len(world.box_height)} boxes "
+            f"(n_obstacles={scene.n_obstacles}) need a texture atlas of "
+            f"{world.atlas.shape[0]} rows, beyond OpenCV's {MAX_ATLAS_SIDE}: use "
+            "fewer obstacles or a lower ceiling_height"
+        )
+    if len(world.box_height) < scene.n_obstacles:
+        warnings.warn(
+            f"only {len(world.box_height)} of the n_obstacles={scene.n_obstacles} "
+            f"boxes fit in the {scene.margin} m margin without overlapping; use a "
+            "wider margin or fewer obstacles",
+            UserWarning,
+            stacklevel=3,
+        )
+    return world
+
+
+def _world_bunch(
+    *,
+    images,
+    track,
+    recorded,
+    headings,
+    cam_yaw,
+    times,
+    plan,
+    scene,
+    world,
+    layout,
+    motion_model,
+):
+    """The data set returned by :func:`make_panoramic_world`."""
+    return Bunch(
+        images=images,
+        positions=track.positions,
+        recorded_positions=recorded,
+        headings=headings,
+        camera_yaws=cam_yaw,
+        controls=track.controls,
+        times=times,
+        center=plan.center,
+        inner_radius=plan.inner,
+        outer_radius=plan.outer,
+        elevation_range=scene.elevation,
+        wheelbase=track.wheelbase,
+        layout=layout,
+        motion_model=motion_model if layout == "route" else None,
+        room_size=scene.room,
+        grid_shape=plan.grid_shape,
+        world={
+            "bounds": world.bounds,
+            "box_center": world.box_center,
+            "box_half_size": world.box_half,
+            "box_angle": world.box_angle,
+            "box_height": world.box_height,
+            "camera_height": world.camera_height,
+            "ceiling_height": world.ceiling_height,
+        },
+        DESCR=_DESCR,
+    )
+
+
+class _Scene(NamedTuple):
+    """The validated scene and sensor arguments of :func:`make_panoramic_world`."""
+
+    room: tuple  # (Lx, Ly) of the surveillance area [m]
+    image_size: int
+    occluders: int
+    n_obstacles: int
+    sensor_noise: float
+    illumination_change: float
+    position_noise: float
+    margin: float
+    camera_height: float
+    ceiling_height: float
+    elevation: tuple  # (low, high) [rad]
+
+
+def _check_scene(
+    layout,
+    motion_model,
+    *,
+    n_positions,
+    grid_shape,
+    speed,
+    wheelbase,
+    room_size,
+    image_size,
+    occluders,
+    n_obstacles,
+    sensor_noise,
+    illumination_change,
+    position_noise,
+    margin,
+    camera_height,
+    ceiling_height,
+    elevation_range,
+):
+    """Validate the layout, the room, the sensor and the camera's arguments."""
     if layout not in ("grid", "route"):
         raise ValueError(f"layout must be 'grid' or 'route', got {layout!r}")
     if motion_model not in ("unicycle", "bicycle"):
@@ -488,6 +673,23 @@ def make_panoramic_world(
         raise ValueError(
             f"elevation_range must satisfy -90 < low < high < 90, got {elevation_range}"
         )
+    return _Scene(
+        room=(lx, ly),
+        image_size=image_size,
+        occluders=occluders,
+        n_obstacles=n_obstacles,
+        sensor_noise=sensor_noise,
+        illumination_change=illumination_change,
+        position_noise=position_noise,
+        margin=margin,
+        camera_height=camera_height,
+        ceiling_height=ceiling_height,
+        elevation=(np.deg2rad(e_lo), np.deg2rad(e_hi)),
+    )
+
+
+def _check_yaw(yaw, layout):
+    """``yaw`` as ``"fixed"``, ``"random"``, ``"heading"`` or a finite float."""
     if yaw is None:
         yaw = "fixed" if layout == "grid" else "heading"
     if isinstance(yaw, str):
@@ -497,12 +699,15 @@ def make_panoramic_world(
             )
         if yaw == "heading" and layout == "grid":
             raise ValueError("yaw='heading' needs layout='route'")
-    else:
-        if _is_bool(yaw) or not isinstance(yaw, Real):
-            raise _ArgumentTypeError(
-                f"yaw must be a string or a finite number, got {yaw!r}"
-            )
-        yaw = _check_scalar(yaw, "yaw")
+        return yaw
+    if _is_bool(yaw) or not isinstance(yaw, Real):
+        raise _ArgumentTypeError(
+            f"yaw must be a string or a finite number, got {yaw!r}"
+        )
+    return _check_scalar(yaw, "yaw")
+
+
+def _check_textures(textures):
     if textures is not None:
         if isinstance(textures, np.ndarray) or not hasattr(textures, "__len__"):
             raise _ArgumentTypeError(
@@ -511,15 +716,27 @@ def make_panoramic_world(
             )
         if len(textures) == 0:
             raise ValueError("textures must be None or a non-empty list of images")
-    if render_shape is not None:
-        rows_, cols_ = _check_pair(render_shape, "render_shape", int)
-        if not (1 <= rows_ <= MAX_ATLAS_SIDE and 1 <= cols_ <= MAX_ATLAS_SIDE - 3):
-            raise ValueError(
-                f"render_shape must be positive, with at most {MAX_ATLAS_SIDE} rows "
-                f"and {MAX_ATLAS_SIDE - 3} columns (OpenCV's limit on the panorama "
-                f"and its 3 wrap-around columns), got {render_shape!r}"
-            )
-        render_shape = (rows_, cols_)
+
+
+def _check_render_shape(render_shape):
+    if render_shape is None:
+        return None
+    rows_, cols_ = _check_pair(render_shape, "render_shape", int)
+    if not (1 <= rows_ <= MAX_ATLAS_SIDE and 1 <= cols_ <= MAX_ATLAS_SIDE - 3):
+        raise ValueError(
+            f"render_shape must be positive, with at most {MAX_ATLAS_SIDE} rows "
+            f"and {MAX_ATLAS_SIDE - 3} columns (OpenCV's limit on the panorama "
+            f"and its 3 wrap-around columns), got {render_shape!r}"
+        )
+    return (rows_, cols_)
+
+
+def _check_renderer_limits(scene, room_size):
+    """Refuse rooms, obstacles and occluders the renderer cannot hold.
+
+    Returns the number of obstacles the margin can hold at most.
+    """
+    (lx, ly), margin = scene.room, scene.margin
     extent = (lx + 2 * margin) * (ly + 2 * margin) * PIXELS_PER_METRE**2
     if extent > _MAX_TEXTURE_PIXELS:
         raise ValueError(
@@ -529,20 +746,21 @@ def make_panoramic_world(
             "100 x 100 m). Sizes are in metres."
         )
     capacity = obstacle_capacity((lx, ly), margin)
-    if n_obstacles > capacity:
+    if scene.n_obstacles > capacity:
         raise ValueError(
-            f"n_obstacles={n_obstacles} boxes cannot fit in the {margin} m margin "
-            f"around a {lx} x {ly} m area: at most {capacity} boxes of the smallest "
-            "size fit without overlapping; use fewer obstacles or a wider margin"
+            f"n_obstacles={scene.n_obstacles} boxes cannot fit in the {margin} m "
+            f"margin around a {lx} x {ly} m area: at most {capacity} boxes of the "
+            "smallest size fit without overlapping; use fewer obstacles or a wider "
+            "margin"
         )
     room_capacity = occluder_capacity((lx, ly))
-    if occluders > room_capacity:
+    if scene.occluders > room_capacity:
         raise ValueError(
-            f"occluders={occluders} people (0.4 x 0.4 m) cannot walk in the "
+            f"occluders={scene.occluders} people (0.4 x 0.4 m) cannot walk in the "
             f"{lx} x {ly} m area, 0.6 m clear of the camera: at most {room_capacity} "
             "fit; use fewer occluders or a larger room_size"
         )
-    atlas_rows, atlas_cols = atlas_shape((lx, ly), margin, ceiling_height, 0)
+    atlas_rows, atlas_cols = atlas_shape((lx, ly), margin, scene.ceiling_height, 0)
     if atlas_cols > MAX_ATLAS_SIDE:
         raise ValueError(
             f"room_size={room_size!r} with margin={margin} m is too long for the "
@@ -552,183 +770,201 @@ def make_panoramic_world(
         )
     if atlas_rows > MAX_ATLAS_SIDE:
         raise ValueError(
-            f"ceiling_height={ceiling_height} m with room_size={room_size!r} and "
-            f"margin={margin} m is too large for the renderer: its walls, floor and "
-            f"ceiling need a texture atlas of {atlas_rows} rows at "
+            f"ceiling_height={scene.ceiling_height} m with room_size={room_size!r} "
+            f"and margin={margin} m is too large for the renderer: its walls, floor "
+            f"and ceiling need a texture atlas of {atlas_rows} rows at "
             f"{PIXELS_PER_METRE:g} px/m, beyond OpenCV's {MAX_ATLAS_SIDE}. Sizes "
             "are in metres."
         )
-    rng = _check_random_state(random_state)
+    return capacity
 
-    # the number of images and the panorama's shape, for the memory guard
+
+class _CameraPlan(NamedTuple):
+    """How many images, when, and the camera's donut and panorama geometry."""
+
+    n: int  # number of images
+    dt: float  # sampling period [s]
+    grid_shape: tuple | None  # the lattice (grid layout), else None
+    center: tuple  # (cx, cy) of the donut [px]
+    inner: float  # inner radius of the ring [px]
+    outer: float  # outer radius of the ring [px]
+    render_shape: tuple  # (rows, columns) of the rendered panorama
+
+
+def _camera_plan(
+    scene, layout, *, grid_shape, n_positions, n_steps, dt, render_shape, capacity
+):
+    """The images to render and their geometry, refused above the memory budget."""
     if layout == "grid":
-        grid_used, n = _grid_shape((lx, ly), grid_shape, n_positions)
+        grid_used, n = _grid_shape(scene.room, grid_shape, n_positions)
         _check_image_memory(
             n,
-            image_size,
+            scene.image_size,
             f"grid_shape={grid_used!r}"
             if n_positions is None
             else f"n_positions={n_positions}",
         )
         dt_ = _check_positive(dt, "dt")
     else:
+        grid_used = None
         n = _check_int(n_steps, "n_steps", 1)
         dt_ = _check_positive(dt, "dt")
-        _check_image_memory(n, image_size, f"n_steps={n_steps}")
-    size = image_size
+        _check_image_memory(n, scene.image_size, f"n_steps={n_steps}")
+    size = scene.image_size
     center = ((size - 1) / 2.0, (size - 1) / 2.0)
     inner, outer = 0.1 * size, 0.47 * size
     if render_shape is None:
         rows = max(8, int(round((outer - inner) / 1.4)))
         render_shape = (rows, 4 * rows)
     r_rows, r_cols = render_shape
-    n_boxes = min(n_obstacles, capacity) + occluders
+    n_placed = min(scene.n_obstacles, capacity)
+    n_boxes = n_placed + scene.occluders
     atlas_pixels = np.prod(
-        atlas_shape((lx, ly), margin, ceiling_height, min(n_obstacles, capacity)),
+        atlas_shape(scene.room, scene.margin, scene.ceiling_height, n_placed),
         dtype=float,
     )
     check_memory(
         _world_bytes(n, size, render_shape, n_boxes, atlas_pixels),
         f"make_panoramic_world: {n} images of {size} x {size} pixels rendered from "
         f"{r_rows} x {r_cols} panoramas with {n_boxes} boxes (n_obstacles="
-        f"{n_obstacles}, occluders={occluders})",
+        f"{scene.n_obstacles}, occluders={scene.occluders})",
         "render fewer positions, smaller images (image_size) or panoramas "
         "(render_shape), or fewer occluders",
     )
+    return _CameraPlan(n, dt_, grid_used, center, inner, outer, render_shape)
 
-    gen = np.random.default_rng(rng.randint(0, 2**31 - 1))
-    world = build_world(
-        gen,
-        (lx, ly),
-        margin=margin,
-        n_obstacles=n_obstacles,
-        ceiling_height=ceiling_height,
-        camera_height=camera_height,
-        textures=textures,
-    )
-    if world.atlas.shape[0] > MAX_ATLAS_SIDE:
-        raise ValueError(
-            f"the textures of the room and its {len(world.box_height)} boxes "
-            f"(n_obstacles={n_obstacles}) need a texture atlas of "
-            f"{world.atlas.shape[0]} rows, beyond OpenCV's {MAX_ATLAS_SIDE}: use "
-            "fewer obstacles or a lower ceiling_height"
-        )
 
-    if len(world.box_height) < n_obstacles:
-        warnings.warn(
-            f"only {len(world.box_height)} of the n_obstacles={n_obstacles} boxes "
-            f"fit in the {margin} m margin without overlapping; use a wider margin "
-            "or fewer obstacles",
-            UserWarning,
-            stacklevel=2,
-        )
+class _Track(NamedTuple):
+    """The true poses of the camera's carrier and its recorded controls."""
 
-    wheelbase_used = None
+    positions: np.ndarray  # (n, 2) [m]
+    headings: np.ndarray  # (n,) [rad]
+    controls: np.ndarray  # (n, 3): (u, eta, dt)
+    wheelbase: float | None  # bicycle only
+
+
+def _vehicle_track(
+    gen, scene, plan, layout, motion_model, *, speed, wheelbase, motion_noise
+):
+    """The lattice in serpentine order, or a route driven by eq. (3.9)."""
+    n, dt_ = plan.n, plan.dt
+    lx, ly = scene.room
     if layout == "grid":
-        positions = _grid_positions((lx, ly), grid_used, n)
-        headings = np.zeros(n)
+        positions = _grid_positions(scene.room, plan.grid_shape, n)
         controls = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, dt_)])
-    else:
-        grid_used = None
-        if speed is None:
-            speed = min(0.3 * max(1.0, min(lx, ly) / 2.7), 5.0)
-        speed = _check_positive(speed, "speed")
-        if motion_model == "bicycle":
-            wheelbase_used = (
-                min(0.1 * min(lx, ly), 2.83) if wheelbase is None else wheelbase
-            )
-            wheelbase_used = _check_positive(wheelbase_used, "wheelbase")
-        noise = _check_motion_noise(motion_noise)
-        states, controls = simulate_route(
-            gen,
-            (lx, ly),
-            n,
-            dt_,
-            motion_model,
-            speed=speed,
-            wheelbase=wheelbase_used,
-            motion_noise=noise,
+        return _Track(positions, np.zeros(n), controls, None)
+    wheelbase_used = None
+    if speed is None:
+        speed = min(0.3 * max(1.0, min(lx, ly) / 2.7), 5.0)
+    speed = _check_positive(speed, "speed")
+    if motion_model == "bicycle":
+        wheelbase_used = (
+            min(0.1 * min(lx, ly), 2.83) if wheelbase is None else wheelbase
         )
-        if not (np.all(np.isfinite(states)) and np.all(np.isfinite(controls))):
-            raise ValueError(
-                f"the route leaves the float range: speed={speed} m/s, dt={dt_} s"
-                + (f", wheelbase={wheelbase_used} m" if wheelbase_used else "")
-                + f" and motion_noise={motion_noise!r} are too extreme for the "
-                "kinematics of eq. (3.9)"
-            )
-        positions, headings = states[:, :2], states[:, 2]
-    with np.errstate(over="ignore"):
-        times = dt_ * np.arange(n)
-    if not np.isfinite(times[-1]):
-        raise ValueError(f"dt={dt_} s times {n} images overflows the float range")
+        wheelbase_used = _check_positive(wheelbase_used, "wheelbase")
+    noise = _check_motion_noise(motion_noise)
+    states, controls = simulate_route(
+        gen,
+        scene.room,
+        n,
+        dt_,
+        motion_model,
+        speed=speed,
+        wheelbase=wheelbase_used,
+        motion_noise=noise,
+    )
+    if not (np.all(np.isfinite(states)) and np.all(np.isfinite(controls))):
+        raise ValueError(
+            f"the route leaves the float range: speed={speed} m/s, dt={dt_} s"
+            + (f", wheelbase={wheelbase_used} m" if wheelbase_used else "")
+            + f" and motion_noise={motion_noise!r} are too extreme for the "
+            "kinematics of eq. (3.9)"
+        )
+    return _Track(states[:, :2], states[:, 2], controls, wheelbase_used)
 
-    if isinstance(yaw, str):
-        if yaw == "fixed":
-            cam_yaw = np.zeros(n)
-        elif yaw == "random":
-            cam_yaw = gen.uniform(0.0, 2 * np.pi, n)
-        else:
-            cam_yaw = headings.copy()
-    else:
-        cam_yaw = np.full(n, float(yaw))
-    if layout == "grid":
-        headings = cam_yaw.copy()
+
+def _camera_yaws(gen, yaw, headings, n):
+    """The camera's yaw per image (``yaw`` checked by :func:`_check_yaw`)."""
+    if not isinstance(yaw, str):
+        return np.full(n, float(yaw))
+    if yaw == "fixed":
+        return np.zeros(n)
+    if yaw == "random":
+        return gen.uniform(0.0, 2 * np.pi, n)
+    return headings.copy()
+
+
+def _walk_occluders(gen, occ_pos, position, room):
+    """One random step of every occluder, kept 0.6 m clear of the camera."""
+    lx, ly = room
+    occ_pos += gen.normal(0.0, 0.3, occ_pos.shape)
+    occ_pos = np.clip(occ_pos, [-0.5, -0.5], [lx + 0.5, ly + 0.5])
+    near = np.hypot(*(occ_pos - position).T) < 0.6
+    while near.any():
+        occ_pos[near] = gen.uniform(
+            [-0.3, -0.3], [lx + 0.3, ly + 0.3], size=(int(near.sum()), 2)
+        )
+        near = np.hypot(*(occ_pos - position).T) < 0.6
+    return occ_pos
+
+
+def _occluder_boxes(occ_pos):
+    """The occluders as extra boxes: centres, half sizes, angles, heights, grey."""
+    k = len(occ_pos)
+    return (
+        occ_pos.copy(),
+        np.full((k, 2), 0.2),
+        np.zeros(k),
+        np.full(k, 1.7),
+        np.full(k, 0.25),
+    )
+
+
+def _render_donuts(gen, world, scene, plan, positions, cam_yaw):
+    """Ray-cast each panorama, wrap it onto the donut, add light and pixel noise."""
+    from ..utils._optional import optional_import
+
+    cv2 = optional_import("cv2")
+    size, (lx, ly) = scene.image_size, scene.room
+    r_rows, r_cols = plan.render_shape
+    n = len(positions)
     # rendered at the yaw reduced to one turn: a yaw of 1e300 rad keeps its angle
     render_yaw = np.where(
         np.abs(cam_yaw) > 2 * np.pi, np.fmod(cam_yaw, 2 * np.pi), cam_yaw
     )
-
-    # camera geometry
-    map_x, map_y, mask = _wrap_maps(*center, inner, outer, r_rows, r_cols, size, size)
+    map_x, map_y, mask = wrap_maps(
+        plan.center, plan.inner, plan.outer, (r_rows, r_cols), (size, size)
+    )
     map_x = map_x + 1.0
-    elev = (np.deg2rad(e_lo), np.deg2rad(e_hi))
-
-    from ..utils._optional import optional_import
-
-    cv2 = optional_import("cv2")
-
     # a bank of pixel noise, read at a random offset per image (in [0, 1] units);
     # beyond 8 (2040 grey levels) every pixel saturates, so the bank is clipped
     # there, which keeps it finite for any sensor_noise
     noise_bank = gen.standard_normal((2 * size, 2 * size)).astype(np.float32)
-    noise_bank *= np.float32(min(sensor_noise / 255.0, 1e30))
+    noise_bank *= np.float32(min(scene.sensor_noise / 255.0, 1e30))
     np.clip(noise_bank, -_NOISE_CLIP, _NOISE_CLIP, out=noise_bank)
     ring255 = (mask * 255.0).astype(np.float32)
-    occ_pos = gen.uniform([-0.3, -0.3], [lx + 0.3, ly + 0.3], size=(occluders, 2))
+    occ_pos = gen.uniform([-0.3, -0.3], [lx + 0.3, ly + 0.3], size=(scene.occluders, 2))
     images = np.empty((n, size, size), np.uint8)
     azimuths = 2 * np.pi * np.arange(r_cols) / r_cols
+    change = scene.illumination_change
     for i in range(n):
         extra = None
-        if occluders:
-            occ_pos += gen.normal(0.0, 0.3, occ_pos.shape)
-            occ_pos = np.clip(occ_pos, [-0.5, -0.5], [lx + 0.5, ly + 0.5])
-            near = np.hypot(*(occ_pos - positions[i]).T) < 0.6
-            while near.any():
-                occ_pos[near] = gen.uniform(
-                    [-0.3, -0.3], [lx + 0.3, ly + 0.3], size=(int(near.sum()), 2)
-                )
-                near = np.hypot(*(occ_pos - positions[i]).T) < 0.6
-            k = len(occ_pos)
-            extra = (
-                occ_pos.copy(),
-                np.full((k, 2), 0.2),
-                np.zeros(k),
-                np.full(k, 1.7),
-                np.full(k, 0.25),
-            )
+        if scene.occluders:
+            occ_pos = _walk_occluders(gen, occ_pos, positions[i], scene.room)
+            extra = _occluder_boxes(occ_pos)
         columns = None
-        if illumination_change > 0:
-            gain = 1.0 + illumination_change * gen.uniform(-1.0, 1.0)
+        if change > 0:
+            gain = 1.0 + change * gen.uniform(-1.0, 1.0)
             phase = gen.uniform(0.0, 2 * np.pi)
             columns = gain * (
-                1.0 + 0.5 * illumination_change * np.cos(cam_yaw[i] + azimuths - phase)
+                1.0 + 0.5 * change * np.cos(cam_yaw[i] + azimuths - phase)
             )
         pano = render_panorama(
             world,
             positions[i],
             render_yaw[i],
             (r_rows, r_cols),
-            elev,
+            scene.elevation,
             extra_boxes=extra,
             shade_columns=columns,
         )
@@ -736,12 +972,17 @@ def make_panoramic_world(
         donut = cv2.remap(
             pano, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
-        if sensor_noise > 0:
+        if scene.sensor_noise > 0:
             oy, ox = gen.integers(0, size, 2)
             donut += noise_bank[oy : oy + size, ox : ox + size]
         np.multiply(donut, ring255, out=donut)
         np.clip(donut, 0.0, 255.0, out=donut)
         images[i] = donut
+    return images
+
+
+def _recorded_positions(gen, positions, position_noise):
+    """``positions`` plus Gaussian noise of ``position_noise`` metres."""
     with np.errstate(over="ignore", invalid="ignore"):
         recorded = positions + (
             gen.normal(0.0, position_noise, positions.shape)
@@ -753,31 +994,4 @@ def make_panoramic_world(
             f"position_noise={position_noise} m takes the recorded positions beyond "
             "the float range"
         )
-    return Bunch(
-        images=images,
-        positions=positions,
-        recorded_positions=recorded,
-        headings=headings,
-        camera_yaws=cam_yaw,
-        controls=controls,
-        times=times,
-        center=center,
-        inner_radius=inner,
-        outer_radius=outer,
-        elevation_range=elev,
-        wheelbase=wheelbase_used,
-        layout=layout,
-        motion_model=motion_model if layout == "route" else None,
-        room_size=(lx, ly),
-        grid_shape=grid_used,
-        world={
-            "bounds": world.bounds,
-            "box_center": world.box_center,
-            "box_half_size": world.box_half,
-            "box_angle": world.box_angle,
-            "box_height": world.box_height,
-            "camera_height": world.camera_height,
-            "ceiling_height": world.ceiling_height,
-        },
-        DESCR=_DESCR,
-    )
+    return recorded

@@ -22,7 +22,7 @@ __all__ = ["draw_scan_intervals", "make_scan_schedules"]
 # missing measurement), each man's artificial first row at age 60 dropped, and
 # intervals in [0.1, 5] years kept (2,566 of 2,652). The trial scanned small
 # aneurysms every two years, larger ones yearly and the largest every three
-# months, hence the modes near 0.25, 1 and 2 years. tests/test_mdc_growth.py
+# months, hence the modes near 0.25, 1 and 2 years. tests/datasets/test_mdc_growth.py
 # recomputes them from the shared CSV.
 CHICHESTER_INTERVAL_QUANTILES = np.array(
     [0.104, 0.2, 0.247, 0.26, 0.297, 0.499, 0.962, 0.986, 1.0, 1.016, 1.036]
@@ -40,7 +40,7 @@ def draw_scan_intervals(size, *, random_state=None):
     between measured scans of the Chichester screening trial): the draws follow
     the trial's intervals (median 1.99 years, modes near 0.25, 1 and 2 years,
     range 0.10-4.83 years) up to the linear interpolation between quantiles.
-    The seed's patients (Table 5.1) were scanned at intervals of 0.27-4.69 years.
+    The patients of [1]_ (Table 5.1) were scanned at intervals of 0.27-4.69 years.
 
     Parameters
     ----------
@@ -62,6 +62,11 @@ def draw_scan_intervals(size, *, random_state=None):
     ValueError
         If ``size`` is negative, or the draws exceed the memory budget
         (:class:`~sklearn_predmodels.utils.MemoryBudgetError`).
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 5, Table 5.1.
 
     Examples
     --------

@@ -10,6 +10,7 @@ index one texture atlas, sampled by a single OpenCV ``remap``.
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
@@ -233,20 +234,20 @@ def atlas_shape(room_size, margin, ceiling_height, n_boxes):
     return rows, cols
 
 
-def build_world(
-    rng,
-    room_size,
-    *,
-    margin=1.5,
-    n_obstacles=8,
-    ceiling_height=2.5,
-    camera_height=1.0,
-    textures=None,
-):
-    """A random room around the surveillance area ``[0, Lx] x [0, Ly]``.
+class _Boxes(NamedTuple):
+    """Box obstacles: centres (B, 2), half sizes (B, 2), angles (B,), heights (B,)."""
 
-    The walls stand ``margin`` metres outside the area; the box obstacles lie in
-    that margin (never in the area the camera visits), against the walls.
+    center: np.ndarray
+    half: np.ndarray
+    angle: np.ndarray
+    height: np.ndarray
+
+
+def _place_boxes(rng, room_size, margin, n_obstacles):
+    """Random boxes against the walls, in the margin, clear of each other.
+
+    Draws until ``n_obstacles`` boxes are placed, ``200 n_obstacles`` draws are
+    spent or 2,000 consecutive draws miss (the margin is then nearly full).
     """
     lx, ly = room_size
     x0, y0, x1, y1 = -margin, -margin, lx + margin, ly + margin
@@ -254,7 +255,6 @@ def build_world(
     placed_c = np.empty((0, 2))
     placed_r = np.empty(0)
     tries = misses = 0
-    # stop after 2,000 consecutive misses: the margin is (nearly) full
     while (
         len(centers) < n_obstacles
         and tries < 200 * max(n_obstacles, 1)
@@ -288,32 +288,55 @@ def build_world(
         halves.append(np.array([hx, hy]))
         angles.append(ang)
         heights.append(rng.uniform(0.5, 2.0))
-    box_center = np.array(centers).reshape(-1, 2)
-    box_half = np.array(halves).reshape(-1, 2)
-    box_angle = np.array(angles, dtype=float)
-    box_height = np.array(heights, dtype=float)
+    return _Boxes(
+        center=np.array(centers).reshape(-1, 2),
+        half=np.array(halves).reshape(-1, 2),
+        angle=np.array(angles, dtype=float),
+        height=np.array(heights, dtype=float),
+    )
 
+
+class _TextureSource:
+    """The user's textures in turn, or procedural ones drawn from ``rng``."""
+
+    def __init__(self, rng, textures):
+        self.rng = rng
+        self.user = list(textures) if textures is not None else []
+        self.n_used = 0
+
+    def __call__(self, make, rows, cols):
+        if not self.user:
+            return make(self.rng, rows, cols)
+        tex = _user_texture(self.user[self.n_used % len(self.user)], rows, cols)
+        self.n_used += 1
+        return tex
+
+
+class _AtlasLayout(NamedTuple):
+    """The texture atlas and the region of every surface in it."""
+
+    atlas: np.ndarray
+    wall_regions: list
+    box_face_regions: list
+    box_top_regions: list
+    floor_region: Region
+    ceiling_region: Region
+
+
+def _texture_atlas(rng, bounds, ceiling_height, boxes, textures):
+    """Texture the walls, the box faces and tops, the floor and the ceiling."""
+    x0, y0, x1, y1 = bounds
     ppm = PIXELS_PER_METRE
     wall_len = [x1 - x0, y1 - y0, x1 - x0, y1 - y0]
     wall_rows = int(round(ceiling_height * ppm))
     builder = _AtlasBuilder(int(round(max(wall_len) * ppm)) + 8)
-    user = list(textures) if textures is not None else []
-    n_user = 0
-
-    def texture(make, rows, cols):
-        nonlocal n_user
-        if user:
-            tex = _user_texture(user[n_user % len(user)], rows, cols)
-            n_user += 1
-            return tex
-        return make(rng, rows, cols)
-
+    texture = _TextureSource(rng, textures)
     wall_regions = [
         builder.add(texture(_wall_texture, wall_rows, int(round(L * ppm))))
         for L in wall_len
     ]
     box_face_regions, box_top_regions = [], []
-    for (hx, hy), h in zip(box_half, box_height):
+    for (hx, hy), h in zip(boxes.half, boxes.height):
         faces = []
         for k in range(4):
             width = 2 * (hy if k % 2 == 0 else hx)
@@ -339,12 +362,26 @@ def build_world(
     frows, fcols = int(round((y1 - y0) * ppm)), int(round((x1 - x0) * ppm))
     floor_region = builder.add(_floor_texture(rng, frows, fcols))
     ceiling_region = builder.add(_ceiling_texture(rng, frows, fcols))
-    atlas = builder.build()
-    # Lambertian-like shading from a fixed light direction, per face normal
+    return _AtlasLayout(
+        builder.build(),
+        wall_regions,
+        box_face_regions,
+        box_top_regions,
+        floor_region,
+        ceiling_region,
+    )
+
+
+def _surface_shades(box_angle):
+    """Lambertian-like shading from a fixed light direction, per face normal.
+
+    Returns the shade of the four walls (S, E, N, W) and a ``(B, 5)`` array of
+    the boxes' four faces and top.
+    """
     light = np.array([np.cos(0.7), np.sin(0.7)])
     wall_normals = np.array([[0, 1], [-1, 0], [0, -1], [1, 0]], float)
     wall_shade = 0.85 + 0.15 * wall_normals @ light
-    box_shade = np.empty((len(box_height), 5))
+    box_shade = np.empty((len(box_angle), 5))
     for b, ang in enumerate(box_angle):
         for k in range(4):
             phi = ang + k * np.pi / 2
@@ -352,20 +389,43 @@ def build_world(
                 np.cos(phi) * light[0] + np.sin(phi) * light[1]
             )
         box_shade[b, 4] = 1.05
+    return wall_shade, box_shade
+
+
+def build_world(
+    rng,
+    room_size,
+    *,
+    margin=1.5,
+    n_obstacles=8,
+    ceiling_height=2.5,
+    camera_height=1.0,
+    textures=None,
+):
+    """A random room around the surveillance area ``[0, Lx] x [0, Ly]``.
+
+    The walls stand ``margin`` metres outside the area; the box obstacles lie in
+    that margin (never in the area the camera visits), against the walls.
+    """
+    lx, ly = room_size
+    bounds = (-margin, -margin, lx + margin, ly + margin)
+    boxes = _place_boxes(rng, room_size, margin, n_obstacles)
+    layout = _texture_atlas(rng, bounds, ceiling_height, boxes, textures)
+    wall_shade, box_shade = _surface_shades(boxes.angle)
     return World(
-        bounds=(x0, y0, x1, y1),
+        bounds=bounds,
         ceiling_height=float(ceiling_height),
         camera_height=float(camera_height),
-        box_center=box_center,
-        box_half=box_half,
-        box_angle=box_angle,
-        box_height=box_height,
-        atlas=atlas,
-        wall_regions=wall_regions,
-        box_face_regions=box_face_regions,
-        box_top_regions=box_top_regions,
-        floor_region=floor_region,
-        ceiling_region=ceiling_region,
+        box_center=boxes.center,
+        box_half=boxes.half,
+        box_angle=boxes.angle,
+        box_height=boxes.height,
+        atlas=layout.atlas,
+        wall_regions=layout.wall_regions,
+        box_face_regions=layout.box_face_regions,
+        box_top_regions=layout.box_top_regions,
+        floor_region=layout.floor_region,
+        ceiling_region=layout.ceiling_region,
         wall_shade=wall_shade,
         box_shade=box_shade,
     )
@@ -400,9 +460,49 @@ def render_panorama(
     level (k,))`` uniformly textured boxes (moving occluders).
     """
     rows, cols = shape
+    rays = _camera_rays(world, position, yaw, shape, elevation_range)
+    canvas = _paint_background(world, rays)
+    boxes = _scene_boxes(world, extra_boxes)
+    if len(boxes.height):
+        _paint_boxes(boxes, rays, canvas)
+    map_x = np.empty((rows, cols), np.float32)
+    map_y = np.empty((rows, cols), np.float32)
+    map_x[:] = canvas.mx
+    map_y[:] = canvas.my
+    pano = cv2.remap(
+        world.atlas, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
+    occ = canvas.const >= 0
+    if occ.any():
+        pano[occ] = canvas.const[occ]
+    pano *= canvas.shade
+    if shade_columns is not None:
+        pano *= shade_columns[None, :].astype(np.float32)
+    return pano
+
+
+class _Rays(NamedTuple):
+    """The camera's rays: one azimuth per column, one elevation per row."""
+
+    px: float  # camera position [m]
+    py: float
+    dx: np.ndarray  # (C,) horizontal direction of each column
+    dy: np.ndarray
+    tan_e: np.ndarray  # (R, 1) tangent of each row's elevation
+    t_wall: np.ndarray  # (C,) horizontal distance to the wall hit
+    wall_id: np.ndarray  # (C,) 0: south (y0), 1: east (x1), 2: north (y1), 3: west
+    wall_u: np.ndarray  # (C,) coordinate along that wall [m]
+    t_plane: np.ndarray  # (R, 1) horizontal distance to the floor or the ceiling
+    on_plane: np.ndarray  # (R, C) the floor or ceiling is met before the wall
+    cam_h: float  # camera height [m]
+    ceil_h: float  # ceiling height [m]
+
+
+def _camera_rays(world, position, yaw, shape, elevation_range):
+    """Intersect every column's ray with the walls, every row's with the planes."""
+    rows, cols = shape
     px, py = float(position[0]), float(position[1])
     x0, y0, x1, y1 = world.bounds
-    ppm = PIXELS_PER_METRE
     cam_h, ceil_h = world.camera_height, world.ceiling_height
 
     az = yaw + 2.0 * np.pi * np.arange(cols) / cols
@@ -413,21 +513,19 @@ def render_panorama(
         elev = np.linspace(elevation_range[1], elevation_range[0], rows)
     tan_e = np.tan(elev)[:, None]  # (R, 1)
 
-    # ---- walls: the exit of the room's slab -------------------------------- #
+    # walls: the exit of the room's slab
     with np.errstate(divide="ignore", invalid="ignore"):
         tx = np.where(dx > 0, (x1 - px) / dx, np.where(dx < 0, (x0 - px) / dx, np.inf))
         ty = np.where(dy > 0, (y1 - py) / dy, np.where(dy < 0, (y0 - py) / dy, np.inf))
     t_wall = np.minimum(tx, ty)
     hx_, hy_ = px + t_wall * dx, py + t_wall * dy
-    # wall id 0: south (y0), 1: east (x1), 2: north (y1), 3: west (x0)
     wall_id = np.where(tx < ty, np.where(dx > 0, 1, 3), np.where(dy > 0, 2, 0))
     wall_u = np.select(
         [wall_id == 0, wall_id == 1, wall_id == 2],
         [hx_ - x0, hy_ - y0, x1 - hx_],
         default=y1 - hy_,
     )
-
-    # ---- floor / ceiling / wall per pixel ---------------------------------- #
+    # floor / ceiling / wall per pixel
     with np.errstate(divide="ignore"):
         t_plane = np.where(
             tan_e < 0,
@@ -435,36 +533,77 @@ def render_panorama(
             np.where(tan_e > 0, (ceil_h - cam_h) / tan_e, np.inf),
         )  # (R, 1)
     on_plane = t_plane < t_wall[None, :]  # (R, C)
-    t_bg = np.where(on_plane, t_plane, t_wall[None, :])
-    map_x = np.empty((rows, cols), np.float32)
-    map_y = np.empty((rows, cols), np.float32)
+    return _Rays(
+        px, py, dx, dy, tan_e, t_wall, wall_id, wall_u, t_plane, on_plane, cam_h, ceil_h
+    )
+
+
+@dataclass
+class _Canvas:
+    """Per pixel: atlas coordinates, shade, occluder level and nearest distance."""
+
+    mx: np.ndarray  # (R, C) atlas column
+    my: np.ndarray  # (R, C) atlas row
+    shade: np.ndarray  # (R, C) float32
+    const: np.ndarray  # (R, C) float32 uniform occluder level, -1 for none
+    t_best: np.ndarray  # (R, C) horizontal distance of the surface painted
+
+
+def _paint_background(world, rays):
+    """Paint the walls, the floor and the ceiling every pixel's ray meets."""
+    rows, cols = rays.on_plane.shape
+    x0, y0 = world.bounds[:2]
+    ppm = PIXELS_PER_METRE
+    t_bg = np.where(rays.on_plane, rays.t_plane, rays.t_wall[None, :])
     shade = np.ones((rows, cols), np.float32)
     const = np.full((rows, cols), -1.0, np.float32)  # uniform occluder level
 
     # walls
-    z = cam_h + t_wall[None, :] * tan_e
+    z = rays.cam_h + rays.t_wall[None, :] * rays.tan_e
     mx = np.empty((rows, cols))
     my = np.empty((rows, cols))
     for k, reg in enumerate(world.wall_regions):
-        sel = wall_id == k
+        sel = rays.wall_id == k
         if not sel.any():
             continue
-        mx[:, sel] = _clip_to(reg.col0 + wall_u[sel] * ppm, reg.col0, reg.cols)[None, :]
-        my[:, sel] = _clip_to(reg.row0 + (ceil_h - z[:, sel]) * ppm, reg.row0, reg.rows)
+        mx[:, sel] = _clip_to(reg.col0 + rays.wall_u[sel] * ppm, reg.col0, reg.cols)[
+            None, :
+        ]
+        my[:, sel] = _clip_to(
+            reg.row0 + (rays.ceil_h - z[:, sel]) * ppm, reg.row0, reg.rows
+        )
         shade[:, sel] = world.wall_shade[k]
     # floor and ceiling
-    fx = px + t_plane * dx[None, :]
-    fy = py + t_plane * dy[None, :]
-    up = np.broadcast_to(tan_e > 0, (rows, cols))
+    fx = rays.px + rays.t_plane * rays.dx[None, :]
+    fy = rays.py + rays.t_plane * rays.dy[None, :]
+    up = np.broadcast_to(rays.tan_e > 0, (rows, cols))
     for reg, sel, s in (
-        (world.floor_region, on_plane & ~up, 0.9),
-        (world.ceiling_region, on_plane & up, 1.0),
+        (world.floor_region, rays.on_plane & ~up, 0.9),
+        (world.ceiling_region, rays.on_plane & up, 1.0),
     ):
         mx[sel] = _clip_to(reg.col0 + (fx[sel] - x0) * ppm, reg.col0, reg.cols)
         my[sel] = _clip_to(reg.row0 + (fy[sel] - y0) * ppm, reg.row0, reg.rows)
         shade[sel] = s
+    return _Canvas(mx, my, shade, const, t_bg)
 
-    # ---- boxes ------------------------------------------------------------- #
+
+class _SceneBoxes(NamedTuple):
+    """The world's boxes and the occluders, with their atlas tables ``(B, 5)``."""
+
+    center: np.ndarray
+    half: np.ndarray
+    angle: np.ndarray
+    height: np.ndarray
+    level: np.ndarray  # uniform grey of an occluder, -1 for a textured box
+    tab_r0: np.ndarray
+    tab_c0: np.ndarray
+    tab_nr: np.ndarray
+    tab_nc: np.ndarray
+    tab_shade: np.ndarray
+
+
+def _scene_boxes(world, extra_boxes):
+    """The world's boxes followed by ``extra_boxes`` (uniform occluders)."""
     centers, halves, angles, heights = (
         world.box_center,
         world.box_half,
@@ -489,114 +628,177 @@ def render_panorama(
         tab_nr = np.vstack([tab_nr, np.ones((k_extra, 5))])
         tab_nc = np.vstack([tab_nc, np.ones((k_extra, 5))])
         tab_shade = np.vstack([tab_shade, face_shade])
-    if n_boxes:
-        ca, sa = np.cos(angles), np.sin(angles)
-        rel = np.array([px, py])[None, :] - centers  # (B, 2)
-        qx = ca * rel[:, 0] + sa * rel[:, 1]  # camera in box frame
-        qy = -sa * rel[:, 0] + ca * rel[:, 1]
-        ex = ca[None, :] * dx[:, None] + sa[None, :] * dy[:, None]  # (C, B)
-        ey = -sa[None, :] * dx[:, None] + ca[None, :] * dy[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1x = (-halves[:, 0] - qx) / ex
-            t2x = (halves[:, 0] - qx) / ex
-            t1y = (-halves[:, 1] - qy) / ey
-            t2y = (halves[:, 1] - qy) / ey
-        tminx, tmaxx = np.minimum(t1x, t2x), np.maximum(t1x, t2x)
-        tminy, tmaxy = np.minimum(t1y, t2y), np.maximum(t1y, t2y)
-        tminx = np.where(np.isnan(tminx), -np.inf, tminx)
-        tminy = np.where(np.isnan(tminy), -np.inf, tminy)
-        tmaxx = np.where(np.isnan(tmaxx), np.inf, tmaxx)
-        tmaxy = np.where(np.isnan(tmaxy), np.inf, tmaxy)
-        t_in = np.maximum(tminx, tminy)
-        t_out = np.minimum(tmaxx, tmaxy)
-        hit = (t_out >= t_in) & (t_in > 1e-6) & (t_in < t_wall[:, None])
-        n_hits = hit.sum(axis=1)
-        depth = int(n_hits.max()) if n_hits.size else 0
-        if depth:
-            key = np.where(hit, t_in, np.inf)
-            order = np.argsort(key, axis=1)[:, :depth]  # (C, K) nearest first
-            col_idx = np.arange(cols)[:, None]
-            t_in_k = np.take_along_axis(t_in, order, 1)
-            t_out_k = np.take_along_axis(t_out, order, 1)
-            hit_k = np.take_along_axis(hit, order, 1)
-            x_axis_k = np.take_along_axis(tminx >= tminy, order, 1)
-            ex_k = ex[col_idx, order]
-            ey_k = ey[col_idx, order]
-            assigned = np.zeros((rows, cols), bool)
-            t_best = t_bg.copy()
-            for k in range(depth):
-                b = order[:, k]  # (C,)
-                valid = hit_k[:, k]
-                hb = heights[b]
-                ti, to = t_in_k[:, k], t_out_k[:, k]
-                z_in = cam_h + ti[None, :] * tan_e  # (R, C)
-                front = valid[None, :] & (z_in >= 0) & (z_in <= hb[None, :])
-                with np.errstate(divide="ignore"):
-                    t_top = np.where(tan_e < 0, (cam_h - hb[None, :]) / -tan_e, np.inf)
-                top = (
-                    valid[None, :]
-                    & (z_in > hb[None, :])
-                    & (tan_e < 0)
-                    & (t_top <= to[None, :])
-                )
-                new_front = front & ~assigned & (ti[None, :] < t_best)
-                new_top = top & ~assigned & ~new_front & (t_top < t_best)
-                # front faces: which face and the coordinate along it
-                hxb, hyb = halves[b, 0], halves[b, 1]
-                qxb, qyb = qx[b], qy[b]
-                # columns whose ray misses this box (t_in infinite, direction 0
-                # along an axis) give NaN here; only the hits are read
-                with np.errstate(invalid="ignore"):
-                    lx_hit = qxb + ti * ex_k[:, k]
-                    ly_hit = qyb + ti * ey_k[:, k]
-                on_x = x_axis_k[:, k]  # entered through an x = +-hx face
-                # faces: 0 (+x), 1 (+y), 2 (-x), 3 (-y), walked counter-clockwise
-                face = np.where(
-                    on_x, np.where(ex_k[:, k] < 0, 0, 2), np.where(ey_k[:, k] < 0, 1, 3)
-                )
-                u = np.select(
-                    [face == 0, face == 1, face == 2],
-                    [ly_hit + hyb, hxb - lx_hit, hyb - ly_hit],
-                    default=lx_hit + hxb,
-                )
-                if new_front.any():
-                    rr, cc = np.nonzero(new_front)
-                    bb, ff = b[cc], face[cc]
-                    zz = z_in[rr, cc]
-                    r0, c0 = tab_r0[bb, ff], tab_c0[bb, ff]
-                    mx[rr, cc] = np.clip(c0 + u[cc] * ppm, c0, c0 + tab_nc[bb, ff] - 1)
-                    my[rr, cc] = np.clip(
-                        r0 + (heights[bb] - zz) * ppm, r0, r0 + tab_nr[bb, ff] - 1
-                    )
-                    shade[rr, cc] = tab_shade[bb, ff]
-                    const[rr, cc] = levels[bb]
-                    t_best[rr, cc] = ti[cc]
-                if new_top.any():
-                    rr, cc = np.nonzero(new_top)
-                    bb = b[cc]
-                    tt = t_top[rr, cc]
-                    lx_t = qx[bb] + tt * ex_k[cc, k]
-                    ly_t = qy[bb] + tt * ey_k[cc, k]
-                    r0, c0 = tab_r0[bb, 4], tab_c0[bb, 4]
-                    mx[rr, cc] = np.clip(
-                        c0 + (lx_t + halves[bb, 0]) * ppm, c0, c0 + tab_nc[bb, 4] - 1
-                    )
-                    my[rr, cc] = np.clip(
-                        r0 + (ly_t + halves[bb, 1]) * ppm, r0, r0 + tab_nr[bb, 4] - 1
-                    )
-                    shade[rr, cc] = tab_shade[bb, 4]
-                    const[rr, cc] = levels[bb]
-                    t_best[rr, cc] = tt
-                assigned |= new_front | new_top
-    map_x[:] = mx
-    map_y[:] = my
-    pano = cv2.remap(
-        world.atlas, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    return _SceneBoxes(
+        centers,
+        halves,
+        angles,
+        heights,
+        levels,
+        tab_r0,
+        tab_c0,
+        tab_nr,
+        tab_nc,
+        tab_shade,
     )
-    occ = const >= 0
-    if occ.any():
-        pano[occ] = const[occ]
-    pano *= shade
-    if shade_columns is not None:
-        pano *= shade_columns[None, :].astype(np.float32)
-    return pano
+
+
+class _Slabs(NamedTuple):
+    """Each column's ray against each box, in the box's frame (slab method)."""
+
+    qx: np.ndarray  # (B,) camera in the box frame
+    qy: np.ndarray
+    ex: np.ndarray  # (C, B) ray direction in the box frame
+    ey: np.ndarray
+    x_axis: np.ndarray  # (C, B) the ray enters through an x = +-hx face
+    t_in: np.ndarray  # (C, B) entry distance
+    t_out: np.ndarray  # (C, B) exit distance
+    hit: np.ndarray  # (C, B) the ray meets the box before the wall
+
+
+def _box_slabs(boxes, rays):
+    ca, sa = np.cos(boxes.angle), np.sin(boxes.angle)
+    rel = np.array([rays.px, rays.py])[None, :] - boxes.center  # (B, 2)
+    qx = ca * rel[:, 0] + sa * rel[:, 1]  # camera in box frame
+    qy = -sa * rel[:, 0] + ca * rel[:, 1]
+    ex = ca[None, :] * rays.dx[:, None] + sa[None, :] * rays.dy[:, None]  # (C, B)
+    ey = -sa[None, :] * rays.dx[:, None] + ca[None, :] * rays.dy[:, None]
+    halves = boxes.half
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1x = (-halves[:, 0] - qx) / ex
+        t2x = (halves[:, 0] - qx) / ex
+        t1y = (-halves[:, 1] - qy) / ey
+        t2y = (halves[:, 1] - qy) / ey
+    tminx, tmaxx = np.minimum(t1x, t2x), np.maximum(t1x, t2x)
+    tminy, tmaxy = np.minimum(t1y, t2y), np.maximum(t1y, t2y)
+    tminx = np.where(np.isnan(tminx), -np.inf, tminx)
+    tminy = np.where(np.isnan(tminy), -np.inf, tminy)
+    tmaxx = np.where(np.isnan(tmaxx), np.inf, tmaxx)
+    tmaxy = np.where(np.isnan(tmaxy), np.inf, tmaxy)
+    t_in = np.maximum(tminx, tminy)
+    t_out = np.minimum(tmaxx, tmaxy)
+    hit = (t_out >= t_in) & (t_in > 1e-6) & (t_in < rays.t_wall[:, None])
+    return _Slabs(qx, qy, ex, ey, tminx >= tminy, t_in, t_out, hit)
+
+
+class _Layer(NamedTuple):
+    """The ``k``-th nearest box of every column (``valid``: hit at all)."""
+
+    b: np.ndarray  # (C,) box index
+    valid: np.ndarray  # (C,)
+    t_in: np.ndarray  # (C,)
+    t_out: np.ndarray  # (C,)
+    x_axis: np.ndarray  # (C,)
+    ex: np.ndarray  # (C,)
+    ey: np.ndarray  # (C,)
+
+
+def _paint_boxes(boxes, rays, canvas):
+    """Paint, nearest first, the box faces and tops in front of the background."""
+    slabs = _box_slabs(boxes, rays)
+    n_hits = slabs.hit.sum(axis=1)
+    depth = int(n_hits.max()) if n_hits.size else 0
+    if not depth:
+        return
+    cols = len(rays.dx)
+    key = np.where(slabs.hit, slabs.t_in, np.inf)
+    order = np.argsort(key, axis=1)[:, :depth]  # (C, K) nearest first
+    col_idx = np.arange(cols)[:, None]
+    t_in_k = np.take_along_axis(slabs.t_in, order, 1)
+    t_out_k = np.take_along_axis(slabs.t_out, order, 1)
+    hit_k = np.take_along_axis(slabs.hit, order, 1)
+    x_axis_k = np.take_along_axis(slabs.x_axis, order, 1)
+    ex_k = slabs.ex[col_idx, order]
+    ey_k = slabs.ey[col_idx, order]
+    assigned = np.zeros(canvas.shade.shape, bool)
+    canvas.t_best = canvas.t_best.copy()
+    for k in range(depth):
+        layer = _Layer(
+            order[:, k],
+            hit_k[:, k],
+            t_in_k[:, k],
+            t_out_k[:, k],
+            x_axis_k[:, k],
+            ex_k[:, k],
+            ey_k[:, k],
+        )
+        assigned |= _paint_layer(boxes, slabs, rays, layer, canvas, assigned)
+
+
+def _paint_layer(boxes, slabs, rays, layer, canvas, assigned):
+    """Paint one layer's front faces and tops where nothing nearer is painted.
+
+    Returns the mask of the pixels painted.
+    """
+    cam_h, tan_e = rays.cam_h, rays.tan_e
+    b, ti, to = layer.b, layer.t_in, layer.t_out
+    hb = boxes.height[b]
+    z_in = cam_h + ti[None, :] * tan_e  # (R, C)
+    front = layer.valid[None, :] & (z_in >= 0) & (z_in <= hb[None, :])
+    with np.errstate(divide="ignore"):
+        t_top = np.where(tan_e < 0, (cam_h - hb[None, :]) / -tan_e, np.inf)
+    top = (
+        layer.valid[None, :]
+        & (z_in > hb[None, :])
+        & (tan_e < 0)
+        & (t_top <= to[None, :])
+    )
+    new_front = front & ~assigned & (ti[None, :] < canvas.t_best)
+    new_top = top & ~assigned & ~new_front & (t_top < canvas.t_best)
+    if new_front.any():
+        _paint_fronts(boxes, slabs, layer, z_in, new_front, canvas)
+    if new_top.any():
+        _paint_tops(boxes, slabs, layer, t_top, new_top, canvas)
+    return new_front | new_top
+
+
+def _paint_fronts(boxes, slabs, layer, z_in, new_front, canvas):
+    """Paint the front faces: which face and the coordinate along it."""
+    ppm = PIXELS_PER_METRE
+    b, ti = layer.b, layer.t_in
+    hxb, hyb = boxes.half[b, 0], boxes.half[b, 1]
+    qxb, qyb = slabs.qx[b], slabs.qy[b]
+    # columns whose ray misses this box (t_in infinite, direction 0
+    # along an axis) give NaN here; only the hits are read
+    with np.errstate(invalid="ignore"):
+        lx_hit = qxb + ti * layer.ex
+        ly_hit = qyb + ti * layer.ey
+    # faces: 0 (+x), 1 (+y), 2 (-x), 3 (-y), walked counter-clockwise
+    face = np.where(
+        layer.x_axis, np.where(layer.ex < 0, 0, 2), np.where(layer.ey < 0, 1, 3)
+    )
+    u = np.select(
+        [face == 0, face == 1, face == 2],
+        [ly_hit + hyb, hxb - lx_hit, hyb - ly_hit],
+        default=lx_hit + hxb,
+    )
+    rr, cc = np.nonzero(new_front)
+    bb, ff = b[cc], face[cc]
+    zz = z_in[rr, cc]
+    r0, c0 = boxes.tab_r0[bb, ff], boxes.tab_c0[bb, ff]
+    canvas.mx[rr, cc] = np.clip(c0 + u[cc] * ppm, c0, c0 + boxes.tab_nc[bb, ff] - 1)
+    canvas.my[rr, cc] = np.clip(
+        r0 + (boxes.height[bb] - zz) * ppm, r0, r0 + boxes.tab_nr[bb, ff] - 1
+    )
+    canvas.shade[rr, cc] = boxes.tab_shade[bb, ff]
+    canvas.const[rr, cc] = boxes.level[bb]
+    canvas.t_best[rr, cc] = ti[cc]
+
+
+def _paint_tops(boxes, slabs, layer, t_top, new_top, canvas):
+    """Paint the box tops seen from above."""
+    ppm = PIXELS_PER_METRE
+    rr, cc = np.nonzero(new_top)
+    bb = layer.b[cc]
+    tt = t_top[rr, cc]
+    lx_t = slabs.qx[bb] + tt * layer.ex[cc]
+    ly_t = slabs.qy[bb] + tt * layer.ey[cc]
+    r0, c0 = boxes.tab_r0[bb, 4], boxes.tab_c0[bb, 4]
+    canvas.mx[rr, cc] = np.clip(
+        c0 + (lx_t + boxes.half[bb, 0]) * ppm, c0, c0 + boxes.tab_nc[bb, 4] - 1
+    )
+    canvas.my[rr, cc] = np.clip(
+        r0 + (ly_t + boxes.half[bb, 1]) * ppm, r0, r0 + boxes.tab_nr[bb, 4] - 1
+    )
+    canvas.shade[rr, cc] = boxes.tab_shade[bb, 4]
+    canvas.const[rr, cc] = boxes.level[bb]
+    canvas.t_best[rr, cc] = tt

@@ -1,4 +1,4 @@
-"""Whitening of feature vectors (seed eq. (2.1))."""
+"""Whitening of feature vectors (dissertation eq. (2.1))."""
 
 from .._lazy import attach
 

@@ -1,4 +1,4 @@
-"""Whitening of feature vectors by the SVD of their sample covariance (seed eq. (2.1))."""
+"""Whitening of feature vectors by the SVD of their sample covariance (eq. (2.1))."""
 
 from numbers import Integral, Real
 
@@ -36,7 +36,7 @@ def _thin_svd(centred):
 def whitening_basis(X, *, rtol=None):
     """Mean, principal directions and variances of the sample covariance of ``X``.
 
-    The sample covariance ``Sigma_y = Xc^T Xc / (n - 1)`` (seed section 2.2) is never
+    The sample covariance ``Sigma_y = Xc^T Xc / (n - 1)`` (dissertation section 2.2) is never
     formed: the thin SVD ``Xc = V D W^T`` of the centred data gives its
     eigen-decomposition ``Sigma_y = W diag(D^2 / (n - 1)) W^T`` with fewer operations
     and twice the precision. Directions whose variance is at most
@@ -128,7 +128,7 @@ class WhiteningSVD(
 ):
     """Whiten feature vectors with the SVD of their sample covariance.
 
-    Maps each feature vector ``y`` to ``z = S^{-1/2} U^T (y - mu_y)`` (seed eq.
+    Maps each feature vector ``y`` to ``z = S^{-1/2} U^T (y - mu_y)`` ([1]_ eq.
     (2.1)), where ``Sigma_y = U S U^T`` is the sample covariance of the learning
     set. The whitened features are uncorrelated with unit variance on the
     learning set, so the per-feature Gaussian processes of chapter 2 can be
@@ -185,9 +185,8 @@ class WhiteningSVD(
     nothing to whiten and raises a ``ValueError``.
 
     **Limits.** The result does not depend on the units of ``X``: data far from
-    unit magnitude are divided by their largest magnitude before the SVD
-    (tested from 1e-150 to 1e150 times the data, whitened outputs equal to
-    1e-14). Only variances that are not representable (features above about
+    unit magnitude are divided by their largest magnitude before the SVD.
+    Only variances that are not representable (features above about
     ``1e154``, or non-constant ones below about ``1e-154``, in float64;
     ``2e19`` and ``1e-19`` in float32) raise a ``ValueError`` saying so.
     Memory: the centred copy and the thin SVD, ``O(n m)``.
@@ -203,7 +202,8 @@ class WhiteningSVD(
 
     References
     ----------
-    .. [1] Seed dissertation, chapter 2, section 2.2, eq. (2.1).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 2, section 2.2, eq. (2.1).
 
     Examples
     --------

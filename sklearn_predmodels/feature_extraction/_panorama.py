@@ -1,4 +1,4 @@
-"""Global appearance features of panoramic images (seed secs. 2.1 and 3.1)."""
+"""Global appearance features of panoramic images (dissertation sections 2.1 and 3.1)."""
 
 import math
 import time
@@ -15,7 +15,7 @@ from sklearn.utils.validation import _check_feature_names_in, check_is_fitted
 from ..utils._fit import FittedSettingsMixin, fit_context
 from ..utils._memory import check_memory
 from ..utils._optional import cv2
-from ..utils._param_checks import NumberInterval
+from ..utils._param_checks import N_JOBS_CONSTRAINT, NumberInterval
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
@@ -79,11 +79,11 @@ def _resized_axis_magnitudes(profile, n_other, size, n_fft):
 
 
 def fft_features(grey, fft_size=128, n_fft=64):
-    """FFT magnitudes ``|F(1,0)|..|F(n_fft,0)|, |F(0,1)|..|F(0,n_fft)|`` (seed 2.1).
+    """FFT magnitudes ``|F(1,0)|..|F(n_fft,0)|, |F(0,1)|..|F(0,n_fft)|`` (dissertation 2.1).
 
     Each image is resized to ``fft_size x fft_size`` and the magnitudes of the
     axis components of its (unnormalised) 2-D DFT are read off, as in the
-    seed. The resize is spectral (band-limited, periodic:
+    dissertation. The resize is spectral (band-limited, periodic:
     the 2-D DFT truncated or zero-padded), so the axis components are the 1-D
     DFTs of the full-resolution row sums (``F(rho, 0)``) and column sums
     (``F(0, l)``), rescaled: no image is resampled and no 2-D transform is
@@ -116,7 +116,7 @@ def hist_features(grey, n_bins=156):
 
 
 def sp_features(grey, sp_shape=(64, 256), n_scales=4, n_orientations=6, chunk=2):
-    """Steerable-pyramid features: mean |response| over row thirds (seed 2.1).
+    """Steerable-pyramid features: mean |response| over row thirds (dissertation 2.1).
 
     Each image is resized to ``sp_shape`` and decomposed by
     :func:`steerable_pyramid` into ``n_scales x n_orientations`` subbands;
@@ -266,12 +266,12 @@ class PanoramaFeatures(
 ):
     """Unwrap omnidirectional images and extract global appearance features.
 
-    The image front end of the seed's chapters 2 and 3: an optional inverse
-    polar unwrapping of the donut image (seed Fig. 2.1 (a) -> (b)), grey
+    The image front end of chapters 2 and 3 of [1]_: an optional inverse
+    polar unwrapping of the donut image ([1]_ Fig. 2.1 (a) -> (b)), grey
     scale, then any subset of four feature families, concatenated in the
     order given by ``features``:
 
-    * ``"fft"`` (seed 2.1, "FFT (128)"): the grey panorama resized to
+    * ``"fft"`` ([1]_ section 2.1, "FFT (128)"): the grey panorama resized to
       ``fft_size x fft_size``; magnitudes of the first ``n_fft`` DFT
       components on each axis ``|F(1,0)|..|F(n_fft,0)|, |F(0,1)|..|F(0,n_fft)|``
       (``2 n_fft`` features, invariant to yaw);
@@ -280,7 +280,7 @@ class PanoramaFeatures(
     * ``"sp"`` ("SP (72)"): a steerable pyramid of ``sp_scales x
       sp_orientations`` subbands, each summarised by its mean absolute
       response over the top, middle and bottom thirds;
-    * ``"bow"`` (seed Table 2.3): a bag of visual words: ORB or SIFT
+    * ``"bow"`` ([1]_ Table 2.3): a bag of visual words: ORB or SIFT
       descriptors, a k-means codebook of ``n_words`` learned in ``fit``, the
       normalised word histogram of each image.
 
@@ -315,7 +315,7 @@ class PanoramaFeatures(
         Size the grey panorama is resized to before the pyramid; every scale
         must keep at least 3 rows.
     descriptor : {"orb", "sift"}, default="orb"
-        Local descriptor of the ``"bow"`` family (SURF, which the seed used,
+        Local descriptor of the ``"bow"`` family (SURF, which [1]_ used,
         is patented and not in OpenCV's free build).
     n_words : int, default=50
         Size of the visual-word codebook.
@@ -323,7 +323,8 @@ class PanoramaFeatures(
         Parallel jobs over chunks of ``batch_size`` images, through
         ``joblib.Parallel(prefer="threads")``, so the active joblib backend
         receives them; None is serial unless a ``joblib.parallel_backend``
-        context sets the number of workers.
+        context sets the number of workers; negative values count as in
+        joblib (-1: all CPUs); 0 is refused.
     batch_size : int, default=256
         Images per chunk: bounds the memory of a transform.
     random_state : int, RandomState instance or None, default=None
@@ -356,7 +357,7 @@ class PanoramaFeatures(
     -----
     Input scale: integer images are taken on the 0-255 scale, float images on
     ``[0, 1]``; colour is converted to grey by ``0.299 R + 0.587 G + 0.114 B``
-    (RGB order). The FFT magnitudes are the seed's raw ``|F|`` of the
+    (RGB order). The FFT magnitudes are the raw ``|F|`` of [1]_ on the
     ``fft_size x fft_size`` image (unnormalised DFT, as ``numpy.fft.fft2``).
     The resize is spectral, so each axis is computed from the 1-D transform of
     the full-resolution row (column) sums, and a yaw rotation by any number of
@@ -395,8 +396,10 @@ class PanoramaFeatures(
 
     References
     ----------
-    Seed sec. 2.1 (FFT, histogram, steerable pyramid and SURF features; the
-    FFT equation) and sec. 3.1 (unwrapping, concatenated feature types).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation: section 2.1 (FFT, histogram, steerable pyramid and SURF
+       features; the FFT equation) and section 3.1 (unwrapping, concatenated
+       feature types).
 
     Examples
     --------
@@ -429,7 +432,7 @@ class PanoramaFeatures(
         "sp_shape": [tuple, list],
         "descriptor": [StrOptions({"orb", "sift"})],
         "n_words": [NumberInterval(Integral, 1, None, closed="left")],
-        "n_jobs": [None, NumberInterval(Integral, None, None, closed="neither")],
+        "n_jobs": N_JOBS_CONSTRAINT,
         "batch_size": [NumberInterval(Integral, 1, None, closed="left")],
         "random_state": ["random_state"],
         "verbose": ["verbose"],
@@ -687,7 +690,7 @@ class PanoramaFeatures(
         n = images.shape[0]
         starts = range(0, n, self.batch_size)
         chunks = [images[s : s + self.batch_size] for s in starts]
-        report = VerboseReporter("PanoramaFeatures", self.verbose)
+        report = VerboseReporter(type(self).__name__, self.verbose)
         start = time.perf_counter()
 
         def run_chunk(k, chunk):

@@ -1,4 +1,4 @@
-"""Frequency-domain steerable pyramid (Simoncelli & Freeman 1995; seed sec. 2.1).
+"""Frequency-domain steerable pyramid (Simoncelli & Freeman 1995; dissertation 2.1).
 
 The real-valued pyramid of Portilla & Simoncelli (the construction behind
 ``pyrtools.pyramids.SteerablePyramidFreq``), written on batches with numpy's
@@ -203,7 +203,7 @@ def _ifft(x, shape):
 
 
 def steerable_pyramid(image, height=4, n_orientations=6):
-    """Decompose images into a real steerable pyramid (seed sec. 2.1, [103]).
+    """Decompose images into a real steerable pyramid ([1]_ section 2.1, [2]_).
 
     Parameters
     ----------
@@ -242,9 +242,11 @@ def steerable_pyramid(image, height=4, n_orientations=6):
 
     References
     ----------
-    Seed sec. 2.1 ("SP (72)"): 4 scales x 6 orientations = 24 subbands.
-    E. P. Simoncelli and W. T. Freeman, "The steerable pyramid: a flexible
-    architecture for multi-scale derivative computation", ICIP 1995.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, section 2.1 ("SP (72)": 4 scales x 6 orientations = 24
+       subbands).
+    .. [2] E. P. Simoncelli and W. T. Freeman, "The steerable pyramid: a flexible
+       architecture for multi-scale derivative computation", ICIP 1995.
 
     Examples
     --------

@@ -1,4 +1,4 @@
-"""Donut (omnidirectional) image <-> panorama by inverse polar mapping (seed 2.1).
+"""Omnidirectional image <-> panorama by inverse polar mapping (dissertation 2.1).
 
 Conventions shared by every function here and by
 :func:`sklearn_predmodels.datasets.make_panoramic_world`:
@@ -146,6 +146,102 @@ def _wrap_maps(cx, cy, inner, outer, pano_h, pano_w, img_h, img_w):
     return maps[0], maps[1], mask
 
 
+def unwrap_maps(center, inner_radius, outer_radius, panorama_shape):
+    """Sampling maps of the inverse polar mapping: panorama pixel -> donut pixel.
+
+    Panorama pixel ``(i, j)`` reads the donut at column ``map_x[i, j]`` and row
+    ``map_y[i, j]``: radius ``r_i = outer - (outer - inner) i / (H - 1)`` (the
+    mid radius when ``H == 1``) and azimuth ``theta_j = 2 pi j / W`` about
+    ``center``. These are the maps :func:`unwrap_panorama` hands to OpenCV's
+    ``remap``; the maps of one geometry are computed once and cached.
+
+    Parameters
+    ----------
+    center : (float, float)
+        Mirror axis ``(cx, cy)`` in pixels (column, row).
+    inner_radius, outer_radius : float
+        Radii of the ring in pixels, ``0 <= inner_radius < outer_radius``.
+    panorama_shape : (int, int)
+        ``(rows, columns)`` of the panorama.
+
+    Returns
+    -------
+    map_x, map_y : ndarray of shape panorama_shape, dtype float32
+        Donut column and row of each panorama pixel. The arrays are shared by
+        every call with the same arguments and are read-only; copy them to
+        modify.
+
+    See Also
+    --------
+    wrap_maps : the maps of the forward (panorama -> donut) mapping.
+    unwrap_panorama : unwrap images with these maps.
+
+    Examples
+    --------
+    >>> from sklearn_predmodels.feature_extraction import unwrap_maps
+    >>> map_x, map_y = unwrap_maps((50.0, 40.0), 10, 30, (3, 4))
+    >>> map_x[0].tolist(), map_y[:, 1].tolist()
+    ([80.0, 50.0, 20.0, 50.0], [70.0, 60.0, 50.0])
+    """
+    cx, cy, inner, outer = _check_geometry(center, inner_radius, outer_radius)
+    height, width = _check_shape2(panorama_shape, "panorama_shape")
+    return _unwrap_maps(cx, cy, inner, outer, height, width)
+
+
+def wrap_maps(center, inner_radius, outer_radius, panorama_shape, image_shape):
+    """Sampling maps of the forward polar mapping: donut pixel -> panorama pixel.
+
+    Donut pixel ``(y, x)`` at radius ``r`` and azimuth ``theta`` (in
+    ``[0, 2 pi)``, from the image's +x axis towards +y) about ``center`` reads
+    the panorama at column ``theta W / (2 pi)`` and row
+    ``(outer - r) (H - 1) / (outer - inner)``, clipped to ``[0, H - 1]`` (row 0
+    when ``H == 1``). These are the maps of :func:`wrap_panorama`; the maps of
+    one geometry are computed once and cached.
+
+    Parameters
+    ----------
+    center : (float, float)
+        Mirror axis ``(cx, cy)`` in pixels (column, row).
+    inner_radius, outer_radius : float
+        Radii of the ring in pixels, ``0 <= inner_radius < outer_radius``.
+    panorama_shape : (int, int)
+        ``(rows, columns)`` of the panorama.
+    image_shape : (int, int)
+        ``(rows, columns)`` of the donut image.
+
+    Returns
+    -------
+    map_x : ndarray of shape image_shape, dtype float32
+        Panorama column of each donut pixel, in ``[0, W]``; column ``W`` is
+        column 0 again (the 0/360 degree seam), so a remap must pad the
+        panorama circularly.
+    map_y : ndarray of shape image_shape, dtype float32
+        Panorama row of each donut pixel.
+    mask : ndarray of shape image_shape, dtype bool
+        True for the donut pixels inside the ring
+        (``inner_radius <= r <= outer_radius``).
+
+    The three arrays are shared by every call with the same arguments and are
+    read-only; copy them to modify.
+
+    See Also
+    --------
+    unwrap_maps : the maps of the inverse (donut -> panorama) mapping.
+    wrap_panorama : wrap panoramas with these maps.
+
+    Examples
+    --------
+    >>> from sklearn_predmodels.feature_extraction import wrap_maps
+    >>> map_x, map_y, mask = wrap_maps((2.0, 2.0), 1, 2, (3, 8), (5, 5))
+    >>> float(map_x[2, 4]), float(map_y[2, 4]), bool(mask[2, 4]), bool(mask[2, 2])
+    (0.0, 0.0, True, False)
+    """
+    cx, cy, inner, outer = _check_geometry(center, inner_radius, outer_radius)
+    pano_h, pano_w = _check_shape2(panorama_shape, "panorama_shape")
+    img_h, img_w = _check_shape2(image_shape, "image_shape")
+    return _wrap_maps(cx, cy, inner, outer, pano_h, pano_w, img_h, img_w)
+
+
 def _check_interpolation(interpolation):
     if not isinstance(interpolation, str) or interpolation not in _INTERPOLATIONS:
         raise ValueError(
@@ -206,9 +302,9 @@ def unwrap_panorama(
     *,
     interpolation="linear",
 ):
-    """Unwrap donut-shaped omnidirectional images into panoramas (seed sec. 2.1).
+    """Unwrap donut-shaped omnidirectional images into panoramas ([1]_ section 2.1).
 
-    The inverse polar mapping of the seed's Fig. 2.1 (a) -> (b): panorama pixel
+    The inverse polar mapping of [1]_ Fig. 2.1 (a) -> (b): panorama pixel
     ``(i, j)`` takes the donut's value at radius
     ``r_i = outer - (outer - inner) i / (H - 1)`` and azimuth
     ``theta_j = 2 pi j / W`` about ``center`` (bilinear by default, OpenCV
@@ -244,6 +340,11 @@ def unwrap_panorama(
     --------
     wrap_panorama : the forward (panorama -> donut) mapping.
     estimate_mirror_geometry : estimate ``center`` and the radii.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation.
 
     Examples
     --------
@@ -496,12 +597,41 @@ def estimate_mirror_geometry(images, center=None, *, smooth=3.0):
 
 
 def read_ocam_calib(path):
-    """Read an OCamCalib ``calib_results.txt`` (Scaramuzza's toolbox).
+    r"""Read an OCamCalib ``calib_results.txt`` (Scaramuzza's toolbox).
 
-    Returns a dict with ``pol`` (direct polynomial, ascending), ``invpol``,
-    ``center`` as ``(cx, cy)`` in the *calibrated* image, ``affine`` (c, d, e),
-    ``image_shape`` (height, width), ``roi_radii`` (max, min) and ``crop``
-    (left, right) when present.
+    The file holds, after ``#`` comment lines, one line per item: the direct
+    polynomial (its length first, then the coefficients in ascending order),
+    the inverse polynomial (likewise), the centre as ``row column``, the
+    affine parameters ``c d e``, the image size ``height width`` and, in some
+    files, the radii of the region of interest and a crop.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The ``calib_results.txt`` file.
+
+    Returns
+    -------
+    calib : dict
+        ``pol`` (ndarray, the direct polynomial, ascending), ``invpol``
+        (ndarray), ``center`` as ``(cx, cy)`` in the *calibrated* image (column,
+        row: the file's order swapped), ``affine`` ``(c, d, e)``,
+        ``image_shape`` ``(height, width)``, and, when present, ``roi_radii``
+        ``(max, min)`` and ``crop`` ``(left, right)``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from sklearn_predmodels.feature_extraction import read_ocam_calib
+    >>> text = "#pol\n3 -100 0 0.002\n#invpol\n2 80 10\n#center\n240 320\n"
+    >>> text += "#affine\n1 0 0\n#size\n480 640\n"
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = Path(folder) / "calib_results.txt"
+    ...     _ = path.write_text(text)
+    ...     calib = read_ocam_calib(path)
+    >>> calib["center"], calib["image_shape"], calib["pol"].tolist()
+    ((320.0, 240.0), (480, 640), [-100.0, 0.0, 0.002])
     """
     with open(path) as fh:
         lines = [ln.strip() for ln in fh if ln.strip()]

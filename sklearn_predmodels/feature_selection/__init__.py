@@ -1,4 +1,4 @@
-"""Backward sequential feature elimination (seed section 2.3)."""
+"""Backward sequential feature elimination (dissertation section 2.3)."""
 
 from .._lazy import attach
 

@@ -1,4 +1,4 @@
-"""Backward sequential feature elimination for localization (seed section 2.3)."""
+"""Backward sequential feature elimination for localization (dissertation section 2.3)."""
 
 import math
 from numbers import Integral
@@ -15,8 +15,8 @@ from sklearn.utils.validation import check_is_fitted
 
 from ..metrics._localization import localization_rmse
 from ..utils._fit import fit_context
-from ..utils._param_checks import NumberInterval
-from ..utils._progress import VerboseReporter
+from ..utils._param_checks import N_JOBS_CONSTRAINT, NumberInterval
+from ..utils._progress import ThrottledReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import check_array, validate_data
 
@@ -36,7 +36,24 @@ def _as_2d(y):
 
 
 def median_rmse(y_val):
-    """``RMSE(emptyset)``: the error of the coordinate-wise median position (seed section 2.3)."""
+    """``RMSE(emptyset)``: the error of the coordinate-wise median position.
+
+    Parameters
+    ----------
+    y_val : array-like of shape (n_samples, d) or (n_samples,)
+        Validation positions.
+
+    Returns
+    -------
+    rmse : float
+        The RMSE (2.12) of predicting every position by their coordinate-wise
+        median, the error of the empty feature set in [1]_ section 2.3.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
+    """
     y_val = _as_2d(y_val)
     return localization_rmse(
         y_val, np.broadcast_to(np.median(y_val, axis=0), y_val.shape)
@@ -52,6 +69,28 @@ def _subset_rmse(estimator, folds, features):
             localization_rmse(_as_2d(y_va), _as_2d(model.predict(X_va[:, features])))
         )
     return float(np.mean(scores))
+
+
+def _removal_scores(estimator, folds, current, n_jobs, report, step):
+    """Refit-path RMSE of ``current`` without each of its features, in order.
+
+    The refits run through ``joblib.Parallel``; their results come back in
+    order as they finish, and a progress line is emitted (throttled) as they do.
+    """
+    results = Parallel(n_jobs=n_jobs, return_as="generator")(
+        delayed(_subset_rmse)(estimator, folds, np.delete(current, i))
+        for i in range(current.size)
+    )
+    scores = np.empty(current.size)
+    for i, score in enumerate(results):
+        scores[i] = score
+        report.throttled(
+            lambda i=i: (
+                f"step {step}: {i + 1} of {current.size} candidate "
+                f"subsets refitted on {len(folds)} fold(s)"
+            )
+        )
+    return scores
 
 
 def _n_subsets(m, stop):
@@ -111,10 +150,15 @@ class _WrappedEstimatorErrors:
         ) from exc
 
 
+# the methods an estimator provides for the no-refit path (see BackwardElimination)
+_NO_REFIT_METHODS = ("feature_log_likelihoods", "select_features")
+
+
 def _supports_no_refit(estimator):
+    """Whether ``estimator`` provides the no-refit protocol of BackwardElimination."""
     return (
-        hasattr(estimator, "_feature_log_likelihood_terms")
-        and not getattr(estimator, "refine", True)
+        all(callable(getattr(estimator, name, None)) for name in _NO_REFIT_METHODS)
+        and not getattr(estimator, "refine", False)
         and getattr(estimator, "feature_subset", None) is None
     )
 
@@ -131,12 +175,12 @@ class _SeparableFold:
         n_q, n_grid = X_val.shape[0], self.grid.shape[0]
         self.cached = None
         if m * n_q * n_grid * 8 <= _TERM_CACHE_BYTES:
-            self.cached = model._feature_log_likelihood_terms(X_val, np.arange(m))
+            self.cached = model.feature_log_likelihoods(X_val, np.arange(m))
 
     def terms(self, features):
         if self.cached is not None:
             return self.cached[features]
-        return self.model._feature_log_likelihood_terms(self.X_val, features)
+        return self.model.feature_log_likelihoods(self.X_val, features)
 
     def total(self, features):
         """``sum_rho L_rho`` over ``features``, shape (n_q, n_grid)."""
@@ -164,7 +208,7 @@ class _SeparableFold:
         return np.sqrt(np.mean(np.sum((pos - self.y_val) ** 2, axis=-1), axis=-1))
 
     def removal_rmse(self, ll_current, candidates):
-        """RMSE of ``Omega - rho`` for every candidate ``rho`` (seed eq. (2.13))."""
+        """RMSE of ``Omega - rho`` for every candidate ``rho`` (the dissertation's eq. (2.13))."""
         out = np.empty(candidates.size)
         if self.cached is not None:
             # one candidate at a time into a reused buffer: the (n_q, n_grid)
@@ -180,10 +224,115 @@ class _SeparableFold:
         return out
 
 
+class _NoRefitScorer:
+    """Subset scores from one fit per fold and its cached per-feature terms."""
+
+    def __init__(self, estimator, folds, errors):
+        with errors:
+            self.models = [clone(estimator).fit(Xt, yt) for Xt, yt, _, _ in folds]
+        self.cache = [
+            _SeparableFold(model, Xv, yv)
+            for model, (_, _, Xv, yv) in zip(self.models, folds)
+        ]
+        self.ll = None  # per fold, the summed terms of the current subset
+
+    def subset_rmse(self, features):
+        """Mean RMSE (2.12) of ``features``; they become the current subset."""
+        self.ll = [c.total(features) for c in self.cache]
+        return float(np.mean([c.rmse(ll) for c, ll in zip(self.cache, self.ll)]))
+
+    def removal_scores(self, current, step):
+        """Mean RMSE of ``current`` without each of its features (2.13)."""
+        return np.mean(
+            [c.removal_rmse(ll, current) for c, ll in zip(self.cache, self.ll)],
+            axis=0,
+        )
+
+    def remove(self, removed, current):
+        """Take the term of ``removed`` out of the current subset, now ``current``."""
+        if current.size:
+            self.ll = [
+                c.drop(ll, removed, current) for c, ll in zip(self.cache, self.ll)
+            ]
+
+
+class _RefitScorer:
+    """Subset scores from refits of the estimator on every candidate subset."""
+
+    def __init__(self, estimator, folds, errors, n_jobs, report):
+        self.estimator, self.folds, self.errors = estimator, folds, errors
+        self.n_jobs, self.report = n_jobs, report
+
+    def subset_rmse(self, features):
+        """Mean RMSE (2.12) of refits on ``features``."""
+        with self.errors:
+            return _subset_rmse(self.estimator, self.folds, features)
+
+    def removal_scores(self, current, step):
+        """Mean RMSE of refits of ``current`` without each of its features (2.13)."""
+        with self.errors:
+            return _removal_scores(
+                self.estimator, self.folds, current, self.n_jobs, self.report, step
+            )
+
+    def remove(self, removed, current):
+        """Nothing to update: every subset is refitted."""
+
+
+def _elimination_path(scorer, folds, m, stop, report):
+    """The backward path from ``m`` features down to ``stop``: ``(rmse_path, order)``.
+
+    ``rmse_path[k]`` is the validation RMSE of the path's subset of size ``k``
+    (NaN below ``stop``), ``order`` the features in the order removed.
+    """
+    path = np.full(m + 1, np.nan)
+    path[0] = float(np.mean([median_rmse(f[3]) for f in folds]))
+    current = np.arange(m)
+    order = []
+    path[m] = scorer.subset_rmse(current)
+    report(f"step 0: {m} features, validation RMSE {path[m]:.6g}")
+    while current.size > stop:
+        scores = scorer.removal_scores(current, len(order) + 1)
+        best = int(np.argmin(scores))
+        removed = int(current[best])
+        current = np.delete(current, best)
+        order.append(removed)
+        path[current.size] = float(scores[best])
+        scorer.remove(removed, current)
+        report(
+            f"step {len(order)}: removed feature {removed}, {current.size} "
+            f"features left, validation RMSE {scores[best]:.6g}"
+        )
+    filled = np.r_[0, np.arange(stop, m + 1)]
+    if not np.all(np.isfinite(path[filled])):
+        bad = filled[~np.isfinite(path[filled])]
+        raise ValueError(
+            "the validation RMSE is not finite for subsets of sizes "
+            f"{bad.tolist()[:10]}: the estimator's predictions (or y) overflow "
+            "or are NaN; rescale y or check the estimator."
+        )
+    return path, order
+
+
+def _support_and_ranking(order, m, n_keep):
+    """``support_`` and ``ranking_`` of the path's subset of ``n_keep`` features.
+
+    scikit-learn's RFE convention: the selected features rank 1, the
+    eliminated ones 2, 3, ... from the last removed to the first.
+    """
+    removed_before = order[: m - n_keep]
+    support = np.ones(m, dtype=bool)
+    support[removed_before] = False
+    ranking = np.ones(m, dtype=int)
+    for rank, feature in enumerate(reversed(removed_before), start=2):
+        ranking[feature] = rank
+    return support, ranking
+
+
 class BackwardElimination(
     DocLinkMixin, SelectorMixin, MetaEstimatorMixin, BaseEstimator
 ):
-    """Backward sequential elimination of features by validation RMSE (seed section 2.3).
+    """Backward sequential elimination of features by validation RMSE ([1]_ section 2.3).
 
     Starting from all features, each step removes the feature whose removal
     gives the lowest validation RMSE (2.12) of the wrapped localizer's predicted
@@ -206,13 +355,16 @@ class BackwardElimination(
     cv : int, cross-validation generator, iterable or None, default=None
         Splitter; the RMSE of a subset is the mean over its folds. Overrides
         ``validation_fraction``.
-    no_refit : "auto" or bool, default="auto"
-        Use the no-refit path when the estimator's localization log-likelihood
-        is a sum of independent per-feature terms (a
+    refit : "auto" or bool, default="auto"
+        Whether every candidate subset is refitted. False uses the no-refit
+        path, for an estimator whose localization log-likelihood is a sum of
+        independent per-feature terms (the protocol in the Notes, e.g. a
         :class:`~sklearn_predmodels.gaussian_process.GPFieldLocalizer` with
         ``refine=False`` and no ``feature_subset``): the estimator is fitted
-        once per fold and removing a feature subtracts its cached term. "auto"
-        uses it when supported; True requires it; False always refits.
+        once per fold and removing a feature subtracts its cached term; it
+        raises a ``ValueError`` for an estimator without the protocol. True
+        always refits. "auto" uses the no-refit path when the estimator
+        supports it and refits otherwise.
     max_subsets : int or None, default=100_000
         Most candidate subsets the elimination may score: the path from ``m``
         features down to ``k`` scores ``(m (m + 1) - k (k + 1)) / 2 + 1`` of
@@ -226,9 +378,12 @@ class BackwardElimination(
     random_state : int, RandomState instance or None, default=None
         Draws the ``validation_fraction`` split.
     verbose : int, default=0
-        One line per elimination step (removed feature, validation RMSE)
-        through the ``"sklearn_predmodels"`` logger, printed when logging is
-        not configured (:mod:`sklearn_predmodels.utils._progress`). 0 is silent.
+        One line before the first fits and one per elimination step (removed
+        feature, validation RMSE) through the ``"sklearn_predmodels"`` logger,
+        printed when logging is not configured
+        (:mod:`sklearn_predmodels.utils._progress`); on the refit path also a
+        line whenever 5 s of refits have passed since the last within a step.
+        0 is silent.
 
     Attributes
     ----------
@@ -265,11 +420,31 @@ class BackwardElimination(
 
     Notes
     -----
+    *The no-refit protocol.* An estimator is eliminated over without refitting
+    when its localization log-likelihood is a sum of independent per-feature
+    terms over a fixed set of candidate positions. It then provides, once
+    fitted:
+
+    - ``grid_``, an array of shape (n_grid, d): the candidate positions, and
+      ``predict(X)`` returns ``grid_[argmax_g sum_rho terms[rho, :, g]]``;
+    - ``feature_log_likelihoods(X, features)``, returning the terms of the
+      integer indices ``features`` (in that order) for the queries ``X``, an
+      array of shape (len(features), n_queries, n_grid);
+    - ``select_features(features)``, returning a fitted copy that predicts
+      from ``X[:, features]`` (used for ``estimator_`` with an explicit
+      validation set).
+
+    Its parameters ``refine`` and ``feature_subset``, when it has them, must
+    be False and None (a refined maximiser or a fixed subset is not the
+    arg-max of the sum of all terms).
+    :class:`~sklearn_predmodels.gaussian_process.GPFieldLocalizer` provides the
+    protocol.
+
     The refit path costs ``sum_{k} k`` fits (``m (m + 1) / 2`` for the full path);
     the no-refit path costs one fit per fold and ``O(m^2 n_val n_grid)`` array
     operations. Both choose the lowest RMSE, ties going to the lowest feature
     index, as scikit-learn does; so they select the same features (for a
-    GPFieldLocalizer with ``n_restarts=0``: random restarts are drawn per fit,
+    GPFieldLocalizer with ``n_restarts_optimizer=0``: random restarts are drawn per fit,
     so refits on subsets see other starts).
     For ``n_features_to_select=None`` ties along the path go to the smaller
     subset. The refit path with ``cv`` and RMSE scoring equals
@@ -278,15 +453,14 @@ class BackwardElimination(
 
     *Sample weights.* ``fit`` takes no ``sample_weight``. A weighted
     validation RMSE in (2.12)-(2.14) is well defined, but the subsets would also
-    have to be fitted with the weights, and the localizers of the seed
+    have to be fitted with the weights, and the localizers of [1]_
     (``GPFieldLocalizer``, ``GroupLassoLocalizer``) take none; not
     implemented.
 
     **Limits.** The refit path costs ``m (m + 1) / 2 - 1`` fits of the wrapped
-    estimator for ``m`` features (8,255 for 128); the no-refit path over a
-    ``GPFieldLocalizer`` fits once and ran 128 -> 1 features with 100 validation
-    points on a 50 x 50 grid in 18 s (``benchmarks/bench_backward_elimination.py``).
-    Either path scores a number of candidate subsets quadratic in ``m``;
+    estimator for ``m`` features; the no-refit path over a
+    ``GPFieldLocalizer`` fits once per fold (the user guide gives the times
+    measured by ``benchmarks/bench_backward_elimination.py``). Either path scores a number of candidate subsets quadratic in ``m``;
     ``max_subsets`` bounds it (the default allows the full path up to 446
     features), and ``n_features_to_select`` stops the path earlier. A failure
     of the wrapped estimator is re-raised as a ``ValueError`` that names it
@@ -294,7 +468,8 @@ class BackwardElimination(
 
     References
     ----------
-    Seed dissertation, chapter 2, eqs. (2.12)-(2.14), Algorithm 1 step 5.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 2, eqs. (2.12)-(2.14), Algorithm 1 step 5.
 
     Examples
     --------
@@ -319,9 +494,9 @@ class BackwardElimination(
         ],
         "validation_fraction": [Interval(RealNotInt, 0, 1, closed="neither")],
         "cv": ["cv_object", None],
-        "no_refit": ["boolean", StrOptions({"auto"})],
+        "refit": ["boolean", StrOptions({"auto"})],
         "max_subsets": [NumberInterval(Integral, 1, None, closed="left"), None],
-        "n_jobs": [None, NumberInterval(Integral, None, None, closed="neither")],
+        "n_jobs": N_JOBS_CONSTRAINT,
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -333,7 +508,7 @@ class BackwardElimination(
         n_features_to_select=None,
         validation_fraction=0.25,
         cv=None,
-        no_refit="auto",
+        refit="auto",
         max_subsets=100_000,
         n_jobs=None,
         random_state=None,
@@ -343,7 +518,7 @@ class BackwardElimination(
         self.n_features_to_select = n_features_to_select
         self.validation_fraction = validation_fraction
         self.cv = cv
-        self.no_refit = no_refit
+        self.refit = refit
         self.max_subsets = max_subsets
         self.n_jobs = n_jobs
         self.random_state = random_state
@@ -423,8 +598,8 @@ class BackwardElimination(
         y : array-like of shape (n_samples, d) or (n_samples,)
             Positions.
         X_val, y_val : array-like, default=None
-            An explicit validation set (the seed's 25 % "backward sequential
-            elimination" subset); then ``X, y`` is the learning set and
+            An explicit validation set (the dissertation's 25 % "backward
+            sequential elimination" subset); then ``X, y`` is the learning set and
             ``estimator_`` is fitted on it. It takes precedence over ``cv`` and
             ``validation_fraction``; ``y_val`` has the shape of ``y`` (1-D when
             ``y`` is) and must be finite.
@@ -433,48 +608,18 @@ class BackwardElimination(
         -------
         self : object
         """
-        tags = self.__sklearn_tags__()
+        allow_nan = self.__sklearn_tags__().input_tags.allow_nan
         X, y = validate_data(
             self,
             X,
             y,
             multi_output=True,
             y_numeric=True,
-            ensure_all_finite=not tags.input_tags.allow_nan,
+            ensure_all_finite=not allow_nan,
         )
-        if (X_val is None) != (y_val is None):
-            raise ValueError("give both X_val and y_val, or neither.")
-        if X_val is not None:
-            X_val = check_array(  # errors name X_val
-                X_val,
-                input_name="X_val",
-                ensure_all_finite=not tags.input_tags.allow_nan,
-            )
-            X_val = validate_data(
-                self,
-                X_val,
-                reset=False,
-                ensure_all_finite=not tags.input_tags.allow_nan,
-            )
-            y_val = check_array(
-                y_val, ensure_2d=False, dtype="numeric", input_name="y_val"
-            ).astype(float, copy=False)
-            if y_val.shape[0] != X_val.shape[0] or y_val.shape[1:] != np.shape(y)[1:]:
-                raise ValueError(
-                    f"y_val must have shape {(X_val.shape[0], *np.shape(y)[1:])}; got {y_val.shape}."
-                )
+        X_val, y_val = self._check_validation_set(X_val, y_val, y, allow_nan)
         m = X.shape[1]
-        if self.n_features_to_select is None:
-            stop = 1
-        elif isinstance(self.n_features_to_select, Integral):
-            if self.n_features_to_select > m:
-                raise ValueError(
-                    f"n_features_to_select={self.n_features_to_select} exceeds the "
-                    f"{m} features of X."
-                )
-            stop = self.n_features_to_select
-        else:
-            stop = max(1, int(m * self.n_features_to_select))
+        stop = self._stop(m)
         self._check_work(m, stop)
         estimator = self._base_estimator()
         if getattr(estimator, "feature_subset", None) is not None:
@@ -484,93 +629,80 @@ class BackwardElimination(
                 "features itself: leave feature_subset=None."
             )
         folds, explicit = self._splits(X, y, X_val, y_val)
-        use_no_refit = self.no_refit in ("auto", True) and _supports_no_refit(estimator)
-        if self.no_refit is True and not use_no_refit:
-            raise ValueError(
-                "no_refit=True needs an estimator whose log-likelihood is a sum of "
-                "per-feature terms (GPFieldLocalizer with refine=False and "
-                "feature_subset=None)."
-            )
-        path = np.full(m + 1, np.nan)
-        path[0] = float(np.mean([median_rmse(f[3]) for f in folds]))
-        current = np.arange(m)
-        order = []
+        use_no_refit = self._use_no_refit(estimator)
+        report = ThrottledReporter(type(self).__name__, self.verbose)
         errors = _WrappedEstimatorErrors(estimator, X, np.asarray(y, dtype=float))
+        report(
+            f"fitting {type(estimator).__name__} on {len(folds)} fold(s) "
+            + ("once (no-refit path)" if use_no_refit else "per candidate subset")
+        )
         if use_no_refit:
-            with errors:
-                models = [clone(estimator).fit(Xt, yt) for Xt, yt, _, _ in folds]
-            cache = [
-                _SeparableFold(mod, Xv, yv)
-                for mod, (_, _, Xv, yv) in zip(models, folds)
-            ]
-            ll = [c.total(current) for c in cache]
-            path[m] = float(np.mean([c.rmse(ll_f) for c, ll_f in zip(cache, ll)]))
+            scorer = _NoRefitScorer(estimator, folds, errors)
         else:
-            with errors:
-                path[m] = _subset_rmse(estimator, folds, current)
-        report = VerboseReporter("BackwardElimination", self.verbose)
-        report(f"step 0: {m} features, validation RMSE {path[m]:.6g}")
-        while current.size > stop:
-            if use_no_refit:
-                scores = np.mean(
-                    [c.removal_rmse(ll_f, current) for c, ll_f in zip(cache, ll)],
-                    axis=0,
-                )
-            else:
-                with errors:
-                    scores = np.array(
-                        Parallel(n_jobs=self.n_jobs)(
-                            delayed(_subset_rmse)(
-                                estimator, folds, np.delete(current, i)
-                            )
-                            for i in range(current.size)
-                        )
-                    )
-            best = int(np.argmin(scores))
-            removed = int(current[best])
-            current = np.delete(current, best)
-            order.append(removed)
-            path[current.size] = float(scores[best])
-            if use_no_refit and current.size:
-                ll = [c.drop(ll_f, removed, current) for c, ll_f in zip(cache, ll)]
-            report(
-                f"step {len(order)}: removed feature {removed}, {current.size} "
-                f"features left, validation RMSE {scores[best]:.6g}"
-            )
-        filled = np.r_[0, np.arange(stop, m + 1)]
-        if not np.all(np.isfinite(path[filled])):
-            bad = filled[~np.isfinite(path[filled])]
-            raise ValueError(
-                "the validation RMSE is not finite for subsets of sizes "
-                f"{bad.tolist()[:10]}: the estimator's predictions (or y) overflow "
-                "or are NaN; rescale y or check the estimator."
-            )
+            scorer = _RefitScorer(estimator, folds, errors, self.n_jobs, report)
+        path, order = _elimination_path(scorer, folds, m, stop, report)
         if self.n_features_to_select is None:
             sizes = np.arange(1, m + 1)
             n_keep = int(sizes[np.argmin(path[1:])])  # first minimum: smallest subset
         else:
             n_keep = stop
-        removed_before = order[: m - n_keep]
-        support = np.ones(m, dtype=bool)
-        support[removed_before] = False
-        # scikit-learn's RFE convention: the selected features rank 1, the
-        # eliminated ones 2, 3, ... from the last removed to the first
-        ranking = np.ones(m, dtype=int)
-        for rank, feature in enumerate(reversed(removed_before), start=2):
-            ranking[feature] = rank
-        self.support_ = support
-        self.ranking_ = ranking
-        self.n_features_ = int(support.sum())
+        self.support_, self.ranking_ = _support_and_ranking(order, m, n_keep)
+        self.n_features_ = int(self.support_.sum())
         self.rmse_path_ = path
         self.elimination_order_ = np.asarray(order, dtype=int)
         self.used_no_refit_ = bool(use_no_refit)
-        selected = np.flatnonzero(support)
+        selected = np.flatnonzero(self.support_)
         if use_no_refit and explicit:
-            self.estimator_ = models[0]._select_features(selected)
+            self.estimator_ = scorer.models[0].select_features(selected)
         else:
             with errors:
                 self.estimator_ = clone(estimator).fit(X[:, selected], y)
         return self
+
+    def _check_validation_set(self, X_val, y_val, y, allow_nan):
+        """``X_val`` and ``y_val`` validated (both None when not given)."""
+        if (X_val is None) != (y_val is None):
+            raise ValueError("give both X_val and y_val, or neither.")
+        if X_val is None:
+            return None, None
+        X_val = check_array(  # errors name X_val
+            X_val, input_name="X_val", ensure_all_finite=not allow_nan
+        )
+        X_val = validate_data(self, X_val, reset=False, ensure_all_finite=not allow_nan)
+        y_val = check_array(
+            y_val, ensure_2d=False, dtype="numeric", input_name="y_val"
+        ).astype(float, copy=False)
+        if y_val.shape[0] != X_val.shape[0] or y_val.shape[1:] != np.shape(y)[1:]:
+            raise ValueError(
+                f"y_val must have shape {(X_val.shape[0], *np.shape(y)[1:])}; got {y_val.shape}."
+            )
+        return X_val, y_val
+
+    def _stop(self, m):
+        """The subset size at which the elimination stops."""
+        if self.n_features_to_select is None:
+            return 1
+        if isinstance(self.n_features_to_select, Integral):
+            if self.n_features_to_select > m:
+                raise ValueError(
+                    f"n_features_to_select={self.n_features_to_select} exceeds the "
+                    f"{m} features of X."
+                )
+            return self.n_features_to_select
+        return max(1, int(m * self.n_features_to_select))
+
+    def _use_no_refit(self, estimator):
+        """Whether the no-refit path runs (``refit`` and the estimator's protocol)."""
+        refit = self.refit if isinstance(self.refit, str) else bool(self.refit)
+        use_no_refit = refit in ("auto", False) and _supports_no_refit(estimator)
+        if refit is False and not use_no_refit:
+            raise ValueError(
+                "refit=False needs an estimator whose log-likelihood is a sum of "
+                "per-feature terms (with the methods feature_log_likelihoods and "
+                "select_features: GPFieldLocalizer with refine=False and "
+                "feature_subset=None)."
+            )
+        return use_no_refit
 
     def _get_support_mask(self):
         check_is_fitted(self)

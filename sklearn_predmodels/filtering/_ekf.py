@@ -1,4 +1,4 @@
-"""Extended Kalman filter (seed eqs. (3.11)-(3.15)) and extended RTS smoother.
+"""Extended Kalman filter (the dissertation's eqs. (3.11)-(3.15)) and extended RTS smoother.
 
 Pure functions over arrays. The filter is sequential in time, so it loops over
 the rows; everything that is not sequential (the smoother gains of all steps,
@@ -6,6 +6,7 @@ the measurement set-up) is batched.
 """
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -13,7 +14,7 @@ _LOG_2PI = math.log(2.0 * math.pi)
 
 
 def position_measurement(n_state=3):
-    """Measurement ``q = M x`` of seed eq. (3.13): the first two state components.
+    """Measurement ``q = M x`` of the dissertation's eq. (3.13): the first two state components.
 
     Returns
     -------
@@ -24,17 +25,6 @@ def position_measurement(n_state=3):
 
     def measure(x, idx):
         H = M[idx]
-        return H @ x, H
-
-    return measure
-
-
-def linear_measurement(C):
-    """Measurement ``z = C x`` (used by the tests' linear-Gaussian models)."""
-    C = np.asarray(C, dtype=float)
-
-    def measure(x, idx):
-        H = C[idx]
         return H @ x, H
 
     return measure
@@ -83,92 +73,14 @@ def _update(x, P, z, idx, measure, R, full, i):
     Kt = np.linalg.solve(L.T, np.linalg.solve(L, PHt.T))
     white = np.linalg.solve(L, innov)
     x = x + Kt.T @ innov
-    P = P - PHt @ Kt  # = (I - K H) P^-, seed eq. (3.14)
+    P = P - PHt @ Kt  # = (I - K H) P^-, the dissertation's eq. (3.14)
     P = 0.5 * (P + P.T)
     ll = -0.5 * (white @ white + 2.0 * np.sum(np.log(np.diag(L))) + len(idx) * _LOG_2PI)
     return x, P, ll
 
 
-def ekf_filter(x0, P0, step, measure, observations, Q, R):
-    """Extended Kalman filter with missing observations.
-
-    Row 0 starts from the prior ``N(x0, P0)``; row ``i >= 1`` is predicted by
-    (3.11) with ``step(x, i)``; a row whose observations are all NaN is only
-    predicted (seed 3.5.1), otherwise its finite components update the state by
-    (3.14)-(3.15).
-
-    Parameters
-    ----------
-    x0 : ndarray of shape (d,)
-    P0 : ndarray of shape (d, d)
-    step : callable
-        ``step(x, i) -> (f(x), F)``, the transition into row ``i`` and its
-        Jacobian at ``x``.
-    measure : callable
-        ``measure(x, idx) -> (h, H)`` for the observed components ``idx``.
-    observations : ndarray of shape (n, m)
-        NaN marks a missing component.
-    Q : ndarray of shape (n, d, d) or (d, d)
-        Process noise covariance of the transition into each row.
-    R : ndarray of shape (m, m)
-        Observation noise covariance.
-
-    Returns
-    -------
-    result : dict
-        ``x_pred, P_pred`` (predicted, before the update of each row),
-        ``x_filt, P_filt``, ``F`` (Jacobians, ``F[0]`` is the identity),
-        ``log_likelihood`` (sum of the innovation log densities) and
-        ``n_updates``.
-    """
-    obs = np.asarray(observations, dtype=float)
-    n, m = obs.shape
-    d = len(x0)
-    Q = np.asarray(Q, dtype=float)
-    Q_seq = Q if Q.ndim == 3 else None
-    R = np.asarray(R, dtype=float)
-    finite = np.isfinite(obs)
-    full = finite.all(axis=1)
-    any_obs = finite.any(axis=1)
-    all_idx = np.arange(m)
-
-    x_pred = np.empty((n, d))
-    P_pred = np.empty((n, d, d))
-    x_filt = np.empty((n, d))
-    P_filt = np.empty((n, d, d))
-    F_all = np.empty((n, d, d))
-    F_all[0] = np.eye(d)
-    x = np.asarray(x0, dtype=float).copy()
-    P = np.asarray(P0, dtype=float).copy()
-    loglik = 0.0
-    n_updates = 0
-    for i in range(n):
-        if i > 0:
-            x, F = step(x, i)
-            P = F @ P @ F.T + (Q_seq[i] if Q_seq is not None else Q)
-            F_all[i] = F
-        x_pred[i] = x
-        P_pred[i] = P
-        if any_obs[i]:
-            idx = all_idx if full[i] else np.flatnonzero(finite[i])
-            x, P, ll = _update(x, P, obs[i, idx], idx, measure, R, full[i], i)
-            loglik += ll
-            n_updates += 1
-        x_filt[i] = x
-        P_filt[i] = P
-    return {
-        "x_pred": x_pred,
-        "P_pred": P_pred,
-        "x_filt": x_filt,
-        "P_filt": P_filt,
-        "F": F_all,
-        "log_likelihood": loglik,
-        "n_updates": n_updates,
-    }
-
-
 def rts_smooth(filtered, block_len=None):
-    """Extended Rauch-Tung-Striebel smoother on an :func:`ekf_filter` result.
+    """Extended Rauch-Tung-Striebel smoother on a :func:`vehicle_ekf_filter` result.
 
     ``G_i = P_i F_{i+1}^T (P_{i+1}^-)^{-1}``, ``x_i^s = x_i + G_i (x_{i+1}^s - x_{i+1}^-)``,
     ``P_i^s = P_i + G_i (P_{i+1}^s - P_{i+1}^-) G_i^T``, with the Jacobians of
@@ -238,18 +150,183 @@ def rts_smooth(filtered, block_len=None):
     return x_s, P_s
 
 
+class _RowInputs(NamedTuple):
+    """Per-row inputs of :func:`vehicle_ekf_filter` as Python lists (scalar loop)."""
+
+    step_len: list  # u dt
+    dpsi: list  # heading increment
+    q: tuple  # lists q00, q01, q02, q11, q12, q22 of the process covariances
+    full: list  # every component observed
+    any_obs: list  # some component observed
+
+
+def _row_inputs(controls, model, wheelbase, finite, Q):
+    from ._motion_models import heading_rate
+
+    step_len = (controls[:, 2] * controls[:, 0]).tolist()
+    dpsi = (
+        controls[:, 2] * heading_rate(controls[:, 0], controls[:, 1], model, wheelbase)
+    ).tolist()
+    q = tuple(
+        Q[:, a, b].tolist() for a, b in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+    )
+    return _RowInputs(
+        step_len, dpsi, q, finite.all(axis=1).tolist(), finite.any(axis=1).tolist()
+    )
+
+
+def _not_positive_definite(i):
+    return ValueError(
+        f"innovation covariance is not positive definite at row {i}; "
+        "check the noise levels."
+    )
+
+
+def _position_update(state, z0, z1, r00, r01, r11, i):
+    """Update (3.14)-(3.15) by a complete position, the 2x2 ``S`` inverted in closed form.
+
+    ``state`` is ``(x0, x1, x2, p00, p01, p02, p11, p12, p22)``; returns the
+    updated state and the innovation log density.
+    """
+    X0, X1, X2, p00, p01, p02, p11, p12, p22 = state
+    s00, s01, s11 = p00 + r00, p01 + r01, p11 + r11
+    det = s00 * s11 - s01 * s01
+    if not det > 0.0:
+        raise _not_positive_definite(i)
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    e0, e1 = z0 - X0, z1 - X1
+    # K = P M^T S^-1, rows (k_r0, k_r1); P M^T has rows (p_r0, p_r1)
+    k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
+    k10, k11 = p01 * i00 + p11 * i01, p01 * i01 + p11 * i11
+    k20, k21 = p02 * i00 + p12 * i01, p02 * i01 + p12 * i11
+    X0, X1, X2 = (
+        X0 + k00 * e0 + k01 * e1,
+        X1 + k10 * e0 + k11 * e1,
+        X2 + k20 * e0 + k21 * e1,
+    )
+    p00, p01, p02, p11, p12, p22 = (
+        p00 - (k00 * p00 + k01 * p01),
+        p01 - (k00 * p01 + k01 * p11),
+        p02 - (k00 * p02 + k01 * p12),
+        p11 - (k10 * p01 + k11 * p11),
+        p12 - (k10 * p02 + k11 * p12),
+        p22 - (k20 * p02 + k21 * p12),
+    )
+    maha = e0 * (i00 * e0 + i01 * e1) + e1 * (i01 * e0 + i11 * e1)
+    ll = -0.5 * (maha + math.log(det) + 2.0 * _LOG_2PI)
+    return (X0, X1, X2, p00, p01, p02, p11, p12, p22), ll
+
+
+def _range_update(state, bx, by, r, z, i):
+    """Update (3.14)-(3.15) by one range ``z`` to the beacon ``(bx, by)`` (variance ``r``)."""
+    X0, X1, X2, p00, p01, p02, p11, p12, p22 = state
+    dx, dy = X0 - bx, X1 - by
+    rng = math.sqrt(dx * dx + dy * dy)
+    h0, h1 = (dx / rng, dy / rng) if rng > 1e-9 else (0.0, 0.0)
+    c0, c1, c2 = p00 * h0 + p01 * h1, p01 * h0 + p11 * h1, p02 * h0 + p12 * h1
+    S = h0 * c0 + h1 * c1 + r
+    if not S > 0.0:
+        raise _not_positive_definite(i)
+    e = z - rng
+    X0, X1, X2 = X0 + c0 * e / S, X1 + c1 * e / S, X2 + c2 * e / S
+    p00, p01, p02 = p00 - c0 * c0 / S, p01 - c0 * c1 / S, p02 - c0 * c2 / S
+    p11, p12, p22 = p11 - c1 * c1 / S, p12 - c1 * c2 / S, p22 - c2 * c2 / S
+    ll = -0.5 * (e * e / S + math.log(S) + _LOG_2PI)
+    return (X0, X1, X2, p00, p01, p02, p11, p12, p22), ll
+
+
+def _matrix_update(state, z, idx, measure, R, full, i):
+    """Update by the components ``idx`` through :func:`_update` (ranges, partial rows)."""
+    X0, X1, X2, p00, p01, p02, p11, p12, p22 = state
+    x = np.array([X0, X1, X2])
+    P = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+    x, P, ll = _update(x, P, z, idx, measure, R, full, i)
+    X0, X1, X2 = x.tolist()
+    (p00, p01, p02), (_, p11, p12), (_, _, p22) = P.tolist()
+    return (X0, X1, X2, p00, p01, p02, p11, p12, p22), ll
+
+
+class _Updater:
+    """The measurement update of each observed row, by the fastest applicable path.
+
+    Complete positions: :func:`_position_update`; a single range:
+    :func:`_range_update`; otherwise :func:`_matrix_update`.
+    """
+
+    def __init__(self, obs, finite, R, beacons):
+        n, m = obs.shape
+        self.obs, self.finite, self.R = obs, finite, R
+        self.all_idx = np.arange(m)
+        self.beacons = beacons
+        if beacons is None:
+            self.measure = position_measurement()
+            self.r = (R[0, 0], R[0, 1], R[1, 1])
+            self.z0s, self.z1s = obs[:, 0].tolist(), obs[:, 1].tolist()
+        else:
+            self.measure = range_measurement(beacons)
+            # rows with a single range (round-robin ranging): scalar update
+            single = finite.sum(axis=1) == 1
+            self.j_single = np.where(single, np.argmax(finite, axis=1), -1).tolist()
+            z_single = np.where(
+                single, np.nansum(np.where(finite, obs, 0.0), axis=1), 0.0
+            )
+            self.z_single = z_single.tolist()
+            self.bxs, self.bys = beacons[:, 0].tolist(), beacons[:, 1].tolist()
+            self.r_diag = np.diag(R).tolist()
+
+    def __call__(self, state, i, full):
+        if self.beacons is None:
+            if full:
+                r00, r01, r11 = self.r
+                return _position_update(
+                    state, self.z0s[i], self.z1s[i], r00, r01, r11, i
+                )
+        elif self.j_single[i] >= 0:
+            j = self.j_single[i]
+            return _range_update(
+                state, self.bxs[j], self.bys[j], self.r_diag[j], self.z_single[i], i
+            )
+        idx = self.all_idx if full else np.flatnonzero(self.finite[i])
+        return _matrix_update(
+            state, self.obs[i, idx], idx, self.measure, self.R, full, i
+        )
+
+
+def _unpack_states(rows):
+    """States ``(k, 3)`` and covariances ``(k, 3, 3)`` from flat 9-float rows."""
+    rows = np.array(rows).reshape(-1, 9)
+    P = np.empty((len(rows), 3, 3))
+    P[:, 0, 0], P[:, 0, 1], P[:, 0, 2] = rows[:, 3], rows[:, 4], rows[:, 5]
+    P[:, 1, 0], P[:, 1, 1], P[:, 1, 2] = rows[:, 4], rows[:, 6], rows[:, 7]
+    P[:, 2, 0], P[:, 2, 1], P[:, 2, 2] = rows[:, 5], rows[:, 7], rows[:, 8]
+    return rows[:, :3].copy(), P
+
+
+def _jacobians(jac, n):
+    """The Jacobians ``I + v e_3^T`` from their entries ``(F_02, F_12)`` per row."""
+    ab = np.array(jac)
+    F = np.zeros((n, 3, 3))
+    F[:, 0, 0] = F[:, 1, 1] = F[:, 2, 2] = 1.0
+    F[:, 0, 2], F[:, 1, 2] = ab[:, 0], ab[:, 1]
+    return F
+
+
 def vehicle_ekf_filter(
     x0, P0, controls, model, wheelbase, observations, Q, R, beacons=None, keep=None
 ):
-    """:func:`ekf_filter` for the vehicle models, with the prediction in scalars.
+    """Extended Kalman filter for the vehicle models, with the prediction in scalars.
 
-    The Jacobian (3.12) is ``I + v e_3^T`` with ``v = (-s sin psi, s cos psi, 0)``
-    and ``s = u dt``, so ``F P F^T`` has a closed form in the six entries of
-    the symmetric ``P``. Predict-only rows (most rows when observations are
-    sparse) then cost a few scalar operations; so do complete position
-    updates (the 2x2 innovation covariance is inverted in closed form). Range
-    and partial updates use :func:`_update`. The result equals ``ekf_filter``
-    with :func:`~._motion_models.make_step_function` (tested to 1e-12).
+    Row 0 starts from the prior ``N(x0, P0)``; row ``i >= 1`` is predicted by
+    (3.11); a row whose observations are all NaN is only predicted, otherwise
+    its finite components update the state by (3.14)-(3.15). The Jacobian
+    (3.12) is ``I + v e_3^T`` with ``v = (-s sin psi, s cos psi, 0)`` and
+    ``s = u dt``, so ``F P F^T`` has a closed form in the six entries of the
+    symmetric ``P``. Predict-only rows (most rows when observations are
+    sparse) then cost a few scalar operations; so do complete position updates
+    (the 2x2 innovation covariance is inverted in closed form) and single
+    ranges. Other range and partial updates use the matrix form
+    :func:`_update`. The result equals the generic matrix recursion
+    ``P^- = F P F^T + Q``.
 
     Parameters
     ----------
@@ -258,8 +335,12 @@ def vehicle_ekf_filter(
         ``(u, eta, dt)``.
     model : {"unicycle", "bicycle"}
     wheelbase : float
-    observations, Q, R
-        As in :func:`ekf_filter`.
+    observations : ndarray of shape (n, m)
+        Positions (``m = 2``) or ranges; NaN marks a missing component.
+    Q : ndarray of shape (n, 3, 3) or (3, 3)
+        Process noise covariance of the transition into each row.
+    R : ndarray of shape (m, m)
+        Observation noise covariance.
     beacons : ndarray of shape (m, 2) or None, default=None
         Range measurements to these beacons; None observes positions (3.13).
     keep : array-like of int or None, default=None
@@ -271,58 +352,69 @@ def vehicle_ekf_filter(
     Returns
     -------
     result : dict
-        As :func:`ekf_filter`.
+        ``x_pred, P_pred`` (predicted, before the update of each row),
+        ``x_filt, P_filt``, ``F`` (Jacobians, ``F[0]`` is the identity),
+        ``log_likelihood`` (sum of the innovation log densities) and
+        ``n_updates``.
     """
-    from ._motion_models import heading_rate
-
     controls = np.asarray(controls, dtype=float)
     obs = np.asarray(observations, dtype=float)
-    n, m = obs.shape
+    n = len(obs)
     Q = np.asarray(Q, dtype=float)
     if Q.ndim == 2:
         Q = np.broadcast_to(Q, (n, 3, 3))
     R = np.asarray(R, dtype=float)
-    step_len = (controls[:, 2] * controls[:, 0]).tolist()
-    dpsi = (
-        controls[:, 2] * heading_rate(controls[:, 0], controls[:, 1], model, wheelbase)
-    ).tolist()
-    q00, q01, q02 = Q[:, 0, 0].tolist(), Q[:, 0, 1].tolist(), Q[:, 0, 2].tolist()
-    q11, q12, q22 = Q[:, 1, 1].tolist(), Q[:, 1, 2].tolist(), Q[:, 2, 2].tolist()
-    finite = np.isfinite(obs)
-    full = finite.all(axis=1).tolist()
-    any_obs = finite.any(axis=1).tolist()
-    all_idx = np.arange(m)
-    cos, sin, log = math.cos, math.sin, math.log
-    if beacons is None:
-        measure = position_measurement()
-        r00, r01, r11 = R[0, 0], R[0, 1], R[1, 1]
-        fast = full
-        z0s, z1s = obs[:, 0].tolist(), obs[:, 1].tolist()
-    else:
-        measure = range_measurement(beacons)
-        fast = [False] * n
+    if beacons is not None:
         beacons = np.asarray(beacons, dtype=float)
-        # rows with a single range (round-robin ranging): scalar update
-        single = finite.sum(axis=1) == 1
-        j_single = np.where(single, np.argmax(finite, axis=1), -1).tolist()
-        z_single = np.where(single, np.nansum(np.where(finite, obs, 0.0), axis=1), 0.0)
-        z_single = z_single.tolist()
-        bxs, bys = beacons[:, 0].tolist(), beacons[:, 1].tolist()
-        r_diag = np.diag(R).tolist()
-
-    store = keep is None
-    kept = [False] * n
-    if not store:
+    finite = np.isfinite(obs)
+    rows = _row_inputs(controls, model, wheelbase, finite, Q)
+    update = _Updater(obs, finite, R, beacons)
+    kept = None
+    if keep is not None:
+        kept = [False] * n
         for i in np.asarray(keep, dtype=int).tolist():
             kept[i] = True
-    X0, X1, X2 = (float(v) for v in x0)
     P0 = np.asarray(P0, dtype=float)
-    p00, p01, p02 = P0[0, 0], P0[0, 1], P0[0, 2]
-    p11, p12, p22 = P0[1, 1], P0[1, 2], P0[2, 2]
+    prior = (float(x0[0]), float(x0[1]), float(x0[2]))
+    prior += (P0[0, 0], P0[0, 1], P0[0, 2], P0[1, 1], P0[1, 2], P0[2, 2])
+    passed = _scalar_pass(prior, rows, update, kept)
+
+    x_pred, P_pred = _unpack_states(passed.pred)
+    result = {"x_pred": x_pred, "P_pred": P_pred}
+    if kept is None:
+        result["x_filt"], result["P_filt"] = _unpack_states(passed.filt)
+        result["F"] = _jacobians(passed.jac, n)
+    result["log_likelihood"] = passed.log_likelihood
+    result["n_updates"] = passed.n_updates
+    return result
+
+
+class _Pass(NamedTuple):
+    """The flat outputs of :func:`_scalar_pass`."""
+
+    pred: list  # 9 floats per stored row: predicted state and covariance
+    filt: list  # the same, filtered (empty unless every row is stored)
+    jac: list  # (F_02, F_12) per row (empty unless every row is stored)
+    log_likelihood: float
+    n_updates: int
+
+
+def _scalar_pass(prior, rows, update, kept):
+    """The forward recursion over the rows, in Python floats.
+
+    ``prior`` is the 9-tuple state ``(x0, x1, x2, p00, p01, p02, p11, p12,
+    p22)`` at row 0; ``kept`` flags the rows whose prediction to store (None:
+    store every row's prediction, filtered state and Jacobian).
+    """
+    store = kept is None
+    step_len, dpsi, full, any_obs = rows.step_len, rows.dpsi, rows.full, rows.any_obs
+    q00, q01, q02, q11, q12, q22 = rows.q
+    cos, sin = math.cos, math.sin
+    X0, X1, X2, p00, p01, p02, p11, p12, p22 = prior
     pred, filt, jac = [], [], [(0.0, 0.0)]
     loglik = 0.0
     n_updates = 0
-    for i in range(n):
+    for i in range(len(step_len)):
         if i > 0:
             s = step_len[i]
             c, sn = cos(X2), sin(X2)
@@ -341,99 +433,14 @@ def vehicle_ekf_filter(
         state = (X0, X1, X2, p00, p01, p02, p11, p12, p22)
         if store or kept[i]:
             pred.extend(state)
-        if fast[i]:
-            s00, s01, s11 = p00 + r00, p01 + r01, p11 + r11
-            det = s00 * s11 - s01 * s01
-            if not det > 0.0:
-                raise ValueError(
-                    f"innovation covariance is not positive definite at row {i}; "
-                    "check the noise levels."
-                )
-            i00, i01, i11 = s11 / det, -s01 / det, s00 / det
-            e0, e1 = z0s[i] - X0, z1s[i] - X1
-            # K = P M^T S^-1, rows (k_r0, k_r1); P M^T has rows (p_r0, p_r1)
-            k00, k01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
-            k10, k11 = p01 * i00 + p11 * i01, p01 * i01 + p11 * i11
-            k20, k21 = p02 * i00 + p12 * i01, p02 * i01 + p12 * i11
-            X0, X1, X2 = (
-                X0 + k00 * e0 + k01 * e1,
-                X1 + k10 * e0 + k11 * e1,
-                X2 + k20 * e0 + k21 * e1,
-            )
-            p00, p01, p02, p11, p12, p22 = (
-                p00 - (k00 * p00 + k01 * p01),
-                p01 - (k00 * p01 + k01 * p11),
-                p02 - (k00 * p02 + k01 * p12),
-                p11 - (k10 * p01 + k11 * p11),
-                p12 - (k10 * p02 + k11 * p12),
-                p22 - (k20 * p02 + k21 * p12),
-            )
-            maha = e0 * (i00 * e0 + i01 * e1) + e1 * (i01 * e0 + i11 * e1)
-            loglik -= 0.5 * (maha + log(det) + 2.0 * _LOG_2PI)
-            n_updates += 1
-            state = (X0, X1, X2, p00, p01, p02, p11, p12, p22)
-        elif beacons is not None and j_single[i] >= 0:
-            j = j_single[i]
-            dx, dy = X0 - bxs[j], X1 - bys[j]
-            rng = math.sqrt(dx * dx + dy * dy)
-            h0, h1 = (dx / rng, dy / rng) if rng > 1e-9 else (0.0, 0.0)
-            c0, c1, c2 = p00 * h0 + p01 * h1, p01 * h0 + p11 * h1, p02 * h0 + p12 * h1
-            S = h0 * c0 + h1 * c1 + r_diag[j]
-            if not S > 0.0:
-                raise ValueError(
-                    f"innovation covariance is not positive definite at row {i}; "
-                    "check the noise levels."
-                )
-            e = z_single[i] - rng
-            X0, X1, X2 = X0 + c0 * e / S, X1 + c1 * e / S, X2 + c2 * e / S
-            p00, p01, p02 = p00 - c0 * c0 / S, p01 - c0 * c1 / S, p02 - c0 * c2 / S
-            p11, p12, p22 = p11 - c1 * c1 / S, p12 - c1 * c2 / S, p22 - c2 * c2 / S
-            loglik -= 0.5 * (e * e / S + log(S) + _LOG_2PI)
-            n_updates += 1
-            state = (X0, X1, X2, p00, p01, p02, p11, p12, p22)
-        elif any_obs[i]:
-            idx = all_idx if full[i] else np.flatnonzero(finite[i])
-            x = np.array([X0, X1, X2])
-            P = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
-            x, P, ll = _update(x, P, obs[i, idx], idx, measure, R, full[i], i)
+        if any_obs[i]:
+            state, ll = update(state, i, full[i])
             loglik += ll
             n_updates += 1
-            X0, X1, X2 = x.tolist()
-            (p00, p01, p02), (_, p11, p12), (_, _, p22) = P.tolist()
-            state = (X0, X1, X2, p00, p01, p02, p11, p12, p22)
+            X0, X1, X2, p00, p01, p02, p11, p12, p22 = state
         if store:
             filt.extend(state)
-
-    def unpack(rows):
-        rows = np.array(rows).reshape(-1, 9)
-        P = np.empty((len(rows), 3, 3))
-        P[:, 0, 0], P[:, 0, 1], P[:, 0, 2] = rows[:, 3], rows[:, 4], rows[:, 5]
-        P[:, 1, 0], P[:, 1, 1], P[:, 1, 2] = rows[:, 4], rows[:, 6], rows[:, 7]
-        P[:, 2, 0], P[:, 2, 1], P[:, 2, 2] = rows[:, 5], rows[:, 7], rows[:, 8]
-        return rows[:, :3].copy(), P
-
-    x_pred, P_pred = unpack(pred)
-    if not store:
-        return {
-            "x_pred": x_pred,
-            "P_pred": P_pred,
-            "log_likelihood": loglik,
-            "n_updates": n_updates,
-        }
-    x_filt, P_filt = unpack(filt)
-    ab = np.array(jac)
-    F = np.zeros((n, 3, 3))
-    F[:, 0, 0] = F[:, 1, 1] = F[:, 2, 2] = 1.0
-    F[:, 0, 2], F[:, 1, 2] = ab[:, 0], ab[:, 1]
-    return {
-        "x_pred": x_pred,
-        "P_pred": P_pred,
-        "x_filt": x_filt,
-        "P_filt": P_filt,
-        "F": F,
-        "log_likelihood": loglik,
-        "n_updates": n_updates,
-    }
+    return _Pass(pred, filt, jac, loglik, n_updates)
 
 
 def block_starts(n, block_len):

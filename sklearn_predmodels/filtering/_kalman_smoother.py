@@ -1,4 +1,4 @@
-"""KalmanSmoother: vehicle-kinematics filtering of noisy positions (seed ch. 3.4-3.5)."""
+"""KalmanSmoother: vehicle-kinematics filtering of noisy positions (dissertation sections 3.4-3.5)."""
 
 import math
 import time
@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from numbers import Integral, Real
 
 import numpy as np
-from scipy.optimize import least_squares, minimize
 from sklearn.base import BaseEstimator, RegressorMixin, clone
 from sklearn.model_selection import KFold, cross_val_predict
 from sklearn.utils import check_random_state
@@ -19,15 +18,11 @@ from ..utils._param_checks import NumberInterval, float_parameter
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
-from ._ekf import (
-    block_layout,
-    block_loglik,
-    block_starts,
-    rts_smooth,
-    vehicle_ekf_filter,
-)
-from ._motion_models import MOTION_MODELS, dead_reckoning
+from ._ekf import rts_smooth
+from ._motion_models import MOTION_MODELS, dead_reckoning, process_covariances
+from ._noise_search import fit_noises
 from ._particle_filter import RESAMPLING_SCHEMES, particle_filter
+from ._vehicle import ScaledVehicle, length_unit, measure_states
 
 __all__ = ["KalmanSmoother"]
 
@@ -41,58 +36,11 @@ _BLOCK_SEARCH_STEPS = 100_000
 # bytes per row of one EKF pass and RTS smoothing (states, covariances,
 # Jacobians, gains and the per-row tuples of the scalar recursion)
 _BYTES_PER_STEP = 1800.0
-_DEFAULT_HEADING_STD = 0.1  # rad, prior std of the initial heading
 
 
 # --------------------------------------------------------------------------- #
 # Pure helpers                                                                #
 # --------------------------------------------------------------------------- #
-
-
-def process_covariances(controls, process_noise):
-    """``Q_i = dt_i diag(q_p^2, q_p^2, q_psi^2)``: white noise of density ``q``.
-
-    Parameters
-    ----------
-    controls : ndarray of shape (n, 3)
-    process_noise : array-like of shape (2,)
-        ``(q_p, q_psi)`` in units per square-root second.
-
-    Returns
-    -------
-    Q : ndarray of shape (n, 3, 3)
-    """
-    q_p, q_h = np.asarray(process_noise, dtype=float)
-    dt = np.asarray(controls, dtype=float)[:, 2]
-    Q = np.zeros((len(dt), 3, 3))
-    Q[:, 0, 0] = Q[:, 1, 1] = dt * q_p**2
-    Q[:, 2, 2] = dt * q_h**2
-    return Q
-
-
-def length_unit(*arrays):
-    """A power of two near the magnitude of the lengths in ``arrays`` (1 if moderate).
-
-    Positions, ranges, speeds, the wheelbase and the position noises are
-    divided by it inside the smoother, so data in any length unit (``1e-300``
-    to ``1e300``) is filtered in numbers near 1: every squared length and every
-    determinant stays representable. A power of two makes the division exact,
-    so moderate data (magnitudes ``2**-16`` to ``2**16``) is left as it is.
-    """
-    peaks = []
-    for a in arrays:
-        if a is None:
-            continue
-        a = np.abs(np.asarray(a, dtype=float))
-        a = a[np.isfinite(a) & (a > 0)]
-        if a.size:
-            peaks.append(float(a.max()))
-    if not peaks:
-        return 1.0
-    peak = max(peaks)
-    if 2.0**-16 <= peak <= 2.0**16:
-        return 1.0
-    return float(2.0 ** round(math.log2(peak)))
 
 
 def _check_steps(steps):
@@ -116,80 +64,6 @@ def _positive_definite(P):
     except np.linalg.LinAlgError:
         return False
     return True
-
-
-def _default_P0(sigma_e):
-    return np.diag([sigma_e**2, sigma_e**2, _DEFAULT_HEADING_STD**2])
-
-
-def _measure_states(states, beacons):
-    """Noise-free observations of ``states`` (..., 3): positions or ranges."""
-    if beacons is None:
-        return states[..., :2]
-    d = states[..., None, :2] - beacons
-    return np.sqrt(np.sum(d * d, axis=-1))
-
-
-def initial_pose(observations, controls, model, wheelbase, beacons, scale):
-    """Initial pose fitted to the first observations by the open-loop track.
-
-    The dead-reckoning track from pose ``(p, psi)`` is ``p + R(psi) d_i``, with
-    ``d_i`` the track from the origin at heading 0. ``(p, psi)`` minimise the
-    squared observation residuals over the first rows, up to the row where at
-    least ten rows were observed and the track has covered ``10 * scale``
-    (``scale`` is the observation noise): enough motion to fix the heading,
-    little enough drift not to bias it.
-
-    Returns
-    -------
-    x0 : ndarray of shape (3,)
-    """
-    finite = np.isfinite(observations)
-    observed = finite.any(axis=1)
-    if not observed.any():
-        raise ValueError(
-            "initial_state=None needs observations to place the start; give "
-            "initial_state for a sequence with no observations."
-        )
-    track = dead_reckoning(np.zeros(3), controls, model, wheelbase)
-    path = np.concatenate(
-        [[0.0], np.cumsum(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1))]
-    )
-    # enough rows: ten observations of every component that is observed at
-    # all (a position with x missing for a while still needs x fixes)
-    counts = np.cumsum(finite, axis=0)
-    needed = np.minimum(10, counts[-1])
-    if beacons is None:
-        enough = np.all(counts >= needed, axis=1)
-    else:
-        enough = np.cumsum(observed) >= 10
-    ok = np.flatnonzero(enough & (path >= 10.0 * scale))
-    end = ok[0] + 1 if len(ok) else len(observations)
-    rows = np.flatnonzero(observed[:end])
-    d, z, mask = track[rows], observations[rows], finite[rows]
-
-    def residual(theta):
-        c, s = np.cos(theta[2]), np.sin(theta[2])
-        states = np.empty_like(d)
-        states[:, 0] = theta[0] + c * d[:, 0] - s * d[:, 1]
-        states[:, 1] = theta[1] + s * d[:, 0] + c * d[:, 1]
-        states[:, 2] = theta[2] + d[:, 2]
-        return (_measure_states(states, beacons) - np.where(mask, z, 0.0))[mask]
-
-    if beacons is None:
-        # the first available value of each coordinate (0 for one never observed)
-        first = np.argmax(mask, axis=0)
-        p_start = np.where(mask.any(axis=0), z[first, [0, 1]], 0.0)
-    else:
-        p_start = beacons.mean(axis=0)
-    best = None
-    for psi in np.linspace(-np.pi, np.pi, 8, endpoint=False):
-        fit = least_squares(residual, np.r_[p_start, psi])
-        if best is None or fit.cost < best.cost:
-            best = fit
-    x0 = best.x.copy()
-    x0[2] = (x0[2] + np.pi) % (2 * np.pi) - np.pi
-    return x0
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,17 +91,17 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     """Filter or smooth noisy positions with unicycle or bicycle kinematics.
 
     Post-processes a time-ordered sequence of noisy position observations (or
-    ranges to known beacons) with the vehicle's control inputs, as the seed does
-    with the group lasso positions (seed 3.4): the extended Kalman filter
-    (3.11)-(3.15), the EKF followed by extended Rauch-Tung-Striebel smoothing,
-    a particle filter, or open-loop dead reckoning.
+    ranges to known beacons) with the vehicle's control inputs, as [1]_ does
+    with the group lasso positions (section 3.4): the extended Kalman filter
+    (3.11)-(3.15), the EKF followed by extended Rauch-Tung-Striebel smoothing
+    [2]_, a particle filter, or open-loop dead reckoning.
 
     Rows are time steps. ``X`` holds ``[obs_x, obs_y, u, eta, dt]`` (positions),
     ``[r_1, ..., r_B, u, eta, dt]`` (``beacons`` given) or, with ``estimator``,
     ``[features..., u, eta, dt]``. The controls of row ``i`` drive the state
     from row ``i - 1`` to row ``i``; ``dt`` is the time since the previous row.
     A NaN observation (any NaN feature in composed mode) is missing: that row is
-    only predicted (seed 3.5.1). A DataFrame whose columns are named ``u``,
+    only predicted ([1]_ section 3.5.1). A DataFrame whose columns are named ``u``,
     ``eta`` and ``dt`` may hold them in any position. The controls must be
     finite and ``dt >= 0`` (``dt = 0``: no motion, no process noise). ``X`` is
     one sequence (do not stack several: the filter would link them); call
@@ -244,14 +118,14 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         Smoother, filter, particle filter, or dead reckoning.
     motion_model : {"unicycle", "bicycle"}, default="unicycle"
         ``eta`` is the turn rate (unicycle) or the front-wheel angle
-        (bicycle, seed eq. (3.9)).
+        (bicycle, [1]_ eq. (3.9)).
     wheelbase : float, default=1.0
         ``L`` of the bicycle model (metres).
     beacons : array-like of shape (n_beacons, 2) or None, default=None
         Known beacon positions: the observations are ranges to them.
     observation_noise : float or None, default=None
         ``sigma_e`` of (3.13) (per axis, or per range). None estimates it in
-        ``fit`` from ``y`` as the RMS observation error (the seed's rule; in
+        ``fit`` from ``y`` as the RMS observation error (the rule of [1]_; in
         composed mode from out-of-fold predictions of ``estimator``), or, when
         ``fit`` gets no ``y``, by maximising the EKF likelihood.
     process_noise : array-like of shape (2,) or None, default=None
@@ -268,11 +142,11 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         Prior covariance at row 0 (a diagonal if 1-D). None uses
         ``diag(sigma_e^2, sigma_e^2, 0.1^2)`` (ranges: the squared range noise).
     n_particles : int, default=800
-        Particles of ``method="pf"`` (the seed's 800).
+        Particles of ``method="pf"`` (800 in [1]_).
     n_runs : int, default=1
         Independent particle-filter runs; ``predict`` averages them,
         ``predict_runs`` returns each and ``run_rmse`` the mean and standard
-        deviation of their RMSEs (seed Table 3.1, "(mu, sigma)").
+        deviation of their RMSEs ([1]_ Table 3.1, "(mu, sigma)").
     resampling : {"systematic", "stratified", "residual", "multinomial"} or callable, \
             default="systematic"
         Resampling scheme of ``method="pf"``: the schemes of
@@ -313,7 +187,7 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
 
     See Also
     --------
-    sklearn_predmodels.linear_model.GroupLassoLocalizer : The seed's localizer.
+    sklearn_predmodels.linear_model.GroupLassoLocalizer : The localizer of [1]_.
     sklearn_predmodels.filtering.kalman_smooth_diagonal : Linear-Gaussian
         smoother for independent sites (chapter 4).
 
@@ -324,7 +198,8 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     ``process_noise``. The EKF updates with ``P = P^- - K S K^T``, which equals
     (3.14). The extended RTS smoother reuses the forward Jacobians. The
     particle filter is a bootstrap filter that resamples (``resampling``,
-    systematic by default) at every observed row; rows without observations keep uniform weights (seed 3.5.1).
+    systematic by default) at every observed row; rows without observations
+    keep uniform weights ([1]_ section 3.5.1).
 
     Parameters. ``fit`` validates and fixes every parameter the output
     methods use (``method``, the motion model, ``beacons``, the prior, the
@@ -332,8 +207,8 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     ``predict``, ``predict_states``, ``predict_runs`` and ``predict_particles``
     only after the next ``fit``. ``verbose`` is read by each call.
 
-    Noise estimation. ``sigma_e`` follows the seed (the RMS error of the
-    observations against ``y``). The seed leaves ``Sigma_omega`` open; here it
+    Noise estimation. ``sigma_e`` follows [1]_ (the RMS error of the
+    observations against ``y``). [1]_ leaves ``Sigma_omega`` open; here it
     is a maximum-likelihood estimate, by Nelder-Mead on the EKF innovation
     likelihood. With ``y`` the likelihood is that of the true track (the
     motion noise is a property of the vehicle and its controls); scoring the
@@ -351,14 +226,12 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     Long sequences. From 20,000 rows on, the noise search (positions, or the
     true track ``y``; not ranges) evaluates a blocked likelihood: the rows are
     cut into blocks of 250 that are filtered in lockstep, each from the
-    predicted state of a sequential pass (seed eq. (3.11)-(3.15) unchanged).
+    predicted state of a sequential pass ([1]_ eqs. (3.11)-(3.15) unchanged).
     A first Nelder-Mead round runs on evenly spread blocks of about 100,000
     rows in all, a second on every block with priors from a sequential pass
     at the first round's optimum, where the blocked and sequential
-    likelihoods agree (tested to 1e-12 relative). The estimate is linear in
-    the steps: 1e5 steps in 5.5 s against 58 s for the sequential search, 1e6
-    steps in 21-25 s on 2 quiet cores (49-60 s at load average 10-12;
-    ``benchmarks/bench_kalman.py --long``). The extended RTS smoother solves its
+    likelihoods agree (the filter is Markov). The estimate is linear in the
+    steps (timings in the user guide). The extended RTS smoother solves its
     affine backward recursions in blocks of about ``sqrt(n)`` rows, also
     linear.
 
@@ -381,9 +254,11 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
 
     References
     ----------
-    Seed dissertation, chapter 3, eqs. (3.9)-(3.15), section 3.5, Table 3.1,
-    Figures 3.3, 3.5, 3.8, 3.10. H. Rauch, F. Tung, C. Striebel, "Maximum
-    likelihood estimates of linear dynamic systems", AIAA J., 1965.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral dissertation.
+       Chapter 3: eqs. (3.9)-(3.15), section 3.5, Table 3.1, Figures 3.3, 3.5,
+       3.8, 3.10.
+    .. [2] H. Rauch, F. Tung, C. Striebel, "Maximum likelihood estimates of
+       linear dynamic systems", AIAA J., 1965.
 
     Examples
     --------
@@ -500,12 +375,6 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             resampling=self.resampling,
         )
 
-    def _beacons(self):
-        beacons = self._settings_.beacons
-        if beacons is None:
-            return None
-        return beacons / getattr(self, "_unit", 1.0)
-
     def _check_sizes(self, n, method=None):
         """Memory guard: the EKF/RTS passes over ``n`` rows and the particles."""
         settings = self._settings_
@@ -522,19 +391,6 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
                 f"n_particles={settings.n_particles} particles over {n} rows",
                 "lower n_particles or n_runs",
             )
-
-    def _wheelbase(self):
-        """``wheelbase`` in the internal length unit."""
-        return self._settings_.wheelbase / getattr(self, "_unit", 1.0)
-
-    def _scaled_controls(self, C):
-        """Controls with the speed ``u`` in the internal length unit."""
-        unit = getattr(self, "_unit", 1.0)
-        if unit == 1.0:
-            return C
-        C = C.copy()
-        C[:, 0] /= unit
-        return C
 
     def _split(self, X):
         """Observation part and controls of validated ``X``."""
@@ -566,7 +422,7 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         return Z, C
 
     def _check_width(self, n_obs_cols):
-        beacons = self._beacons()
+        beacons = self._settings_.beacons
         if self._settings_.composed:
             if n_obs_cols < 1:
                 raise ValueError(
@@ -609,46 +465,11 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         return y
 
     # ------------------------------------------------------------- the model
-    def _given_prior(self):
-        """Validated ``initial_state`` and ``initial_covariance`` (None when not given)."""
-        x0, P0 = self._settings_.initial_state, self._settings_.initial_covariance
-        unit = getattr(self, "_unit", 1.0)
-        if unit != 1.0:
-            d = np.array([unit, unit, 1.0])
-            if x0 is not None:
-                x0 = x0 / d
-            if P0 is not None:
-                P0 = P0 / np.outer(d, d)
-        return x0, P0
+    def _vehicle(self):
+        """The fitted settings in the internal length unit chosen by ``fit``."""
+        return ScaledVehicle.from_settings(self._settings_, self._unit)
 
-    def _prior(self, obs, C, sigma_e, positions=False):
-        """Prior at row 0; ``positions=True``: fitted to the position track ``obs``."""
-        x0, P0 = self._given_prior()
-        if x0 is None or positions:
-            beacons = None if positions else self._beacons()
-            x0 = initial_pose(
-                obs,
-                C,
-                self._settings_.motion_model,
-                self._wheelbase(),
-                beacons,
-                sigma_e,
-            )
-        if P0 is None:
-            P0 = _default_P0(sigma_e)
-        return x0, P0
-
-    def _run_ekf(self, obs, C, sigma_e, q, prior=None, positions=False, keep=None):
-        beacons = None if positions else self._beacons()
-        x0, P0 = self._prior(obs, C, sigma_e, positions) if prior is None else prior
-        Q = process_covariances(C, q)
-        R = sigma_e**2 * np.eye(obs.shape[1])
-        model = self._settings_.motion_model
-        return vehicle_ekf_filter(
-            x0, P0, C, model, self._wheelbase(), obs, Q, R, beacons, keep
-        )
-
-    def _check_noise_scale(self, q, lengths):
+    def _check_noise_scale(self, q, lengths, unit):
         """Given noises within 1e150 of the data's length unit (squares representable).
 
         ``lengths`` maps the inputs that set the unit to their values; the
@@ -666,11 +487,11 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         ):
             if value is None or value == 0:
                 continue
-            ratio = float(value) / self._unit
+            ratio = float(value) / unit
             if not 1e-150 <= ratio <= 1e150:
                 raise ValueError(
                     f"{name}={float(value):.3g} is out of range for data whose "
-                    f"lengths are of magnitude {self._unit:.3g} (the largest in "
+                    f"lengths are of magnitude {unit:.3g} (the largest in "
                     f"{largest}): the noise must lie "
                     "within a factor 1e150 of them (its square would overflow or "
                     "underflow double precision); check the units."
@@ -690,148 +511,123 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             )
         return q
 
-    def _max_likelihood(self, obs, C, sigma_e, q, positions=False):
-        """Nelder-Mead on the EKF log-likelihood over the unknown log-noises.
+    def _max_likelihood(self, vehicle, obs, C, sigma_e, q, positions=False):
+        """Maximum-likelihood noises where ``sigma_e`` or ``q`` is None (:func:`fit_noises`).
 
         ``positions=True`` scores position observations whatever ``beacons``
         (used for the true track ``y``).
         """
-        fit_sigma, fit_q = sigma_e is None, q is None
-        if fit_sigma:
-            # provisional scale: successive differences of the observations
-            diffs = np.diff(obs, axis=0)
-            diffs = diffs[np.isfinite(diffs)]
-            scale = float(np.sqrt(np.median(diffs**2) / 2.0)) if diffs.size else 1.0
-            finite = obs[np.isfinite(obs)]
-            magnitude = float(np.max(np.abs(finite))) if finite.size else 0.0
-            scale = max(scale, 1e-9 * magnitude) or 1.0
-        else:
-            scale = sigma_e
-        x0, P0 = self._prior(obs, C, scale, positions)
-        n = len(C)
-        dt_mean = max(float(np.mean(C[1:, 2])) if n > 1 else 1.0, 1e-12)
-        # the log-noises are bounded relative to the data's units (positions in
-        # units of ``scale``, time in units of the mean step), not in absolute
-        # terms, so that positions in mm or km give the same estimates; the
-        # heading noise starts at 0.05 rad/sqrt(s) whatever the time unit
-        log_pos, log_time = np.log(scale), 0.5 * np.log(dt_mean)
-        start, offset = [], []
-        if fit_q:
-            start += [np.log(0.3 * scale) - log_time, np.log(0.05)]
-            offset += [log_pos - log_time, -log_time]
-        if fit_sigma:
-            start += [np.log(scale)]
-            offset += [log_pos]
-        start, offset = np.array(start), np.array(offset)
-
-        def unpack(theta):
-            theta = offset + np.clip(theta - offset, -15.0, 8.0)
-            q_ = np.exp(theta[:2]) if fit_q else q
-            s_ = float(np.exp(theta[-1])) if fit_sigma else sigma_e
-            return s_, q_
-
-        n_passes = [0]
-        what = "true track" if positions else "observations"
-
-        def prior0(s_):
-            given = self._settings_.initial_covariance is not None
-            return P0 if given else _default_P0(s_)
-
-        def sequential(theta, keep=()):
-            s_, q_ = unpack(theta)
-            return self._run_ekf(obs, C, s_, q_, (x0, prior0(s_)), positions, keep)
-
-        def report(ll):
-            n_passes[0] += 1
-            if self.verbose and n_passes[0] % 20 == 0:
-                self._report(
-                    f"maximum likelihood ({what}): EKF pass "
-                    f"{n_passes[0]}, log-likelihood {ll:.4f}"
-                )
-            return -ll if np.isfinite(ll) else np.inf
-
-        def nll(theta):
-            try:
-                ll = sequential(theta)["log_likelihood"]
-            except ValueError:
-                return np.inf
-            return report(ll)
-
-        def nelder_mead(func, x_start, step, max_iter):
-            simplex = [x_start] + [x_start + step * e for e in np.eye(len(x_start))]
-            return minimize(
-                func,
-                x_start,
-                method="Nelder-Mead",
-                options={
-                    "initial_simplex": simplex,
-                    "xatol": 0.05,
-                    "fatol": 1e-3,
-                    "maxiter": max_iter,
-                },
-            )
-
-        ranges = self._settings_.beacons is not None
-        blocked = (positions or not ranges) and n >= _BLOCK_MIN_STEPS
-        if not blocked:
-            res = nelder_mead(nll, start, 2.0, 60 * len(start))
-            n_fev = res.nfev
-        else:
-            res, n_fev = self._blocked_search(
-                obs, C, start, unpack, prior0, sequential, report, nelder_mead
-            )
-        self._report(
-            f"maximum likelihood: {res.nit} iterations, "
-            f"{n_fev} EKF passes" + (" (blocked)" if blocked else "")
+        ranges = vehicle.beacons is not None
+        blocked = (positions or not ranges) and len(C) >= _BLOCK_MIN_STEPS
+        report = VerboseReporter(type(self).__name__, self.verbose)
+        result = fit_noises(
+            vehicle,
+            obs,
+            C,
+            sigma_e,
+            q,
+            positions=positions,
+            blocked=blocked,
+            block_len=_BLOCK_LEN,
+            search_steps=_BLOCK_SEARCH_STEPS,
+            report=report,
         )
-        return unpack(res.x)
+        report(
+            f"maximum likelihood: {result.n_iter} iterations, "
+            f"{result.n_passes} EKF passes" + (" (blocked)" if blocked else "")
+        )
+        return result.observation_noise, result.process_noise
 
-    def _blocked_search(
-        self, obs, C, start, unpack, prior0, sequential, report, nelder_mead
-    ):
-        """Nelder-Mead on the blocked likelihood, linear in the steps (long sequences).
+    def _validate_fit_data(self, X, y):
+        """``X`` (and ``y``) validated; ``y`` as true positions of shape (n, 2)."""
+        if y is None:
+            X = validate_data(
+                self,
+                X,
+                ensure_all_finite="allow-nan",
+                dtype=float,
+                ensure_min_features=4,
+            )
+            return X, None
+        X, y = validate_data(
+            self,
+            X,
+            y,
+            ensure_all_finite="allow-nan",
+            dtype=float,
+            ensure_min_features=4,
+            multi_output=True,
+            y_numeric=True,
+        )
+        return X, y
 
-        Round 1 searches from ``start`` on evenly spread blocks of about
-        ``_BLOCK_SEARCH_STEPS`` rows in all, their priors read off one
-        sequential pass at ``start``; round 2 refines on every block with
-        priors from a sequential pass at round 1's optimum (where the blocked
-        likelihood equals the sequential one).
+    def _fit_unit(self, Z, C, y, q_given):
+        """The internal length unit of the training data; checks the given noises."""
+        x0_given = self._settings_.initial_state
+        lengths = {
+            "the observations in X": None if self.estimator is not None else Z,
+            "y": y,
+            "beacons": self._settings_.beacons,
+            "the steps u * dt": C[:, 0] * C[:, 2],
+            "initial_state": None if x0_given is None else x0_given[:2],
+        }
+        unit = length_unit(*lengths.values())
+        self._check_noise_scale(q_given, lengths, unit)
+        return unit
+
+    def _fit_localizer(self, Z, y, unit, rng):
+        """Fit ``estimator_`` (composed mode).
+
+        Returns the RMS out-of-fold error of its positions, in the internal
+        unit, when ``observation_noise`` is None (else None).
         """
-        n = len(C)
-        L = _BLOCK_LEN
-        starts = block_starts(n, L)
-        n_blocks = len(starts)
-        wheelbase = self._wheelbase()
-
-        def priors(theta):
-            result = sequential(theta, keep=starts)
-            return result["x_pred"], result["P_pred"]
-
-        def make_nll(x_p, P_p, chosen):
-            rows = (chosen[:, None] * L + np.arange(L)).ravel()
-            rows = rows[rows < n]
-            model = self._settings_.motion_model
-            layout = block_layout(C[rows], model, wheelbase, obs[rows], L)
-            first = chosen[0] == 0
-
-            def nll(theta):
-                s_, q_ = unpack(theta)
-                P_first = P_p[chosen].copy()
-                if first:  # block 0 starts from the prior itself
-                    P_first[0] = prior0(s_)
-                return report(block_loglik(layout, x_p[chosen], P_first, q_, s_))
-
-            return nll
-
-        x_p, P_p = priors(start)
-        stride = max(1, int(round(n_blocks * L / _BLOCK_SEARCH_STEPS)))
-        subset = np.arange(0, n_blocks, stride)
-        res1 = nelder_mead(make_nll(x_p, P_p, subset), start, 2.0, 60 * len(start))
-        x_p, P_p = priors(res1.x)
-        res2 = nelder_mead(
-            make_nll(x_p, P_p, np.arange(n_blocks)), res1.x, 0.3, 20 * len(start)
+        if y is None:
+            raise ValueError("composed mode (estimator given) needs y to fit it.")
+        rows = np.isfinite(Z).all(axis=1)
+        if rows.sum() < 2:
+            raise ValueError("composed mode needs at least 2 rows with features.")
+        self.estimator_ = clone(self.estimator).fit(Z[rows], y[rows])
+        if self.observation_noise is not None:
+            return None
+        n_folds = min(5, int(rows.sum()))
+        oof = cross_val_predict(
+            clone(self.estimator),
+            Z[rows],
+            y[rows],
+            cv=KFold(n_folds, shuffle=True, random_state=rng.randint(2**31)),
         )
-        return res2, res1.nfev + res2.nfev + 2
+        return float(np.sqrt(np.mean(((oof - y[rows]) / unit) ** 2)))
+
+    def _observation_noise(self, vehicle, obs, y, sigma_oof):
+        """``sigma_e`` in the internal unit: given, the RMS error against ``y``, or None."""
+        if self.observation_noise is not None:
+            return float(self.observation_noise) / vehicle.unit
+        if self.estimator is not None:
+            return max(sigma_oof, 1e-9)
+        if y is None:
+            return None  # estimated by maximum likelihood
+        resid = obs - measure_states(np.c_[y, np.zeros(len(y))], vehicle.beacons)
+        if not np.isfinite(resid).any():
+            raise ValueError(
+                "no observations to estimate observation_noise from (every "
+                "observation is NaN); give observation_noise."
+            )
+        return max(float(np.sqrt(np.nanmean(resid**2))), 1e-9)
+
+    def _fit_noises(self, vehicle, obs, C, y, sigma_e, q):
+        """The noises left unknown (None), by maximum likelihood."""
+        if q is None and y is not None:
+            # the vehicle's motion noise from its true track: EKF likelihood of
+            # y (whose own small noise level is fitted alongside, a nuisance)
+            _, q = self._max_likelihood(vehicle, y, C, None, None, positions=True)
+        if q is None or sigma_e is None:
+            if not np.isfinite(obs).any():
+                raise ValueError(
+                    "observation_noise and process_noise default to maximum-likelihood "
+                    "estimates from the observations; there are none. Give them."
+                )
+            sigma_e, q = self._max_likelihood(vehicle, obs, C, sigma_e, q)
+        return sigma_e, q
 
     @fit_context(prefer_skip_nested_validation=False)
     def fit(self, X, y=None):
@@ -850,114 +646,49 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         -------
         self : KalmanSmoother
         """
-        if y is None:
-            X = validate_data(
-                self,
-                X,
-                ensure_all_finite="allow-nan",
-                dtype=float,
-                ensure_min_features=4,
-            )
-        else:
-            X, y = validate_data(
-                self,
-                X,
-                y,
-                ensure_all_finite="allow-nan",
-                dtype=float,
-                ensure_min_features=4,
-                multi_output=True,
-                y_numeric=True,
-            )
+        X, y = self._validate_fit_data(X, y)
         # the parameters predict reads, fixed here (set_params waits for a refit)
         self._settings_ = self._settings()
-        self._unit = 1.0
         self._check_sizes(len(X))
         Z, C = self._split(X)
         self._check_width(Z.shape[1])
-        x0_given, _ = self._given_prior()
         q_given = (
             None
             if self.process_noise is None
             else self._process_noise(self.process_noise)
         )
         rng = check_random_state(self.random_state)
-        n = len(X)
         if y is not None:
-            y = self._check_y(y, n)
+            y = self._check_y(y, len(X))
             if not np.all(np.isfinite(y)):
                 raise ValueError("y must be finite.")
-        lengths = {
-            "the observations in X": None if self.estimator is not None else Z,
-            "y": y,
-            "beacons": self._beacons(),
-            "the steps u * dt": C[:, 0] * C[:, 2],
-            "initial_state": None if x0_given is None else x0_given[:2],
-        }
-        self._unit = unit = length_unit(*lengths.values())
-        self._check_noise_scale(q_given, lengths)
-        beacons = self._beacons()
-
+        self._unit = unit = self._fit_unit(Z, C, y, q_given)
+        vehicle = ScaledVehicle.from_settings(self._settings_, unit)
+        sigma_oof = None
         if self.estimator is not None:
-            if y is None:
-                raise ValueError("composed mode (estimator given) needs y to fit it.")
-            rows = np.isfinite(Z).all(axis=1)
-            if rows.sum() < 2:
-                raise ValueError("composed mode needs at least 2 rows with features.")
-            self.estimator_ = clone(self.estimator).fit(Z[rows], y[rows])
-            if self.observation_noise is None:
-                n_folds = min(5, int(rows.sum()))
-                oof = cross_val_predict(
-                    clone(self.estimator),
-                    Z[rows],
-                    y[rows],
-                    cv=KFold(n_folds, shuffle=True, random_state=rng.randint(2**31)),
-                )
-                sigma_oof = float(np.sqrt(np.mean(((oof - y[rows]) / unit) ** 2)))
+            sigma_oof = self._fit_localizer(Z, y, unit, rng)
         obs = self._observations(Z) / unit
-        C = self._scaled_controls(C)
+        C = vehicle.controls(C)
         if y is not None:
             y = y / unit
-
-        sigma_e = None
-        if self.observation_noise is not None:
-            sigma_e = float(self.observation_noise) / unit
-        elif self.estimator is None and y is not None:
-            resid = obs - _measure_states(np.c_[y, np.zeros(n)], beacons)
-            if not np.isfinite(resid).any():
-                raise ValueError(
-                    "no observations to estimate observation_noise from (every "
-                    "observation is NaN); give observation_noise."
-                )
-            sigma_e = max(float(np.sqrt(np.nanmean(resid**2))), 1e-9)
-        elif self.estimator is not None:
-            sigma_e = max(sigma_oof, 1e-9)
-
         q = None if q_given is None else q_given / np.array([unit, 1.0])
-        if q is None and y is not None:
-            # the vehicle's motion noise from its true track: EKF likelihood of
-            # y (whose own small noise level is fitted alongside, a nuisance)
-            _, q = self._max_likelihood(y, C, None, None, positions=True)
-        if q is None or sigma_e is None:
-            if not np.isfinite(obs).any():
-                raise ValueError(
-                    "observation_noise and process_noise default to maximum-likelihood "
-                    "estimates from the observations; there are none. Give them."
-                )
-            sigma_e, q = self._max_likelihood(obs, C, sigma_e, q)
+        sigma_e = self._observation_noise(vehicle, obs, y, sigma_oof)
+        sigma_e, q = self._fit_noises(vehicle, obs, C, y, sigma_e, q)
 
         self._sigma, self._q = sigma_e, np.asarray(q, dtype=float)
         self.observation_noise_ = sigma_e * unit
         self.process_noise_ = self._q * np.array([unit, 1.0])
         # with y the training start is read off the true track
-        train_prior = None if y is None else self._prior(y, C, sigma_e, positions=True)
+        train_prior = (
+            None if y is None else vehicle.prior(y, C, sigma_e, positions=True)
+        )
         # the density of the observations in their own units: each observed
         # component divided by the unit contributes -log(unit)
         self.log_likelihood_ = float(
-            self._run_ekf(obs, C, sigma_e, q, train_prior, keep=())["log_likelihood"]
+            vehicle.ekf(obs, C, sigma_e, q, train_prior, keep=())["log_likelihood"]
         ) - float(np.isfinite(obs).sum()) * math.log(unit)
         self._pf_seed = int(rng.randint(2**31 - 1))
-        self._report(
+        VerboseReporter(type(self).__name__, self.verbose)(
             f"sigma_e={self.observation_noise_:.4g} "
             f"q_position={self.process_noise_[0]:.4g} "
             f"q_heading={q[1]:.4g} log-likelihood={self.log_likelihood_:.4f}"
@@ -973,10 +704,11 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         self._check_sizes(len(X), method)
         Z, C = self._split(X)
         self._check_width(Z.shape[1])
-        obs = self._observations(Z) / self._unit
-        C = self._scaled_controls(C)
+        vehicle = self._vehicle()
+        obs = self._observations(Z) / vehicle.unit
+        C = vehicle.controls(C)
         self._check_prediction_scale(obs, C)
-        return obs, C
+        return obs, C, vehicle
 
     def _check_prediction_scale(self, obs, C):
         """Refuse lengths far outside the fitted unit (their squares overflow).
@@ -1010,15 +742,13 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             return states
         return states, covariances * np.outer(d, d)
 
-    def _report(self, message, level=1):
-        VerboseReporter("KalmanSmoother", self.verbose)(message, level)
-
-    def _run_pf(self, obs, C, snapshot_steps=()):
+    def _run_pf(self, vehicle, obs, C, snapshot_steps=()):
         settings = self._settings_
-        x0, P0 = self._prior(obs, C, self._sigma)
+        x0, P0 = vehicle.prior(obs, C, self._sigma)
         m = obs.shape[1]
         scheme = getattr(settings.resampling, "__name__", settings.resampling)
-        self._report(
+        report = VerboseReporter(type(self).__name__, self.verbose)
+        report(
             f"particle filter: {settings.n_runs} run(s) x {settings.n_particles} "
             "particles "
             f"over {len(obs)} rows ({int(np.isfinite(obs).any(axis=1).sum())} "
@@ -1033,19 +763,19 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             process_covariances(C, self._q),
             self._sigma**2 * np.eye(m),
             model=settings.motion_model,
-            wheelbase=self._wheelbase(),
-            beacons=self._beacons(),
+            wheelbase=vehicle.wheelbase,
+            beacons=vehicle.beacons,
             n_particles=settings.n_particles,
             n_runs=settings.n_runs,
             rng=np.random.default_rng(self._pf_seed),
             snapshot_steps=snapshot_steps,
             resampling=settings.resampling,
         )
-        self._report(f"particle filter: done in {time.perf_counter() - start:.2f} s")
+        report(f"particle filter: done in {time.perf_counter() - start:.2f} s")
         return result
 
     def predict_states(self, X):
-        """States and covariances ``P_i`` of every row (seed Figure 3.3).
+        """States and covariances ``P_i`` of every row ([1]_ Figure 3.3).
 
         Parameters
         ----------
@@ -1059,25 +789,29 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         covariances : ndarray of shape (n_samples, 3, 3)
             Their covariances (open loop: propagated by (3.11) without updates;
             pf: the spread of the run means, zero for one run).
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral dissertation.
         """
         check_is_fitted(self)
         return self._states(X, self._settings_.method)
 
     def _states(self, X, method):
         """:meth:`predict_states` by ``method`` (the fitted one, or another)."""
-        obs, C = self._prepare(X, method)
+        obs, C, vehicle = self._prepare(X, method)
         if method == "pf":
-            est, _ = self._run_pf(obs, C)
+            est, _ = self._run_pf(vehicle, obs, C)
             dev = est - est.mean(axis=0)
             cov = np.einsum("rni,rnj->nij", dev, dev) / max(len(est) - 1, 1)
             return self._to_units(est.mean(axis=0), cov)
         if method == "open_loop":
-            prior = self._prior(obs, C, self._sigma)
-            result = self._run_ekf(
+            prior = vehicle.prior(obs, C, self._sigma)
+            result = vehicle.ekf(
                 np.full_like(obs, np.nan), C, self._sigma, self._q, prior
             )
             return self._to_units(result["x_filt"], result["P_filt"])
-        result = self._run_ekf(obs, C, self._sigma, self._q)
+        result = vehicle.ekf(obs, C, self._sigma, self._q)
         if method == "ekf":
             return self._to_units(result["x_filt"], result["P_filt"])
         return self._to_units(*rts_smooth(result))
@@ -1093,15 +827,15 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         -------
         positions : ndarray of shape (n_runs, n_samples, 2)
         """
-        obs, C = self._prepare(X)
+        obs, C, vehicle = self._prepare(X)
         if self._settings_.method == "pf":
-            return self._run_pf(obs, C)[0][..., :2] * self._unit
+            return self._run_pf(vehicle, obs, C)[0][..., :2] * self._unit
         return self.predict(X)[None]
 
     def run_rmse(self, X, y):
         """Mean and standard deviation over the runs of the RMSE (2.12) against ``y``.
 
-        The seed's Table 3.1 reports the particle filter as ``(mu, sigma)`` of
+        Table 3.1 of [1]_ reports the particle filter as ``(mu, sigma)`` of
         the localization RMSE over independent Monte Carlo runs: this is that
         pair for the ``n_runs`` runs of :meth:`predict_runs` (a deterministic
         method has one run and ``sigma = 0``).
@@ -1116,6 +850,10 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         -------
         mean, std : float
             Of the per-run RMSEs (``std`` with ``ddof=0``).
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral dissertation.
         """
         runs = self.predict_runs(X)
         y = self._check_y(y, runs.shape[1])
@@ -1135,7 +873,7 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         return float(rmse.mean()), float(rmse.std())
 
     def predict_particles(self, X, steps):
-        """Run 0's particles and weights at the given rows (seed Figure 3.10).
+        """Run 0's particles and weights at the given rows ([1]_ Figure 3.10).
 
         Runs the particle filter of ``method="pf"`` (with ``n_particles`` and
         the fitted noises) whatever ``method`` is.
@@ -1148,12 +886,16 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         Returns
         -------
         snapshots : dict of int to (particles (n_particles, 3), weights (n_particles,))
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral dissertation.
         """
-        obs, C = self._prepare(X, "pf")
+        obs, C, vehicle = self._prepare(X, "pf")
         steps = _check_steps(steps)
         if any(s < 0 or s >= len(obs) for s in steps):
             raise ValueError(f"steps must lie in [0, {len(obs)}); got {steps}.")
-        snapshots = self._run_pf(obs, C, snapshot_steps=steps)[1]
+        snapshots = self._run_pf(vehicle, obs, C, snapshot_steps=steps)[1]
         return {
             step: (self._to_units(particles), weights)
             for step, (particles, weights) in snapshots.items()
@@ -1176,10 +918,9 @@ class KalmanSmoother(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     def _positions(self, X, method):
         """:meth:`predict` by ``method`` (the fitted one, or another)."""
         if method == "open_loop":
-            obs, C = self._prepare(X, method)
-            x0, _ = self._prior(obs, C, self._sigma)
-            model = self._settings_.motion_model
-            track = dead_reckoning(x0, C, model, self._wheelbase())
+            obs, C, vehicle = self._prepare(X, method)
+            x0, _ = vehicle.prior(obs, C, self._sigma)
+            track = dead_reckoning(x0, C, vehicle.motion_model, vehicle.wheelbase)
             return track[:, :2] * self._unit
         return self._states(X, method)[0][:, :2]
 

@@ -1,6 +1,6 @@
-"""Linear-Gaussian growth model on a grid: Kalman smoother and EM (seed Appendix A).
+"""Linear-Gaussian growth model on a grid: Kalman smoother and EM (dissertation Appendix A).
 
-The dynamic implicit-surface model of seed eqs. (4.8)-(4.9) at each grid site is
+The dynamic implicit-surface model of the dissertation's eqs. (4.8)-(4.9) at each grid site is
 
 .. math::
 
@@ -10,7 +10,7 @@ The dynamic implicit-surface model of seed eqs. (4.8)-(4.9) at each grid site is
 with ``Delta_t = tau_t - tau_{t-1}`` the gap between scans. With independent sites
 (``"diag"``: diagonal ``Sigma_w``, ``Sigma_v``) the model splits into scalar filters
 that are run for all sites at once with array arithmetic; with ``"block"`` each
-block of sites carries full covariances (the seed's distributed sub-grid scheme).
+block of sites carries full covariances (the dissertation's distributed sub-grid scheme).
 
 Conventions (shared with pykalman): ``initial_mean``/``initial_var`` is the prior
 of the state at the *first* scan time ``tau_0``, before its observation; there are
@@ -26,7 +26,7 @@ from scipy.linalg import cho_factor, cho_solve
 from sklearn.utils import Bunch
 
 from ..utils._param_checks import float_parameter
-from ..utils._progress import log_progress
+from ..utils._progress import VerboseReporter
 from ..utils._threadpool import single_threaded_blas
 
 __all__ = ["kalman_smooth_diagonal", "em_diagonal", "kalman_smooth_block", "em_block"]
@@ -132,11 +132,11 @@ def _broadcast_sites(value, n_sites, name, ndim_time=None):
 def kalman_smooth_diagonal(
     y, obs_var, times, growth_rate, process_var, initial_mean, initial_var
 ):
-    """Kalman filter and RTS smoother for independent sites (seed Algorithm 4).
+    """Kalman filter and RTS smoother for independent sites ([1]_ Algorithm 4).
 
     Every site ``i`` follows the scalar model
     ``f_t = f_{t-1} + Delta_t (A_i + w_t)``, ``w_t ~ N(0, q_i)`` and
-    ``y_t = f_t + v_t``, ``v_t ~ N(0, r_{t,i})`` (seed eqs. (4.8)-(4.9)); all
+    ``y_t = f_t + v_t``, ``v_t ~ N(0, r_{t,i})`` ([1]_ eqs. (4.8)-(4.9)); all
     sites are filtered and smoothed at once.
 
     Parameters
@@ -144,11 +144,11 @@ def kalman_smooth_diagonal(
     y : array-like of shape (n_times, n_sites)
         Observations; NaN marks a missing one (no update at that site and time).
     obs_var : array-like of shape (n_times, n_sites), (n_sites,) or float
-        Observation variances ``Sigma_v(t)`` (seed eq. (4.9)), positive.
+        Observation variances ``Sigma_v(t)`` ([1]_ eq. (4.9)), positive.
     times : array-like of shape (n_times,)
         Strictly increasing scan times ``tau_t``.
     growth_rate : array-like of shape (n_sites,) or float
-        Growth rate ``A`` of seed eq. (4.8).
+        Growth rate ``A`` of [1]_ eq. (4.8).
     process_var : array-like of shape (n_sites,) or float
         Process-noise variance ``Sigma_w`` (per unit time squared).
     initial_mean : array-like of shape (n_sites,) or float
@@ -168,7 +168,11 @@ def kalman_smooth_diagonal(
     -----
     Forward pass: the first two lines are the prediction (4.10). The lag-one
     smoothed covariance is computed as ``P^s_t J_{t-1}``, which equals the
-    recursion at the end of seed Algorithm 4 (Shumway and Stoffer, 1982).
+    recursion at the end of [1]_ Algorithm 4 (Shumway and Stoffer, 1982).
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral dissertation.
 
     Examples
     --------
@@ -201,6 +205,23 @@ def kalman_smooth_diagonal(
         m0,
         {"obs_var": (r, 1.0), "process_var": (q, gap**2), "initial_var": (p0, 1.0)},
     )
+    filt = _filter_diagonal(y, r, deltas, a, q, m0, p0)
+    m_s, p_s, pair = _smooth_diagonal(filt)
+    return Bunch(
+        filtered_means=filt.filtered_means,
+        filtered_vars=filt.filtered_vars,
+        predicted_means=filt.predicted_means,
+        predicted_vars=filt.predicted_vars,
+        smoothed_means=m_s,
+        smoothed_vars=p_s,
+        pairwise_covs=pair,
+        log_likelihood=filt.log_likelihood,
+    )
+
+
+def _filter_diagonal(y, r, deltas, a, q, m0, p0):
+    """Forward pass of :func:`kalman_smooth_diagonal`: prediction (4.10) and update."""
+    n_times, n_sites = y.shape
     shape = (n_times, n_sites)
     m_pred, p_pred = np.empty(shape), np.empty(shape)
     m_filt, p_filt = np.empty(shape), np.empty(shape)
@@ -219,44 +240,74 @@ def kalman_smooth_diagonal(
         m_filt[t] = m_pred[t] + gain * innov
         p_filt[t] = np.where(observed[t], (1.0 - gain) * p_pred[t], p_pred[t])
         loglik -= np.where(observed[t], 0.5 * (_LOG_2PI + np.log(s) + innov**2 / s), 0)
+    return Bunch(
+        filtered_means=m_filt,
+        filtered_vars=p_filt,
+        predicted_means=m_pred,
+        predicted_vars=p_pred,
+        log_likelihood=loglik,
+    )
 
-    m_s, p_s = np.empty(shape), np.empty(shape)
-    pair = np.zeros(shape)
+
+def _smooth_diagonal(out):
+    """Backward (RTS) pass of :func:`kalman_smooth_diagonal`: means, variances, lag-one covariances."""
+    m_filt, p_filt = out.filtered_means, out.filtered_vars
+    m_pred, p_pred = out.predicted_means, out.predicted_vars
+    n_times = len(m_filt)
+    m_s, p_s = np.empty(m_filt.shape), np.empty(m_filt.shape)
+    pair = np.zeros(m_filt.shape)
     m_s[-1], p_s[-1] = m_filt[-1], p_filt[-1]
     for t in range(n_times - 2, -1, -1):
         j = p_filt[t] / np.maximum(p_pred[t + 1], _TINY)
         m_s[t] = m_filt[t] + j * (m_s[t + 1] - m_pred[t + 1])
         p_s[t] = p_filt[t] + j * j * (p_s[t + 1] - p_pred[t + 1])
         pair[t + 1] = p_s[t + 1] * j
-    return Bunch(
-        filtered_means=m_filt,
-        filtered_vars=p_filt,
-        predicted_means=m_pred,
-        predicted_vars=p_pred,
-        smoothed_means=m_s,
-        smoothed_vars=p_s,
-        pairwise_covs=pair,
-        log_likelihood=loglik,
-    )
+    return m_s, p_s, pair
 
 
-def _m_step_diagonal(res, times, growth_rate, update_order):
+def _m_step_diagonal(res, times):
     """Growth rate and process variance maximising the expected log-likelihood."""
     deltas = np.diff(times)[:, None]
     m, p, pair = res.smoothed_means, res.smoothed_vars, res.pairwise_covs
     rate = (m[1:] - m[:-1]) / deltas  # E[(f_t - f_{t-1}) / Delta_t]
     var_rate = (p[1:] + p[:-1] - 2.0 * pair[1:]) / deltas**2
     a_new = rate.mean(axis=0)
-    a_for_q = a_new if update_order == "joint" else growth_rate
-    q_new = (var_rate + (rate - a_for_q) ** 2).mean(axis=0)
+    q_new = (var_rate + (rate - a_new) ** 2).mean(axis=0)
     return a_new, q_new
+
+
+def _em_diagonal_start(y, times, growth_rate, process_var, min_process_var):
+    """Starting ``A`` and ``Sigma_w`` of :func:`em_diagonal` (the given ones, or from ``y``).
+
+    The M-step applied to the observations themselves: the mean
+    finite-difference rate and the mean squared rate (a generous ``Sigma_w``,
+    so that EM does not start locked on a straight line).
+    """
+    n_sites = y.shape[1]
+    deltas = np.diff(times)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        rates = np.diff(y, axis=0) / deltas[:, None]
+        _check_rates(rates, deltas, y)
+        has_rate = np.any(~np.isnan(rates), axis=0)
+        a_init = np.where(has_rate, np.nanmean(np.where(has_rate, rates, 0), 0), 0.0)
+        q_init = np.where(has_rate, np.nanmean(np.where(has_rate, rates, 0) ** 2, 0), 0)
+    if growth_rate is None:
+        a = a_init
+    else:
+        a = np.array(_broadcast_sites(growth_rate, n_sites, "growth_rate"))
+    if process_var is None:
+        fallback = np.mean(q_init) if np.mean(q_init) > 0 else 1.0
+        q = np.where(q_init > 0, q_init, fallback) + min_process_var
+    else:
+        q = np.array(_broadcast_sites(process_var, n_sites, "process_var"))
+    return a, q
 
 
 def _is_number(value):
     return isinstance(value, Real) and not isinstance(value, (bool, np.bool_))
 
 
-def _check_em_options(n_iter, tol, update_order, n_times, min_process_var):
+def _check_em_options(n_iter, tol, n_times, min_process_var):
     if (
         isinstance(n_iter, (bool, np.bool_))
         or not isinstance(n_iter, (int, np.integer))
@@ -274,10 +325,6 @@ def _check_em_options(n_iter, tol, update_order, n_times, min_process_var):
             f"min_process_var must be a number in [0, {_MAX_VARIANCE:.0e}]; got "
             f"{min_process_var!r}."
         )
-    if update_order not in ("joint", "pykalman"):
-        raise ValueError(
-            f"update_order must be 'joint' or 'pykalman'; got {update_order!r}."
-        )
     if n_times < 2 and n_iter > 0:
         raise ValueError("EM needs at least 2 scan times to estimate the growth rate.")
 
@@ -294,10 +341,9 @@ def em_diagonal(
     n_iter=20,
     tol=1e-8,
     min_process_var=1e-12,
-    update_order="joint",
     verbose=0,
 ):
-    """Fit ``A`` and ``Sigma_w`` of the diagonal growth model by EM (seed Appendix A).
+    """Fit ``A`` and ``Sigma_w`` of the diagonal growth model by EM ([1]_ Appendix A).
 
     Parameters
     ----------
@@ -308,7 +354,7 @@ def em_diagonal(
     times : array-like of shape (n_times,)
         Strictly increasing scan times.
     initial_mean, initial_var : array-like of shape (n_sites,) or float
-        Prior of the state at ``times[0]`` (kept fixed, as in the seed).
+        Prior of the state at ``times[0]`` (kept fixed, as in [1]_).
     growth_rate : array-like of shape (n_sites,), float or None, default=None
         Starting ``A``; None uses the mean finite-difference rate of ``y``.
     process_var : array-like of shape (n_sites,), float or None, default=None
@@ -321,10 +367,6 @@ def em_diagonal(
         None runs all ``n_iter`` iterations.
     min_process_var : float, default=1e-12
         Floor on ``Sigma_w`` (keeps the model non-degenerate).
-    update_order : {"joint", "pykalman"}, default="joint"
-        ``"joint"`` maximises over ``A`` and then ``Sigma_w`` at the new ``A``
-        (the exact M-step, as in (5a)-(5b)); ``"pykalman"`` updates ``Sigma_w``
-        with the old ``A`` first, as pykalman's ``em`` does.
     verbose : int, default=0
         Print the log-likelihood per iteration when positive.
 
@@ -341,10 +383,14 @@ def em_diagonal(
     Per site, ``E[(f_t - f_{t-1} - Delta_t A)^2] / Delta_t^2`` is the expected
     squared deviation of the rate ``(f_t - f_{t-1}) / Delta_t`` from ``A``, so
     the maximiser is ``A = mean_t E[f_t - f_{t-1}] / Delta_t`` and
-    ``Sigma_w = mean_t E[((f_t - f_{t-1}) / Delta_t - A)^2]``. The seed's (5a)
+    ``Sigma_w = mean_t E[((f_t - f_{t-1}) / Delta_t - A)^2]``. Eq. (5a) of [1]_
     weights the rates by ``Delta_t^4`` (its derivation writes ``M`` where
     ``M^{-1}`` belongs); both agree for equal gaps, and the unweighted mean is
     the one that makes each EM step increase the likelihood.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral dissertation.
 
     Examples
     --------
@@ -359,41 +405,20 @@ def em_diagonal(
     y = _as_2d_observations(y)
     n_times, n_sites = y.shape
     times = _check_times(times, n_times)
-    _check_em_options(n_iter, tol, update_order, n_times, min_process_var)
-    deltas = np.diff(times)
-    # start from the M-step applied to the observations themselves: the mean
-    # finite-difference rate and the mean squared rate (a generous Sigma_w, so
-    # that EM does not start locked on a straight line)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        rates = np.diff(y, axis=0) / deltas[:, None]
-        _check_rates(rates, deltas, y)
-        has_rate = np.any(~np.isnan(rates), axis=0)
-        a_init = np.where(has_rate, np.nanmean(np.where(has_rate, rates, 0), 0), 0.0)
-        q_init = np.where(has_rate, np.nanmean(np.where(has_rate, rates, 0) ** 2, 0), 0)
-    if growth_rate is None:
-        a = a_init
-    else:
-        a = np.array(_broadcast_sites(growth_rate, n_sites, "growth_rate"))
-    if process_var is None:
-        fallback = np.mean(q_init) if np.mean(q_init) > 0 else 1.0
-        q = np.where(q_init > 0, q_init, fallback) + min_process_var
-    else:
-        q = np.array(_broadcast_sites(process_var, n_sites, "process_var"))
-
+    _check_em_options(n_iter, tol, n_times, min_process_var)
+    a, q = _em_diagonal_start(y, times, growth_rate, process_var, min_process_var)
+    report = VerboseReporter("em_diagonal", verbose)
     history = []
     res = kalman_smooth_diagonal(y, obs_var, times, a, q, initial_mean, initial_var)
     history.append(float(res.log_likelihood.sum()))
     done = 0
     for it in range(n_iter):
-        a, q = _m_step_diagonal(res, times, a, update_order)
+        a, q = _m_step_diagonal(res, times)
         q = np.maximum(q, min_process_var)
         res = kalman_smooth_diagonal(y, obs_var, times, a, q, initial_mean, initial_var)
         history.append(float(res.log_likelihood.sum()))
         done = it + 1
-        if verbose:
-            log_progress(
-                f"[em_diagonal] iteration {done}: log-likelihood {history[-1]:.6f}"
-            )
+        report(f"iteration {done}: log-likelihood {history[-1]:.6f}")
         if tol is not None and (history[-1] - history[-2]) / n_sites < tol:
             break
     return Bunch(
@@ -472,7 +497,7 @@ def kalman_smooth_block(
     """Kalman filter and RTS smoother with full covariances inside blocks of sites.
 
     The block (batched) form of :func:`kalman_smooth_diagonal`: the state of a
-    block of ``m`` sites is a vector with full covariance, as in seed Algorithm 4
+    block of ``m`` sites is a vector with full covariance, as in [1]_ Algorithm 4
     with the sub-grid decomposition of section 4.2.5. Independent blocks are
     processed one after the other (each with LAPACK Cholesky solves).
 
@@ -500,6 +525,10 @@ def kalman_smooth_block(
         ``predicted_means``, ``predicted_covs``, ``smoothed_means``,
         ``smoothed_covs``, ``pairwise_covs`` (``Cov(f_t, f_{t-1})``,
         (n_blocks, n_times, m, m)) and ``log_likelihood`` (n_blocks,).
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral dissertation.
 
     Examples
     --------
@@ -591,6 +620,41 @@ def _smooth_one_block(y, r, deltas, a, q, m0, p0, out, b):
         pair[t + 1] = p_s[t + 1] @ j.T
 
 
+def _em_block_start(y, deltas, growth_rate, process_cov, a0, q0, min_process_var):
+    """Starting ``A`` and ``Sigma_w`` of :func:`em_block`: ``a0``, ``q0`` if given, else from ``y``."""
+    eye = np.eye(y.shape[2])
+    with np.errstate(invalid="ignore", over="ignore"):
+        rates = np.diff(y, axis=1) / deltas[None, :, None]
+        _check_rates(rates, deltas, y)
+        has_rate = np.any(~np.isnan(rates), axis=1)
+        a_init = np.where(
+            has_rate, np.nanmean(np.where(has_rate[:, None], rates, 0), 1), 0
+        )
+        sq = np.nanmean(np.where(has_rate[:, None], rates, 0) ** 2, 1)
+    a = a_init if growth_rate is None else np.array(a0)
+    if process_cov is None:
+        fallback = np.mean(sq) if np.mean(sq) > 0 else 1.0
+        q = np.where(sq > 0, sq, fallback)[..., None] * eye + min_process_var * eye
+    else:
+        q = np.array(q0)
+    return a, q
+
+
+def _m_step_block(res, deltas, min_process_var):
+    """Growth rates and process covariances maximising the expected log-likelihood."""
+    ms, ps, pair = res.smoothed_means, res.smoothed_covs, res.pairwise_covs
+    eye = np.eye(ms.shape[-1])
+    d = deltas[None, :, None]
+    rate = (ms[:, 1:] - ms[:, :-1]) / d
+    cov_rate = (
+        ps[:, 1:] + ps[:, :-1] - pair[:, 1:] - np.swapaxes(pair[:, 1:], -1, -2)
+    ) / d[..., None] ** 2
+    a_new = rate.mean(axis=1)
+    dev = rate - a_new[:, None, :]
+    q = cov_rate.mean(axis=1) + np.einsum("bti,btj->bij", dev, dev) / dev.shape[1]
+    return a_new, _sym(q) + min_process_var * eye
+
+
 def em_block(
     y,
     obs_cov,
@@ -603,10 +667,9 @@ def em_block(
     n_iter=20,
     tol=1e-8,
     min_process_var=1e-12,
-    update_order="joint",
     verbose=0,
 ):
-    """Fit ``A`` and a full ``Sigma_w`` per block by EM (seed Appendix A, (5a)-(5b)).
+    """Fit ``A`` and a full ``Sigma_w`` per block by EM ([1]_ Appendix A, (5a)-(5b)).
 
     Parameters
     ----------
@@ -630,8 +693,6 @@ def em_block(
         None runs all ``n_iter`` iterations.
     min_process_var : float, default=1e-12
         Jitter added to the diagonal of ``Sigma_w``.
-    update_order : {"joint", "pykalman"}, default="joint"
-        As in :func:`em_diagonal`.
     verbose : int, default=0
         Print the log-likelihood per iteration when positive.
 
@@ -640,6 +701,10 @@ def em_block(
     result : Bunch
         ``growth_rate`` (n_blocks, m), ``process_cov`` (n_blocks, m, m),
         ``log_likelihood`` (list of totals), ``n_iter`` and ``smoother``.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral dissertation.
 
     Examples
     --------
@@ -662,50 +727,19 @@ def em_block(
     )
     n_blocks, n_times, m = y.shape
     times = _check_times(times, n_times)
-    _check_em_options(n_iter, tol, update_order, n_times, min_process_var)
+    _check_em_options(n_iter, tol, n_times, min_process_var)
     deltas = np.diff(times)
-    eye = np.eye(m)
-    with np.errstate(invalid="ignore", over="ignore"):
-        rates = np.diff(y, axis=1) / deltas[None, :, None]
-        _check_rates(rates, deltas, y)
-        has_rate = np.any(~np.isnan(rates), axis=1)
-        a_init = np.where(
-            has_rate, np.nanmean(np.where(has_rate[:, None], rates, 0), 1), 0
-        )
-        sq = np.nanmean(np.where(has_rate[:, None], rates, 0) ** 2, 1)
-    a = a_init if growth_rate is None else np.array(a0)
-    if process_cov is None:
-        fallback = np.mean(sq) if np.mean(sq) > 0 else 1.0
-        q = np.where(sq > 0, sq, fallback)[..., None] * eye + min_process_var * eye
-    else:
-        q = np.array(q0)
-
-    def smooth(a, q):
-        return kalman_smooth_block(y, r, times, a, q, m0, p0)
-
-    res = smooth(a, q)
+    a, q = _em_block_start(y, deltas, growth_rate, process_cov, a0, q0, min_process_var)
+    report = VerboseReporter("em_block", verbose)
+    res = kalman_smooth_block(y, r, times, a, q, m0, p0)
     history = [float(res.log_likelihood.sum())]
     done = 0
     for it in range(n_iter):
-        ms, ps, pair = res.smoothed_means, res.smoothed_covs, res.pairwise_covs
-        d = deltas[None, :, None]
-        rate = (ms[:, 1:] - ms[:, :-1]) / d
-        cov_rate = (
-            ps[:, 1:] + ps[:, :-1] - pair[:, 1:] - np.swapaxes(pair[:, 1:], -1, -2)
-        ) / d[..., None] ** 2
-        a_new = rate.mean(axis=1)
-        a_q = a_new if update_order == "joint" else a
-        dev = rate - a_q[:, None, :]
-        q = cov_rate.mean(axis=1) + np.einsum("bti,btj->bij", dev, dev) / dev.shape[1]
-        q = _sym(q) + min_process_var * eye
-        a = a_new
-        res = smooth(a, q)
+        a, q = _m_step_block(res, deltas, min_process_var)
+        res = kalman_smooth_block(y, r, times, a, q, m0, p0)
         history.append(float(res.log_likelihood.sum()))
         done = it + 1
-        if verbose:
-            log_progress(
-                f"[em_block] iteration {done}: log-likelihood {history[-1]:.6f}"
-            )
+        report(f"iteration {done}: log-likelihood {history[-1]:.6f}")
         if tol is not None and (history[-1] - history[-2]) / (n_blocks * m) < tol:
             break
     return Bunch(

@@ -1,4 +1,4 @@
-"""Vehicle kinematics of seed ch. 3.4: unicycle and bicycle models, state (x, y, psi).
+"""Vehicle kinematics of the dissertation's section 3.4: unicycle and bicycle models, state (x, y, psi).
 
 Conventions used throughout :mod:`sklearn_predmodels.filtering._kalman_smoother`:
 ``controls[i] = (u_i, eta_i, dt_i)`` drives the state from row ``i - 1`` to row
@@ -6,22 +6,20 @@ Conventions used throughout :mod:`sklearn_predmodels.filtering._kalman_smoother`
 not used). All functions are vectorised over leading axes.
 """
 
-import math
-
 import numpy as np
 
 MOTION_MODELS = ("unicycle", "bicycle")
 
 
 def heading_rate(u, eta, model, wheelbase):
-    """Turn rate: ``eta`` (unicycle) or ``u tan(eta) / L`` (bicycle, seed eq. (3.9))."""
+    """Turn rate: ``eta`` (unicycle) or ``u tan(eta) / L`` (bicycle, the dissertation's eq. (3.9))."""
     if model == "unicycle":
         return eta
     return u * np.tan(eta) / wheelbase
 
 
 def transition(states, controls, model, wheelbase=1.0):
-    """One Euler step of seed eq. (3.9) (bicycle) or its two-wheel variant (unicycle).
+    """One Euler step of the dissertation's eq. (3.9) (bicycle) or its two-wheel variant (unicycle).
 
     Parameters
     ----------
@@ -49,30 +47,29 @@ def transition(states, controls, model, wheelbase=1.0):
     return out
 
 
-def transition_jacobian(states, controls):
-    """Jacobian of :func:`transition` with respect to the state, seed eq. (3.12).
+def process_covariances(controls, process_noise):
+    """``Q_i = dt_i diag(q_p^2, q_p^2, q_psi^2)``: white noise of density ``q``.
 
-    The heading increment does not depend on the state in either model, so the
-    Jacobian is the same for both.
+    Parameters
+    ----------
+    controls : ndarray of shape (n, 3)
+    process_noise : array-like of shape (2,)
+        ``(q_p, q_psi)`` in units per square-root second.
 
     Returns
     -------
-    F : ndarray of shape (..., 3, 3)
+    Q : ndarray of shape (n, 3, 3)
     """
-    states = np.asarray(states, dtype=float)
-    controls = np.asarray(controls, dtype=float)
-    psi = states[..., 2]
-    step = controls[..., 2] * controls[..., 0]
-    shape = np.broadcast_shapes(psi.shape, step.shape)
-    F = np.zeros(shape + (3, 3))
-    F[..., 0, 0] = F[..., 1, 1] = F[..., 2, 2] = 1.0
-    F[..., 0, 2] = -step * np.sin(psi)
-    F[..., 1, 2] = step * np.cos(psi)
-    return F
+    q_p, q_h = np.asarray(process_noise, dtype=float)
+    dt = np.asarray(controls, dtype=float)[:, 2]
+    Q = np.zeros((len(dt), 3, 3))
+    Q[:, 0, 0] = Q[:, 1, 1] = dt * q_p**2
+    Q[:, 2, 2] = dt * q_h**2
+    return Q
 
 
 def dead_reckoning(initial_state, controls, model, wheelbase=1.0):
-    """Open-loop trajectory from ``initial_state`` at row 0 (the seed's baseline).
+    """Open-loop trajectory from ``initial_state`` at row 0 (the dissertation's baseline).
 
     Vectorised over time: the headings are a cumulative sum and the positions a
     cumulative sum of the Euler steps of (3.9).
@@ -102,27 +99,3 @@ def dead_reckoning(initial_state, controls, model, wheelbase=1.0):
     out[..., 1] = x0[..., 1:2] + np.cumsum(step * np.sin(psi_prev), axis=-1)
     out[..., 2] = psi
     return out
-
-
-def make_step_function(controls, model, wheelbase):
-    """A scalar transition for the EKF loop: ``step(x, i) -> (f(x), F)``.
-
-    Pure-Python arithmetic on the three state components keeps the per-step
-    cost of the sequential filter low; the result equals :func:`transition` and
-    :func:`transition_jacobian`.
-    """
-    controls = np.asarray(controls, dtype=float)
-    step_len = (controls[:, 2] * controls[:, 0]).tolist()
-    dpsi = (
-        controls[:, 2] * heading_rate(controls[:, 0], controls[:, 1], model, wheelbase)
-    ).tolist()
-    cos, sin = math.cos, math.sin
-
-    def step(x, i):
-        s, psi = step_len[i], x[2]
-        c, sn = cos(psi), sin(psi)
-        fx = np.array([x[0] + s * c, x[1] + s * sn, psi + dpsi[i]])
-        F = np.array([[1.0, 0.0, -s * sn], [0.0, 1.0, s * c], [0.0, 0.0, 1.0]])
-        return fx, F
-
-    return step

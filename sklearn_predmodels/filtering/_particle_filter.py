@@ -1,6 +1,6 @@
 """Bootstrap particle filter for the vehicle models, vectorised over particles and runs.
 
-Seed 3.5: the group lasso positions are the measurements; weights are updated
+Dissertation section 3.5: the group lasso positions are the measurements; weights are updated
 where an observation is made and are uniform elsewhere (after resampling).
 Several independent Monte Carlo runs (Table 3.1, "(mu, sigma)") are one array
 of shape ``(n_runs, n_particles, 3)``.
@@ -276,7 +276,7 @@ def particle_filter(
     rng : numpy.random.Generator
     snapshot_steps : iterable of int
         Rows at which to return run 0's particles and (pre-resampling) weights
-        (seed Figure 3.10).
+        (the dissertation's Figure 3.10).
     resampling : str or callable, default="systematic"
         See :func:`resample`.
 

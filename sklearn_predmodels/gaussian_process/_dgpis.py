@@ -1,114 +1,45 @@
-"""Dynamic Gaussian-process implicit surfaces (seed chapter 4, Appendices A and B)."""
+"""Dynamic Gaussian-process implicit surfaces (dissertation chapter 4, Appendices A and B)."""
 
 import itertools
-import os
-import warnings
 from numbers import Integral, Real
 
 import numpy as np
-from joblib import Parallel, delayed, effective_n_jobs
-from scipy.spatial import cKDTree
 from sklearn.base import BaseEstimator, RegressorMixin
-from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from ..filtering._linear_gaussian import em_block, em_diagonal, kalman_smooth_diagonal
 from ..utils._fit import FittedSettingsMixin, fit_context
 from ..utils._memory import check_memory
+from ..utils._param_checks import N_JOBS_CONSTRAINT
 from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
-from ..utils._threadpool import single_threaded_blas
 from ..utils._validation import validate_data
-from ._dgpis_field import ScanFields, median_spacing, signed_observations
-from ._dgpis_growth import drift_statistics, shrunk_growth_rate
-from ._dgpis_local_field import scan_field
-from ._spatiotemporal import (
-    SpatioTemporalGP,
-    fit_hyperparameters,
-    log_marginal_likelihood,
-    unpack,
+from ._dgpis_path import (
+    BLOCK_BATCH,
+    MAX_EXTENT,
+    GrowthSettings,
+    ScanSurfaces,
+    fit_field_hyperparameters,
+    grid_sites,
+    joint_gp,
+    joint_observations,
+    make_grid,
+    n_workers,
+    scan_box,
+    select_scans,
 )
-from ._surface_extraction import (
-    boundary_mask,
-    candidate_thresholds,
-    extract_level_set,
-    matching_threshold,
-    multilinear,
-    postprocess_slices,
-    training_threshold,
-)
+from ._dgpis_pipelines import field_pipeline
+from ._spatiotemporal import unpack
 
 __all__ = ["DGPISRegressor"]
 
 _MAX_SITES = 5_000_000
-# the grid chosen from the data has at most about this many sites (40^3)
-_AUTO_SITES = 64_000
-# the joint spatio-temporal GP (step 2 of fit) is dense; the signed field uses it
-# only for predict_gp_field, the "st_gp" baseline and sample_fields
-_MAX_JOINT_POINTS = 2000
-# spatial extents (data units) whose squares float64 holds with room for sums
-_MAX_EXTENT = 1e150
 # field values, the prior mean and the scan times: their squares, variances and
 # squared horizons must stay representable through the Kalman smoother
 _MAX_VALUE = 1e100
 _MAX_TIME_SPAN = 1e100
 _MIN_TIME_GAP = 1e-100
-# hyperparameters in field units and in unit coordinates (squares representable)
-_HYPER_RANGE = (1e-150, 1e150)
-
-#: default hyperparameter bounds per field: sigma_f and sigma_eps in field
-#: units, sigma_t in median scan gaps, length scales in fractions of the
-#: padded extent. The signed field's are wide (the optimum is interior on the
-#: simulated cohort); the unsigned field's are the narrow ones it needs.
-_DEFAULT_BOUNDS = {
-    "signed": {
-        "signal_std_bounds": (1e-2, 1e3),
-        "time_scale_bounds": (1e-2, 1e3),
-        "length_scale_bounds": (1e-3, 2.0),
-        "noise_std_bounds": (1e-4, 1e2),
-    },
-    "unsigned": {
-        "signal_std_bounds": (0.1, 3.0),
-        "time_scale_bounds": (0.05, 0.5),
-        "length_scale_bounds": (0.01, 0.1),
-        "noise_std_bounds": (1e-3, 0.3),
-    },
-}
-
-
-def _warn_at_bounds(theta, log_bounds, n_dims):
-    """ConvergenceWarning naming each hyperparameter that ends at a bound."""
-    names = (
-        ["signal_std", "time_scale"]
-        + [f"length_scales[{r}]" for r in range(n_dims)]
-        + ["noise_std"]
-    )
-    bound_names = (
-        ["signal_std_bounds", "time_scale_bounds"]
-        + ["length_scale_bounds"] * n_dims
-        + ["noise_std_bounds"]
-    )
-    for name, bname, value, (lo, hi) in zip(names, bound_names, theta, log_bounds):
-        for side, edge in (("lower", lo), ("upper", hi)):
-            if abs(value - edge) < 1e-2 and hi > lo:
-                warnings.warn(
-                    f"The optimal value of {name} is close to its {side} bound "
-                    f"(log value {value:.3g}); the likelihood optimum lies beyond "
-                    f"it. Widen {bname}.",
-                    ConvergenceWarning,
-                    stacklevel=5,
-                )
-
-
-def _is_numeric(value):
-    """True for a real number or an array-like of real numbers (bools excluded)."""
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        return False
-    return arr.dtype.kind in "iuf"
 
 
 def _check_real(value, name, *, allow_none=False):
@@ -124,102 +55,8 @@ def _check_real(value, name, *, allow_none=False):
     return value
 
 
-def _robust_std(values):
-    """Standard deviation that neither overflows nor underflows (0 for constants)."""
-    values = np.asarray(values, dtype=float)
-    peak = float(np.max(np.abs(values), initial=0.0))
-    if peak == 0.0:
-        return 0.0
-    return peak * float(np.std(values / peak))
-
-
-def _n_workers(n_jobs, n_tasks):
-    """Workers for ``n_tasks`` tasks: joblib's count, at most the CPUs and the tasks."""
-    cap = max(1, min(int(n_tasks), os.cpu_count() or 1))
-    return max(1, min(effective_n_jobs(n_jobs), cap))
-
-
-def _assign_scans(time, n_bins):
-    """Scan time of each row: its distinct time, or the mean of its time-quantile bin.
-
-    With at least as many bins as rows every distinct time has a bin of its own
-    (the quantile edges then separate consecutive distinct times), so that case
-    is the distinct times, without building the edges.
-    """
-    if n_bins is None or n_bins >= len(time):
-        return np.unique(time, return_inverse=True)
-    edges = np.quantile(time, np.linspace(0.0, 1.0, n_bins + 1))
-    labels = np.clip(np.searchsorted(edges, time, side="right") - 1, 0, n_bins - 1)
-    _, inverse = np.unique(labels, return_inverse=True)
-    scan_times = np.array([time[inverse == k].mean() for k in range(inverse.max() + 1)])
-    return scan_times, inverse
-
-
-def _blocks(shape, size):
-    """Flat site indices of the contiguous sub-grid blocks (sizes may differ at edges)."""
-    ranges = [
-        [np.arange(s, min(s + b, n)) for s in range(0, n, b)]
-        for n, b in zip(shape, size)
-    ]
-    out = []
-    for parts in itertools.product(*ranges):
-        mesh = np.meshgrid(*parts, indexing="ij")
-        out.append(np.ravel_multi_index([g.ravel() for g in mesh], shape))
-    return out
-
-
-def _fit_block_batch(gp, axes, blocks, taus, times, prior_mean, factor, options):
-    """GP moments (4.5) and block EM (Appendix A) for a batch of equal-size blocks."""
-    means, covs, priors = [], [], []
-    for idx in blocks:
-        m, c, p = gp.block_moments(axes, idx, taus)
-        means.append(m)
-        covs.append(c)
-        priors.append(p)
-    means, covs, priors = np.array(means), np.array(covs), np.array(priors)
-    m = means.shape[-1]
-    if len(times) < 2:
-        sm = means
-        res = None
-        a = np.zeros((len(blocks), m))
-        q = priors.copy()
-        sc = np.diagonal(covs, axis1=-2, axis2=-1)
-        pair = np.zeros_like(sc)
-        last_cov = covs[:, -1]
-        history = [0.0]
-    else:
-        # the block smoother runs on one BLAS thread; the shared, counted limit
-        # restores the process's limits when the last concurrent fit leaves
-        with single_threaded_blas():
-            res = em_block(
-                means,
-                covs,
-                times,
-                initial_mean=np.full((len(blocks), m), prior_mean),
-                initial_cov=factor * priors,
-                **options,
-            )
-        s = res.smoother
-        a, q, sm = res.growth_rate, res.process_cov, s.smoothed_means
-        sc = np.diagonal(s.smoothed_covs, axis1=-2, axis2=-1)
-        pair = np.diagonal(s.pairwise_covs, axis1=-2, axis2=-1)
-        last_cov = s.smoothed_covs[:, -1]
-        history = res.log_likelihood
-    return dict(
-        gp_means=means,
-        gp_vars=np.diagonal(covs, axis1=-2, axis2=-1),
-        growth=a,
-        process_cov=q,
-        smoothed_means=sm,
-        smoothed_vars=sc,
-        pairwise=pair,
-        last_cov=last_cov,
-        history=history,
-    )
-
-
 class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstimator):
-    """Dynamic Gaussian-process implicit surfaces for shape growth (seed chapter 4).
+    """Dynamic Gaussian-process implicit surfaces for shape growth ([1]_ chapter 4).
 
     Surface points ``(x_1..x_d, t)`` observe an implicit field ``f(x, t)``:
     zero on the surface, and (``field="signed"``, the default) ``+-offset`` at
@@ -232,15 +69,33 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     by its posterior uncertainty (prior variance chosen by likelihood); a
     future field is predicted by (4.10) and its zero level set is extracted
     to sub-voxel precision. ``field="unsigned", growth="em",
-    forecast_origin="smoothed"`` is the seed's pipeline as written (prior mean
+    forecast_origin="smoothed"`` is the pipeline of [1]_ as written (prior mean
     1, zero-value observations only, Appendix B extraction).
+
+    The two pipelines share one interface: ``fit`` picks one from ``field``
+    and every field-specific step goes through it (private classes of
+    ``gaussian_process/_dgpis_pipelines.py``).
+
+    * Signed pipeline (``field="signed"``): the observations with their
+      pseudo-observations ([1]_ eq. (4.7)), prior mean 0 and wide default
+      bounds; one GP field per scan, whose continuous mean ``predict``,
+      :meth:`predict_point_cloud` (the sub-voxel zero level set, clamped to
+      the nearest scan's axial extent), :meth:`predict_mesh` with
+      ``refine > 1`` and :meth:`sample_surfaces` (one Newton step per draw)
+      add to the growth model's grid correction; ``threshold_`` is 0.
+    * Unsigned pipeline (``field="unsigned"``): the zero-value observations
+      of [1]_, prior mean 1 and narrow default bounds; the grid fields are the
+      joint spatio-temporal GP ([1]_ eqs. (4.5)-(4.6)); a surface is the
+      boundary of ``{f <= lambda}`` with Appendix B's training threshold
+      ``threshold_`` (or the ``test_threshold`` rule) and per-slice
+      post-processing, for point clouds, meshes and sampled surfaces alike.
 
     Parameters
     ----------
     field : {"signed", "unsigned"}, default="signed"
         ``"signed"``: on-surface zeros plus off-surface pseudo-observations
         (eq. (4.7)), prior mean 0, sub-voxel zero level set. ``"unsigned"``:
-        the seed's zero-value observations with prior mean 1 and Appendix B's
+        the zero-value observations of [1]_ with prior mean 1 and Appendix B's
         threshold extraction.
     growth : {"shrunk", "em", "none"}, default="shrunk"
         Growth rate used by the forecast: ``"shrunk"``, the posterior mean of
@@ -250,7 +105,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     forecast_origin : {"scan", "smoothed"}, default="scan"
         State that (4.10) extrapolates from: ``"scan"``, each scan's own GP
         field (the last one for forecasts); ``"smoothed"``, the Kalman
-        smoothed states (the seed).
+        smoothed states (as in [1]_).
     offset : float or None, default=None
         Distance (data units) of the pseudo-observations along the normals
         (``field="signed"``); None uses twice the median nearest-neighbour
@@ -263,30 +118,32 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         Fraction of the data extent added on each side of the bounding box.
     prior_mean : float or None, default=None
         Constant prior mean of the field (section 4.2.2); None gives 0 for
-        the signed field and the seed's 1 for the unsigned one.
+        the signed field and the 1 of [1]_ for the unsigned one.
     covariance : {"diag", "block"}, default="diag"
         ``"diag"``: independent sites, one vectorised smoother over the whole
         grid; ``"block"``: full covariances inside contiguous sub-grid blocks
-        (the seed's distributed scheme), with the GP posterior covariance of the
+        (the distributed scheme of [1]_), with the GP posterior covariance of the
         block as ``Sigma_v(t)`` and its prior covariance as ``Sigma_0``.
     block_size : int or tuple of int, default=5
         Sites per block side for ``covariance="block"`` (5 gives 8^3 blocks
         on a 40^3 grid).
     n_jobs : int or None, default=None
-        Parallel jobs (joblib's convention; None is 1 unless a
-        ``parallel_backend`` context says otherwise): threads over the scans'
-        fields (signed field), and processes over block batches
-        (``covariance="block"``). At most ``os.cpu_count()`` workers run, and
-        no more than there are tasks.
+        Parallel jobs, as joblib counts them: None is 1 unless a
+        :func:`joblib.parallel_config` context says otherwise, a negative
+        count is counted back from the CPUs (-1: all of them), 0 is refused.
+        Threads run over the scans' fields (signed field), processes over
+        block batches (``covariance="block"``); at most ``os.cpu_count()``
+        workers run, and no more than there are tasks.
     last_k_scans : int or None, default=None
-        Train on the last ``k`` scans only (the seed's "Last-3"); None uses all.
+        Train on the last ``k`` scans only (the "Last-3" of [1]_); None uses all.
     n_time_bins : int or None, default=None
         None: every distinct value of the last column is a scan. An int groups
         the rows into that many time-quantile bins (for continuous times); with
         at least as many bins as rows every distinct time is a scan, as with
         None.
-    n_subsample : int, default=400
-        Observations used to fit the hyperparameters by maximum likelihood.
+    subsample : int or None, default=400
+        At most this many observations (a random subsample) are used to fit
+        the hyperparameters by maximum likelihood; None uses all of them.
     max_points : int, default=1000
         Signed field: on-surface points per scan conditioned on (a random
         subsample when there are more; with their pseudo-observations up to
@@ -321,7 +178,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         bound raises a :class:`~sklearn.exceptions.ConvergenceWarning` naming
         it.
     max_iter : int, default=20
-        EM iterations (the seed's Fig. 4.3 converges in about 10).
+        EM iterations ([1]_ Fig. 4.3 converges in about 10).
     tol : float, default=1e-6
         EM stops when the mean per-site log-likelihood gains less than this.
     n_thresholds : int, default=40
@@ -329,7 +186,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     test_threshold : {"train", "jaccard"}, default="train"
         Threshold of a predicted field: ``"train"`` keeps the training
         threshold (the level set then moves with ``A``); ``"jaccard"`` is the
-        seed's Appendix B rule, matching the training site pattern (see Notes).
+        Appendix B rule of [1]_, matching the training site pattern (see Notes).
     initial_var_factor : float, default=100.0
         ``Sigma_0`` of the growth model is this factor times the GP prior
         covariance at the first scan (``mu_0`` is the prior mean); see Notes.
@@ -348,7 +205,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     ----------
     hyperparameters_ : ndarray of shape (`n_features_in_` + 2,)
         Fitted ``(sigma_f, sigma_t, sigma_1, ..., sigma_d, sigma_eps)`` in data
-        units, the seed's order (section 4.2.2; Table 4.2 column ``Phi_i``):
+        units, in the order of [1]_ (section 4.2.2; Table 4.2 column ``Phi_i``):
         signal std, time scale, one length scale per spatial axis
         (``d = n_features_in_ - 1``), noise std. The keys of the
         ``hyperparameters`` parameter name them: ``signal_std``,
@@ -413,36 +270,35 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
       tau^2 / (1 + tau^2 a))`` and ``tau^2`` maximises the pooled marginal
       likelihood ``-(log(1 + tau^2 a) - tau^2 b^2 / (1 + tau^2 a)) / 2``.
       ``tau^2 -> inf`` is the EM/GLS rate, ``tau^2 = 0`` no growth.
-    * Unsigned field: hyperparameters are fitted on ``n_subsample`` points with bounds relative
+    * Unsigned field: hyperparameters are fitted on at most ``subsample`` points with bounds relative
       to the data extent: with zero-value observations and free bounds the
       signal variance and the length scales run away and spurious surfaces
       appear; the prior mean 1 and bounded length scales prevent it.
     * The M-step uses the exact maximiser ``A = mean_t E[f_t - f_{t-1}] / Delta_t``
-      (the seed's (5a) weights by ``Delta_t^4``, a slip in its derivation; they
+      ([1]_ eq. (5a) weights by ``Delta_t^4``, a slip in its derivation; they
       agree for equal gaps).
     * ``Sigma_0`` is diffuse by default (100 times the GP prior): the first
       observation ``y(x, t_1)`` is a GP posterior that already contains the
-      prior, so the seed's ``Sigma_0 = K`` counts the prior twice and pulls the
-      first state towards 1 far from the data (on a growing sphere this
-      inflated the fitted surface speed by 40%; with the diffuse start the
-      error was 14%).
-    * Test threshold: the seed's Jaccard matching picks the threshold whose
+      prior, so the ``Sigma_0 = K`` of [1]_ counts the prior twice and pulls
+      the first state towards 1 far from the data, which inflates the fitted
+      surface speed.
+    * Test threshold: the Jaccard matching of [1]_ picks the threshold whose
       site pattern is most like the last training one, which undoes the
-      predicted growth (on a sphere growing 0.1 per unit time the predicted
-      radius stayed at the last scan's); ``test_threshold="train"`` keeps
-      the training threshold and follows the growth.
+      predicted growth (the predicted surface stays at the last scan's);
+      ``test_threshold="train"`` keeps the training threshold and follows
+      the growth.
     * Between scans the field is the linear interpolation of the smoothed
       states (exact under (4.8), where one noise draw acts per gap); after the
       last scan (4.10) applies, so the variance grows with the horizon squared;
       before the first scan the same extrapolation runs backwards.
     * ``predict`` interpolates the grid multilinearly (std: the square root of
       the interpolated variance); points outside the grid are clamped to it.
-    * Appendix B: the field is negative inside the object (seed Fig. 4.2), so
+    * Appendix B: the field is negative inside the object ([1]_ Fig. 4.2), so
       ``{f <= lambda}`` is a solid and its boundary sites are the surface. The
       training threshold minimises the Hausdorff distance of that boundary to
       the last scan's points (without the slice post-processing, for speed);
       with ``test_threshold="jaccard"`` the test threshold maximises the
-      Jaccard index with the training pattern (the seed writes "lowest", but
+      Jaccard index with the training pattern ([1]_ writes "lowest", but
       the index is a similarity). Post-processing keeps, per slice, the convex-hull boundary
       of one or two k-means clusters (two only when they are apart).
     * ``sample_fields`` in ``"diag"`` mode correlates the per-site marginals
@@ -458,18 +314,13 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     **Limits.** The cost is set by ``max_points`` and by the grid. A scan's field
     is exact (cubic in its observations) up to 3,000 observations and local above
     (cells of at most 2,000 observations, or inducing points on a grid of half a
-    length scale where the length scales are long), so memory stays bounded.
-    Measured on 2 cores (``docs/benchmarks.md``): 3 scans x 1,000 points with the
-    defaults about 2 s; a patient of 6 scans x 2,000 points on a 40^3 grid with
-    ``max_points=600`` 16 s; the seed's pipeline on the same data 49 s. With
-    10,000 points per scan and ``max_points=10_000``
-    (``benchmarks/bench_dgpis_large.py``) the fit and forecast take 11-52 s on
-    8 simulated patients with ``n_jobs=2`` (12-66 s with ``n_jobs=None``), the
-    longest where the length scales are short (cohort P2 and P6: 50-75 exact
-    cells per scan), and are more accurate than ``max_points=600`` on all 8.
-    The sizes the parameters set (the grid's fields, the blocks' covariances,
-    the likelihood subsample, the joint GP, the candidate thresholds, and the
-    draws of :meth:`sample_fields`) are estimated first and refused above the
+    length scale where the length scales are long), so memory stays bounded; the
+    time grows as the length scales shrink (more exact cells per scan). Timings
+    are in the user guide (``docs/user_guide/dgpis.md``) and
+    ``docs/benchmarks.md``. The sizes the parameters set (the grid's fields,
+    the blocks' covariances, the likelihood subsample, the joint GP, the
+    candidate thresholds, and the draws of :meth:`sample_fields`) are
+    estimated first and refused above the
     memory budget (:func:`sklearn_predmodels.utils.memory_budget`) with a
     :class:`~sklearn_predmodels.utils.MemoryBudgetError`. Coordinates must span at
     most 1e150, field values and the prior mean stay within 1e100 in magnitude,
@@ -481,8 +332,9 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
 
     References
     ----------
-    Seed dissertation, chapter 4: eqs. (4.5), (4.6), (4.8)-(4.11), Fig. 4.1,
-    Table 4.2; Appendix A (Algorithm 4, (5a)-(5b)); Appendix B.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation; chapter 4: eqs. (4.5), (4.6), (4.8)-(4.11),
+       Fig. 4.1, Table 4.2; Appendix A (Algorithm 4, (5a)-(5b)); Appendix B.
 
     Examples
     --------
@@ -496,12 +348,12 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     ...     u /= np.linalg.norm(u, axis=1, keepdims=True)
     ...     rows.append(np.column_stack([(1.0 + 0.1 * t) * u, np.full(150, t)]))
     >>> X = np.vstack(rows)
-    >>> model = DGPISRegressor(grid_shape=12, max_iter=5, n_subsample=100,
+    >>> model = DGPISRegressor(grid_shape=12, max_iter=5, subsample=100,
     ...                        max_points=300, random_state=0).fit(X)
-    >>> mean, var = model.predict_field(3.0)
+    >>> mean, std = model.predict_field(3.0, return_std=True)
     >>> mean.shape
     (12, 12, 12)
-    >>> bool(var.mean() > model.predict_field(2.0)[1].mean())
+    >>> bool(std.mean() > model.predict_field(2.0, return_std=True)[1].mean())
     True
     """
 
@@ -512,7 +364,13 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             "n_thresholds": int(self.n_thresholds),
             "slice_axis": self.slice_axis,
             "chunk_size": int(self.chunk_size),
-        }
+        },
+        # a model fitted before the pipelines were objects stored ``_signed``
+        "_pipeline": lambda self: field_pipeline(
+            "signed"
+            if self.__dict__.get("_signed", self.field == "signed")
+            else "unsigned"
+        ),
     }
 
     _parameter_constraints: dict = {
@@ -525,10 +383,10 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         "prior_mean": [Real, None],
         "covariance": [StrOptions({"diag", "block"})],
         "block_size": [Interval(Integral, 1, None, closed="left"), tuple, list],
-        "n_jobs": [Integral, None],
+        "n_jobs": N_JOBS_CONSTRAINT,
         "last_k_scans": [Interval(Integral, 2, None, closed="left"), None],
         "n_time_bins": [Interval(Integral, 1, None, closed="left"), None],
-        "n_subsample": [Interval(Integral, 1, None, closed="left")],
+        "subsample": [Interval(Integral, 1, None, closed="left"), None],
         "max_points": [Interval(Integral, 1, None, closed="left")],
         "hyperparameters": [dict, None],
         "optimizer": [StrOptions({"fmin_l_bfgs_b"}), None],
@@ -563,7 +421,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         n_jobs=None,
         last_k_scans=None,
         n_time_bins=None,
-        n_subsample=400,
+        subsample=400,
         max_points=1000,
         hyperparameters=None,
         optimizer="fmin_l_bfgs_b",
@@ -594,7 +452,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         self.n_jobs = n_jobs
         self.last_k_scans = last_k_scans
         self.n_time_bins = n_time_bins
-        self.n_subsample = n_subsample
+        self.subsample = subsample
         self.max_points = max_points
         self.hyperparameters = hyperparameters
         self.optimizer = optimizer
@@ -662,9 +520,8 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     def _check_scalar_parameters(self):
         """Errors naming the parameter for values the constraints let through."""
         for name in (
-            "n_subsample",
+            "subsample",
             "max_points",
-            "n_jobs",
             "last_k_scans",
             "n_time_bins",
             "n_restarts_optimizer",
@@ -697,13 +554,13 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         space = X[:, :-1]
         with np.errstate(over="ignore", invalid="ignore"):
             extent = space.max(axis=0) - space.min(axis=0)
-        bad = ~(extent <= _MAX_EXTENT)
+        bad = ~(extent <= MAX_EXTENT)
         if np.any(bad):
             j = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f"X[:, {j}] spans {extent[j]:.3g}: squared distances between the "
                 "points must be finite in float64, which needs the spatial columns "
-                f"of X to span at most {_MAX_EXTENT:g}; rescale the coordinates "
+                f"of X to span at most {MAX_EXTENT:g}; rescale the coordinates "
                 "(e.g. to millimetres)."
             )
         peak = float(np.max(np.abs(y), initial=0.0))
@@ -749,6 +606,83 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         self : object
             The fitted estimator.
         """
+        X, y = self._validate_fit_data(X, y)
+        rng = check_random_state(self.random_state)
+        report = VerboseReporter(type(self).__name__, self.verbose)
+        # the field-specific steps (see the class docstring), fixed at fit
+        self._pipeline = pipeline = field_pipeline(self.field)
+        self._prior = self._prior_mean()
+        # what the output methods use, fixed at fit (set_params changes nothing
+        # until the next fit)
+        self._options = self._fitted_settings["_options"](self)
+        log_bounds, grid_shape = self._check_fit_settings(X.shape[1] - 1)
+
+        scans = select_scans(X, y, self.n_time_bins, self.last_k_scans)
+        self._check_scan_times(scans.scan_times)
+        box = scan_box(scans.space, scans.scan_times, self.padding, self.offset)
+        n_scans = len(scans.scan_times)
+        report(f"{len(scans.y)} observations, {n_scans} scans")
+        obs = pipeline.observations(
+            scans,
+            box,
+            offset=self.offset,
+            max_points=self.max_points,
+            rng=rng,
+        )
+        hyper = fit_field_hyperparameters(
+            obs,
+            box,
+            log_bounds,
+            prior_mean=self._prior,
+            hyperparameters=self.hyperparameters,
+            optimizer=self.optimizer,
+            n_restarts_optimizer=self.n_restarts_optimizer,
+            subsample=self.subsample,
+            rng=rng,
+        )
+        report(f"hyperparameters {hyper.values}")
+        sf, _, ls, _ = unpack(hyper.theta, len(box.extent))
+        grid = make_grid(box, ls, grid_shape)
+        n_joint = self._joint_points(len(obs.y))
+        self._check_grid_memory(grid.shape, n_scans, n_joint)
+        joint = joint_observations(obs, n_joint, rng)
+        fields = pipeline.scan_fields(
+            obs,
+            hyper.theta,
+            n_scans,
+            joint=joint,
+            prior_mean=self._prior,
+            n_jobs=self.n_jobs,
+        )
+        growth = pipeline.growth(
+            fields,
+            grid,
+            scans.scan_times,
+            (scans.scan_times - box.t0) / box.span,
+            settings=self._growth_settings(len(grid.shape)),
+            signal_std=sf,
+            prior_mean=self._prior,
+            report=report,
+        )
+        self._seed = int(rng.randint(np.iinfo(np.int32).max))
+        threshold = pipeline.fit_level(
+            scans,
+            growth.state.means[-1],
+            grid,
+            prior_mean=self._prior,
+            n_thresholds=self.n_thresholds,
+            rng=np.random.default_rng(self._seed),
+        )
+        self._store_fit(scans, box, obs, hyper, grid, joint, fields, growth)
+        self.threshold_ = threshold
+        return self
+
+    # ------------------------------------------------------------------ #
+    # fit steps                                                            #
+    # ------------------------------------------------------------------ #
+
+    def _validate_fit_data(self, X, y):
+        """``X`` and ``y`` as float arrays (``y`` zeros when None), range-checked."""
         self._check_scalar_parameters()
         if y is None:
             X = validate_data(self, X, ensure_min_features=2, dtype=np.float64)
@@ -759,166 +693,103 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             )
             y = np.asarray(y, dtype=float)
         self._check_data_range(X, y)
-        rng = check_random_state(self.random_state)
-        n_dims = X.shape[1] - 1
-        self._signed = self.field == "signed"
-        self._prior = self._prior_mean()
-        # what the output methods use, fixed at fit (set_params changes nothing
-        # until the next fit)
-        self._options = {
-            "test_threshold": self.test_threshold,
-            "n_thresholds": int(self.n_thresholds),
-            "slice_axis": self.slice_axis,
-            "chunk_size": int(self.chunk_size),
-        }
+        return X, y
+
+    def _check_fit_settings(self, n_dims):
+        """Log-bounds of the hyperparameters and ``grid_shape`` as a tuple (or None)."""
         check_memory(
             8.0 * 4 * self.n_thresholds,
             f"the n_thresholds={self.n_thresholds} candidate thresholds",
             "lower n_thresholds (the default is 40)",
         )
         log_bounds = self._log_bounds(n_dims)
-        if self.grid_shape is not None:
-            shape = self._per_axis(self.grid_shape, "grid_shape", n_dims, 2)
-            n_sites = int(np.prod(shape, dtype=float))
-            if n_sites > _MAX_SITES:
-                raise ValueError(
-                    f"the grid has {n_sites} sites (grid_shape={shape}); reduce "
-                    f"grid_shape to at most {_MAX_SITES} sites."
-                )
-        space, time, y, scan_times, scan_of_row = self._select_scans(X, y)
-        n_scans = len(scan_times)
-        self._check_scan_times(scan_times)
-        self.scan_times_ = scan_times
-        self._set_box(space, scan_times)
-        self._log(f"{len(y)} observations, {n_scans} scans")
-        obs = self._observations(space, time, y, scan_of_row, rng)
+        if self.grid_shape is None:
+            return log_bounds, None
+        shape = self._per_axis(self.grid_shape, "grid_shape", n_dims, 2)
+        n_sites = int(np.prod(shape, dtype=float))
+        if n_sites > _MAX_SITES:
+            raise ValueError(
+                f"the grid has {n_sites} sites (grid_shape={shape}); reduce "
+                f"grid_shape to at most {_MAX_SITES} sites."
+            )
+        return log_bounds, shape
 
-        # 1. hyperparameters by bounded maximum likelihood on a subsample
-        theta = self._fit_theta(obs, log_bounds, n_dims, rng)
-        sf, st, ls, sn = unpack(theta, n_dims)
-        self._log(f"hyperparameters {self.hyperparameters_}")
-        shape = self._grid(n_dims, ls)
-        n_sites = int(np.prod(shape))
-        self._check_grid_memory(n_sites, n_scans, len(obs[2]))
-
-        # 2. the joint spatio-temporal GP (4.5)-(4.6) on max_points observations
-        # choice without replacement permutes all rows whatever the size: the
-        # cap leaves every later draw of rng unchanged
-        post = rng.choice(len(obs[2]), self._joint_points(len(obs[2])), replace=False)
-        gp = SpatioTemporalGP(
-            obs[0][post], obs[1][post], obs[2][post], theta, self._prior
+    def _growth_settings(self, n_dims):
+        """The parameters :func:`fit_growth` reads, ``block_size`` per axis."""
+        block_size = (
+            self._per_axis(self.block_size, "block_size", n_dims, 1)
+            if self.covariance == "block"
+            else None
         )
-        self._gp = gp
-        taus = (scan_times - self._t0) / self._span
-        if self._signed:
-            # one field per scan, independent: threads share the observations,
-            # and the Cholesky factorisations release the GIL
-            fields = ScanFields(
-                Parallel(n_jobs=_n_workers(self.n_jobs, n_scans), prefer="threads")(
-                    delayed(scan_field)(
-                        obs[0][obs[3] == k], obs[2][obs[3] == k], sf, ls, sn, 0.0
-                    )
-                    for k in range(n_scans)
-                )
-            )
-            self._scan_gp = fields.fields
-        else:
-            fields, self._scan_gp = gp, None
-
-        # 3. growth model (4.8)-(4.9) by Kalman smoother + EM (Appendix A)
-        em_options = dict(n_iter=self.max_iter, tol=self.tol)
-        if self.covariance == "diag":
-            gp_means, gp_vars = self._scan_moments(fields, taus)
-            self._log("fields on the grid done; EM ...")
-            growth, qvar, sm, sv, pair, history, n_iter = self._em_diag(
-                gp_means, gp_vars, scan_times, sf, em_options
-            )
-            self._block_index, self._block_cov = None, None
-        else:
-            gp_means, gp_vars, growth, qvar, sm, sv, pair, history, n_iter = (
-                self._fit_blocks(fields, taus, scan_times, em_options, n_sites)
-            )
-        self.scan_fields_ = gp_means.reshape((n_scans,) + shape)
-        self.scan_variances_ = gp_vars.reshape((n_scans,) + shape)
-        self.em_log_likelihood_ = [float(v) for v in history]
-        self.n_iter_ = int(n_iter)
-        self._log(f"EM: {self.n_iter_} iterations")
-
-        # 4. the growth rate used for forecasts
-        self.em_growth_rate_ = growth.reshape(shape)
-        growth, gvar, sm, sv, pair = self._growth(
-            gp_means, gp_vars, scan_times, growth, qvar, sm, sv, pair, sf
+        return GrowthSettings(
+            covariance=self.covariance,
+            block_size=block_size,
+            growth=self.growth,
+            forecast_origin=self.forecast_origin,
+            max_iter=self.max_iter,
+            tol=self.tol,
+            initial_var_factor=self.initial_var_factor,
+            chunk_size=self.chunk_size,
+            n_jobs=self.n_jobs,
+            verbose=self.verbose,
         )
-        self.growth_rate_ = growth.reshape(shape)
-        self.growth_rate_var_ = gvar.reshape(shape)
-        self.process_var_ = qvar.reshape(shape)
-        if self.forecast_origin == "scan":
-            # each scan's own field is the state: (4.10) starts from the last
-            # scan's reconstruction, not from the smoothed state (see Notes)
-            sm, sv, pair = gp_means, gp_vars, np.zeros_like(gp_vars)
-        self._sm, self._sv, self._pair = sm, sv, pair
 
-        # 5. surface level: 0 for the signed field, Appendix B's threshold otherwise
-        last = scan_of_row == n_scans - 1
-        on_surface = last & (y == 0)
-        pts = space[on_surface] if np.any(on_surface) else space[last]
-        if self._signed:
-            self.threshold_ = 0.0
-        else:
-            field_last = sm[-1]
-            cands = candidate_thresholds(field_last, self._prior, self.n_thresholds)
-            self.threshold_, _ = training_threshold(
-                field_last,
-                self._sites(),
-                shape,
-                pts,
-                cands,
-                rng=np.random.default_rng(0),
-            )
-        self._seed = int(rng.randint(np.iinfo(np.int32).max))
-        return self
-
-    # ------------------------------------------------------------------ #
-    # fit steps                                                            #
-    # ------------------------------------------------------------------ #
+    def _store_fit(self, scans, box, obs, hyper, grid, joint, fields, growth):
+        """The fitted attributes, from the named results of the fit's steps."""
+        shape = grid.shape
+        em = growth.em
+        n_scans = len(scans.scan_times)
+        self.scan_times_ = scans.scan_times
+        self.offset_ = obs.offset
+        self.hyperparameters_ = hyper.values
+        self.log_marginal_likelihood_value_ = hyper.log_marginal_likelihood
+        self.grid_ = grid.axes
+        self.scan_fields_ = em.scan_means.reshape((n_scans,) + shape)
+        self.scan_variances_ = em.scan_variances.reshape((n_scans,) + shape)
+        self.em_log_likelihood_ = [float(v) for v in em.log_likelihood]
+        self.n_iter_ = int(em.n_iter)
+        self.em_growth_rate_ = em.growth_rate.reshape(shape)
+        self.growth_rate_ = growth.growth_rate.reshape(shape)
+        self.growth_rate_var_ = growth.growth_rate_var.reshape(shape)
+        self.process_var_ = em.process_var.reshape(shape)
+        # what the output methods read
+        self._box, self._grid, self._theta = box, grid, hyper.theta
+        self._surfaces = ScanSurfaces(obs.points, obs.normals, obs.n_points)
+        self._joint = joint
+        self._scan_gp = fields.scan_gps
+        self._state = growth.state
+        self._blocks = em.blocks
 
     def _joint_points(self, n_obs):
-        """Observations of the joint spatio-temporal GP (step 2 of fit)."""
-        cap = (
-            min(self.max_points, _MAX_JOINT_POINTS) if self._signed else self.max_points
-        )
-        return int(min(n_obs, cap))
+        """Observations of the joint spatio-temporal GP."""
+        return int(min(n_obs, self._pipeline.joint_points(self.max_points)))
 
-    def _check_grid_memory(self, n_sites, n_scans, n_obs):
+    def _joint_gp(self):
+        """The joint spatio-temporal GP (4.5)-(4.6), built from the fitted observations."""
+        return joint_gp(self._joint, self._theta, self._prior)
+
+    def _check_grid_memory(self, shape, n_scans, p):
         """Refuse grid, block, chunk and joint-GP sizes above the memory budget."""
-        shape = self._shape
+        n_sites = int(np.prod(shape))
         check_memory(
             8.0 * n_sites * (16.0 * n_scans + 8.0),
             f"the fields of {n_scans} scans on the grid of {n_sites:.3g} sites "
             f"(grid_shape={shape})",
             "use a coarser grid_shape, or fewer scans (last_k_scans)",
         )
-        p = self._joint_points(n_obs)
         check_memory(
             8.0 * 6.0 * p * p,
             f"the joint spatio-temporal GP of {p} observations (max_points="
             f"{self.max_points})",
             "lower max_points",
         )
-        if not self._signed:
-            chunk = min(self.chunk_size, n_sites)
-            check_memory(
-                8.0 * 4.0 * chunk * p,
-                f"the GP posterior in chunks of chunk_size={self.chunk_size} sites "
-                f"against {p} observations",
-                "lower chunk_size",
-            )
+        self._pipeline.check_chunk_memory(self, n_sites, p)
         if self.covariance == "block":
             size = self._per_axis(self.block_size, "block_size", len(shape), 1)
             m = float(np.prod([min(b, n) for b, n in zip(size, shape)]))
             n_blocks = float(np.prod([-(-n // min(b, n)) for b, n in zip(size, shape)]))
-            workers = _n_workers(self.n_jobs, -(-n_blocks // 16))
-            batch = min(16.0, n_blocks)
+            workers = n_workers(self.n_jobs, -(-n_blocks // BLOCK_BATCH))
+            batch = min(float(BLOCK_BATCH), n_blocks)
             check_memory(
                 8.0 * m * m * (8.0 * n_scans * batch * workers + 2.0 * n_blocks),
                 f"the block covariances of {m:.3g} sites per block "
@@ -929,378 +800,40 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     def _prior_mean(self):
         if self.prior_mean is not None:
             return float(self.prior_mean)
-        return 0.0 if self.field == "signed" else 1.0
+        return self._pipeline.prior_mean
 
     def _log_bounds(self, n_dims):
-        defaults = _DEFAULT_BOUNDS[self.field]
-
-        def get(name):
-            value = getattr(self, name)
-            return self._bounds(defaults[name] if value is None else value, name)
-
+        defaults = self._pipeline.default_bounds
+        names = ["signal_std_bounds", "time_scale_bounds"]
+        names += ["length_scale_bounds"] * n_dims + ["noise_std_bounds"]
+        params = self.get_params(deep=False)
         return np.vstack(
-            [get("signal_std_bounds"), get("time_scale_bounds")]
-            + [get("length_scale_bounds")] * n_dims
-            + [get("noise_std_bounds")]
-        )
-
-    def _select_scans(self, X, y):
-        space, time = X[:, :-1], X[:, -1]
-        scan_times, scan_of_row = _assign_scans(time, self.n_time_bins)
-        if self.last_k_scans is not None and len(scan_times) > self.last_k_scans:
-            first = len(scan_times) - self.last_k_scans
-            keep = scan_of_row >= first
-            space, time, y = space[keep], time[keep], y[keep]
-            scan_of_row = scan_of_row[keep] - first
-            scan_times = scan_times[first:]
-        return space, time, y, scan_times, scan_of_row
-
-    def _set_box(self, space, scan_times):
-        """Padded bounding box (scaled coordinates live in [0, 1]) and time unit."""
-        lo, hi = space.min(axis=0), space.max(axis=0)
-        extent = np.where(hi - lo > 0, hi - lo, 1.0)
-        with np.errstate(over="ignore"):
-            padded = extent * (1.0 + 2.0 * self.padding)
-        if not np.all(padded <= _MAX_EXTENT):
-            raise ValueError(
-                f"padding={self.padding!r} makes the grid's box span "
-                f"{float(np.max(padded)):.3g}, beyond {_MAX_EXTENT:g} (squared "
-                "distances overflow); use a padding of a fraction of the extent "
-                "(the default is 0.1)."
-            )
-        if self.offset is not None and self.offset > np.max(padded):
-            raise ValueError(
-                f"offset={self.offset!r} exceeds the grid's box (largest side "
-                f"{float(np.max(padded)):.3g}): the pseudo-observations would lie "
-                "outside it; the offset is a distance in the units of X, a few "
-                "point spacings."
-            )
-        self._lo = lo - self.padding * extent
-        self._extent = padded
-        self._t0 = scan_times[0]
-        # time unit of the scaled GP: the median gap between scans
-        gaps = np.diff(scan_times)
-        span = float(np.median(gaps)) if len(gaps) else 1.0
-        self._span = span if span > 0 else 1.0
-
-    def _observations(self, space, time, y, scan_of_row, rng):
-        """Scaled positions, times, values and scan of the GP observations.
-
-        ``field="signed"``: per scan, at most ``max_points`` on-surface rows
-        (value 0) with their two pseudo-observations ``+-offset`` along the
-        outward normals (eq. (4.7)), plus the rows with given non-zero values.
-        """
-        n_scans = int(scan_of_row.max()) + 1
-        counts = np.bincount(scan_of_row, minlength=n_scans)
-        self._n_points = int(np.median(counts))
-        self._scan_points, self._scan_normals = [], []
-        if not self._signed:
-            for k in range(n_scans):
-                on = (scan_of_row == k) & (y == 0)
-                self._scan_points.append(
-                    space[on] if on.any() else space[scan_of_row == k]
-                )
-            self.offset_ = None
-            u = (space - self._lo) / self._extent
-            return u, (time - self._t0) / self._span, y, scan_of_row
-        offsets = [
-            median_spacing(space[(scan_of_row == k) & (y == 0)]) for k in range(n_scans)
-        ]
-        positive = [o for o in offsets if o > 0]
-        if self.offset is not None:
-            self.offset_ = float(self.offset)
-        else:
-            base = float(np.median(positive)) if positive else 0.0
-            self.offset_ = (
-                2.0 * base if base > 0 else 0.05 * float(np.max(self._extent))
-            )
-        xs, ts, ys, ks = [], [], [], []
-        scan_times = self.scan_times_
-        for k in range(n_scans):
-            rows = scan_of_row == k
-            on = np.flatnonzero(rows & (y == 0))
-            off = np.flatnonzero(rows & (y != 0))
-            sub = on
-            if len(on) > self.max_points:
-                sub = np.sort(rng.choice(on, self.max_points, replace=False))
-            self._scan_points.append(space[sub] if len(sub) else space[rows])
-            # normals from every on-surface point of the scan, then the subsample
-            pts, vals, src, normals = signed_observations(space[on], self.offset_)
-            self._scan_normals.append(
-                None if normals is None else normals[np.searchsorted(on, sub)]
-            )
-            if len(sub) < len(on):
-                keep = np.zeros(len(on), dtype=bool)
-                keep[np.searchsorted(on, sub)] = True
-                pts, vals = pts[keep[src]], vals[keep[src]]
-            pts = np.vstack([pts, space[off]])
-            vals = np.concatenate([vals, y[off]])
-            xs.append((pts - self._lo) / self._extent)
-            ts.append(np.full(len(vals), (scan_times[k] - self._t0) / self._span))
-            ys.append(vals)
-            ks.append(np.full(len(vals), k))
-        return np.vstack(xs), np.concatenate(ts), np.concatenate(ys), np.concatenate(ks)
-
-    def _fit_theta(self, obs, log_bounds, n_dims, rng):
-        u, tau, y, _ = obs
-        n_sub = min(len(y), self.n_subsample)
-        check_memory(
-            8.0 * 10.0 * n_sub * n_sub,
-            f"the likelihood of n_subsample={n_sub} observations",
-            "lower n_subsample",
-        )
-        sub = rng.choice(len(y), n_sub, replace=False)
-        theta0 = self._initial_theta(log_bounds, n_dims, y[sub])
-        if self.optimizer is None:
-            theta = theta0
-        else:
-            # a second start in the middle of the bounds: the likelihood has a
-            # plateau where the scans decorrelate (sigma_t below the gaps) and
-            # an all-noise optimum (tiny length scales); the data-scaled start
-            # avoids both, the second guards it (the higher optimum is kept)
-            extra = []
-            if not self.hyperparameters:
-                extra.append(self._initial_theta(log_bounds, n_dims, None))
-            theta, _ = fit_hyperparameters(
-                u[sub],
-                tau[sub],
-                y[sub],
-                self._prior,
-                theta0,
-                log_bounds,
-                self.n_restarts_optimizer,
-                rng,
-                extra_starts=extra,
-            )
-            _warn_at_bounds(theta, log_bounds, n_dims)
-        self.log_marginal_likelihood_value_ = float(
-            log_marginal_likelihood(theta, u[sub], tau[sub], y[sub], self._prior)
-        )
-        sf, st, ls, sn = unpack(theta, n_dims)
-        self._theta = theta
-        # the seed's order (sigma_f, sigma_t, sigma_1..sigma_d, sigma_eps)
-        self.hyperparameters_ = np.r_[
-            float(sf), float(st * self._span), ls * self._extent, float(sn)
-        ]
-        return theta
-
-    def _grid(self, n_dims, length_scales):
-        """Grid shape: ``grid_shape``, or spacing half the shortest length scale."""
-        if self.grid_shape is not None:
-            shape = self._per_axis(self.grid_shape, "grid_shape", n_dims, 2)
-        else:
-            h = 0.5 * float(np.min(length_scales * self._extent))
-            h = max(h, float(np.prod(self._extent) / _AUTO_SITES) ** (1.0 / n_dims))
-            shape = tuple(int(max(4, np.ceil(e / h) + 1)) for e in self._extent)
-        self._shape = shape
-        self._axes_unit = [np.linspace(0.0, 1.0, n) for n in shape]
-        self.grid_ = tuple(
-            self._lo[r] + self._axes_unit[r] * self._extent[r] for r in range(n_dims)
-        )
-        return shape
-
-    def _scan_moments(self, fields, taus):
-        """Field means and variances on the grid at every scan, shape (T, n_sites)."""
-        if not self._signed:
-            return fields.grid_moments(self._axes_unit, taus, self.chunk_size)
-        means = np.array([f.grid_mean(self._axes_unit) for f in fields.fields])
-        # the variance varies on the length scales: computed on a grid twice
-        # as coarse per axis (where that has >= 4 sites) and interpolated
-        coarse = [
-            np.linspace(0.0, 1.0, (n + 1) // 2) if n >= 8 else ax
-            for n, ax in zip(self._shape, self._axes_unit)
-        ]
-        mesh = np.meshgrid(*coarse, indexing="ij")
-        sites_c = np.column_stack([g.ravel() for g in mesh])
-        shape_c = tuple(len(a) for a in coarse)
-        sites = self._sites_unit()
-        variances = np.array(
             [
-                multilinear(f.local_variance(sites_c).reshape(shape_c), sites)
-                for f in fields.fields
+                self._bounds(defaults[n] if params[n] is None else params[n], n)
+                for n in names
             ]
         )
-        return means, variances
 
-    def _em_diag(self, gp_means, gp_vars, scan_times, sf, em_options):
-        n_sites = gp_means.shape[1]
-        if len(scan_times) >= 2:
-            res = em_diagonal(
-                gp_means,
-                gp_vars,
-                scan_times,
-                initial_mean=self._prior,
-                initial_var=self.initial_var_factor * sf**2,
-                verbose=max(self.verbose - 1, 0),
-                **em_options,
-            )
-            s = res.smoother
-            return (
-                res.growth_rate,
-                res.process_var,
-                s.smoothed_means,
-                s.smoothed_vars,
-                s.pairwise_covs,
-                res.log_likelihood,
-                res.n_iter,
-            )
-        qvar = np.full(n_sites, sf**2)
-        s = kalman_smooth_diagonal(
-            gp_means, gp_vars, scan_times, 0.0, qvar, self._prior, sf**2
-        )
-        return (
-            np.zeros(n_sites),
-            qvar,
-            s.smoothed_means,
-            s.smoothed_vars,
-            s.pairwise_covs,
-            [float(s.log_likelihood.sum())],
-            0,
-        )
+    # kept for tests/common/test_faults_aaa.py, which reads them
+    @property
+    def _shape(self):
+        return self._grid.shape
 
-    def _growth(self, y, r, times, growth, qvar, sm, sv, pair, sf):
-        """``A`` for the forecasts: EM's, shrunk by its posterior, or 0."""
-        zero = np.zeros_like(growth)
-        if self.growth == "em" or len(times) < 2:
-            return growth, zero, sm, sv, pair
-        if self.growth == "shrunk":
-            a, b = drift_statistics(y, r, times, qvar)
-            growth, gvar, _ = shrunk_growth_rate(a, b, self._shape)
-        else:  # "none"
-            growth, gvar = zero, zero
-        if self.covariance == "diag":
-            s = kalman_smooth_diagonal(
-                y, r, times, growth, qvar, self._prior, self.initial_var_factor * sf**2
-            )
-            sm, sv, pair = s.smoothed_means, s.smoothed_vars, s.pairwise_covs
-        return growth, gvar, sm, sv, pair
+    @property
+    def _sm(self):
+        return self._state.means
 
-    def _initial_theta(self, log_bounds, n_dims, y=None):
-        """Starting log hyperparameters (clipped to the bounds when optimising).
-
-        With ``y`` (the likelihood subsample) the defaults are scaled to the
-        data: ``sigma_f`` the standard deviation of ``y`` about the prior mean,
-        ``sigma_eps`` a tenth of it, ``sigma_t`` ten median scan gaps and the
-        length scales a tenth of the padded extent. Without ``y`` (or when
-        ``y`` is constant, as the unsigned field's zero-value observations
-        are): ``sigma_f = 1``, ``sigma_eps = 0.05`` and the middle of the
-        bounds.
-        """
-        init = dict(self.hyperparameters or {})
-        unknown = set(init) - {"signal_std", "time_scale", "length_scales", "noise_std"}
-        if unknown:
-            raise ValueError(f"unknown keys in hyperparameters: {sorted(unknown)}.")
-        for key, value in init.items():
-            arr = np.asarray(value, dtype=float) if _is_numeric(value) else None
-            if arr is None or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
-                raise ValueError(
-                    f"hyperparameters[{key!r}] must be positive and finite; "
-                    f"got {value!r}."
-                )
-            if key == "length_scales":
-                if arr.ndim > 1 or arr.size not in (1, n_dims):
-                    raise ValueError(
-                        "hyperparameters['length_scales'] must be a float or hold "
-                        f"one value per spatial axis ({n_dims}); got {value!r}."
-                    )
-            elif arr.ndim != 0:
-                raise ValueError(
-                    f"hyperparameters[{key!r}] must be a float; got {value!r}."
-                )
-        mid = log_bounds.mean(axis=1)
-        theta = np.array(
-            [np.log(1.0), mid[1]] + list(mid[2 : 2 + n_dims]) + [np.log(0.05)]
-        )
-        spread = 0.0 if y is None else _robust_std(np.asarray(y) - self._prior)
-        if spread > 0:
-            theta = np.array(
-                [np.log(spread), np.log(10.0)]
-                + [np.log(0.1)] * n_dims
-                + [np.log(0.1 * spread)]
-            )
-        if "signal_std" in init:
-            theta[0] = np.log(init["signal_std"])
-        if "time_scale" in init:
-            theta[1] = np.log(init["time_scale"] / self._span)
-        if "length_scales" in init:
-            ls = np.broadcast_to(np.asarray(init["length_scales"], float), (n_dims,))
-            theta[2 : 2 + n_dims] = np.log(ls / self._extent)
-        if "noise_std" in init:
-            theta[-1] = np.log(init["noise_std"])
-        lo, hi = np.log(_HYPER_RANGE)
-        given = {"signal_std": [0], "time_scale": [1], "noise_std": [len(theta) - 1]}
-        given["length_scales"] = list(range(2, 2 + n_dims))
-        for key in init:
-            if not np.all((theta[given[key]] >= lo) & (theta[given[key]] <= hi)):
-                raise ValueError(
-                    f"hyperparameters[{key!r}] = {init[key]!r} is out of range: "
-                    "its square (for time_scale and length_scales, relative to the "
-                    "scan gaps and the padded extent) must be representable, within "
-                    f"[{_HYPER_RANGE[0]:g}, {_HYPER_RANGE[1]:g}]."
-                )
-        if not np.all(np.isfinite(theta)):
-            raise ValueError("hyperparameters must be positive and finite.")
-        if self.optimizer is not None:
-            theta = np.clip(theta, log_bounds[:, 0], log_bounds[:, 1])
-        return theta
-
-    def _fit_blocks(self, gp, taus, scan_times, em_options, n_sites):
-        shape = self._shape
-        size = self._per_axis(self.block_size, "block_size", len(shape), 1)
-        blocks = _blocks(shape, size)
-        by_size = {}
-        for b in blocks:
-            by_size.setdefault(len(b), []).append(b)
-        batches = []
-        for group in by_size.values():
-            for start in range(0, len(group), 16):
-                batches.append(group[start : start + 16])
-        self._log(f"{len(blocks)} blocks in {len(batches)} batches")
-        results = Parallel(n_jobs=_n_workers(self.n_jobs, len(batches)))(
-            delayed(_fit_block_batch)(
-                gp,
-                self._axes_unit,
-                batch,
-                taus,
-                scan_times,
-                self._prior,
-                self.initial_var_factor,
-                em_options,
-            )
-            for batch in batches
-        )
-        n_scans = len(scan_times)
-        gp_means, gp_vars = np.empty((n_scans, n_sites)), np.empty((n_scans, n_sites))
-        sm, sv, pair = (np.empty((n_scans, n_sites)) for _ in range(3))
-        growth, qvar = np.empty(n_sites), np.empty(n_sites)
-        block_index, block_cov = [], []
-        n_hist = max(len(r["history"]) for r in results)
-        history = np.zeros(n_hist)
-        for batch, r in zip(batches, results):
-            h = np.asarray(r["history"], dtype=float)
-            history += np.concatenate([h, np.full(n_hist - len(h), h[-1])])
-            for k, idx in enumerate(batch):
-                gp_means[:, idx], gp_vars[:, idx] = r["gp_means"][k], r["gp_vars"][k]
-                sm[:, idx], sv[:, idx] = r["smoothed_means"][k], r["smoothed_vars"][k]
-                pair[:, idx] = r["pairwise"][k]
-                growth[idx] = r["growth"][k]
-                qvar[idx] = np.diag(r["process_cov"][k])
-                block_index.append(idx)
-                block_cov.append((r["last_cov"][k], r["process_cov"][k]))
-        self._block_index, self._block_cov = block_index, block_cov
-        return gp_means, gp_vars, growth, qvar, sm, sv, pair, history, n_hist - 1
+    @property
+    def _scan_points(self):
+        return self._surfaces.points
 
     # ------------------------------------------------------------------ #
     # field at arbitrary times                                             #
     # ------------------------------------------------------------------ #
 
     def _sites(self):
-        mesh = np.meshgrid(*self.grid_, indexing="ij")
-        return np.column_stack([g.ravel() for g in mesh])
-
-    def _sites_unit(self):
-        mesh = np.meshgrid(*self._axes_unit, indexing="ij")
-        return np.column_stack([g.ravel() for g in mesh])
+        """The grid's sites in data units, shape (n_sites, d)."""
+        return grid_sites(self.grid_)
 
     def _spacing(self):
         return np.array([ax[1] - ax[0] for ax in self.grid_])
@@ -1318,25 +851,27 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         if np.any(after):  # (4.10)
             d = t[after] - times[-1]
             s = sites[after]
-            mean[after] = self._sm[-1, s] + d * a[after]
+            mean[after] = self._state.means[-1, s] + d * a[after]
             # (4.10), plus the posterior variance of the (shrunk) growth rate
             qa = q[after] + self.growth_rate_var_.ravel()[s]
-            var[after] = self._sv[-1, s] + d**2 * qa
+            var[after] = self._state.variances[-1, s] + d**2 * qa
         if np.any(before):
             d = times[0] - t[before]
             s = sites[before]
-            mean[before] = self._sm[0, s] - d * a[before]
+            mean[before] = self._state.means[0, s] - d * a[before]
             qb = q[before] + self.growth_rate_var_.ravel()[s]
-            var[before] = self._sv[0, s] + d**2 * qb
+            var[before] = self._state.variances[0, s] + d**2 * qb
         if np.any(inside):
             s, ti = sites[inside], t[inside]
             k = np.clip(np.searchsorted(times, ti, side="right") - 1, 0, len(times) - 2)
             w = (ti - times[k]) / (times[k + 1] - times[k])
-            mean[inside] = (1 - w) * self._sm[k, s] + w * self._sm[k + 1, s]
+            mean[inside] = (1 - w) * self._state.means[k, s] + w * self._state.means[
+                k + 1, s
+            ]
             var[inside] = (
-                (1 - w) ** 2 * self._sv[k, s]
-                + w**2 * self._sv[k + 1, s]
-                + 2 * w * (1 - w) * self._pair[k + 1, s]
+                (1 - w) ** 2 * self._state.variances[k, s]
+                + w**2 * self._state.variances[k + 1, s]
+                + 2 * w * (1 - w) * self._state.pairwise[k + 1, s]
             )
         return mean, np.maximum(var, 0.0)
 
@@ -1353,54 +888,81 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
                 "representable in float64."
             )
 
-    def predict_field(self, t):
-        """Mean and variance of the field on the grid at time ``t`` ((4.10) after the last scan).
+    def _field_moments(self, t):
+        """Mean and variance grids of the growth model's field at time ``t``."""
+        t = self._check_time(t)
+        sites = np.arange(int(np.prod(self._grid.shape)))
+        with np.errstate(over="ignore", invalid="ignore"):
+            mean, var = self._moments(sites, t)
+        self._check_moments(mean, var, f"t={t!r}")
+        return mean.reshape(self._grid.shape), var.reshape(self._grid.shape)
+
+    def predict_field(self, t, return_std=False):
+        """Mean (and standard deviation) of the field on the grid at time ``t``.
+
+        Between scans the smoothed states are interpolated; after the last
+        scan (4.10) extrapolates them, so the standard deviation grows with
+        the horizon.
 
         Parameters
         ----------
         t : float
             Time (in the units of the last column of ``X``).
+        return_std : bool, default=False
+            Also return the predictive standard deviation (field units).
 
         Returns
         -------
-        mean, var : ndarray of shape grid_shape
+        mean : ndarray of shape grid_shape
+        std : ndarray of shape grid_shape
+            Only when ``return_std`` is True.
         """
         check_is_fitted(self)
-        t = self._check_time(t)
-        sites = np.arange(int(np.prod(self._shape)))
-        with np.errstate(over="ignore", invalid="ignore"):
-            mean, var = self._moments(sites, t)
-        self._check_moments(mean, var, f"t={t!r}")
-        return mean.reshape(self._shape), var.reshape(self._shape)
+        mean, var = self._field_moments(t)
+        if return_std:
+            return mean, np.sqrt(var)
+        return mean
 
-    def predict_gp_field(self, t):
+    def predict_gp_field(self, t, return_std=False):
         """The spatio-temporal GP alone (no dynamics) on the grid at time ``t``.
 
-        The baseline the seed argues against (section 4.2.5): its variance is
-        bounded by the prior and its mean relaxes to the prior mean.
+        The baseline the growth model is compared with ([1]_ section 4.2.5):
+        its standard deviation is bounded by the prior's and its mean relaxes
+        to the prior mean away from the scans.
+
+        Parameters
+        ----------
+        t : float
+            Time (in the units of the last column of ``X``).
+        return_std : bool, default=False
+            Also return the GP's posterior standard deviation (field units);
+            the mean alone costs less.
 
         Returns
         -------
-        mean, var : ndarray of shape grid_shape
+        mean : ndarray of shape grid_shape
+        std : ndarray of shape grid_shape
+            Only when ``return_std`` is True.
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications",
+           doctoral dissertation.
         """
         check_is_fitted(self)
         t = self._check_time(t)
-        tau = np.array([(t - self._t0) / self._span])
+        tau = (t - self._box.t0) / self._box.span
         chunk = self._options["chunk_size"]
+        axes, shape = self._grid.axes_unit, self._grid.shape
+        if not return_std:
+            return self._joint_gp().grid_mean(axes, tau, chunk).reshape(shape)
         check_memory(
-            8.0 * 4.0 * min(chunk, self.scan_fields_[0].size) * len(self._gp.alpha),
+            8.0 * 4.0 * min(chunk, self.scan_fields_[0].size) * len(self._joint.y),
             f"the GP posterior in chunks of chunk_size={chunk} sites",
             "fit with a lower chunk_size",
         )
-        mean, var = self._gp.grid_moments(self._axes_unit, tau, chunk)
-        return mean.reshape(self._shape), var.reshape(self._shape)
-
-    def _gp_grid_mean(self, t):
-        """Mean of :meth:`predict_gp_field` alone (no grid variance)."""
-        check_is_fitted(self)
-        tau = (self._check_time(t) - self._t0) / self._span
-        chunk = self._options["chunk_size"]
-        return self._gp.grid_mean(self._axes_unit, tau, chunk).reshape(self._shape)
+        mean, var = self._joint_gp().grid_moments(axes, np.array([tau]), chunk)
+        return mean.reshape(self._grid.shape), np.sqrt(var).reshape(self._grid.shape)
 
     def predict(self, X, return_std=False):
         """Field mean at rows ``(x_1..x_d, t)`` (multilinear on the grid).
@@ -1422,25 +984,17 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         X = validate_data(self, X, reset=False, dtype=np.float64)
         space, t = X[:, :-1], X[:, -1]
         with np.errstate(over="ignore", invalid="ignore"):
-            u = np.clip((space - self._lo) / self._extent, 0.0, 1.0)
+            u = np.clip((space - self._box.lo) / self._box.extent, 0.0, 1.0)
             mean, var = self._grid_interp(u, t)
         self._check_moments(mean, var, "a time in X (its last column)")
-        if self._signed:
-            # the continuous GP mean of the nearest scan plus the grid
-            # correction of the growth model (sub-voxel detail of that scan)
-            ref = self._ref_scan(t)
-            for k in np.unique(ref):
-                rows = ref == k
-                base = self._scan_gp[k].mean(u[rows])
-                grid_base = multilinear(self.scan_fields_[k], u[rows])
-                mean[rows] += base - grid_base
+        mean = self._pipeline.predict_mean(self, mean, u, t)
         if return_std:
             return mean, np.sqrt(var)
         return mean
 
     def _grid_interp(self, u, t):
         """Multilinear interpolation of the field moments at rows ``u`` and times ``t``."""
-        shape = np.array(self._shape)
+        shape = np.array(self._grid.shape)
         g = u * (shape - 1)
         i0 = np.minimum(np.floor(g).astype(np.int64), shape - 2)
         w = g - i0
@@ -1449,7 +1003,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         for corner in itertools.product((0, 1), repeat=len(shape)):
             c = np.array(corner)
             weight = np.prod(np.where(c == 1, w, 1.0 - w), axis=1)
-            flat = np.ravel_multi_index((i0 + c).T, self._shape)
+            flat = np.ravel_multi_index((i0 + c).T, self._grid.shape)
             m, v = self._moments(flat, t)
             mean += weight * m
             var += weight * v
@@ -1464,79 +1018,24 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
     # surfaces                                                             #
     # ------------------------------------------------------------------ #
 
-    def _test_threshold(self, field_flat):
-        if self._options["test_threshold"] == "train":
-            return self.threshold_
-        cands = candidate_thresholds(
-            field_flat, self._prior, self._options["n_thresholds"]
-        )
-        lam, _ = matching_threshold(self._sm[-1], self.threshold_, field_flat, cands)
-        return lam
+    def _check_grid_field(self, field):
+        """``field`` as a finite float array of the grid's shape."""
+        field = np.asarray(field, dtype=float)
+        if field.shape != self._grid.shape:
+            raise ValueError(
+                f"field must have the grid's shape {self._grid.shape}; got {field.shape}."
+            )
+        if not np.all(np.isfinite(field)):
+            raise ValueError("field contains NaN or infinity.")
+        return field
 
-    def _extract(self, field_flat, threshold, postprocess):
-        lam = self._test_threshold(field_flat) if threshold is None else threshold
-        sel = boundary_mask(field_flat <= lam, self._shape)
-        pts = self._sites()[sel]
-        if postprocess and pts.shape[1] == 3 and len(pts):
-            slice_axis = self._options["slice_axis"]
-            axis = int(np.argmax(self._extent)) if slice_axis is None else slice_axis
-            if axis > 2:
-                raise ValueError(f"slice_axis must be 0, 1 or 2; got {axis}.")
-            pts = postprocess_slices(pts, axis, self._spacing(), self._seed)
-        return pts
-
-    def _level_set(self, grid_field, t, n_points, level, *, base=True):
-        """Sub-voxel zero level set of ``grid_field - level`` (signed field).
-
-        With ``base`` the field is the continuous GP mean of the scan nearest
-        to ``t`` plus the multilinear grid correction ``grid_field - y_k``;
-        otherwise ``grid_field`` interpolated alone. Only points within reach
-        of that scan's points are kept (``4 * offset_`` plus the largest
-        displacement ``|A| * |t - t_k|``): far from the data the field relaxes
-        to its prior and its sign carries no information.
-        """
-        k = int(self._ref_scan(t)[0]) if t is not None else len(self.scan_times_) - 1
-        t_ref = self.scan_times_[k] if t is None else t
-        corr = grid_field - (self.scan_fields_[k] if base else 0.0)
-        scan_gp = self._scan_gp[k]
-
-        def value_fn(u):
-            c, gc = multilinear(corr, u, return_grad=True)
-            if not base:
-                return c - level, gc
-            m, g = scan_gp.mean(u, return_grad=True)
-            return m + c - level, g + gc
-
-        tree = cKDTree(self._scan_points[k])
-        # the largest field speed near the wall (within 2 offsets of the scan)
-        near = tree.query(self._sites(), k=1)[0] <= 2.0 * self.offset_
-        rate = np.abs(self.growth_rate_.ravel())
-        speed = float(np.percentile(rate[near] if near.any() else rate, 99.0))
-        reach = 1.5 * self.offset_ + speed * abs(t_ref - self.scan_times_[k])
-        normals = self._scan_normals[k]
-
-        def valid(pts, grad):
-            # near the scan, and the field rising outwards (not a spurious
-            # crossing where the field rings back beyond the data)
-            dist, j = tree.query(pts + self._lo, k=1)
-            ok = dist <= reach
-            if normals is not None:
-                ok &= np.einsum("ij,ij->i", grad, normals[j]) > 0
-            return ok
-
-        pts, grad = extract_level_set(
-            grid_field - level,
-            value_fn,
-            n_points,
-            scale=self._extent,
-            valid=valid,
-            rng=np.random.default_rng(self._seed),
-        )
-        return pts + self._lo, grad
+    def _surface_level(self, field):
+        """Level of the surface in a grid field: ``threshold_`` or the test rule."""
+        return self._pipeline.surface_level(self, field)
 
     def _check_n_points(self, n_points):
         if n_points is None:
-            return self._n_points
+            return self._surfaces.n_points
         if (
             isinstance(n_points, (bool, np.bool_))
             or not isinstance(n_points, Integral)
@@ -1544,27 +1043,6 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         ):
             raise ValueError(f"n_points must be a positive int; got {n_points!r}.")
         return int(n_points)
-
-    def _clip_axial(self, points, t):
-        """Clamp points to the axial extent of the scan nearest to ``t`` (signed field).
-
-        Along the long axis (``slice_axis``, or the axis of largest extent) a
-        scan covers ``[min, max]`` of its points: a vessel segment's ends are
-        where the field of view cuts it, and beyond them the level set is the
-        field relaxing to its prior (a dome over each cap). Points beyond are
-        moved onto the end planes.
-        """
-        if len(points) == 0 or points.shape[1] < 2:
-            return points
-        slice_axis = self._options["slice_axis"]
-        axis = int(np.argmax(self._extent)) if slice_axis is None else slice_axis
-        if axis >= points.shape[1]:
-            raise ValueError(f"slice_axis must be < {points.shape[1]}; got {axis}.")
-        k = len(self.scan_times_) - 1 if t is None else int(self._ref_scan(t)[0])
-        s = self._scan_points[k][:, axis]
-        out = points.copy()
-        out[:, axis] = np.clip(out[:, axis], s.min(), s.max())
-        return out
 
     def predict_point_cloud(
         self,
@@ -1576,7 +1054,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         field=None,
         clip=True,
     ):
-        """Predicted surface points at time ``t`` (seed section 4.3, Appendix B).
+        """Predicted surface points at time ``t`` ([1]_ section 4.3, Appendix B).
 
         ``field="signed"``: ``n_points`` points on the zero level set of the
         predicted field, found to sub-voxel precision by Newton projection
@@ -1612,6 +1090,11 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         Returns
         -------
         points : ndarray of shape (n_points, n_features - 1)
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications",
+           doctoral dissertation.
         """
         check_is_fitted(self)
         threshold = _check_real(threshold, "threshold", allow_none=True)
@@ -1620,22 +1103,22 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             if t is None:
                 raise TypeError("give a time t or a field.")
             t = self._check_time(t)
-            field, _ = self.predict_field(t)
-        field = np.asarray(field, dtype=float)
-        if field.shape != self._shape:
-            raise ValueError(
-                f"field must have the grid's shape {self._shape}; got {field.shape}."
-            )
-        if not np.all(np.isfinite(field)):
-            raise ValueError("field contains NaN or infinity.")
-        if self._signed:
-            n_points = self._check_n_points(n_points)
-            level = 0.0 if threshold is None else threshold
-            pts = self._level_set(field, t, n_points, level, base=not given)[0]
-            return self._clip_axial(pts, t) if clip else pts
-        return self._extract(field.ravel(), threshold, postprocess)
+            field = self._field_moments(t)[0]
+        field = self._check_grid_field(field)
+        return self._pipeline.point_cloud(
+            self,
+            field,
+            t,
+            n_points=n_points,
+            threshold=threshold,
+            postprocess=postprocess,
+            clip=clip,
+            base=not given,
+        )
 
-    def predict_mesh(self, t, *, level=None, refine=1, largest_component=False):
+    def predict_mesh(
+        self, t=None, *, field=None, level=None, refine=1, largest_component=False
+    ):
         """Surface mesh at time ``t`` by marching cubes on the predicted mean field.
 
         The field is padded by one grid cell of "outside" values before
@@ -1645,11 +1128,15 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
 
         Parameters
         ----------
-        t : float
-            Time.
+        t : float or None, default=None
+            Time; None only with ``field`` given.
+        field : ndarray of shape grid_shape or None, default=None
+            March on this grid field instead of the predicted one (e.g.
+            :meth:`predict_gp_field`'s mean or one of :meth:`sample_fields`);
+            ``refine`` must then be 1.
         level : float or None, default=None
             Iso-level; None uses 0 (signed field) or the ``test_threshold``
-            rule (unsigned, Appendix B).
+            rule applied to the field (unsigned, Appendix B of [1]_).
         refine : int, default=1
             Signed field: march on a grid ``refine`` times finer per axis,
             where the field is the continuous one of :meth:`predict` (the
@@ -1665,6 +1152,11 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         -------
         mesh : trimesh.Trimesh
             In data units (vertices are shifted by the grid origin).
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications",
+           doctoral dissertation.
         """
         from importlib.util import find_spec
 
@@ -1674,33 +1166,29 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
                 "pip install 'sklearn_predmodels[aaa]'."
             )
         check_is_fitted(self)
-        if len(self._shape) != 3:
+        if len(self._grid.shape) != 3:
             raise ValueError("predict_mesh needs 3 spatial axes (X with 4 columns).")
         if isinstance(refine, bool) or not isinstance(refine, Integral) or refine < 1:
             raise ValueError(f"refine must be an int >= 1; got {refine!r}.")
         level = _check_real(level, "level", allow_none=True)
-        if self._signed and refine > 1:
-            n_fine = float(np.prod([refine * (n - 1) + 1.0 for n in self._shape]))
-            check_memory(
-                8.0 * 8.0 * n_fine,
-                f"the field on a grid refine={refine} times finer ({n_fine:.3g} sites)",
-                "lower refine",
-            )
-        t = self._check_time(t)
-        mean, _ = self.predict_field(t)
-        if level is None:
-            lam = (
-                self.threshold_ if self._signed else self._test_threshold(mean.ravel())
-            )
+        if field is not None and refine != 1:
+            raise ValueError("refine must be 1 when a field is given.")
+        self._pipeline.check_refine(self, refine)
+        if field is None:
+            if t is None:
+                raise TypeError("give a time t or a field.")
+            t = self._check_time(t)
+            mean = self._field_moments(t)[0]
         else:
-            lam = level
+            mean = self._check_grid_field(field)
+        lam = self._surface_level(mean) if level is None else level
         if not mean.min() < lam < mean.max():
             raise ValueError(
                 f"level {lam} is outside the field's range [{mean.min()}, {mean.max()}]."
             )
-        spacing = self._spacing()
-        if self._signed and refine > 1:
-            mean, spacing = self._fine_field(mean, t, int(refine)), spacing / refine
+        mean, spacing = self._pipeline.mesh_field(
+            self, mean, t, refine, self._spacing()
+        )
         return self._mesh(mean, lam, spacing, largest_component)
 
     def _mesh(self, field, level, spacing=None, largest_component=False):
@@ -1715,28 +1203,12 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         outside = max(float(field.max()), level) + 1.0
         padded = np.pad(field, 1, constant_values=outside)
         verts, faces, _, _ = marching_cubes(padded, level=level, spacing=spacing)
-        mesh = trimesh.Trimesh(verts - spacing + self._lo, faces)
+        mesh = trimesh.Trimesh(verts - spacing + self._box.lo, faces)
         if largest_component:
             parts = mesh.split(only_watertight=False)
             if len(parts) > 1:
                 mesh = max(parts, key=lambda m: len(m.faces))
         return mesh
-
-    def _fine_field(self, grid_field, t, refine):
-        """The continuous field of :meth:`predict` on a grid ``refine`` times finer."""
-        k = int(self._ref_scan(t)[0])
-        axes = [np.linspace(0.0, 1.0, refine * (n - 1) + 1) for n in self._shape]
-        shape = tuple(len(a) for a in axes)
-        base = self._scan_gp[k].grid_mean(axes).reshape(shape)
-        corr = grid_field - self.scan_fields_[k]
-        # multilinear interpolation of the coarse correction: one linear
-        # interpolation matrix (fine x coarse sites) per axis
-        for r, ax in enumerate(axes):
-            w = np.column_stack(
-                [np.interp(ax, self._axes_unit[r], e) for e in np.eye(self._shape[r])]
-            )
-            corr = np.moveaxis(np.tensordot(w, corr, axes=([1], [r])), 0, r)
-        return base + corr
 
     def sample_fields(self, t, n_samples=100, *, random_state=None):
         """Draw fields at time ``t`` from the predictive distribution (section 4.4.2).
@@ -1746,7 +1218,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         t : float
             Time.
         n_samples : int, default=100
-            Number of realisations (the seed uses 100); their memory is checked
+            Number of realisations ([1]_ uses 100); their memory is checked
             against the memory budget
             (:func:`sklearn_predmodels.utils.memory_budget`) first.
         random_state : int, RandomState instance or None, default=None
@@ -1755,6 +1227,11 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         Returns
         -------
         fields : ndarray of shape (n_samples, ``*grid_shape``)
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications",
+           doctoral dissertation.
         """
         check_is_fitted(self)
         t = self._check_time(t)
@@ -1773,21 +1250,20 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             "draw fewer n_samples at a time",
         )
         rng = check_random_state(random_state)
-        mean, var = self.predict_field(t)
-        if self._block_index is not None and t >= self.scan_times_[-1]:
+        mean, var = self._field_moments(t)
+        if self._blocks is not None and t >= self.scan_times_[-1]:
             d = t - self.scan_times_[-1]
             out = np.broadcast_to(mean.ravel(), (n_samples, mean.size)).copy()
-            for idx, (p_last, q) in zip(self._block_index, self._block_cov):
+            for idx, (p_last, q) in zip(self._blocks.index, self._blocks.cov):
                 cov = p_last + d**2 * q
                 w, v = np.linalg.eigh(0.5 * (cov + cov.T))
                 root = v * np.sqrt(np.clip(w, 0.0, None))
                 out[:, idx] += rng.standard_normal((n_samples, len(idx))) @ root.T
-            return out.reshape((n_samples,) + self._shape)
-        z = rng.standard_normal((n_samples,) + self._shape)
-        for r, ax in enumerate(self._axes_unit):
-            corr = np.exp(
-                -0.5 * (np.subtract.outer(ax, ax) / self._gp.length_scales[r]) ** 2
-            )
+            return out.reshape((n_samples,) + self._grid.shape)
+        z = rng.standard_normal((n_samples,) + self._grid.shape)
+        length_scales = unpack(self._theta, len(self._grid.shape))[2]
+        for r, ax in enumerate(self._grid.axes_unit):
+            corr = np.exp(-0.5 * (np.subtract.outer(ax, ax) / length_scales[r]) ** 2)
             w, v = np.linalg.eigh(corr)
             root = v * np.sqrt(np.clip(w, 0.0, None))
             root /= np.linalg.norm(root, axis=1, keepdims=True)
@@ -1822,17 +1298,7 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
         surfaces : list of ndarray of shape (n_points_i, n_features - 1)
         """
         fields = self.sample_fields(t, n_samples, random_state=random_state)
-        if not self._signed:
-            return [self._extract(f.ravel(), None, postprocess) for f in fields]
-        mean, _ = self.predict_field(t)
-        pts, grad = self._level_set(mean, t, self._check_n_points(n_points), 0.0)
-        u = (pts - self._lo) / self._extent
-        g2 = np.maximum(np.sum(grad**2, axis=1), 1e-300)
-        out = []
-        for f in fields:
-            delta = multilinear(f - mean, u)
-            out.append(pts - (delta / g2)[:, None] * grad)
-        return out
+        return self._pipeline.sample_surfaces(self, t, fields, n_points, postprocess)
 
     def surface_velocity(self, t, *, eps=1e-3):
         """Velocity of the moving surface ``dx/dt`` on the grid by (4.11).
@@ -1856,9 +1322,9 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             raise TypeError(f"eps must be a finite number >= 0; got {eps!r}.")
         if not (np.isfinite(eps) and eps >= 0):
             raise ValueError(f"eps must be a finite number >= 0; got {eps!r}.")
-        mean, _ = self.predict_field(t)
+        mean = self._field_moments(t)[0]
         grads = np.gradient(mean, *self._spacing())
-        if len(self._shape) == 1:
+        if len(self._grid.shape) == 1:
             grads = [grads]
         grad = np.stack(grads, axis=-1)
         norm2 = np.sum(grad**2, axis=-1)

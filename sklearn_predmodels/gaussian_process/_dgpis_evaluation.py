@@ -107,8 +107,8 @@ def point_cloud_max_diameter(points, axis=None, slab=3.0, min_points=12):
 
 
 #: options of :func:`~sklearn_predmodels.metrics.maximum_diameter_curve` for
-#: the forecast meshes: on the simulated aortas (1.5 mm marching cubes) the
-#: largest diameter agrees with the default options' to 0.02 mm, 15x faster
+#: the forecast meshes: a coarser centerline sampling than its defaults (see
+#: the DGPIS user guide for how closely the largest diameter agrees)
 MESH_DIAMETER_OPTIONS = {"spacing": 1.0, "max_edge": 3.0}
 
 
@@ -171,11 +171,11 @@ def evaluate_surface_forecast(
     * ``"st_gp"``: the spatio-temporal GP (4.6) alone extrapolated to ``t``
       (section 4.2.5), same extraction from its grid mean.
 
-    Each gets the Hausdorff distance (seed Appendix B eq. (6)), the mean
+    Each gets the Hausdorff distance ([1]_ Appendix B eq. (6)), the mean
     surface distance, the maximum diameter and its absolute error. With
     ``true_mesh`` and ``last_mesh`` the diameters are the largest of
     :func:`~sklearn_predmodels.metrics.maximum_diameter_curve` (inscribed
-    spheres along the centerline, seed section 5.1.1) on meshes: the given
+    spheres along the centerline, [1]_ section 5.1.1) on meshes: the given
     ones for the truth and the last scan, ``model.predict_mesh`` (largest
     part) for the model's fields. Without them,
     :func:`point_cloud_max_diameter` on the point clouds (slab circles; it
@@ -207,6 +207,11 @@ def evaluate_surface_forecast(
     scores : dict of str to dict
         ``scores[method][metric]``; ``scores["true_max_diameter"]`` and
         ``scores["diameter_method"]`` (``"mesh"`` or ``"points"``) too.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
 
     Examples
     --------
@@ -248,12 +253,7 @@ def evaluate_surface_forecast(
             if field is None:
                 mesh = model.predict_mesh(time, largest_component=True)
             else:
-                level = (
-                    model.threshold_
-                    if model._signed
-                    else model._test_threshold(field.ravel())
-                )
-                mesh = model._mesh(field, level, largest_component=True)
+                mesh = model.predict_mesh(field=field, largest_component=True)
         except ValueError:
             return np.nan
         return mesh_max_diameter(mesh)
@@ -277,7 +277,7 @@ def evaluate_surface_forecast(
     if baselines:
         still = model.predict_point_cloud(t_last, n_points=n_points)
         out["zero_growth"] = _scores(still, true, model_diameter(still, t_last), d_true)
-        gp_mean = model._gp_grid_mean(t)
+        gp_mean = model.predict_gp_field(t)
         gp_pred = model.predict_point_cloud(t_last, n_points=n_points, field=gp_mean)
         d_gp = model_diameter(gp_pred, t_last, gp_mean)
         out["st_gp"] = _scores(gp_pred, true, d_gp, d_true)

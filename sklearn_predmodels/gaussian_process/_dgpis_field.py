@@ -1,6 +1,6 @@
 """Signed implicit-surface observations and per-scan GP fields for DGPIS (private).
 
-Seed eq. (4.7) asks for a field that is zero on the surface, positive outside
+Eq. (4.7) of [1]_ asks for a field that is zero on the surface, positive outside
 and negative inside. Zero-value observations alone do not give one (their GP
 posterior has a minimum at the wall, not a zero crossing), so each on-surface
 point ``x`` with outward unit normal ``n(x)`` adds two off-surface
@@ -17,6 +17,11 @@ its variance on the grid is the variance given the ``n_local`` nearest
 observations (an upper bound on the exact one, tight where the kernel decays
 within that neighbourhood), and the prior variance where no observation lies
 within ``4`` length scales.
+
+References
+----------
+.. [1] "Predictive Models for Robotics and Biomedical Applications",
+   doctoral dissertation.
 """
 
 import numpy as np

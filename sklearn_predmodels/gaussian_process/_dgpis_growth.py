@@ -1,7 +1,7 @@
 """Growth rate A(x) shrunk by its posterior uncertainty (DGPIS, private).
 
-Seed eq. (4.8), ``f_t = f_{t-1} + Delta_t (A + w_t)``, observed through (4.9),
-``y_t = f_t + v_t``. The seed's EM (Appendix A) estimates ``A`` per site as a
+Eq. (4.8) of [1]_, ``f_t = f_{t-1} + Delta_t (A + w_t)``, observed through (4.9),
+``y_t = f_t + v_t``. The EM of [1]_ (Appendix A) estimates ``A`` per site as a
 free parameter; with a few scans and reconstruction noise of the order of
 the growth itself that estimate is noise, and extrapolating it makes the
 forecast worse than no growth at all. Here ``A`` gets a prior
@@ -21,6 +21,11 @@ observation). With ``a = Delta' C^-1 Delta``, ``b = Delta' C^-1 d``:
 
 ``tau^2 -> inf`` gives the generalised-least-squares rate ``b / a`` (the EM
 maximiser of (5a) at fixed ``Sigma_w``), ``tau^2 = 0`` the no-growth model.
+
+References
+----------
+.. [1] "Predictive Models for Robotics and Biomedical Applications",
+   doctoral dissertation.
 """
 
 import numpy as np

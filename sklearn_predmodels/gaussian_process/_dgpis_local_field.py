@@ -1,8 +1,8 @@
 """Partition-of-unity GP field of one scan for DGPIS with many observations (private).
 
-:class:`~._dgpis_field.ScanField` conditions the GP (seed eq. (4.5)) with the
+:class:`~._dgpis_field.ScanField` conditions the GP ([1]_ eq. (4.5)) with the
 spatial part of kernel (4.6) on all of a scan's observations (the on-surface
-zeros and the ``+-offset`` pseudo-observations of seed eq. (4.7)) by one dense
+zeros and the ``+-offset`` pseudo-observations of [1]_ eq. (4.7)) by one dense
 Cholesky factorisation: cubic in their number, quadratic in memory.
 :class:`LocalScanField` gives the field from many small problems.
 
@@ -27,12 +27,9 @@ Cholesky factorisation: cubic in their number, quadratic in memory.
   from a single-precision Cholesky factor refined in double precision (the
   residual ``r - (K + s2 I) alpha`` in double, to ``1e-12`` of ``r``) where
   Gershgorin's bound on the condition number, ``max row sum / s2``, is at
-  most ``1e5`` (noisy scans: two refinement steps on the cohort's P2), and
-  from a double-precision factor where it is not (nearly noise-free scans,
-  e.g. the cohort's P6) or the refinement stalls. The kernel is formed from
-  ``|a|^2 + |b|^2 - 2 a.b`` in one buffer. Together about 1.8x faster than a
-  double-precision factor of the per-axis kernel on P2's cells, with the same
-  grid mean to ``2e-12``.
+  most ``1e5`` (noisy scans), and from a double-precision factor where it is
+  not (nearly noise-free scans) or the refinement stalls. The kernel is
+  formed from ``|a|^2 + |b|^2 - 2 a.b`` in one buffer.
 * **Blend.** Each split at ``c`` along axis ``r`` hands the two children the
   weights ``S((x_r - c) / 2 delta + 1/2)`` and ``1 - S(...)`` of its own
   weight, with ``S(t) = 3t^2 - 2t^3`` on ``[0, 1]`` and ``delta = overlap``
@@ -52,12 +49,17 @@ Cholesky factorisation: cubic in their number, quadratic in memory.
 Memory: one factor of order at most ``max(max_local, 2 max_inducing)`` at a
 time, ``O(n)`` stored; no matrix over all observations is formed.
 
-Measured against :class:`~._dgpis_field.ScanField` (``tests/test_dgpis_local_field.py``,
+Measured against :class:`~._dgpis_field.ScanField` (``tests/gaussian_process/test_dgpis_local_field.py``,
 noisy tubes, ``sigma_f = 0.1``): within one length scale of the data the grid
 mean differs by at most 1.9% of ``sigma_f`` with short length scales (2,305
 observations, 7 exact cells of at most 835) and by 0.04% with long ones (4,515
 observations, one cell of 1,814 inducing points); the zero level sets are
 on average 0.06% and 0.001% of the pseudo-observation offset apart.
+
+References
+----------
+.. [1] "Predictive Models for Robotics and Biomedical Applications",
+   doctoral dissertation.
 """
 
 from collections import OrderedDict
@@ -79,9 +81,9 @@ def _se_expanded(x1, x2, length_scales, scale=1.0):
     """``scale * exp(-|x1_i - x2_j|^2 / 2)`` in length-scale units, in one buffer.
 
     The squared distance as ``|a|^2 + |b|^2 - 2 a.b`` (one matrix product, the
-    exponential in place): about 4x faster than per-axis differences at 2,000
-    points, with an absolute error of the order of ``1e-13`` (the cancellation
-    in ``|a|^2 + |b|^2 - 2 a.b``), far below the jitter of the factorisations.
+    exponential in place), with an absolute error of the order of ``1e-13``
+    (the cancellation in ``|a|^2 + |b|^2 - 2 a.b``), far below the jitter of
+    the factorisations.
     """
     a = x1 / length_scales
     b = x2 / length_scales
@@ -103,8 +105,8 @@ _MAX_SINGLE_CONDITION = 1e5
 def _refined_solve(k, rhs, eigenvalue_floor, rtol=1e-12, max_refinements=6):
     """``k^-1 rhs`` for SPD ``k`` with non-negative entries (a kernel matrix).
 
-    Mixed-precision iterative refinement: the factorisation in single precision
-    (about 1.6x faster than double at n = 2,000), then corrections
+    Mixed-precision iterative refinement: the factorisation in single
+    precision, then corrections
     ``x += L32^-T L32^-1 (rhs - k x)`` with the residual in double precision
     until it is below ``rtol`` times ``rhs``; each step contracts the error by
     about ``cond(k) * 6e-8``. Used where the bound ``max row sum / floor`` on the
@@ -277,7 +279,7 @@ class LocalScanField:
         Observation positions in unit coordinates.
     y : ndarray of shape (p,)
         Observed field values (zeros on the surface, ``+-offset`` off it,
-        seed eq. (4.7)).
+        eq. (4.7) of [1]_).
     signal_std, length_scales, noise_std : float, ndarray, float
         Kernel (4.6) without its time factor (unit coordinates).
     prior_mean : float
@@ -314,6 +316,11 @@ class LocalScanField:
     factor_sizes : ndarray of shape (n_cells,)
         Order of each cell's factorised matrix: its observations (exact) or
         its inducing points.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
 
     def __init__(

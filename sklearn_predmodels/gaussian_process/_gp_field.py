@@ -1,6 +1,6 @@
 """Per-feature Gaussian-process maps over position and maximum-likelihood localization.
 
-Seed chapter 2, sections 2.2-2.3, Algorithms 1 and 2.
+The dissertation's chapter 2, sections 2.2-2.3, Algorithms 1 and 2.
 """
 
 import warnings
@@ -15,8 +15,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
-from ..utils._param_checks import NumberInterval, float_parameter
-from ..utils._progress import VerboseReporter
+from ..utils._param_checks import N_JOBS_CONSTRAINT, NumberInterval, float_parameter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
 from ._gp_field_starts import (
@@ -27,6 +26,7 @@ from ._gp_field_starts import (
 )
 from ._se_ard import (
     LOG_2PI,
+    ThrottledReporter,
     batched_minimize,
     factorize_se_ard,
     field_log_likelihood,
@@ -48,7 +48,7 @@ _SCALE_MESSAGE = (
 # magnitudes of features and position extents in which the fits are tested
 # scale-free (squared distances, their products and the gradients stay normal)
 _MAX_SCALE = 1e60
-# max_optimization_samples="auto": every position up to _AUTO_ALL_SAMPLES,
+# subsample="auto": every position up to _AUTO_ALL_SAMPLES,
 # beyond that a space-filling subset of _AUTO_SUBSET_SAMPLES
 _AUTO_ALL_SAMPLES = 1000
 _AUTO_SUBSET_SAMPLES = 400
@@ -159,15 +159,16 @@ def _as_subset(feature_subset, n_features):
 
 
 class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
-    """Localize from features by per-feature Gaussian-process maps (seed ch. 2).
+    """Localize from features by per-feature Gaussian-process maps ([1]_ chapter 2).
 
     Each of the ``m`` features (typically whitened by
-    :class:`~sklearn_predmodels.decomposition.WhiteningSVD`, seed eq. (2.1)) is an
+    :class:`~sklearn_predmodels.decomposition.WhiteningSVD`, [1]_ eq. (2.1)) is an
     independent scalar GP over position with the squared exponential ARD
     covariance (2.2) plus white noise (2.3). ``fit(Z, S)`` learns the
     hyperparameters ``(sigma_f, sigma_eps, l_1, ..., l_d)`` of every feature by
-    type-II maximum likelihood (2.4)-(2.5) and precomputes the predictive mean and
-    variance maps (2.6) on a grid of candidate positions (Algorithm 1).
+    type-II maximum likelihood (2.4)-(2.5) ([2]_ chapter 5) and precomputes the
+    predictive mean and variance maps (2.6) on a grid of candidate positions
+    (Algorithm 1).
     ``predict(Z_new)`` returns the maximum-likelihood position (2.9)-(2.11) of each
     query (Algorithm 2), optionally refined off the grid.
 
@@ -203,11 +204,11 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         for the features where one of them is away from the default start's
         optimum; the best optimum per feature is kept. Values above 35 (the
         number of candidates) use them all; 0 runs from the default start alone.
-    n_restarts : int, default=0
+    n_restarts_optimizer : int, default=0
         Extra starting points per feature, drawn log-uniformly within the bounds
         by ``random_state``, run with the default start (before the screened
         starts); the best optimum per feature is kept.
-    max_optimization_samples : "auto", int or None, default="auto"
+    subsample : "auto", int or None, default="auto"
         Optimise the hyperparameters on at most this many positions, a
         space-filling subset (greedy maximin in coordinates scaled by the
         extent, first position drawn by ``random_state``) when there are more;
@@ -240,9 +241,11 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         Progress lines through the ``"sklearn_predmodels"`` logger (printed
         when logging is not configured; see
         :mod:`sklearn_predmodels.utils._progress`): 1 per fit stage (with the
-        number of GPs converged), 2 also per Newton iteration of the
-        hyperparameter search (GPs converged and running), 3 also per batched
-        evaluation. 0 is silent.
+        number of GPs converged), and within a long stage (the Newton
+        iterations, the factorisations on all positions, the predictive maps)
+        one line whenever 5 s of work have passed since the last; 2 also per
+        Newton iteration of the hyperparameter search (GPs converged and
+        running), 3 also per batched evaluation. 0 is silent.
 
     Attributes
     ----------
@@ -251,7 +254,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     log_marginal_likelihood_ : ndarray of shape (`n_features_in_`,)
         The log marginal likelihood (2.4) of every feature on all training
         positions at ``hyperparameters_``: the maximised one, unless the search
-        ran on a subset (``max_optimization_samples``).
+        ran on a subset (``subsample``).
     n_iter_ : ndarray of shape (`n_features_in_`,)
         Newton iterations of the retained start.
     optimization_samples_ : ndarray of shape (n_opt,)
@@ -287,7 +290,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     *Parameters.* ``fit`` reads every parameter except ``refine`` and
     ``feature_subset``, which only choose how the fitted maps are used: which
     features' terms (2.10) enter the sum (2.11), and whether its grid
-    maximiser is refined (seed section 2.3 compares subsets of one fitted
+    maximiser is refined ([1]_ section 2.3 compares subsets of one fitted
     model). The output methods read those two at each call, after checking
     ``feature_subset`` against ``n_features_in_``; every other parameter
     changes the output only after the next ``fit``.
@@ -295,9 +298,8 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     *Limits.* The fits are equivariant in the units of the positions (the
     length-scale bounds and starts scale with them) for position extents in
     ``[1e-60, 1e60]``, and in the units of the features for feature standard
-    deviations from ``1e-4`` to magnitudes of ``1e60`` (measured: identical
-    predictions at 1e-50 and 1e50 times the positions, at 1e50 times the
-    features). Outside ``[1e-60, 1e60]`` ``fit`` raises a ``ValueError`` naming
+    deviations from ``1e-4`` to magnitudes of ``1e60``. Outside
+    ``[1e-60, 1e60]`` ``fit`` raises a ``ValueError`` naming
     the column of ``X`` or ``y``; features with variance below ``1e-8`` (within
     a factor 100 of the absolute ``1e-10`` jitter) warn: their fits are
     dominated by the jitter, so standardise them first.
@@ -325,55 +327,47 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     *Starts.* (2.4) has local maxima (typically a long-length-scale, mostly
     noise optimum beside a shorter-length-scale one), and a single start finds
     the one whose basin holds it. Every feature starts from the default
-    ``(0.8 std, 0.4 std, 0.25 extent_l)`` (sklearn's fit from the same start
-    is the reference of the benchmark), with any ``n_restarts``. A grid of
-    candidates is then screened: the 7 length scales
+    ``(0.8 std, 0.4 std, 0.25 extent_l)`` (the start of the scikit-learn
+    reference fit in the tests and benchmarks), with any
+    ``n_restarts_optimizer``. A grid of candidates is then screened: the 7 length scales
     ``(0.03, 0.06, 0.12, 0.25, 0.5, 1, 2) x extent_l`` (one fraction for every
     axis) times the 5 noise-to-signal variance ratios
     ``(0.01, 0.1, 0.5, 2, 10)``, each with its signal variance profiled out of
     (2.4). A candidate's covariance then does not depend on the feature, so one
     Cholesky factorisation and one triangular solve with all the features rank
-    it for every feature (measured: 0.08 s for the 35, against about 1.4 s per
-    Newton iteration, for 96 features on 300 positions). A second
+    it for every feature, a small cost beside one Newton iteration. A second
     Newton round, in lockstep, runs from the ``n_screened_starts`` best
     candidates of the features where one of them is away from the default
     start's optimum (length scales beyond a factor ``sqrt(2)`` or noise ratio
     beyond a factor ``sqrt(5)`` of it: half the grid's spacing; elsewhere it
     would start in the same basin) and whose candidate's log marginal
     likelihood is within 2 nats of that optimum or above it (one Cholesky
-    factorisation each; every start that led to a better optimum on the
-    family below began within 1.2 nats of it). Measured on random smooth fields (length
-    scales 0.5-6 over a 10 x 10 area, noise 0.05-0.5, 150-400 positions,
-    24-128 features, 5 seeds; ``benchmarks/bench_gp_field.py``): the default
-    start alone left one feature 2.1e-3 (relative) below sklearn's optimum,
-    with the screened starts no feature ends more than 1e-3 below it (see
-    ``docs/benchmarks.md`` for the time against the default start alone).
+    factorisation each). The user guide
+    (``docs/user_guide/gaussian_process_localization.md``) reports how close
+    the optima come to scikit-learn's on random smooth fields.
 
     *Large data.* The search costs ``O(n^3)`` per Newton evaluation and
     feature, the prediction one factorisation per feature. Above
-    ``max_optimization_samples`` positions the hyperparameters are fitted on a
+    ``subsample`` positions the hyperparameters are fitted on a
     space-filling subset and each feature is factorised once on all positions
     (no Newton step on all positions: one would cost about 15 factorisations).
-    Measured (``benchmarks/bench_gp_field.py``, 2 shared cores at load 5-6):
-    128 features on 2,000 positions fit in 62 s with the default subset of 400,
-    about 40 s of it the 128 factorisations on all positions; on all
-    positions each Newton evaluation would cost ``(2000/400)^3 = 125`` times
-    more. The subset optimum gives up 1.9-6.7 nats of the likelihood on all
-    2,000 positions (8e-4 to 8e-3 relative) against sklearn's full-data
-    optimum for 4 features.
+    On ``n`` positions and a subset of ``k``, each Newton evaluation costs
+    ``(n / k)^3`` times less than on all of them; the subset optimum gives up
+    some of the likelihood on all positions (the user guide gives the sizes
+    measured).
 
     *Localization.* With ``v = sigma_eps^2 + sigma^2(s)``, (2.10) summed over
     ``Omega`` (2.11) expands into ``(z**2) @ (1/v) - 2 z @ (mu/v) + const``: scoring
-    a batch of queries on the grid is two matrix products. The seed states (2.8)
+    a batch of queries on the grid is two matrix products. [1]_ states (2.8)
     as a MAP estimate with uniform priors, i.e. a maximum-likelihood estimate; the
-    search region is the candidate grid (the seed's surveillance region).
+    search region is the candidate grid (the dissertation's surveillance region).
 
     *BIC.* ``bic(Z, S) = -2 sum_{rho in Omega} L_theta_rho + |Omega| (d + 2) log n``,
     the marginal likelihood (2.4) of ``(Z, S)`` under the fitted hyperparameters
-    with the usual penalty; the seed reports it for all and for selected features
+    with the usual penalty; [1]_ reports it for all and for selected features
     (Tables 2.1-2.2) without giving the formula, this is the standard one.
 
-    *Scale.* The prior mean is zero (seed: ``z_rho ~ N(0, R_rho)``), so features
+    *Scale.* The prior mean is zero ([1]_: ``z_rho ~ N(0, R_rho)``), so features
     are expected centred, as whitening (2.1) leaves them; centre raw features
     first (e.g. ``StandardScaler`` in a ``Pipeline``). The "auto" bounds and
     the starts scale with each feature's standard deviation and the positions'
@@ -395,8 +389,10 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     References
     ----------
-    Seed dissertation, chapter 2: eqs. (2.2)-(2.11), Algorithms 1 and 2.
-    Rasmussen & Williams, *Gaussian Processes for Machine Learning*, 2006, ch. 5.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 2: eqs. (2.2)-(2.11), Algorithms 1 and 2.
+    .. [2] C. E. Rasmussen and C. K. I. Williams, "Gaussian Processes for
+       Machine Learning", MIT Press, 2006, chapter 5.
 
     Examples
     --------
@@ -425,19 +421,15 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         "noise_std_bounds": [StrOptions({"auto"}), "array-like"],
         "length_scale_bounds": [StrOptions({"auto"}), "array-like"],
         "n_screened_starts": [NumberInterval(Integral, 0, None, closed="left")],
-        "n_restarts": [NumberInterval(Integral, 0, None, closed="left")],
-        "max_optimization_samples": [
+        "n_restarts_optimizer": [NumberInterval(Integral, 0, None, closed="left")],
+        "subsample": [
             StrOptions({"auto"}),
             NumberInterval(Integral, 2, None, closed="left"),
             None,
         ],
         "max_iter": [NumberInterval(Integral, 1, None, closed="left")],
         "tol": [NumberInterval(Real, 0, None, closed="left")],
-        "n_jobs": [
-            NumberInterval(Integral, None, -1, closed="right"),
-            NumberInterval(Integral, 1, None, closed="left"),
-            None,
-        ],
+        "n_jobs": N_JOBS_CONSTRAINT,
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -453,8 +445,8 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         noise_std_bounds="auto",
         length_scale_bounds="auto",
         n_screened_starts=1,
-        n_restarts=0,
-        max_optimization_samples="auto",
+        n_restarts_optimizer=0,
+        subsample="auto",
         max_iter=100,
         tol=1e-6,
         n_jobs=None,
@@ -469,8 +461,8 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.noise_std_bounds = noise_std_bounds
         self.length_scale_bounds = length_scale_bounds
         self.n_screened_starts = n_screened_starts
-        self.n_restarts = n_restarts
-        self.max_optimization_samples = max_optimization_samples
+        self.n_restarts_optimizer = n_restarts_optimizer
+        self.subsample = subsample
         self.max_iter = max_iter
         self.tol = tol
         self.n_jobs = n_jobs
@@ -549,18 +541,23 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y):
-        """Learn one GP map per feature (seed Algorithm 1, steps 3-4).
+        """Learn one GP map per feature ([1]_ Algorithm 1, steps 3-4).
 
         Parameters
         ----------
         X : array-like of shape (n_samples, n_features)
-            Features ``Z`` (whitened by seed eq. (2.1) or not).
+            Features ``Z`` (whitened by [1]_ eq. (2.1) or not).
         y : array-like of shape (n_samples, d) or (n_samples,)
             Known positions ``S``.
 
         Returns
         -------
         self : object
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications",
+           doctoral dissertation.
         """
         Z, S = validate_data(
             self, X, y, multi_output=True, y_numeric=True, dtype=np.float64
@@ -569,6 +566,40 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         self._y_1d = S.ndim == 1
         if S.ndim == 1:
             S = S[:, None]
+        self._check_training_data(Z, S)
+        rng = check_random_state(self.random_state)
+        lower, upper = self._log_bounds(Z, S)
+        # a bad grid fails here, before the hyperparameter search
+        grid, axes = self._make_grid(S, Z.shape[1])
+        self.optimization_samples_ = self._optimization_samples(S, rng)
+        report = ThrottledReporter(type(self).__name__, self.verbose)
+        theta, lml, self.n_iter_ = self._search(Z, S, lower, upper, rng, report)
+        self.hyperparameters_ = np.exp(theta)
+        self.positions_ = S.copy()
+        self.X_train_ = Z.copy()
+        self._factorize(theta, lml, Z, S, report)
+        self.grid_ = grid
+        report(f"predictive maps on {self.grid_.shape[0]} candidate positions")
+        # the regular grid is a Cartesian product: factorised kernel evaluation
+        self.mean_map_, self.variance_map_ = se_ard_predict(
+            theta,
+            S,
+            self.L_,
+            self.alpha_,
+            None if axes else self.grid_,
+            axes=axes,
+            n_jobs=self.n_jobs,
+            report=report,
+        )
+        if not (
+            np.all(np.isfinite(self.mean_map_))
+            and np.all(np.isfinite(self.variance_map_))
+        ):
+            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S)))
+        return self
+
+    def _check_training_data(self, Z, S):
+        """Refuse (or warn about) training data the fits cannot handle, before any work."""
         n, m = Z.shape
         if n < 2:
             raise ValueError(
@@ -587,60 +618,39 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
                 f"diagonal jitter {_JITTER:g}; their fits are dominated by it. Scale "
                 "the features (e.g. WhiteningSVD or StandardScaler) first.",
                 UserWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
-        n_starts = 1 + self.n_screened_starts + self.n_restarts
+        n_starts = 1 + self.n_screened_starts + self.n_restarts_optimizer
         check_memory(
             8.0 * n_starts * m * (d + 2) + 8.0 * m * n * n,
             f"the Cholesky factors of {m} GPs on n_samples={n} positions and "
             f"{n_starts} starts each",
-            "use fewer positions or features, or fewer n_restarts",
+            "use fewer positions or features, or fewer n_restarts_optimizer",
         )
-        rng = check_random_state(self.random_state)
-        lower, upper = self._log_bounds(Z, S)
-        # a bad grid fails here, before the hyperparameter search
-        grid, axes = self._make_grid(S, m)
-        self.optimization_samples_ = self._optimization_samples(S, rng)
-        report = VerboseReporter("GPFieldLocalizer", self.verbose)
-        theta, lml, self.n_iter_ = self._search(Z, S, lower, upper, rng, report)
-        self.hyperparameters_ = np.exp(theta)
-        self.positions_ = S.copy()
-        self.X_train_ = Z.copy()
+
+    def _factorize(self, theta, lml, Z, S, report):
+        """``L_``, ``alpha_`` and ``log_marginal_likelihood_`` on all positions.
+
+        ``lml`` is the likelihood on ``optimization_samples_``, kept when those
+        are all the positions.
+        """
         self.L_, self.alpha_, factorised, full_lml = factorize_se_ard(
-            theta, S, Z, jitter=_JITTER
+            theta, S, Z, jitter=_JITTER, report=report
         )
         if not np.all(factorised):  # on all positions, when fitted on a subset
             raise ValueError(
                 "the covariance of some features is not positive definite at the "
                 "fitted hyperparameters on all positions; raise the lower bound of "
-                "noise_std_bounds (or set max_optimization_samples=None)."
+                "noise_std_bounds (or set subsample=None)."
             )
         # on a subset, the likelihood (2.4) of all positions at its optimum
-        subset = self.optimization_samples_.size < n
+        subset = self.optimization_samples_.size < S.shape[0]
         self.log_marginal_likelihood_ = full_lml if subset else lml
-        self.grid_ = grid
-        report(f"predictive maps on {self.grid_.shape[0]} candidate positions")
-        # the regular grid is a Cartesian product: factorised kernel evaluation
-        self.mean_map_, self.variance_map_ = se_ard_predict(
-            theta,
-            S,
-            self.L_,
-            self.alpha_,
-            None if axes else self.grid_,
-            axes=axes,
-            n_jobs=self.n_jobs,
-        )
-        if not (
-            np.all(np.isfinite(self.mean_map_))
-            and np.all(np.isfinite(self.variance_map_))
-        ):
-            raise ValueError(_SCALE_MESSAGE.format(self._scales(Z, S)))
-        return self
 
     def _optimization_samples(self, S, rng):
         """Indices of the positions the hyperparameters are optimised on."""
         n = S.shape[0]
-        k = self.max_optimization_samples
+        k = self.subsample
         if k == "auto":
             k = n if n <= _AUTO_ALL_SAMPLES else _AUTO_SUBSET_SAMPLES
         if k is None or k >= n:
@@ -657,7 +667,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         S_opt, Z_opt = (S, Z) if idx.size == S.shape[0] else (S[idx], Z[idx])
         # the default start and the bounds come from all positions
         starts = [default_start(Z, S, lower, upper)]
-        for _ in range(self.n_restarts):
+        for _ in range(self.n_restarts_optimizer):
             starts.append(rng.uniform(lower, upper))
         extra = None
         if self.n_screened_starts:
@@ -687,6 +697,7 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
                 gtol=self.tol,
                 n_jobs=self.n_jobs,
                 verbose=self.verbose,
+                report=report,
                 extra_starts=extra,
                 extra_needed=needs_screened_start,
             )
@@ -808,8 +819,13 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         Returns
         -------
         ll : ndarray of shape (n_queries, n_grid)
-            ``sum_{rho in Omega} L_rho(s)`` (seed eqs. (2.10)-(2.11)) at each row of
+            ``sum_{rho in Omega} L_rho(s)`` ([1]_ eqs. (2.10)-(2.11)) at each row of
             ``grid_``.
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications",
+           doctoral dissertation.
         """
         check_is_fitted(self)
         Z = _check_query_scales(validate_data(self, X, reset=False, dtype=np.float64))
@@ -949,23 +965,121 @@ class GPFieldLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         k = subset.size * self.hyperparameters_.shape[1]
         return float(-2.0 * np.sum(lml) + k * np.log(Z.shape[0]))
 
-    # --------------------------------------------- no-refit protocol (ch. 2.3)
-    def _feature_log_likelihood_terms(self, Z, features):
-        """Per-feature terms ``L_rho(s)`` (2.10), shape (len(features), n_queries, n_grid)."""
+    # ------------------------------ per-feature terms, for feature selection
+    def _check_features(self, features):
+        """``features`` as 1-D integer indices into the fitted features (order kept)."""
+        if features is None:
+            return np.arange(self.n_features_in_)
+        features = np.asarray(features)
+        if features.dtype == bool:
+            if features.shape != (self.n_features_in_,):
+                raise ValueError(
+                    f"features as a boolean mask needs {self.n_features_in_} "
+                    f"entries; got shape {features.shape}."
+                )
+            return np.flatnonzero(features)
+        if features.ndim != 1 or not np.issubdtype(features.dtype, np.integer):
+            raise TypeError(
+                "features must be None, a boolean mask or a 1-D array of integer "
+                f"indices; got {features!r:.100}."
+            )
+        if features.size and (
+            features.min() < 0 or features.max() >= self.n_features_in_
+        ):
+            raise ValueError(
+                f"features has indices out of range for {self.n_features_in_} "
+                f"features (from {int(features.min())} to {int(features.max())})."
+            )
+        return features
+
+    def feature_log_likelihoods(self, X, features=None):
+        """Per-feature log-likelihood terms (2.10) of each query on the candidate grid.
+
+        ``predict_log_likelihood`` is the sum of these terms over the features
+        ``Omega`` (2.11). Each feature's term depends on that feature's fitted
+        map alone, so the terms of a subset of the features are those of the
+        fitted model: :class:`~sklearn_predmodels.feature_selection.BackwardElimination`
+        scores the removal of a feature by subtracting its term, without
+        refitting. ``feature_subset`` is not read.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_queries, `n_features_in_`)
+            Query features.
+        features : array-like of int or bool, or None, default=None
+            The features whose terms are returned, as integer indices (in the
+            order given) or a boolean mask over `n_features_in_`; None returns
+            every feature's.
+
+        Returns
+        -------
+        terms : ndarray of shape (n_selected, n_queries, n_grid)
+            ``terms[i, q, g]`` is ``L_rho(s)`` of feature ``rho = features[i]``
+            for query ``q`` at the candidate position ``grid_[g]``.
+
+        See Also
+        --------
+        predict_log_likelihood : the sum of the terms over ``feature_subset``.
+        select_features : the fitted model restricted to some features.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from sklearn_predmodels.gaussian_process import GPFieldLocalizer
+        >>> rng = np.random.default_rng(0)
+        >>> S = rng.uniform(0, 3, size=(40, 2))
+        >>> Z = np.column_stack([np.cos(S[:, 0]), np.cos(S[:, 1])])
+        >>> model = GPFieldLocalizer(grid_resolution=11).fit(Z, S)
+        >>> model.feature_log_likelihoods(Z[:3]).shape
+        (2, 3, 121)
+        """
+        check_is_fitted(self)
+        Z = _check_query_scales(validate_data(self, X, reset=False, dtype=np.float64))
+        features = self._check_features(features)
         mean = self.mean_map_[features]
         var = self._total_variance(features)
         r = Z[:, features].T[:, :, None] - mean[:, None, :]
         return -0.5 * (r**2 / var[:, None, :] + np.log(var)[:, None, :] + LOG_2PI)
 
-    def _select_features(self, features):
-        """A fitted copy that uses only the columns ``features`` (no refit).
+    def select_features(self, features):
+        """A fitted copy of the model restricted to some of its features, without refit.
 
-        Equal to refitting on ``X[:, features]`` up to the optimiser's
-        tolerance when ``n_restarts=0``: the per-feature fits are independent
-        (the screened starts too).
+        The copy's features are the columns ``features`` of the training
+        features, with their fitted hyperparameters, Cholesky factors and maps.
+        Each feature's fit is independent of the others' (the screened starts
+        too), so the copy equals a refit on ``X[:, features]`` up to the
+        optimiser's tolerance when ``n_restarts_optimizer=0`` (random restarts
+        are drawn per fit). The copy's ``feature_subset`` is None.
+
+        Parameters
+        ----------
+        features : array-like of int or bool
+            The features kept, as integer indices (the copy's columns, in the
+            order given) or a boolean mask over `n_features_in_`.
+
+        Returns
+        -------
+        model : GPFieldLocalizer
+            A fitted model with ``n_features_in_`` equal to the number of
+            features kept; it predicts from ``X[:, features]``.
+
+        See Also
+        --------
+        feature_log_likelihoods : the per-feature terms a selection adds up.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from sklearn_predmodels.gaussian_process import GPFieldLocalizer
+        >>> rng = np.random.default_rng(0)
+        >>> S = rng.uniform(0, 3, size=(40, 2))
+        >>> Z = np.column_stack([np.cos(S[:, 0]), np.cos(S[:, 1]), rng.normal(size=40)])
+        >>> model = GPFieldLocalizer(grid_resolution=11).fit(Z, S)
+        >>> model.select_features([0, 1]).predict(Z[:3, :2]).shape
+        (3, 2)
         """
         check_is_fitted(self)
-        features = np.asarray(features)
+        features = self._check_features(features)
         new = type(self)(**{**self.get_params(deep=False), "feature_subset": None})
         for name in (
             "hyperparameters_",

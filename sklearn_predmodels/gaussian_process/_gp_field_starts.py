@@ -1,13 +1,14 @@
-"""Starting points and optimisation subsets for the per-feature GP fits (seed ch. 2).
+"""Starting points and optimisation subsets of the per-feature GP fits (dissertation ch. 2).
 
 Pure functions on arrays, used by
 :class:`~sklearn_predmodels.gaussian_process.GPFieldLocalizer`:
 
 - :func:`default_start`, the start every feature's Newton run begins from;
 - :func:`screened_starts`, the best few of a grid of data-driven candidate
-  starts, ranked by the profile log marginal likelihood (seed eq. (2.4)) in one
-  batched evaluation per candidate, and :func:`needs_screened_start`, which
-  tells where they are away from the default start's optimum;
+  starts, ranked by the profile log marginal likelihood (the dissertation's
+  eq. (2.4)) in one batched evaluation per candidate, and
+  :func:`needs_screened_start`, which tells where they are away from the
+  default start's optimum;
 - :func:`space_filling_subset`, a greedy maximin subset of the positions on
   which the hyperparameters can be optimised when there are many.
 

@@ -1,8 +1,8 @@
-"""Squared-exponential ARD Gaussian processes, one per feature (seed ch. 2).
+"""Squared-exponential ARD Gaussian processes, one per feature (dissertation ch. 2).
 
 Pure numerical functions on arrays, used by
 :class:`~sklearn_predmodels.gaussian_process.GPFieldLocalizer`. Every function
-works on ``m`` independent scalar GPs (one per feature, seed section 2.2) that
+works on ``m`` independent scalar GPs (one per feature, dissertation section 2.2) that
 share the training positions: the distance stacks are computed once, and each
 feature's ``(n, n)`` matrices are formed in work arrays reused from feature to
 feature (see :class:`_SEARDEvaluator`); on at most ``BATCH_MAX_SAMPLES``
@@ -10,32 +10,39 @@ positions the features' matrices are stacked and evaluated at once instead
 (:class:`_BatchedSEARDEvaluator`).
 
 Parametrisation. The hyperparameters of feature ``rho`` are
-``(sigma_f, sigma_eps, l_1, ..., l_d)`` (seed eqs. (2.2)-(2.3)); the optimiser
+``(sigma_f, sigma_eps, l_1, ..., l_d)`` (the dissertation's eqs. (2.2)-(2.3)); the optimiser
 works on ``theta = log(sigma_f, sigma_eps, l_1, ..., l_d)``, one row per feature.
 The covariance of the noisy observations is
 
 ``R = sigma_f**2 * exp(-0.5 * sum_l (s_l - s'_l)**2 / l_l**2) + (sigma_eps**2 + jitter) I``
 
-(seed eqs. (2.2)-(2.3)); ``jitter`` plays the role of scikit-learn's ``alpha``.
+(the dissertation's eqs. (2.2)-(2.3)); ``jitter`` plays the role of scikit-learn's
+``alpha``.
 """
+
+from typing import NamedTuple
 
 import numpy as np
 from joblib import Parallel, delayed, effective_n_jobs
 from scipy.linalg import blas, lapack
 
-from ..utils._progress import VerboseReporter
+from ..utils._progress import ThrottledReporter
 from ..utils._threadpool import single_threaded_blas
 
 LOG_2PI = np.log(2.0 * np.pi)
 # second-round starts more than this many nats below the first round's optimum
-# are not run (on the family of random fields of benchmarks/bench_gp_field.py
-# every start that led to a better optimum began within 1.2 nats of it)
+# are not run (the user guide gives the margin the benchmark's fields needed)
 RERUN_MARGIN = 2.0
 # bytes of scratch memory one block of work (features or positions) may use.
 # Kept well below glibc's largest mmap threshold (32 MiB): larger arrays are
 # mapped afresh at every allocation, and their first-touch page faults cost more
 # than the arithmetic on this kind of machine.
 _CHUNK_BYTES = 8 * 2**20
+
+
+def as_reporter(report, verbose, name="GPFieldLocalizer"):
+    """``report`` if given, else a :class:`ThrottledReporter` of ``name`` at ``verbose``."""
+    return ThrottledReporter(name, verbose) if report is None else report
 
 
 def squared_differences(S1, S2):
@@ -46,8 +53,8 @@ def squared_differences(S1, S2):
 
 
 # below this order LAPACK's trtri inverts a triangle directly; above it the
-# blocked recursion of _lower_triangular_inverse, whose work is in trmm (about
-# twice as fast as OpenBLAS's single-threaded trtri at n = 300)
+# blocked recursion of _lower_triangular_inverse, whose work is in trmm (faster
+# than OpenBLAS's single-threaded trtri at the orders of these fits)
 _TRTRI_BLOCK = 64
 
 
@@ -82,7 +89,7 @@ def _inverse_from_cholesky(factor, out):
     ``factor`` (F-contiguous, zeros above the diagonal) is not modified:
     ``R^-1 = L^-T L^-1`` by :func:`_lower_triangular_inverse` and LAPACK
     ``lauum``, which fills the lower triangle; the upper one is its transpose.
-    (The same as ``potri``, in about 60% of its time at n = 300.) False when
+    (The same as ``potri``, in less time at the orders of these fits.) False when
     ``lauum`` fails.
     """
     n = out.shape[0]
@@ -495,12 +502,17 @@ def se_ard_log_marginal_likelihood(
     Returns
     -------
     lml : ndarray of shape (m,)
-        ``-z^T R^-1 z / 2 - log det R / 2 - n log(2 pi) / 2`` (seed eq. (2.4));
+        ``-z^T R^-1 z / 2 - log det R / 2 - n log(2 pi) / 2`` ([1]_ eq. (2.4));
         ``-inf`` where ``R`` is not positive definite.
     grad : ndarray of shape (m, d + 2), optional
-        ``0.5 tr((alpha alpha^T - R^-1) dR/dtheta_i)`` (seed eq. (2.5)).
+        ``0.5 tr((alpha alpha^T - R^-1) dR/dtheta_i)`` ([1]_ eq. (2.5)).
     hess : ndarray of shape (m, d + 2, d + 2), optional
         Exact second derivatives.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     S = np.asarray(S, dtype=float)
@@ -615,158 +627,251 @@ def batched_minimize(
     the free coordinates only and the trial point projected onto the box. Armijo
     backtracking is done per problem.
     """
-    lower = np.asarray(lower, dtype=float)
-    upper = np.asarray(upper, dtype=float)
-    x = np.clip(np.asarray(x0, dtype=float), lower, upper)
-    b, p = x.shape
-    all_idx = np.arange(b)
-    f, g, H = fun(x, all_idx, (lambda i, f_i, g_i: True) if lazy_hessian else hessian)
-    f = np.asarray(f, dtype=float).copy()
-    g = np.asarray(g, dtype=float).copy()
-    if hessian:
-        H = np.asarray(H, dtype=float).copy()
-    else:
-        H = np.broadcast_to(np.eye(p), (b, p, p)).copy()  # inverse Hessian
-    n_iter = np.zeros(b, dtype=int)
-    converged = np.zeros(b, dtype=bool)
-    running = np.isfinite(f)
-    eye = np.eye(p)
+    minimizer = _BatchedMinimizer(
+        fun,
+        x0,
+        lower,
+        upper,
+        hessian=hessian,
+        gtol=gtol,
+        ftol=ftol,
+        max_step=max_step,
+        max_backtracks=max_backtracks,
+        value=value,
+        lazy_hessian=lazy_hessian,
+    )
+    return minimizer.run(max_iter, callback)
 
-    def stops_at(rows, x_new, f_old, f_new, g_new):
-        """Whether the problems ``rows`` stop at ``x_new`` (as the tests below)."""
-        pg_new, _ = _projected_gradient(x_new, g_new, lower[rows], upper[rows])
-        rel = np.abs(f_old - f_new) <= ftol * np.maximum(
+
+class _Trial(NamedTuple):
+    """The points one line search moved the running problems ``idx`` to."""
+
+    x: np.ndarray
+    f: np.ndarray
+    g: np.ndarray
+    H: np.ndarray
+    accepted: np.ndarray  # bool: the Armijo test passed
+    value_only: np.ndarray  # bool: accepted on the value alone (no derivatives yet)
+
+
+class _BatchedMinimizer:
+    """The state and the steps of :func:`batched_minimize` (same parameters)."""
+
+    def __init__(
+        self,
+        fun,
+        x0,
+        lower,
+        upper,
+        *,
+        hessian,
+        gtol,
+        ftol,
+        max_step,
+        max_backtracks,
+        value,
+        lazy_hessian,
+    ):
+        self.fun, self.value = fun, value
+        self.hessian, self.lazy_hessian = hessian, lazy_hessian
+        self.gtol, self.ftol = gtol, ftol
+        self.max_step, self.max_backtracks = max_step, max_backtracks
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.x = np.clip(np.asarray(x0, dtype=float), self.lower, self.upper)
+        b, p = self.x.shape
+        f, g, H = fun(
+            self.x,
+            np.arange(b),
+            (lambda i, f_i, g_i: True) if lazy_hessian else hessian,
+        )
+        self.f = np.asarray(f, dtype=float).copy()
+        self.g = np.asarray(g, dtype=float).copy()
+        if hessian:
+            self.H = np.asarray(H, dtype=float).copy()
+        else:
+            self.H = np.broadcast_to(np.eye(p), (b, p, p)).copy()  # inverse Hessian
+        self.n_iter = np.zeros(b, dtype=int)
+        self.converged = np.zeros(b, dtype=bool)
+        self.running = np.isfinite(self.f)
+        self.eye = np.eye(p)
+
+    def _stops_at(self, rows, x_new, f_old, f_new, g_new):
+        """Whether the problems ``rows`` stop at ``x_new`` (as the tests of ``run``)."""
+        pg_new, _ = _projected_gradient(
+            x_new, g_new, self.lower[rows], self.upper[rows]
+        )
+        rel = np.abs(f_old - f_new) <= self.ftol * np.maximum(
             np.maximum(np.abs(f_old), np.abs(f_new)), 1.0
         )
-        return (np.max(np.abs(pg_new), axis=-1) < gtol) | rel
+        return (np.max(np.abs(pg_new), axis=-1) < self.gtol) | rel
 
-    def lazy(rows, x_new, armijo=None):
-        """``need_hessian`` at ``x_new``: accepted (Armijo) and not where they stop.
+    def _need_hessian(self, rows, x_new, armijo=None):
+        """``fun``'s ``need_hessian`` argument at ``x_new`` for the problems ``rows``.
 
-        ``i`` is a row of ``x_new`` (with its ``f_i`` and ``g_i``), or an
-        integer array of rows (with theirs): the answer is a bool, or a mask.
+        With ``lazy_hessian``, a predicate: accepted (Armijo) and not where
+        they stop. ``i`` is a row of ``x_new`` (with its ``f_i`` and ``g_i``),
+        or an integer array of rows (with theirs): the answer is a bool, or a
+        mask. Otherwise ``hessian``.
         """
+        if not self.lazy_hessian:
+            return self.hessian
 
         def need_hessian(i, f_i, g_i):
             i = np.asarray(i)
             f_i = np.asarray(f_i, dtype=float)
-            need = ~stops_at(rows[i], x_new[i], f[rows[i]], f_i, np.asarray(g_i))
+            need = ~self._stops_at(
+                rows[i], x_new[i], self.f[rows[i]], f_i, np.asarray(g_i)
+            )
             if armijo is not None:
                 need &= np.isfinite(f_i) & (f_i <= armijo[i])
             return need
 
         return need_hessian
 
-    for _ in range(max_iter):
-        pg, bound = _projected_gradient(x, g, lower, upper)
-        done = np.max(np.abs(pg), axis=1) < gtol
-        converged |= done & running
-        running &= ~done
-        idx = np.flatnonzero(running)
-        if idx.size == 0:
-            break
-        gi = pg[idx]
-        free = ~bound[idx]
+    def _direction(self, idx, gi, free):
+        """The (projected) Newton or quasi-Newton step of the problems ``idx``."""
         mask2 = free[:, :, None] & free[:, None, :]
-        if hessian:
+        if self.hessian:
             Hi = (
-                np.where(mask2, H[idx], 0.0)
-                + np.where(~free, 1.0, 0.0)[:, :, None] * eye
+                np.where(mask2, self.H[idx], 0.0)
+                + np.where(~free, 1.0, 0.0)[:, :, None] * self.eye
             )
             w, U = np.linalg.eigh(Hi)
             scale = np.maximum(np.max(np.abs(w), axis=1, keepdims=True), 1.0)
             w = np.maximum(np.abs(w), 1e-8 * scale)
             step = -np.einsum("bij,bj->bi", U, np.einsum("bji,bj->bi", U, gi) / w)
         else:
-            Hi = np.where(mask2, H[idx], 0.0)
+            Hi = np.where(mask2, self.H[idx], 0.0)
             step = -np.einsum("bij,bj->bi", Hi, gi)
         step[~free] = 0.0
         descent = np.einsum("bi,bi->b", step, gi)
         bad = ~(descent < 0) | ~np.all(np.isfinite(step), axis=1)
         step[bad] = -gi[bad]
         big = np.max(np.abs(step), axis=1)
-        step *= np.minimum(1.0, max_step / np.maximum(big, 1e-300))[:, None]
-        descent = np.einsum("bi,bi->b", step, gi)
-        # Armijo backtracking, per problem
+        step *= np.minimum(1.0, self.max_step / np.maximum(big, 1e-300))[:, None]
+        return step
+
+    def _line_search(self, idx, step):
+        """Armijo backtracking along ``step``, per problem."""
+        x, f, g, lower, upper = self.x, self.f, self.g, self.lower, self.upper
         t = np.ones(idx.size)
         pending = np.arange(idx.size)
-        new_x = x[idx].copy()
-        new_f = f[idx].copy()
-        new_g = g[idx].copy()
-        new_H = H[idx].copy()
-        accepted = np.zeros(idx.size, dtype=bool)
-        value_only = np.zeros(idx.size, dtype=bool)
-        for _bt in range(max_backtracks):
+        trial = _Trial(
+            x[idx].copy(),
+            f[idx].copy(),
+            g[idx].copy(),
+            self.H[idx].copy(),
+            np.zeros(idx.size, dtype=bool),
+            np.zeros(idx.size, dtype=bool),
+        )
+        for _bt in range(self.max_backtracks):
             rows = idx[pending]
             x_try = np.clip(
                 x[rows] + t[pending, None] * step[pending], lower[rows], upper[rows]
             )
             armijo = f[rows] + 1e-4 * np.einsum("bi,bi->b", g[rows], x_try - x[rows])
-            cheap = value is not None and _bt > 0
+            cheap = self.value is not None and _bt > 0
             if cheap:
-                f_try = np.asarray(value(x_try, rows), dtype=float)
+                f_try = np.asarray(self.value(x_try, rows), dtype=float)
             else:
-                need = lazy(rows, x_try, armijo) if lazy_hessian else hessian
-                f_try, g_try, H_try = fun(x_try, rows, need)
+                need = self._need_hessian(rows, x_try, armijo)
+                f_try, g_try, H_try = self.fun(x_try, rows, need)
             ok = np.isfinite(f_try) & (f_try <= armijo)
             acc = pending[ok]
-            new_x[acc] = x_try[ok]
-            new_f[acc] = f_try[ok]
+            trial.x[acc] = x_try[ok]
+            trial.f[acc] = f_try[ok]
             if cheap:
-                value_only[acc] = True
+                trial.value_only[acc] = True
             else:
-                new_g[acc] = g_try[ok]
-                if hessian:
-                    new_H[acc] = H_try[ok]
-            accepted[acc] = True
+                trial.g[acc] = g_try[ok]
+                if self.hessian:
+                    trial.H[acc] = H_try[ok]
+            trial.accepted[acc] = True
             pending = pending[~ok]
             if pending.size == 0:
                 break
             t[pending] *= 0.5
-        late = np.flatnonzero(value_only)
+        late = np.flatnonzero(trial.value_only)
         if late.size:  # derivatives at the points accepted on their value alone
-            rows, x_late = idx[late], new_x[late]
-            need = lazy(rows, x_late) if lazy_hessian else hessian
-            f_late, g_late, H_late = fun(x_late, rows, need)
-            new_f[late], new_g[late] = f_late, g_late
-            if hessian:
-                new_H[late] = H_late
-        # problems whose line search failed are stationary to working precision
-        stalled = ~accepted
-        if not hessian:
-            s = new_x - x[idx]
-            y = new_g - g[idx]
-            sy = np.einsum("bi,bi->b", s, y)
-            upd = accepted & (
-                sy > 1e-12 * np.linalg.norm(s, axis=1) * np.linalg.norm(y, axis=1)
+            rows, x_late = idx[late], trial.x[late]
+            f_late, g_late, H_late = self.fun(
+                x_late, rows, self._need_hessian(rows, x_late)
             )
-            if np.any(upd):
-                Hu = new_H[upd]
-                su, yu, rho = s[upd], y[upd], 1.0 / sy[upd]
-                first = n_iter[idx[upd]] == 0
-                if np.any(first):  # scale the initial inverse Hessian
-                    gamma = sy[upd][first] / np.einsum("bi,bi->b", yu[first], yu[first])
-                    Hu[first] = gamma[:, None, None] * eye
-                Vm = eye - rho[:, None, None] * su[:, :, None] * yu[:, None, :]
-                Hu = np.matmul(np.matmul(Vm, Hu), Vm.transpose(0, 2, 1))
-                Hu += rho[:, None, None] * su[:, :, None] * su[:, None, :]
-                new_H[upd] = Hu
-        rel = np.abs(f[idx] - new_f) <= ftol * np.maximum(
-            np.maximum(np.abs(f[idx]), np.abs(new_f)), 1.0
+            trial.f[late], trial.g[late] = f_late, g_late
+            if self.hessian:
+                trial.H[late] = H_late
+        return trial
+
+    def _bfgs_update(self, idx, trial):
+        """BFGS update of the inverse Hessians at the accepted points, in ``trial.H``."""
+        eye = self.eye
+        s = trial.x - self.x[idx]
+        y = trial.g - self.g[idx]
+        sy = np.einsum("bi,bi->b", s, y)
+        upd = trial.accepted & (
+            sy > 1e-12 * np.linalg.norm(s, axis=1) * np.linalg.norm(y, axis=1)
         )
-        x[idx], f[idx], g[idx], H[idx] = new_x, new_f, new_g, new_H
-        n_iter[idx] += 1
-        finished = stalled | (rel & accepted)
+        if np.any(upd):
+            Hu = trial.H[upd]
+            su, yu, rho = s[upd], y[upd], 1.0 / sy[upd]
+            first = self.n_iter[idx[upd]] == 0
+            if np.any(first):  # scale the initial inverse Hessian
+                gamma = sy[upd][first] / np.einsum("bi,bi->b", yu[first], yu[first])
+                Hu[first] = gamma[:, None, None] * eye
+            Vm = eye - rho[:, None, None] * su[:, :, None] * yu[:, None, :]
+            Hu = np.matmul(np.matmul(Vm, Hu), Vm.transpose(0, 2, 1))
+            Hu += rho[:, None, None] * su[:, :, None] * su[:, None, :]
+            trial.H[upd] = Hu
+
+    def _advance(self, idx, trial, descent):
+        """Move the problems ``idx`` to ``trial`` and apply the stopping tests."""
+        f = self.f
+        # problems whose line search failed are stationary to working precision
+        stalled = ~trial.accepted
+        rel = np.abs(f[idx] - trial.f) <= self.ftol * np.maximum(
+            np.maximum(np.abs(f[idx]), np.abs(trial.f)), 1.0
+        )
+        self.x[idx], f[idx], self.g[idx], self.H[idx] = (
+            trial.x,
+            trial.f,
+            trial.g,
+            trial.H,
+        )
+        self.n_iter[idx] += 1
+        finished = stalled | (rel & trial.accepted)
         # no decrease left at working precision: a stationary point in f
         flat = np.abs(descent) <= 1e-10 * np.maximum(np.abs(f[idx]), 1.0)
-        converged[idx[(rel & accepted) | (stalled & flat)]] = True
-        running[idx[finished]] = False
-        if callback is not None:
-            callback(int(n_iter.max()), int(running.sum()), int(converged.sum()))
-    # final gradient test for problems stopped by ftol/stalling
-    pg, _ = _projected_gradient(x, g, lower, upper)
-    converged |= np.max(np.abs(pg), axis=1) < gtol
-    return x, f, n_iter, converged
+        self.converged[idx[(rel & trial.accepted) | (stalled & flat)]] = True
+        self.running[idx[finished]] = False
+
+    def run(self, max_iter, callback=None):
+        """Iterate; returns ``x, f, n_iter, converged`` as :func:`batched_minimize`."""
+        for _ in range(max_iter):
+            pg, bound = _projected_gradient(self.x, self.g, self.lower, self.upper)
+            done = np.max(np.abs(pg), axis=1) < self.gtol
+            self.converged |= done & self.running
+            self.running &= ~done
+            idx = np.flatnonzero(self.running)
+            if idx.size == 0:
+                break
+            gi = pg[idx]
+            step = self._direction(idx, gi, ~bound[idx])
+            descent = np.einsum("bi,bi->b", step, gi)
+            trial = self._line_search(idx, step)
+            if not self.hessian:
+                self._bfgs_update(idx, trial)
+            self._advance(idx, trial, descent)
+            if callback is not None:
+                callback(
+                    int(self.n_iter.max()),
+                    int(self.running.sum()),
+                    int(self.converged.sum()),
+                )
+        # final gradient test for problems stopped by ftol/stalling
+        pg, _ = _projected_gradient(self.x, self.g, self.lower, self.upper)
+        self.converged |= np.max(np.abs(pg), axis=1) < self.gtol
+        return self.x, self.f, self.n_iter, self.converged
 
 
 def fit_se_ard(
@@ -783,6 +888,7 @@ def fit_se_ard(
     verbose=0,
     extra_starts=None,
     extra_needed=None,
+    report=None,
 ):
     """Type-II maximum likelihood (2.5) for every feature, from several starts.
 
@@ -811,6 +917,9 @@ def fit_se_ard(
         Of those features, only the ones whose best extra start has a log
         marginal likelihood within ``RERUN_MARGIN`` nats of the first round's
         optimum (or above it) run the second round.
+    report : ThrottledReporter or None, default=None
+        Where the progress lines go (shared by the feature groups); None makes
+        one from ``verbose``.
 
     Returns
     -------
@@ -824,167 +933,203 @@ def fit_se_ard(
     theta0 = np.asarray(theta0, dtype=float)
     m = theta0.shape[1]
     groups = _feature_groups(m, n_jobs)
+    report = as_reporter(report, verbose)
 
     def fit_group(cols):
-        return _fit_se_ard_group(
+        search = _GroupSearch(
             S,
             Z[:, cols],
-            theta0[:, cols],
             lower[cols],
             upper[cols],
             jitter=jitter,
             max_iter=max_iter,
             gtol=gtol,
-            verbose=verbose,
-            extra_starts=None if extra_starts is None else extra_starts[:, cols],
-            extra_needed=extra_needed,
+            report=report,
             label=(
                 f"features {cols[0]}-{cols[-1]}" if len(groups) > 1 else "all features"
             ),
+        )
+        return search.fit(
+            theta0[:, cols],
+            None if extra_starts is None else extra_starts[:, cols],
+            extra_needed,
         )
 
     results = _run_groups(fit_group, groups, n_jobs)
     return tuple(np.concatenate(parts) for parts in zip(*results))
 
 
-def _fit_se_ard_group(
-    S,
-    Z,
-    theta0,
-    lower,
-    upper,
-    *,
-    jitter,
-    max_iter,
-    gtol,
-    verbose,
-    label,
-    extra_starts=None,
-    extra_needed=None,
-):
+class _RunResult(NamedTuple):
+    """The best start per feature of one round of :class:`_GroupSearch`."""
+
+    theta: np.ndarray  # (k, p) optimum
+    f: np.ndarray  # (k,) negative log marginal likelihood there
+    n_iter: np.ndarray  # (k,) Newton iterations
+    converged: np.ndarray  # (k,) bool
+
+
+class _GroupSearch:
     """:func:`fit_se_ard` for one group of features, in the calling thread.
 
-    Progress (``"sklearn_predmodels"`` logger): ``verbose >= 2`` one line per
-    Newton iteration (runs, i.e. (start, feature) pairs, converged and still
-    running) and one when the group is done (GPs whose retained start
-    converged), ``verbose >= 3`` also one per batched evaluation.
+    Progress (``"sklearn_predmodels"`` logger, through ``report``):
+    ``verbose >= 2`` one line per Newton iteration (runs, i.e. (start,
+    feature) pairs, converged and still running) and one when the group is
+    done (GPs whose retained start converged), ``verbose >= 3`` also one per
+    batched evaluation; at ``verbose=1`` the iteration line at most every
+    ``report.interval`` seconds.
     """
-    m, p = theta0.shape[1:]
-    Zt = np.ascontiguousarray(Z.T)
-    evaluator = _SEARDEvaluator(S, jitter)
-    batched = (
-        _BatchedSEARDEvaluator(S, jitter) if S.shape[0] <= BATCH_MAX_SAMPLES else None
-    )
-    calls = [0]
-    iterations = [0]  # over both rounds
-    report = VerboseReporter("GPFieldLocalizer", verbose)
 
-    def run(starts, cols):
-        """Newton from ``starts`` (r, k, p) for the features ``cols`` (k,)."""
-        r, k = starts.shape[:2]
-        # the batch is (start, feature) pairs flattened; row i is feature i % k
-        feat = np.tile(cols, r)
-        offset = iterations[0]
+    def __init__(self, S, Z, lower, upper, *, jitter, max_iter, gtol, report, label):
+        self.Zt = np.ascontiguousarray(Z.T)
+        self.lower, self.upper = lower, upper
+        self.max_iter, self.gtol = max_iter, gtol
+        self.report, self.label = report, label
+        self.evaluator = _SEARDEvaluator(S, jitter)
+        self.batched = (
+            _BatchedSEARDEvaluator(S, jitter)
+            if S.shape[0] <= BATCH_MAX_SAMPLES
+            else None
+        )
+        self.calls = 0  # evaluations, for the progress lines
+        self.iterations = 0  # Newton iterations over both rounds
+        # the run in progress: row i of its batch is feature feat[i]
+        self.feat = None
+        self._offset, self._n_runs, self._n_gps, self._n_starts = 0, 0, 0, 0
 
-        def progress(iteration, n_running, n_converged):
-            iterations[0] = offset + iteration
-            report(
-                f"{label}: iteration {iterations[0]}, {n_converged} of {r * k} "
-                f"runs ({k} GPs x {r} starts) converged, {n_running} running",
-                2,
+    def _progress(self, iteration, n_running, n_converged):
+        """``batched_minimize``'s callback: one line per iteration (throttled at 1)."""
+        self.iterations = self._offset + iteration
+
+        def line():
+            return (
+                f"{self.label}: iteration {self.iterations}, {n_converged} of "
+                f"{self._n_runs} runs ({self._n_gps} GPs x {self._n_starts} "
+                f"starts) converged, {n_running} running"
             )
 
-        def fun(x, index, need_hessian):
-            calls[0] += 1
-            if batched is not None:
-                return batched_fun(x, index, need_hessian)
-            f = np.empty(index.size)
-            g = np.empty((index.size, p))
-            # need_hessian is batched_minimize's lazy predicate: the Hessian
-            # only where the Newton step will use it, from the work arrays
-            Hs = np.empty((index.size, p, p))
-            for i, row in enumerate(index):
-                lml, grad, _ = evaluator(x[i], Zt[feat[row]], False)
-                f[i], g[i] = -lml, -grad
-                if np.isfinite(lml) and need_hessian(i, f[i], g[i]):
-                    Hs[i] = -evaluator.hessian()
-            if report.enabled(3):
-                report(f"{label}: evaluation {calls[0]}, {index.size} GPs evaluated", 3)
-            return f, g, Hs
+        if self.report.enabled(2):
+            self.report(line(), 2)
+        else:
+            self.report.throttled(line)
 
-        def batched_fun(x, index, need_hessian):
-            lml, grad, hess = batched(x, Zt[feat[index]], need_hessian)
-            if report.enabled(3):
-                report(f"{label}: evaluation {calls[0]}, {index.size} GPs evaluated", 3)
+    def _evaluated(self, index):
+        if self.report.enabled(3):
+            self.report(
+                f"{self.label}: evaluation {self.calls}, {index.size} GPs evaluated", 3
+            )
+
+    def _fun(self, x, index, need_hessian):
+        """Negative log marginal likelihood, gradient and (lazily) Hessian."""
+        self.calls += 1
+        if self.batched is not None:
+            lml, grad, hess = self.batched(x, self.Zt[self.feat[index]], need_hessian)
+            self._evaluated(index)
             return -lml, -grad, -hess
+        p = x.shape[1]
+        f = np.empty(index.size)
+        g = np.empty((index.size, p))
+        # need_hessian is batched_minimize's lazy predicate: the Hessian
+        # only where the Newton step will use it, from the work arrays
+        Hs = np.empty((index.size, p, p))
+        for i, row in enumerate(index):
+            lml, grad, _ = self.evaluator(x[i], self.Zt[self.feat[row]], False)
+            f[i], g[i] = -lml, -grad
+            if np.isfinite(lml) and need_hessian(i, f[i], g[i]):
+                Hs[i] = -self.evaluator.hessian()
+        self._evaluated(index)
+        return f, g, Hs
 
-        def value(x, index):
-            if batched is not None:
-                return -batched.value(x, Zt[feat[index]])
-            return np.array(
-                [-evaluator.value(x[i], Zt[feat[row]]) for i, row in enumerate(index)]
-            )
+    def _value(self, x, index):
+        """Negative log marginal likelihood alone (the line search's trials)."""
+        if self.batched is not None:
+            return -self.batched.value(x, self.Zt[self.feat[index]])
+        return np.array(
+            [
+                -self.evaluator.value(x[i], self.Zt[self.feat[row]])
+                for i, row in enumerate(index)
+            ]
+        )
 
+    def run(self, starts, cols):
+        """Newton from ``starts`` (r, k, p) for the features ``cols`` (k,)."""
+        r, k, p = starts.shape
+        # the batch is (start, feature) pairs flattened; row i is feature i % k
+        self.feat = np.tile(cols, r)
+        self._offset = self.iterations
+        self._n_runs, self._n_gps, self._n_starts = r * k, k, r
         x, f, n_iter, conv = batched_minimize(
-            fun,
+            self._fun,
             starts.reshape(r * k, p),
-            np.tile(lower[cols], (r, 1)),
-            np.tile(upper[cols], (r, 1)),
+            np.tile(self.lower[cols], (r, 1)),
+            np.tile(self.upper[cols], (r, 1)),
             hessian=True,
-            max_iter=max_iter,
-            gtol=gtol,
+            max_iter=self.max_iter,
+            gtol=self.gtol,
             # stop crawling along flat ridges (sigma_f vs sigma_eps) once the
             # relative decrease is negligible; L-BFGS-B's default is 2.2e-9
             ftol=1e-10,
-            value=value,
+            value=self._value,
             lazy_hessian=True,
-            callback=progress if report.enabled(2) else None,
+            callback=self._progress if self.report.enabled(1) else None,
         )
-        iterations[0] = offset + int(n_iter.max(initial=0))
+        self.iterations = self._offset + int(n_iter.max(initial=0))
         f = np.where(np.isfinite(f), f, np.inf).reshape(r, k)
         best = np.argmin(f, axis=0)
         j = np.arange(k)
-        return (
+        return _RunResult(
             x.reshape(r, k, p)[best, j],
             f[best, j],
             n_iter.reshape(r, k)[best, j],
             conv.reshape(r, k)[best, j],
         )
 
-    theta, f, n_iter, converged = run(theta0, np.arange(m))
-    if extra_starts is not None:
-        # second round: the extra starts of the features that need them
-        cols = np.flatnonzero(extra_needed(theta, extra_starts))
-        if cols.size:
-            # ... and whose best extra start is not already far below the
-            # optimum found (one Cholesky each): from more than RERUN_MARGIN
-            # nats below, a run rarely climbs past it
-            if batched is not None:
-                start_f = np.array(
-                    [-batched.value(extra[cols], Zt[cols]) for extra in extra_starts]
-                ).min(axis=0)
-            else:
-                start_f = np.array(
+    def _second_round(self, first, extra_starts, extra_needed):
+        """The features that run from the extra starts: where ``extra_needed``
+        says so and the best extra start is not already far below the optimum
+        found (one Cholesky each): from more than ``RERUN_MARGIN`` nats below,
+        a run rarely climbs past it."""
+        cols = np.flatnonzero(extra_needed(first.theta, extra_starts))
+        if not cols.size:
+            return cols
+        if self.batched is not None:
+            start_f = np.array(
+                [
+                    -self.batched.value(extra[cols], self.Zt[cols])
+                    for extra in extra_starts
+                ]
+            ).min(axis=0)
+        else:
+            start_f = np.array(
+                [
                     [
-                        [-evaluator.value(extra_starts[i, c], Zt[c]) for c in cols]
-                        for i in range(extra_starts.shape[0])
+                        -self.evaluator.value(extra_starts[i, c], self.Zt[c])
+                        for c in cols
                     ]
-                ).min(axis=0)
-            cols = cols[start_f < f[cols] + RERUN_MARGIN]
-        if cols.size:
-            more = run(extra_starts[:, cols], cols)
-            better = more[1] < f[cols]
-            for kept, new in zip((theta, f, n_iter, converged), more):
-                kept[cols[better]] = new[better]
-    report(
-        f"{label}: done after {iterations[0]} iterations, "
-        f"{int(converged.sum())} of {m} GPs converged",
-        2,
-    )
-    return theta, -f, n_iter, converged
+                    for i in range(extra_starts.shape[0])
+                ]
+            ).min(axis=0)
+        return cols[start_f < first.f[cols] + RERUN_MARGIN]
+
+    def fit(self, theta0, extra_starts=None, extra_needed=None):
+        """Both rounds: ``theta, lml, n_iter, converged`` of the group's features."""
+        m = theta0.shape[1]
+        theta, f, n_iter, converged = first = self.run(theta0, np.arange(m))
+        if extra_starts is not None:
+            cols = self._second_round(first, extra_starts, extra_needed)
+            if cols.size:
+                more = self.run(extra_starts[:, cols], cols)
+                better = more.f < f[cols]
+                for kept, new in zip((theta, f, n_iter, converged), more):
+                    kept[cols[better]] = new[better]
+        self.report(
+            f"{self.label}: done after {self.iterations} iterations, "
+            f"{int(converged.sum())} of {m} GPs converged",
+            2,
+        )
+        return theta, -f, n_iter, converged
 
 
-def factorize_se_ard(theta, S, Z, *, jitter=1e-10):
+def factorize_se_ard(theta, S, Z, *, jitter=1e-10, report=None):
     """Cholesky factors of every feature's ``R`` and its log marginal likelihood (2.4).
 
     Feature by feature in the calling thread, BLAS single-threaded (see
@@ -996,6 +1141,8 @@ def factorize_se_ard(theta, S, Z, *, jitter=1e-10):
     S : ndarray of shape (n, d)
     Z : ndarray of shape (n, m)
     jitter : float, default=1e-10
+    report : ThrottledReporter or None, default=None
+        Receives a throttled progress line (features factorised so far).
 
     Returns
     -------
@@ -1006,8 +1153,13 @@ def factorize_se_ard(theta, S, Z, *, jitter=1e-10):
     ok : ndarray of shape (m,) of bool
         Whether ``R`` is positive definite.
     lml : ndarray of shape (m,)
-        ``-z^T alpha / 2 - sum(log diag L) - n log(2 pi) / 2`` (seed eq. (2.4)),
+        ``-z^T alpha / 2 - sum(log diag L) - n log(2 pi) / 2`` ([1]_ eq. (2.4)),
         ``-inf`` where not positive definite.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     S = np.asarray(S, dtype=float)
@@ -1031,69 +1183,97 @@ def factorize_se_ard(theta, S, Z, *, jitter=1e-10):
             logdet = 2.0 * np.log(np.diagonal(factor)).sum()
             lml[j] = -0.5 * (Zt[j] @ alpha[j]) - 0.5 * logdet - 0.5 * n * LOG_2PI
             ok[j] = True
+            if report is not None:
+                report.throttled(
+                    lambda j=j: f"factorised {j + 1} of {m} GPs on {n} positions"
+                )
     return L, alpha, ok, lml
 
 
-def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
+class _MeanVarMaps:
     """:func:`se_ard_predict`: feature by feature, in reused buffers.
 
     For each feature and block of positions the cross-covariance ``C^T``
     (n, q_block) is written into one reused buffer, ``mean = alpha^T C^T`` is a
     matrix-vector product and ``V = L^-1 C^T`` a matrix product with the
-    explicit ``L^-1`` (BLAS runs it about twice as fast as the triangular
-    solve) into a second buffer. Reusing the buffers matters as much as the
-    arithmetic: fresh arrays of this size pay a page fault per 4 KiB.
+    explicit ``L^-1`` (BLAS runs it faster than the triangular solve) into a
+    second buffer. Reusing the buffers matters as much as the arithmetic:
+    fresh arrays of this size pay a page fault per 4 KiB.
     """
-    m = theta.shape[0]
-    n, d = S.shape
-    if axes is not None:
-        sizes = [a.size for a in axes]
-        q = int(np.prod(sizes))
-        inner = q // sizes[0]  # positions per value of the first axis
-        step = max(1, (_CHUNK_BYTES // (8 * n)) // inner)
-        blocks = [
-            (start * inner, min(start + step, sizes[0]) * inner)
-            for start in range(0, sizes[0], step)
-        ]
-        # per-dimension squared differences, transposed: (n, n_l)
-        D_axes = [(S[:, j, None] - a[None, :]) ** 2 for j, a in enumerate(axes)]
-    else:
-        q = S_new.shape[0]
-        step = max(1, _CHUNK_BYTES // (8 * n))
-        blocks = [(start, min(start + step, q)) for start in range(0, q, step)]
-        with np.errstate(over="ignore"):  # far positions: kernel 0, exactly
-            D_new = np.moveaxis((S[:, None, :] - S_new[None, :, :]) ** 2, -1, 0)
-    width = max(hi - lo for lo, hi in blocks)
 
-    def maps_of(features):
+    def __init__(self, theta, S, L, alpha, S_new, axes, report=None):
+        self.theta, self.S, self.L, self.alpha = theta, S, L, alpha
+        self.axes, self.report = axes, report
+        n, d = S.shape
+        self.n, self.d = n, d
+        if axes is not None:
+            sizes = [a.size for a in axes]
+            self.q = int(np.prod(sizes))
+            self.inner = self.q // sizes[0]  # positions per value of the first axis
+            step = max(1, (_CHUNK_BYTES // (8 * n)) // self.inner)
+            self.blocks = [
+                (start * self.inner, min(start + step, sizes[0]) * self.inner)
+                for start in range(0, sizes[0], step)
+            ]
+            # per-dimension squared differences, transposed: (n, n_l)
+            self.D_axes = [
+                (S[:, j, None] - a[None, :]) ** 2 for j, a in enumerate(axes)
+            ]
+        else:
+            self.q = S_new.shape[0]
+            self.inner = None
+            step = max(1, _CHUNK_BYTES // (8 * n))
+            self.blocks = [
+                (start, min(start + step, self.q)) for start in range(0, self.q, step)
+            ]
+            with np.errstate(over="ignore"):  # far positions: kernel 0, exactly
+                self.D_new = np.moveaxis(
+                    (S[:, None, :] - S_new[None, :, :]) ** 2, -1, 0
+                )
+        self.width = max(hi - lo for lo, hi in self.blocks)
+
+    def maps_of(self, features):
         """Mean and variance maps of ``features``, returned (not written in
         place) so that a backend running tasks in other processes works."""
-        mean = np.empty((len(features), q))
-        var = np.empty((len(features), q))
+        n = self.n
+        mean = np.empty((len(features), self.q))
+        var = np.empty((len(features), self.q))
         if n <= BATCH_MAX_SAMPLES:
             # few positions: blocks of features at once (per-feature calls
             # would cost more in interpreter overhead than in arithmetic)
-            step = max(1, _CHUNK_BYTES // (8 * n * width))
+            step = max(1, _CHUNK_BYTES // (8 * n * self.width))
             for lo in range(0, len(features), step):
                 block = np.asarray(features[lo : lo + step])
-                for b_lo, b_hi in blocks:
+                for b_lo, b_hi in self.blocks:
                     cut = slice(lo, lo + block.size)
-                    block_maps(block, b_lo, b_hi, mean[cut], var[cut])
+                    self._block_maps(block, b_lo, b_hi, mean[cut], var[cut])
+                self._progress(features, lo + block.size)
             return mean, var
-        Ct_buffer = np.empty(n * width)
-        V_buffer = np.empty(n * width)
+        Ct_buffer = np.empty(n * self.width)
+        V_buffer = np.empty(n * self.width)
         for i, j in enumerate(features):
-            feature_maps(j, Ct_buffer, V_buffer, mean[i], var[i])
+            self._feature_maps(j, Ct_buffer, V_buffer, mean[i], var[i])
+            self._progress(features, i + 1)
         return mean, var
 
-    def block_maps(features, lo, hi, mean, var):
+    def _progress(self, features, done):
+        if self.report is not None:
+            self.report.throttled(
+                lambda: (
+                    f"predictive maps of features {features[0]}-{features[-1]}: "
+                    f"{done} of {len(features)} done"
+                )
+            )
+
+    def _block_maps(self, features, lo, hi, mean, var):
         """The maps of a block of features at the positions ``lo:hi`` (batched)."""
+        theta, n, inner = self.theta, self.n, self.inner
         sf2 = np.exp(2.0 * theta[features, 0])
         coef = -0.5 * np.exp(-2.0 * theta[features, 2:])  # (k, d)
-        if axes is not None:
+        if self.axes is not None:
             # the Cartesian product of the per-axis factors, the last axis last
             Ct = np.ones((features.size, n, 1))
-            for j, D_l in enumerate(D_axes):
+            for j, D_l in enumerate(self.D_axes):
                 if j == 0:
                     D_l = D_l[:, lo // inner : hi // inner]
                 E = np.exp(coef[:, j, None, None] * D_l[None])
@@ -1101,25 +1281,28 @@ def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
                     features.size, n, -1
                 )
         else:
-            Ct = np.exp(np.einsum("kd,dnq->knq", coef, D_new[:, :, lo:hi]))
+            Ct = np.exp(np.einsum("kd,dnq->knq", coef, self.D_new[:, :, lo:hi]))
         Ct *= sf2[:, None, None]
-        L_inv = np.linalg.inv(L[features])
-        mean[:, lo:hi] = np.matmul(alpha[features, None, :], Ct)[:, 0]
+        L_inv = np.linalg.inv(self.L[features])
+        mean[:, lo:hi] = np.matmul(self.alpha[features, None, :], Ct)[:, 0]
         V = np.matmul(L_inv, Ct)
         var[:, lo:hi] = sf2[:, None] - np.einsum("knq,knq->kq", V, V)
 
-    def feature_maps(j, Ct_buffer, V_buffer, mean_j, var_j):
-        sf2 = np.exp(2.0 * theta[j, 0])
-        coef = -0.5 * np.exp(-2.0 * theta[j, 2:])
-        L_inv, _ = lapack.dtrtri(L[j].T, lower=0)  # (L^T)^-1, F-order upper
+    def _feature_maps(self, j, Ct_buffer, V_buffer, mean_j, var_j):
+        """The maps of feature ``j``, block by block of positions, in the buffers."""
+        n, d = self.n, self.d
+        sf2 = np.exp(2.0 * self.theta[j, 0])
+        coef = -0.5 * np.exp(-2.0 * self.theta[j, 2:])
+        L_inv, _ = lapack.dtrtri(self.L[j].T, lower=0)  # (L^T)^-1, F-order upper
         L_inv = L_inv.T  # L^-1, C-order lower
-        if axes is not None:
-            E = [np.exp(c * D_l) for c, D_l in zip(coef, D_axes)]  # (n, n_l)
+        if self.axes is not None:
+            E = [np.exp(c * D_l) for c, D_l in zip(coef, self.D_axes)]  # (n, n_l)
             E[0] *= sf2
-        for lo, hi in blocks:
+        for lo, hi in self.blocks:
             Ct = Ct_buffer[: n * (hi - lo)].reshape(n, hi - lo)
             V = V_buffer[: n * (hi - lo)].reshape(n, hi - lo)
-            if axes is not None:
+            if self.axes is not None:
+                inner = self.inner
                 first = E[0][:, lo // inner : hi // inner]
                 if d == 1:
                     Ct[...] = first
@@ -1133,24 +1316,30 @@ def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None):
                         out=Ct.reshape(n, -1, inner),
                     )
             else:
-                np.dot(coef, D_new[:, :, lo:hi].reshape(d, -1), out=Ct.reshape(-1))
+                np.dot(coef, self.D_new[:, :, lo:hi].reshape(d, -1), out=Ct.reshape(-1))
                 np.exp(Ct, out=Ct)
                 Ct *= sf2
-            np.dot(alpha[j], Ct, out=mean_j[lo:hi])
+            np.dot(self.alpha[j], Ct, out=mean_j[lo:hi])
             np.matmul(L_inv, Ct, out=V)
             var_j[lo:hi] = sf2 - np.einsum("nq,nq->q", V, V)
 
+
+def _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs=None, report=None):
+    """:func:`se_ard_predict` through :class:`_MeanVarMaps`, groups of features in parallel."""
+    maps = _MeanVarMaps(theta, S, L, alpha, S_new, axes, report)
     # as in fit_se_ard: groups of features through joblib, BLAS single-threaded
     # (many mid-sized products; OpenBLAS threads spinning between calls cost
     # more than they gain on few cores)
-    parts = _run_groups(maps_of, _feature_groups(m, n_jobs), n_jobs)
+    parts = _run_groups(maps.maps_of, _feature_groups(theta.shape[0], n_jobs), n_jobs)
     mean = np.concatenate([part[0] for part in parts])
     var = np.concatenate([part[1] for part in parts])
     np.maximum(var, 0.0, out=var)
     return mean, var
 
 
-def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, n_jobs=None):
+def se_ard_predict(
+    theta, S, L, alpha, S_new=None, *, axes=None, n_jobs=None, report=None
+):
     """Predictive mean and latent variance (2.6) of every feature at new positions.
 
     Parameters
@@ -1170,14 +1359,21 @@ def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, n_jobs=None):
     n_jobs : int or None, default=None
         Workers over groups of features (``joblib.Parallel``, threads
         preferred; joblib's convention).
+    report : ThrottledReporter or None, default=None
+        Receives throttled progress lines (features mapped so far).
 
     Returns
     -------
     mean : ndarray of shape (m, q)
-        ``C^T R^-1 z`` (seed eq. (2.6)).
+        ``C^T R^-1 z`` ([1]_ eq. (2.6)).
     var : ndarray of shape (m, q)
-        ``sigma_f^2 - C^T R^-1 C`` (seed eq. (2.6)), clipped at zero: the variance
+        ``sigma_f^2 - C^T R^-1 C`` ([1]_ eq. (2.6)), clipped at zero: the variance
         of the latent field, without the observation noise.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     S = np.asarray(S, dtype=float)
@@ -1185,7 +1381,7 @@ def se_ard_predict(theta, S, L, alpha, S_new=None, *, axes=None, n_jobs=None):
         axes = [np.asarray(a, dtype=float).ravel() for a in axes]
     else:
         S_new = np.asarray(S_new, dtype=float)
-    return _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs)
+    return _mean_var_maps(theta, S, L, alpha, S_new, axes, n_jobs, report)
 
 
 def inverse_covariances(L, features=None):
@@ -1280,13 +1476,18 @@ def field_log_likelihood(Z_new, mean, total_var):
     Returns
     -------
     ll : ndarray of shape (n_new, n_grid)
-        ``sum_rho L_rho(s)`` (seed eqs. (2.10)-(2.11)).
+        ``sum_rho L_rho(s)`` ([1]_ eqs. (2.10)-(2.11)).
 
     Notes
     -----
     Expanding the square, ``sum_rho (z_rho - mu_rho)^2 / v_rho
     = (z**2) @ (1/v) - 2 z @ (mu/v) + sum_rho mu_rho^2 / v_rho``: two matrix
     products and a constant row, no loop over queries or features.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
     Z_new = np.asarray(Z_new, dtype=float)
     prec = 1.0 / total_var

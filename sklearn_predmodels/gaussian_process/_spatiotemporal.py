@@ -100,7 +100,12 @@ class SpatioTemporalGP:
     theta : array
         Log hyperparameters.
     prior_mean : float
-        Constant prior mean (the seed's 1).
+        Constant prior mean (1 in [1]_).
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
 
     def __init__(self, x, t, y, theta, prior_mean):

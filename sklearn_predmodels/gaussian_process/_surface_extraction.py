@@ -1,4 +1,4 @@
-"""Surface extraction from an implicit-surface field on a grid (seed section 4.3, Appendix B).
+"""Surface extraction from an implicit-surface field on a grid (dissertation section 4.3, Appendix B).
 
 Private helpers of :class:`~sklearn_predmodels.gaussian_process.DGPISRegressor`:
 threshold search by Hausdorff distance, test threshold by Jaccard matching of the
@@ -27,7 +27,7 @@ def _distinct_patterns(field, thresholds):
 
 
 def candidate_thresholds(field, prior_mean, n_thresholds):
-    """Thresholds from the field's minimum up to the prior mean (the seed raises 0 -> 1)."""
+    """Thresholds from the field's minimum up to the prior mean (the dissertation raises 0 -> 1)."""
     lo = float(np.min(field))
     hi = max(float(prior_mean), lo + 1e-9)
     return np.linspace(lo, hi, n_thresholds + 1)[1:]
@@ -37,9 +37,14 @@ def boundary_mask(selected, shape):
     """Boundary sites of the largest connected part of ``{f <= lambda}``.
 
     The set is a solid (the field dips below the threshold inside the object,
-    seed Fig. 4.2); the object is one piece, so smaller disconnected pieces
+    [1]_ Fig. 4.2); the object is one piece, so smaller disconnected pieces
     (spurious surfaces far from the data) are dropped, and the sites with a
     face neighbour outside the solid (or on the grid edge) are its surface.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
     sel = np.asarray(selected, dtype=bool).reshape(shape)
     if sel.ndim <= 3:
@@ -102,9 +107,14 @@ def jaccard_index(a, b):
 def matching_threshold(field_ref, threshold_ref, field_new, thresholds):
     """Threshold on ``field_new`` whose site pattern best matches the reference one.
 
-    Appendix B ("Binary encoding and matching"). The seed writes "lowest Jaccard
+    Appendix B of [1]_ ("Binary encoding and matching") writes "lowest Jaccard
     index"; the Jaccard index is a similarity, so the most similar pattern is the
     one with the *highest* index, which is what is chosen here.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
     """
     ref = field_ref <= threshold_ref
     first, inverse = _distinct_patterns(field_new, thresholds)

@@ -7,5 +7,6 @@ __getattr__, __dir__, __all__ = attach(
     submod_attrs={
         "_group_lasso": ["GroupLassoLocalizer"],
         "_mixed_effects": ["MixedEffectsGrowth"],
+        "_next_scan": ["NextScanMixedEffects"],
     },
 )

@@ -1,6 +1,7 @@
-"""Group (multi-task) lasso localization from visual features (seed ch. 3.2-3.3)."""
+"""Group (multi-task) lasso localization from visual features (dissertation sections 3.2-3.3)."""
 
 from numbers import Integral, Real
+from typing import NamedTuple
 
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
@@ -12,7 +13,7 @@ from sklearn.utils.validation import check_is_fitted
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
 from ..utils._param_checks import NumberInterval, float_parameter
-from ..utils._progress import log_progress
+from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import check_array, validate_data
 
@@ -120,7 +121,7 @@ def group_lasso_path(X, Y, alphas, *, max_iter=1000, tol=1e-4, return_n_iter=Fal
 
 
 def _position_rmse(Y_true, Y_pred):
-    """Root mean squared Euclidean error, as in the seed's RMSE (2.15).
+    """Root mean squared Euclidean error, as in the dissertation's RMSE (2.15).
 
     Computed on the errors divided by their largest magnitude (then scaled
     back), so positions in any units neither overflow nor underflow.
@@ -148,6 +149,43 @@ def _check_splits(splits, cv):
             )
 
 
+class _FoldPath(NamedTuple):
+    """The standardised penalty path of one training part."""
+
+    coefs: np.ndarray  # (n_alphas, n_targets, n_features), standardised
+    n_iters: np.ndarray  # (n_alphas,)
+    xm: np.ndarray  # the training part's standardisation
+    xs: np.ndarray
+    ym: np.ndarray
+    ys: np.ndarray
+
+    def validation_rmse(self, X_va, Y_va):
+        """Position RMSE of every penalty's predictions of ``Y_va``, (n_alphas,)."""
+        n_a, n_t, n_f = self.coefs.shape
+        # predictions of every alpha at once: (n_alphas, n_val, n_targets)
+        pred = ((X_va - self.xm) / self.xs) @ self.coefs.reshape(n_a * n_t, n_f).T
+        pred = np.moveaxis(pred.reshape(-1, n_a, n_t), 1, 0) * self.ys + self.ym
+        return _position_rmse(Y_va, pred)
+
+
+def _fold_path(X_tr, Y_tr, alphas, max_iter, tol):
+    """:func:`group_lasso_path` on the standardised training part of a fold."""
+    Xs, xm, xs = _standardize(X_tr)
+    Ys, ym, ys = _standardize(Y_tr)
+    coefs, n_iters = group_lasso_path(
+        Xs, Ys, alphas, max_iter=max_iter, tol=tol, return_n_iter=True
+    )
+    return _FoldPath(coefs, n_iters, xm, xs, ym, ys)
+
+
+class _AlphaSelection(NamedTuple):
+    """The validation RMSE path, the index of its minimum and the first fold's path."""
+
+    rmse_path: np.ndarray
+    best: int
+    first: _FoldPath
+
+
 # --------------------------------------------------------------------------- #
 # Estimator                                                                   #
 # --------------------------------------------------------------------------- #
@@ -156,13 +194,13 @@ def _check_splits(splits, cv):
 class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Group lasso localization: l1/l2-penalised linear map from features to positions.
 
-    Fits seed eq. (3.6) on standardised inputs and targets, with scikit-learn's
+    Fits [1]_ eq. (3.6) on standardised inputs and targets, with scikit-learn's
     multi-task coordinate descent (:class:`~sklearn.linear_model.MultiTaskLasso`
-    and its path function :func:`~sklearn.linear_model.enet_path`). The penalty
-    couples the ``k`` coordinates of each feature's coefficient row, so a
-    feature is kept or dropped for both coordinates together (seed 3.3).
+    and its path function :func:`~sklearn.linear_model.enet_path`). The l1/l2
+    penalty [2]_ couples the ``k`` coordinates of each feature's coefficient row, so a
+    feature is kept or dropped for both coordinates together ([1]_ section 3.3).
     With ``alpha=None`` the penalty is chosen on held-out data by the position
-    RMSE along a warm-started path, as in seed 3.2 (Figure 3.1).
+    RMSE along a warm-started path, as in [1]_ section 3.2 (Figure 3.1).
 
     Parameters
     ----------
@@ -183,11 +221,11 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         splits. Use a time-ordered splitter for sequences.
     refit : bool, default=True
         Refit on all rows given to ``fit`` at the chosen ``alpha``. ``False``
-        keeps the training-part fit, the seed's procedure (train on the training
+        keeps the training-part fit, the dissertation's procedure (train on the training
         set, choose on the validation set).
     threshold : float, default=1e-3
         A feature is selected when its standardised coefficient row norm
-        exceeds this (the seed's footnote 3).
+        exceeds this (the dissertation's footnote 3).
     max_iter : int, default=1000
         Coordinate-descent iterations, at most ``2**31 - 1`` (the solver's
         counter is a C int).
@@ -196,7 +234,9 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
     random_state : int, RandomState instance or None, default=None
         Seeds the validation split.
     verbose : int, default=0
-        Print the chosen penalty and the validation RMSE.
+        Log the chosen penalty and the validation RMSE through the
+        ``"sklearn_predmodels"`` logger (printed when logging is not
+        configured). 0 is silent.
 
     Attributes
     ----------
@@ -211,10 +251,10 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         The penalty path, decreasing (the fixed ``alpha`` alone when given).
     coef_path_ : ndarray of shape (n_alphas, n_targets, n_features)
         Standardised coefficients along ``alphas_`` fitted on the training
-        part of the (first) split (seed Figure 3.4); with a fixed ``alpha``,
+        part of the (first) split ([1]_ Figure 3.4); with a fixed ``alpha``,
         the final coefficients alone.
     validation_rmse_path_ : ndarray of shape (n_alphas,) or None
-        Mean validation position RMSE along ``alphas_`` (seed Figure 3.1(b));
+        Mean validation position RMSE along ``alphas_`` ([1]_ Figure 3.1(b));
         None when ``alpha`` is fixed.
     validation_rmse_ : float or None
         Validation RMSE at ``alpha_``.
@@ -241,9 +281,9 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     Notes
     -----
-    The seed solves (3.6) as the SOCP (3.7)-(3.8); coordinate descent solves the
+    [1]_ solves (3.6) as the SOCP (3.7)-(3.8); coordinate descent solves the
     same convex problem. Inputs and targets are standardised with the training
-    statistics (seed 3.2), so ``alpha`` and ``threshold`` are on that scale.
+    statistics ([1]_ section 3.2), so ``alpha`` and ``threshold`` are on that scale.
     The validation criterion is the position RMSE in original units, the root
     mean of squared Euclidean errors.
 
@@ -268,9 +308,10 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     References
     ----------
-    Seed dissertation, chapter 3, eqs. (3.3)-(3.6), Figures 3.1, 3.4, Table 3.1.
-    G. Obozinski, B. Taskar, M. Jordan, "Joint covariate selection and joint
-    subspace selection for multiple classification problems", 2010.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 3, eqs. (3.3)-(3.6), Figures 3.1, 3.4, Table 3.1.
+    .. [2] G. Obozinski, B. Taskar, M. Jordan, "Joint covariate selection and
+       joint subspace selection for multiple classification problems", 2010.
 
     Examples
     --------
@@ -398,103 +439,111 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
 
         if self.alpha is not None:
             alphas = np.array([float(self.alpha)])
-            rmse_path = None
+            selection = None
         else:
-            given = self._given_alphas()
-            n_alphas = float(self.alphas) if given is None else float(given.size)
-            check_memory(
-                8.0 * n_alphas * (Y.shape[1] * (X.shape[1] + X.shape[0]) + 1),
-                f"the penalty path of alphas={n_alphas:.3g} penalties (coefficients "
-                f"and validation predictions for {X.shape[1]} features, "
-                f"{Y.shape[1]} targets)",
-                "use fewer alphas",
-            )
-            alphas = self._alpha_grid(Xs_all, Ys_all, given)
-            if X_val is not None:
-                X_val = check_array(X_val, input_name="X_val")  # errors name it
-                X_val = validate_data(self, X_val, reset=False).astype(float)
-                Y_val = check_array(
-                    y_val, ensure_2d=False, dtype=float, input_name="y_val"
-                )
-                if len(Y_val) != len(X_val):
-                    raise ValueError(
-                        f"X_val has {len(X_val)} samples but y_val has "
-                        f"{len(Y_val)}; they must match."
-                    )
-                Y_val = Y_val.reshape(len(X_val), -1)
-                if Y_val.shape[1] != Y.shape[1]:
-                    raise ValueError(
-                        f"y_val has {Y_val.shape[1]} targets; y has {Y.shape[1]}."
-                    )
-                splits = [(None, None)]
-            else:
-                if len(X) < 3:
-                    raise ValueError(
-                        "alpha=None needs at least 3 samples to hold out a "
-                        f"validation set; got n_samples={len(X)}."
-                    )
-                if self.cv is None:
-                    splitter = ShuffleSplit(
-                        n_splits=1,
-                        test_size=self.validation_fraction,
-                        random_state=check_random_state(self.random_state),
-                    )
-                else:
-                    splitter = check_cv(self.cv)
-                splits = list(splitter.split(X, Y))
-                _check_splits(splits, self.cv)
-            rmse = np.zeros((len(splits), len(alphas)))
-            for s, (train, val) in enumerate(splits):
-                if train is None:
-                    X_tr, Y_tr, X_va, Y_va = X, Y, X_val, Y_val
-                else:
-                    X_tr, Y_tr, X_va, Y_va = X[train], Y[train], X[val], Y[val]
-                Xs, xm, xs = _standardize(X_tr)
-                Ys, ym, ys = _standardize(Y_tr)
-                coefs, n_iters = group_lasso_path(
-                    Xs,
-                    Ys,
-                    alphas,
-                    max_iter=self.max_iter,
-                    tol=self.tol,
-                    return_n_iter=True,
-                )
-                # predictions of every alpha at once: (n_alphas, n_val, n_targets)
-                n_a, n_t, n_f = coefs.shape
-                pred = ((X_va - xm) / xs) @ coefs.reshape(n_a * n_t, n_f).T
-                pred = np.moveaxis(pred.reshape(-1, n_a, n_t), 1, 0) * ys + ym
-                rmse[s] = _position_rmse(Y_va, pred)
-                if s == 0:
-                    first = (coefs, xm, xs, ym, ys, n_iters)
-            rmse_path = rmse.mean(axis=0)
-            best = int(np.argmin(rmse_path))
-            if self.verbose:
-                log_progress(
-                    f"[GroupLassoLocalizer] alpha={alphas[best]:.4g} "
-                    f"validation RMSE={rmse_path[best]:.4g} "
-                    f"over {len(alphas)} penalties, {len(splits)} split(s)"
-                )
+            alphas = self._checked_alpha_path(X, Y, Xs_all, Ys_all)
+            folds = self._validation_folds(X, Y, X_val, y_val)
+            selection = self._select_alpha(folds, alphas)
 
         if self.alpha is None and not self.refit:
-            coefs, x_mean, x_scale, y_mean, y_scale, n_iters = first
-            coef_std = coefs[best]
-            n_iter = max(int(n_iters[best]), 1)
-            self.coef_path_ = coefs
-            self.alpha_ = float(alphas[best])
+            first = selection.first
+            x_mean, x_scale, y_mean, y_scale = first.xm, first.xs, first.ym, first.ys
+            coef_std = first.coefs[selection.best]
+            n_iter = max(int(first.n_iters[selection.best]), 1)
+            self.coef_path_ = first.coefs
+            self.alpha_ = float(alphas[selection.best])
         else:
-            self.alpha_ = float(alphas[0] if self.alpha is not None else alphas[best])
+            self.alpha_ = float(
+                alphas[0] if self.alpha is not None else alphas[selection.best]
+            )
             coef_std, n_iter = self._solve(
                 Xs_all,
                 Ys_all,
                 self.alpha_,
-                None if self.alpha is not None else first[0][best],
+                None
+                if self.alpha is not None
+                else selection.first.coefs[selection.best],
             )
             # the path of the (first) training part: no second path on all rows
-            self.coef_path_ = first[0] if self.alpha is None else coef_std[None]
+            self.coef_path_ = (
+                selection.first.coefs if self.alpha is None else coef_std[None]
+            )
 
         self.alphas_ = alphas
+        rmse_path = None if selection is None else selection.rmse_path
         self.validation_rmse_path_ = rmse_path
-        self.validation_rmse_ = None if rmse_path is None else float(rmse_path[best])
+        self.validation_rmse_ = (
+            None if rmse_path is None else float(rmse_path[selection.best])
+        )
+        self._set_coefficients(coef_std, n_iter, x_mean, x_scale, y_mean, y_scale)
+        return self
+
+    def _checked_alpha_path(self, X, Y, Xs_all, Ys_all):
+        """The decreasing penalty path, after the memory guard."""
+        given = self._given_alphas()
+        n_alphas = float(self.alphas) if given is None else float(given.size)
+        check_memory(
+            8.0 * n_alphas * (Y.shape[1] * (X.shape[1] + X.shape[0]) + 1),
+            f"the penalty path of alphas={n_alphas:.3g} penalties (coefficients "
+            f"and validation predictions for {X.shape[1]} features, "
+            f"{Y.shape[1]} targets)",
+            "use fewer alphas",
+        )
+        return self._alpha_grid(Xs_all, Ys_all, given)
+
+    def _validation_folds(self, X, Y, X_val, y_val):
+        """``[(X_train, Y_train, X_val, Y_val), ...]`` of the explicit set or the splits."""
+        if X_val is not None:
+            X_val = check_array(X_val, input_name="X_val")  # errors name it
+            X_val = validate_data(self, X_val, reset=False).astype(float)
+            Y_val = check_array(y_val, ensure_2d=False, dtype=float, input_name="y_val")
+            if len(Y_val) != len(X_val):
+                raise ValueError(
+                    f"X_val has {len(X_val)} samples but y_val has "
+                    f"{len(Y_val)}; they must match."
+                )
+            Y_val = Y_val.reshape(len(X_val), -1)
+            if Y_val.shape[1] != Y.shape[1]:
+                raise ValueError(
+                    f"y_val has {Y_val.shape[1]} targets; y has {Y.shape[1]}."
+                )
+            return [(X, Y, X_val, Y_val)]
+        if len(X) < 3:
+            raise ValueError(
+                "alpha=None needs at least 3 samples to hold out a "
+                f"validation set; got n_samples={len(X)}."
+            )
+        if self.cv is None:
+            splitter = ShuffleSplit(
+                n_splits=1,
+                test_size=self.validation_fraction,
+                random_state=check_random_state(self.random_state),
+            )
+        else:
+            splitter = check_cv(self.cv)
+        splits = list(splitter.split(X, Y))
+        _check_splits(splits, self.cv)
+        return [(X[train], Y[train], X[val], Y[val]) for train, val in splits]
+
+    def _select_alpha(self, folds, alphas):
+        """The validation RMSE path over ``folds`` and the penalty it selects."""
+        rmse = np.zeros((len(folds), len(alphas)))
+        first = None
+        for s, (X_tr, Y_tr, X_va, Y_va) in enumerate(folds):
+            fold = _fold_path(X_tr, Y_tr, alphas, self.max_iter, self.tol)
+            rmse[s] = fold.validation_rmse(X_va, Y_va)
+            if s == 0:
+                first = fold
+        rmse_path = rmse.mean(axis=0)
+        best = int(np.argmin(rmse_path))
+        VerboseReporter(type(self).__name__, self.verbose)(
+            f"alpha={alphas[best]:.4g} validation RMSE={rmse_path[best]:.4g} "
+            f"over {len(alphas)} penalties, {len(folds)} split(s)"
+        )
+        return _AlphaSelection(rmse_path, best, first)
+
+    def _set_coefficients(self, coef_std, n_iter, x_mean, x_scale, y_mean, y_scale):
+        """Store the fit, back in original units, and the selected features."""
         self.coef_std_ = coef_std
         self.n_iter_ = n_iter
         self.x_mean_, self.x_scale_ = x_mean, x_scale
@@ -515,7 +564,6 @@ class GroupLassoLocalizer(DocLinkMixin, RegressorMixin, BaseEstimator):
         row_norm = np.linalg.norm(coef_std, axis=0)
         self.support_ = row_norm > self.threshold
         self.n_selected_ = int(self.support_.sum())
-        return self
 
     def predict(self, X):
         """Positions predicted by (3.4), in original units.

@@ -1,11 +1,11 @@
-"""Pure functions of the conditional (next-scan) growth design of MixedEffectsGrowth.
+"""Pure functions of the next-scan design of :class:`NextScanMixedEffects`.
 
-The seed's growth model (section 5.5.1) is a population curve in time; to forecast
-a patient's next scan, :class:`MixedEffectsGrowth` with ``design="conditional"``
-models the next diameter given the last ones instead. For consecutive scans
-``j - 1 -> j`` of patient ``i``, with interval ``dt_ij = t_ij - t_i,j-1``, last
-value ``d = y_i,j-1``, its distance ``x = d - c`` to the training mean ``c`` of the
-last values and the previous change ``delta = y_i,j-2 - y_i,j-1`` (0 without an
+The growth model of the dissertation (section 5.5.1) is a population curve in
+time; to forecast a patient's next scan, :class:`NextScanMixedEffects` models the
+next diameter given the last ones instead. For consecutive scans ``j - 1 -> j`` of
+patient ``i``, with interval ``dt_ij = t_ij - t_i,j-1``, last value
+``d = y_i,j-1``, its distance ``x = d - c`` to the training mean ``c`` of the last
+values and the previous change ``delta = y_i,j-2 - y_i,j-1`` (0 without an
 earlier scan):
 
 .. math::
@@ -15,22 +15,25 @@ earlier scan):
 
 with the patient's random growth rate ``b_i ~ N(0, tau^2)`` (optionally a random
 offset and a random dependence of the rate on ``x``), covariates ``w`` and
-``epsilon ~ N(0, sigma^2)``. It is the same linear mixed model as the seed's, on a
-different design, fitted by the same profiled (RE)ML.
+``epsilon ~ N(0, sigma^2)``. It is the same linear mixed model as the growth
+curve's, on a different design, fitted by the same profiled (RE)ML.
 """
 
 import numpy as np
 
-# random-effect columns of the conditional design, per option of ``random_effects``:
-# "intercept" is the offset a0 (column 0), "slope" the growth rate (the dt column),
-# "quadratic" the rate's dependence on the last value (the dt * x column)
-_CONDITIONAL_RANDOM_EFFECTS = {
-    "intercept": ("offset",),
-    "slope": ("rate",),
-    "intercept+slope": ("offset", "rate"),
-    "slope+quadratic": ("rate", "rate_x"),
-    "intercept+slope+quadratic": ("offset", "rate", "rate_x"),
-}
+# terms of the next-scan design that can carry a random effect, by column of
+# :func:`conditional_columns`: the offset a0, the growth rate (the dt column) and
+# the rate's dependence on the last value (the dt * x column)
+_RANDOM_EFFECT_TERMS = {"offset": 0, "rate": 2, "rate_x": 3}
+
+# the options of ``random_effects``
+RANDOM_EFFECTS_OPTIONS = (
+    "offset",
+    "rate",
+    "offset+rate",
+    "rate+rate_x",
+    "offset+rate+rate_x",
+)
 
 
 def previous_scans(group_index, t):
@@ -81,15 +84,54 @@ def conditional_columns(last, delta, dt, covariates, degree):
 
 
 def random_effect_columns(option, degree):
-    """Columns of :func:`conditional_columns` that carry random effects."""
-    where = {"offset": 0, "rate": 2, "rate_x": 3}
-    names = _CONDITIONAL_RANDOM_EFFECTS[option]
+    """Columns of :func:`conditional_columns` that carry random effects.
+
+    ``option`` is one of :data:`RANDOM_EFFECTS_OPTIONS`, terms joined by "+".
+    """
+    names = option.split("+")
     if "rate_x" in names and degree < 1:
         raise ValueError(
             f"random_effects={option!r} puts a random effect on dt * x, which needs "
-            "degree >= 1 in the conditional design."
+            "degree >= 1."
         )
-    return tuple(where[name] for name in names)
+    return tuple(_RANDOM_EFFECT_TERMS[name] for name in names)
+
+
+def identifiable_columns(design, degree, re_columns):
+    """Columns of the next-scan design to fit, dropping confounded ones.
+
+    With equal intervals the offsets ``[1, x]`` are confounded with the rate terms
+    ``[dt, dt x]`` (same predictions), and with two scans per group the previous
+    change ``delta`` is 0 throughout: those columns are dropped (coefficient 0).
+    Anything else that leaves the design rank deficient is an error.
+
+    Parameters
+    ----------
+    design : ndarray of shape (n_pairs, p)
+        :func:`conditional_columns`, well scaled.
+    degree : int
+    re_columns : sequence of int
+        Columns with a random effect (never dropped).
+
+    Returns
+    -------
+    keep : ndarray of int
+    """
+    p = design.shape[1]
+    delta = 3 + degree
+    for drop in ((), (0, 1), (delta,), (0, 1, delta)):
+        keep = np.array([c for c in range(p) if c not in drop])
+        if set(drop) & set(re_columns):
+            continue
+        if np.linalg.matrix_rank(design[:, keep]) == len(keep):
+            return keep
+    raise ValueError(
+        "The next-scan design [1, x, dt, dt x, ..., delta, covariates] is rank "
+        "deficient: the last values must take at least degree + 1 = "
+        f"{degree + 1} distinct values, the intervals must not all be 0, and the "
+        "covariates must be linearly independent of them (with equal intervals, "
+        "random_effects with 'offset' is not identifiable)."
+    )
 
 
 def pair_features(group_index, t, y, covariates, centre):
@@ -167,44 +209,3 @@ def last_before(hist_group, hist_t, hist_y, group, t):
         if j > a:
             delta[k] = hy[j - 1] - hy[j]
     return found, last, t_last, delta
-
-
-def random_effects_posterior(Z, residuals, group_index, n_groups, re_cov, scale):
-    """Posterior mean and covariance of each group's random effects.
-
-    ``b_g | r_g ~ N(Sigma Z_g' V_g^{-1} r_g, Sigma - Sigma Z_g' V_g^{-1} Z_g Sigma)``
-    with ``V_g = Z_g Sigma Z_g' + sigma^2 I``, for known ``Sigma`` and ``sigma^2``.
-
-    Parameters
-    ----------
-    Z : ndarray of shape (n, q)
-    residuals : ndarray of shape (n, S)
-    group_index : ndarray of int of shape (n,)
-    n_groups : int
-    re_cov : ndarray of shape (S, q, q)
-    scale : ndarray of shape (S,)
-
-    Returns
-    -------
-    mean : ndarray of shape (S, n_groups, q)
-        Zero for groups without rows.
-    cov : ndarray of shape (S, n_groups, q, q)
-        ``re_cov`` for groups without rows.
-    """
-    S, q = residuals.shape[1], Z.shape[1]
-    mean = np.zeros((S, n_groups, q))
-    cov = np.broadcast_to(re_cov[:, None], (S, n_groups, q, q)).copy()
-    order = np.argsort(group_index, kind="stable")
-    bounds = np.searchsorted(group_index[order], np.arange(n_groups + 1))
-    for g in range(n_groups):
-        rows = order[bounds[g] : bounds[g + 1]]
-        if len(rows) == 0:
-            continue
-        Zg = Z[rows]
-        sz = np.einsum("sij,mj->sim", re_cov, Zg)  # Sigma Z' (S, q, m)
-        V = np.einsum("mi,sin->smn", Zg, sz) + scale[:, None, None] * np.eye(len(rows))
-        alpha = np.linalg.solve(V, residuals[rows].T[..., None])[..., 0]
-        mean[:, g] = np.einsum("sim,sm->si", sz, alpha)
-        gain = np.linalg.solve(V, np.swapaxes(sz, 1, 2))  # V^-1 Z Sigma (S, m, q)
-        cov[:, g] = re_cov - np.einsum("sim,smj->sij", sz, gain)
-    return mean, cov

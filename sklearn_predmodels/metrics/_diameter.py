@@ -1,6 +1,6 @@
-"""Maximum diameter curves of tubular surfaces (seed chapter 5, section 5.1.1).
+"""Maximum diameter curves of tubular surfaces (dissertation section 5.1.1).
 
-The seed describes an aneurysm by its maximum diameter curve (MDC): the
+The dissertation describes an aneurysm by its maximum diameter curve (MDC): the
 diameter of the maximally inscribed sphere, "the largest sphere within the outer
 arterial wall surface", moved along the vessel, whose centre traces the
 centerline (section 5.1.1, after Gharahi et al.), at 221 sites.
@@ -12,6 +12,7 @@ of the largest inscribed spheres.
 
 import numbers
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -166,7 +167,10 @@ def _interior_voronoi(vertices, normals, surface_tree):
     # a tiny deterministic joggle (1e-7 of the bounding-box diagonal) breaks the
     # co-spherical ties of symmetric meshes (every ring of a trimesh cylinder is
     # co-circular with the next), whose degenerate Delaunay tetrahedra otherwise
-    # give spurious circumcentres near the wall and a zigzag centerline
+    # give spurious circumcentres near the wall and a zigzag centerline. The
+    # generator is seeded with a constant on purpose: this is a tie-breaking
+    # perturbation inside a metric, not a random draw, so the same mesh must
+    # always give the same curve (there is no fit and no random_state to honour)
     diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     jitter = np.random.default_rng(0).normal(scale=1e-7 * diagonal, size=vertices.shape)
     vertices = vertices + jitter
@@ -228,7 +232,7 @@ def maximum_diameter_curve(
 ):
     """Maximum inscribed sphere diameters along the centerline of a tubular surface.
 
-    The seed's maximum diameter curve (chapter 5, sections 5.1.1-5.2): ``n_points``
+    The maximum diameter curve of [1]_ (sections 5.1.1-5.2): ``n_points``
     diameters at equal arclength steps along the centerline, from ``source`` to
     ``target``.
 
@@ -241,9 +245,9 @@ def maximum_diameter_curve(
         one that encloses no volume (flattened onto a plane), raises a
         ValueError.
     n_points : int, default=221
-        Number of arclength samples (221 in the seed).
+        Number of arclength samples (221 in [1]_).
     source, target : array-like of shape (3,), default=None
-        Points near the two ends of the wanted centerline (like vmtk's seeds); the
+        Points near the two ends of the wanted centerline (vmtk's "seeds"); the
         nearest interior Voronoi vertices are used. By default the two ends of the
         longest centerline through the interior are used (for an aorta with its
         iliac bifurcation: the inlet and the farther iliac outlet, the main
@@ -290,17 +294,9 @@ def maximum_diameter_curve(
     largest inscribed spheres. The path is smoothed, resampled at equal arclength,
     and the radius at each sample is its distance to the surface (a KD-tree on
     surface points ``spacing`` apart, so it is the radius of the largest sphere
-    centred there, to about ``spacing**2 / (4 R)``). Without seeds the ends are the
+    centred there, to about ``spacing**2 / (4 R)``). Without end points the ends are the
     two farthest-apart interior Voronoi vertices (a double sweep of the graph), so
     on a capped tube the curve runs into the caps, where the spheres shrink.
-
-    On the real vmtk test aorta (``shared/data/aaa/vmtk_aorta``) with vmtk's own
-    end points as seeds, the median absolute difference to vmtk's diameters is
-    about 0.1 mm on both branches (diameters of 10-15 mm). On
-    ``trimesh.creation.cylinder(radius=5, height=40)`` the interior diameters are
-    9.84-9.96 (median 9.952, the inscribed 32-gon's ``10 cos(pi / 32)``), with or
-    without seeds; without the joggle the path zigzagged to the wall (median
-    5.5-7.7, samples down to 4.0).
 
     Memory: the surface sampling is capped at 10 million points, and the
     subdivision (from ``max_edge``) and the resampling (from ``n_points``) are
@@ -310,11 +306,12 @@ def maximum_diameter_curve(
 
     References
     ----------
-    Seed dissertation, chapter 5, section 5.1.1 (maximally inscribed spheres along
-    the centerline) and section 5.2 (the 221-site maximum diameter curve).
-    L. Antiga, B. Ene-Iordache and A. Remuzzi, "Computational geometry for
-    patient-specific reconstruction and meshing of blood vessels from MR and CT
-    angiography", IEEE TMI 22(5), 2003.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 5, section 5.1.1 (maximally inscribed spheres along
+       the centerline) and section 5.2 (the 221-site maximum diameter curve).
+    .. [2] L. Antiga, B. Ene-Iordache and A. Remuzzi, "Computational geometry for
+       patient-specific reconstruction and meshing of blood vessels from MR and
+       CT angiography", IEEE TMI 22(5), 2003.
 
     Examples
     --------
@@ -328,6 +325,32 @@ def maximum_diameter_curve(
     >>> bool(abs(d[5] - 6.0) < 0.15)  # the tube's diameter, mid-way
     True
     """
+    _check_curve_parameters(n_points, spacing, smoothing, max_edge)
+    vertices, faces = _subdivided_mesh(*_as_mesh(mesh), max_edge)
+    normals = _vertex_normals(vertices, faces)
+    surface = cKDTree(
+        _dense_surface_points(vertices, faces, spacing),
+        leafsize=64,
+        balanced_tree=False,
+    )
+    centres, radius, rows, cols = _interior_voronoi(vertices, normals, surface)
+    graphs = _voronoi_graphs(centres, radius, rows, cols)
+    path = _centerline_path(graphs, centres, source, target)
+    points, arclength = _resampled_centerline(
+        centres[path], n_points, spacing, smoothing
+    )
+    diameters = 2.0 * surface.query(points)[0]
+    if source is None:
+        k = max(1, n_points // 5)
+        if diameters[-k:].mean() > diameters[:k].mean():  # the wider end first
+            diameters, points = diameters[::-1].copy(), points[::-1].copy()
+    if return_centerline:
+        return diameters, points, arclength
+    return diameters
+
+
+def _check_curve_parameters(n_points, spacing, smoothing, max_edge):
+    """Refuse the arguments of :func:`maximum_diameter_curve` that it cannot use."""
     if (
         not isinstance(n_points, numbers.Integral)
         or isinstance(n_points, bool)
@@ -338,7 +361,7 @@ def maximum_diameter_curve(
     check_memory(
         8.0 * 48 * n_points,
         f"the centerline resampling for n_points={n_points}",
-        "ask for fewer n_points (the seed uses 221)",
+        "ask for fewer n_points (the dissertation uses 221)",
     )
     for name, value in (("spacing", spacing), ("smoothing", smoothing)):
         if not isinstance(value, numbers.Real) or isinstance(value, bool):
@@ -356,7 +379,10 @@ def maximum_diameter_curve(
             )
         if not (max_edge > 0 and np.isfinite(max_edge)):
             raise ValueError(f"max_edge must be finite and > 0; got {max_edge}.")
-    vertices, faces = _as_mesh(mesh)
+
+
+def _subdivided_mesh(vertices, faces, max_edge):
+    """The mesh with no edge longer than ``max_edge`` (None: the median edge)."""
     edges = np.linalg.norm(
         vertices[faces] - vertices[np.roll(faces, 1, axis=1)], axis=2
     )
@@ -374,14 +400,18 @@ def maximum_diameter_curve(
         )
 
         vertices, faces = subdivide_to_size(vertices, faces, max_edge=max_edge)
-    normals = _vertex_normals(vertices, faces)
-    surface = cKDTree(
-        _dense_surface_points(vertices, faces, spacing),
-        leafsize=64,
-        balanced_tree=False,
-    )
-    centres, radius, rows, cols = _interior_voronoi(vertices, normals, surface)
+    return vertices, faces
 
+
+class _VoronoiGraphs(NamedTuple):
+    """Adjacency of the interior Voronoi vertices, weighted two ways."""
+
+    length: object  # CSR matrix: edge lengths |c_a - c_b|
+    cost: object  # CSR matrix: |c_a - c_b| / R, R the mean inscribed radius
+    main: np.ndarray  # bool mask of the largest connected component
+
+
+def _voronoi_graphs(centres, radius, rows, cols):
     length = np.linalg.norm(centres[rows] - centres[cols], axis=1)
     n = len(centres)
     length_graph = coo_matrix((length, (rows, cols)), shape=(n, n)).tocsr()
@@ -389,34 +419,51 @@ def maximum_diameter_curve(
     cost_graph = coo_matrix((cost, (rows, cols)), shape=(n, n)).tocsr()
     _, labels = connected_components(length_graph, directed=False)
     main = labels == np.bincount(labels).argmax()
+    return _VoronoiGraphs(length_graph, cost_graph, main)
 
-    def nearest(point, name):
-        point = np.asarray(point, dtype=np.float64)
-        if point.shape != (3,) or not np.all(np.isfinite(point)):
-            raise ValueError(
-                f"{name} must be a finite point of shape (3,); got {point.shape}."
-            )
-        candidates = np.flatnonzero(main)
-        return candidates[
-            np.argmin(np.linalg.norm(centres[candidates] - point, axis=1))
-        ]
 
+def _nearest_vertex(point, name, centres, main):
+    """Index of the Voronoi vertex of the main component nearest ``point``."""
+    point = np.asarray(point, dtype=np.float64)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise ValueError(
+            f"{name} must be a finite point of shape (3,); got {point.shape}."
+        )
+    candidates = np.flatnonzero(main)
+    return candidates[np.argmin(np.linalg.norm(centres[candidates] - point, axis=1))]
+
+
+def _centerline_path(graphs, centres, source, target):
+    """Voronoi vertices of the minimal-cost path from ``source`` to ``target``.
+
+    Without end points, the path joins the two farthest-apart vertices of the
+    main component (a double sweep of the length graph).
+    """
     if (source is None) != (target is None):
         raise ValueError("give both source and target, or neither.")
     if source is None:
-        start = np.flatnonzero(main)[0]
-        d = dijkstra(length_graph, indices=start)
+        start = np.flatnonzero(graphs.main)[0]
+        d = dijkstra(graphs.length, indices=start)
         end_a = int(np.argmax(np.where(np.isfinite(d), d, -1.0)))
-        d = dijkstra(length_graph, indices=end_a)
+        d = dijkstra(graphs.length, indices=end_a)
         end_b = int(np.argmax(np.where(np.isfinite(d), d, -1.0)))
-        path = _path(cost_graph, end_a, end_b)
+        path = _path(graphs.cost, end_a, end_b)
     else:
-        path = _path(cost_graph, nearest(source, "source"), nearest(target, "target"))
+        path = _path(
+            graphs.cost,
+            _nearest_vertex(source, "source", centres, graphs.main),
+            _nearest_vertex(target, "target", centres, graphs.main),
+        )
     if len(path) < 2:
         raise ValueError("source and target fall on the same Voronoi vertex.")
+    return path
 
-    # smooth the Voronoi path, then resample it at equal arclength
-    P = centres[path]
+
+def _resampled_centerline(P, n_points, spacing, smoothing):
+    """Smooth the path ``P`` and resample it at ``n_points`` equal arclength steps.
+
+    Returns the samples, of shape ``(n_points, 3)``, and their arclength.
+    """
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
     if not s[-1] > 0:
         raise ValueError("the centerline has zero length: source and target coincide.")
@@ -426,7 +473,7 @@ def maximum_diameter_curve(
             f"{s[-1]:.3g}: it is in mesh units (the defaults spacing=0.3, "
             "smoothing=1.0 assume millimetres); scale them to the mesh's unit.",
             UserWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
     step = min(spacing, s[-1] / (4 * n_points))
     u = np.linspace(0.0, s[-1], max(int(np.ceil(s[-1] / step)) + 1, 2))
@@ -439,11 +486,4 @@ def maximum_diameter_curve(
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Q, axis=0), axis=1))])
     arclength = np.linspace(0.0, s[-1], n_points)
     points = np.column_stack([np.interp(arclength, s, Q[:, k]) for k in range(3)])
-    diameters = 2.0 * surface.query(points)[0]
-    if source is None:
-        k = max(1, n_points // 5)
-        if diameters[-k:].mean() > diameters[:k].mean():  # the wider end first
-            diameters, points = diameters[::-1].copy(), points[::-1].copy()
-    if return_centerline:
-        return diameters, points, arclength
-    return diameters
+    return points, arclength

@@ -1,4 +1,4 @@
-"""Localization metrics of seed chapter 2: RMSE (2.12), maximum error, compression ratio."""
+"""Localization metrics of the dissertation's chapter 2: RMSE (2.12), maximum error, compression ratio."""
 
 from numbers import Integral
 
@@ -63,7 +63,7 @@ def _position_errors(y_true, y_pred, scaled=False):
     prefer_skip_nested_validation=True,
 )
 def localization_rmse(y_true, y_pred):
-    """Root mean squared Euclidean position error (seed eq. (2.12)).
+    """Root mean squared Euclidean position error ([1]_ eq. (2.12)).
 
     ``sqrt(mean_i ||s_i - s_hat_i||^2)``: the Euclidean norm of each position
     error, not the per-coordinate RMSE that
@@ -88,7 +88,8 @@ def localization_rmse(y_true, y_pred):
 
     References
     ----------
-    Seed dissertation, chapter 2, eq. (2.12).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 2, eq. (2.12).
 
     Examples
     --------
@@ -105,7 +106,7 @@ def localization_rmse(y_true, y_pred):
     prefer_skip_nested_validation=True,
 )
 def max_position_error(y_true, y_pred):
-    """Largest Euclidean position error, ``e_max`` of seed Tables 2.1-2.2.
+    """Largest Euclidean position error, ``e_max`` of [1]_ Tables 2.1-2.2.
 
     Parameters
     ----------
@@ -125,7 +126,8 @@ def max_position_error(y_true, y_pred):
 
     References
     ----------
-    Seed dissertation, chapter 2, section 2.4.4.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 2, section 2.4.4.
 
     Examples
     --------
@@ -150,7 +152,7 @@ max_error = max_position_error
     prefer_skip_nested_validation=True,
 )
 def compression_ratio(n_features, n_selected=None):
-    """Number of original features over number of selected ones (seed section 2.4.4).
+    """Number of original features over number of selected ones ([1]_ section 2.4.4).
 
     Parameters
     ----------
@@ -166,7 +168,9 @@ def compression_ratio(n_features, n_selected=None):
 
     References
     ----------
-    Seed dissertation, chapter 2, section 2.4.4 (after [95]).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 2, section 2.4.4 (after its
+       reference [95]).
 
     Examples
     --------

@@ -1,4 +1,4 @@
-"""Distances between point clouds and surfaces (seed Appendix B, eq. (6))."""
+"""Distances between point clouds and surfaces (dissertation Appendix B, eq. (6))."""
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -20,7 +20,7 @@ def _as_points(P, name):
     return P
 
 
-def _as_point_pair(P, O):  # noqa: E741 (the seed's names)
+def _as_point_pair(P, O):  # noqa: E741 (the dissertation's names)
     P, O = _as_points(P, "P"), _as_points(O, "O")  # noqa: E741
     if P.shape[1] != O.shape[1]:
         raise ValueError(
@@ -63,7 +63,7 @@ def _nearest_distances(source, target):
     return distances
 
 
-def directed_hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
+def directed_hausdorff_distance(P, O):  # noqa: E741 (the dissertation's names)
     """Directed Hausdorff distance ``h(P, O) = max_{p in P} min_{o in O} ||p - o||``.
 
     Parameters
@@ -84,11 +84,13 @@ def directed_hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
 
     Notes
     -----
-    Exact, by nearest-neighbour queries on a k-d tree of ``O``.
+    Exact, by nearest-neighbour queries on a k-d tree of ``O``; ``h`` enters the
+    Hausdorff distance of [1]_ eq. (6).
 
     References
     ----------
-    Seed dissertation, Appendix B, eq. (6).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, Appendix B, eq. (6).
 
     Examples
     --------
@@ -102,8 +104,8 @@ def directed_hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
     return float(np.max(_nearest_distances(P, O)))
 
 
-def hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
-    """Hausdorff distance ``H(P, O) = max(h(P, O), h(O, P))`` (seed Appendix B eq. (6)).
+def hausdorff_distance(P, O):  # noqa: E741 (the dissertation's names)
+    """Hausdorff distance ``H(P, O) = max(h(P, O), h(O, P))`` ([1]_ Appendix B eq. (6)).
 
     Parameters
     ----------
@@ -122,7 +124,10 @@ def hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
 
     References
     ----------
-    Seed dissertation, Appendix B, eq. (6); Huttenlocher et al. (1993).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, Appendix B, eq. (6).
+    .. [2] D. P. Huttenlocher, G. A. Klanderman and W. J. Rucklidge (1993),
+       "Comparing images using the Hausdorff distance", IEEE TPAMI 15(9).
 
     Examples
     --------
@@ -135,12 +140,12 @@ def hausdorff_distance(P, O):  # noqa: E741 (the seed's names)
     return max(directed_hausdorff_distance(P, O), directed_hausdorff_distance(O, P))
 
 
-def mean_surface_distance(P, O):  # noqa: E741 (the seed's names)
+def mean_surface_distance(P, O):  # noqa: E741 (the dissertation's names)
     """Symmetric mean nearest-neighbour distance between two point clouds.
 
     ``0.5 * (mean_{p in P} min_{o in O} ||p - o|| + mean_{o in O} min_{p in P} ||p - o||)``
     (the symmetric chamfer distance with unsquared distances). Unlike the
-    Hausdorff distance (seed Appendix B eq. (6)), which is the worst point,
+    Hausdorff distance ([1]_ Appendix B eq. (6)), which is the worst point,
     it scores the whole surface; a fresh sample of the same surface sets its
     floor (both shrink like ``n^(-1/2)`` in 3-D for a fixed area).
 
@@ -158,6 +163,11 @@ def mean_surface_distance(P, O):  # noqa: E741 (the seed's names)
     See Also
     --------
     hausdorff_distance : The largest nearest-neighbour distance.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, Appendix B, eq. (6).
 
     Examples
     --------

@@ -1,4 +1,8 @@
-"""Deep belief network regressor: RBM pre-training + skorch fine-tuning (seed section 5.4)."""
+"""Deep belief network regressor: RBM pre-training + skorch fine-tuning.
+
+The dissertation's section 5.4: greedy layer-wise pre-training, unfolding,
+back-propagation.
+"""
 
 import math
 import time
@@ -12,10 +16,11 @@ from sklearn.utils.validation import check_is_fitted
 
 from ..utils._fit import fit_context
 from ..utils._memory import check_memory
+from ..utils._param_checks import N_JOBS_CONSTRAINT
+from ..utils._progress import VerboseReporter
 from ..utils._repr import DocLinkMixin
 from ..utils._validation import validate_data
 from . import _dbn_torch as _dt
-from ._progress import log_progress, verbose_logging
 from ._rbm_torch import pretrain_stack
 
 _DEEP_HINT = (
@@ -29,11 +34,11 @@ _NUMERIC_PARAMS = (
     "pretrain_learning_rate",
     "pretrain_batch_size",
     "cd_k",
-    "max_epochs",
-    "learning_rate",
+    "max_iter",
+    "learning_rate_init",
     "batch_size",
     "dropout",
-    "n_threads",
+    "n_jobs",
     "validation_fraction",
     "n_iter_no_change",
     "tol",
@@ -50,6 +55,7 @@ _FITTED_STATE = (
     "target_min_",
     "target_range_",
     "n_outputs_",
+    "n_jobs_",
     "_single_output",
 )
 
@@ -140,7 +146,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     contrastive divergence (a Gaussian-Bernoulli RBM on the standardised inputs,
     Bernoulli-Bernoulli RBMs above it), unfolded into a multilayer perceptron with
     sigmoid hidden units and a sigmoid output layer, then fine-tuned by
-    back-propagation (seed section 5.4, Fig. 5.4). Fine-tuning uses skorch, by
+    back-propagation ([1]_ section 5.4, Fig. 5.4). Fine-tuning uses skorch, by
     composition: a ``NeuralNetRegressor`` is built inside :meth:`fit`, with
     skorch's ``EarlyStopping`` callback on a held-out validation loss.
 
@@ -149,43 +155,42 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     Parameters
     ----------
     hidden_layer_sizes : array-like of int, default=(400, 100)
-        Units of each hidden layer (= each RBM). The seed's best 2-layer DBN
-        (Table 5.3) is 400-100.
+        Units of each hidden layer (= each RBM). The default is the 2-layer
+        architecture of [1]_ Table 5.3.
     pretrain : bool, default=True
         Pre-train the hidden layers as RBMs. ``False`` gives the plain neural-network
         baseline: the same architecture from a random initialisation.
     pretrain_epochs : int, default=1
-        CD epochs per RBM (the seed fixes 1, section 5.5.1).
+        CD epochs per RBM ([1]_ section 5.5.1 uses 1).
     pretrain_learning_rate : float, default=0.001
-        Learning rate epsilon of the CD updates (seed eq. (5.18)). Gaussian visible
-        units need a small rate: the stable step shrinks with the largest variance
-        of the standardised data (about 300 for 663 smooth-curve inputs), and at
-        0.01 a 663x900 Gaussian RBM diverges on such data.
+        Learning rate epsilon of the CD updates ([1]_ eq. (5.18)). Gaussian
+        visible units need a small rate: the stable step shrinks as the largest
+        variance of the standardised data grows (large for many strongly
+        correlated inputs, such as the sites of smooth curves). A pre-training
+        that diverges raises a FloatingPointError.
     pretrain_batch_size : int, default=100
         Mini-batch size of the CD updates.
     cd_k : int, default=1
-        Gibbs steps of CD-k (the seed uses CD-1).
-    max_epochs : int, default=500
-        Most fine-tuning epochs per call to :meth:`fit` (the seed's best fixed
-        count, Fig. 5.5); fewer run when early stopping ends the fit.
-    learning_rate : float or "auto", default="auto"
+        Gibbs steps of CD-k ([1]_ uses CD-1).
+    max_iter : int, default=500
+        Most fine-tuning epochs per call to :meth:`fit` (the fixed count of [1]_
+        Fig. 5.5); fewer run when early stopping ends the fit.
+    learning_rate_init : float or "auto", default="auto"
         Fine-tuning learning rate of the optimiser. "auto" is 0.01 for a fit with
-        early stopping and 0.001 for one without. With a validation loss to stop
-        on, the larger step reaches its minimum in fewer epochs (1,200 windows,
-        40 -> 40, (64, 32): 60 epochs at 0.01, test R^2 0.985, against 160 at
-        0.001, R^2 0.975); on the seed's fixed 500 epochs on 100 labelled
-        windows the smaller one generalises better (test RMSE 0.249 at 0.001,
-        0.250 at 0.003, 0.293 at 0.01).
+        early stopping and 0.001 for one without: with a validation loss to stop
+        on, the larger step reaches its minimum in fewer epochs; with a fixed
+        epoch count on few labelled windows (the protocol of [1]_ section
+        5.5.1), the smaller one generalises better.
     batch_size : int or "auto", default="auto"
         Fine-tuning mini-batch size. "auto" is ``min(200, max(16, n // 20))`` for
-        ``n`` training rows: 16 up to 320 rows (the seed's small fine-tuning sets),
+        ``n`` training rows: 16 up to 320 rows (small fine-tuning sets, as in [1]_),
         about 20 mini-batches an epoch up to 4,000 rows, and scikit-learn's 200
         above.
     solver : {"adam", "sgd"}, default="adam"
         Fine-tuning optimiser.
     dropout : float, default=0.0
         Probability of dropping a unit (visible and hidden) during fine-tuning. The
-        seed's DBN+DO keeps units with probability 0.9, i.e. ``dropout=0.1``.
+        DBN+DO of [1]_ keeps units with probability 0.9, i.e. ``dropout=0.1``.
     early_stopping : bool or "auto", default="auto"
         Hold out ``validation_fraction`` of the rows (drawn from ``random_state``)
         and stop fine-tuning when their loss has not improved by ``tol`` for
@@ -193,11 +198,10 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         best epoch (skorch's ``EarlyStopping(load_best=True)``). "auto" turns it on
         when the validation split has at least 100 rows (1,000 rows at the default
         fraction) and off below, where a validation loss of a few rows is too noisy
-        to stop on and the seed's protocol of a fixed epoch count on few labelled
-        windows applies. Without early stopping every fit runs ``max_epochs``
+        to stop on and the protocol of [1]_ (a fixed epoch count on few labelled
+        windows) applies. Without early stopping every fit runs ``max_iter``
         epochs on all rows (unlike ``MLPRegressor``, the training loss is not
-        monitored). Measured on 1,200 windows of 40 inputs and 40 outputs:
-        see ``docs/_benchmarks/dbn.md``.
+        monitored).
     validation_fraction : float, default=0.1
         Fraction of the rows held out for early stopping (``ceil`` of it, as in
         ``train_test_split``); ignored without early stopping.
@@ -212,25 +216,27 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     warm_start : bool, default=False
         If True, :meth:`fit` continues from the previous state: it fine-tunes the
         fitted network further (keeping its input and target scalings and its
-        optimiser state, with the current ``learning_rate``, ``batch_size``,
-        ``max_epochs`` and early-stopping settings; its architecture, ``dropout``
+        optimiser state, with the current ``learning_rate_init``, ``batch_size``,
+        ``max_iter`` and early-stopping settings; its architecture, ``dropout``
         and ``solver`` are kept, and a changed ``hidden_layer_sizes`` raises a
         ValueError), or, after :meth:`pretrain_rbms`, unfolds those RBMs instead of
-        pre-training again. This is the seed's two-stage training (artificial
+        pre-training again. This is the two-stage training of [1]_ (artificial
         curves, then the real ones).
     device : str, default="cpu"
         torch device for pre-training and fine-tuning: "cpu", "cuda", "cuda:i" or
         "mps". A device torch cannot use (e.g. "cuda" without a GPU or with a
         CPU-only torch) raises a ValueError at fit; there is no silent fallback.
-    n_threads : int, "auto" or None, default="auto"
+    n_jobs : int or None, default=None
         torch intra-op CPU threads during fit and predict, set inside a block that
-        restores torch's previous count afterwards. "auto": 1 when the widest
-        layer's multiply-adds per mini-batch are below 4e6 (small networks, whose
-        operations are too short to share: extra threads only wait on each other,
-        and collapse on a busy machine), else ``min(physical cores, 4)``. None
-        keeps torch's setting. An int above ``os.cpu_count()`` is capped to it
-        (extra threads only wait for a CPU). torch's count is process-wide:
-        concurrent fits in several Python threads share the last one requested.
+        restores torch's previous count afterwards. None: one thread when the
+        widest layer's multiply-adds per mini-batch are below 4e6 (small
+        networks, whose operations are too short to share between threads), else
+        ``min(physical cores, 4)``. An int is resolved by
+        :func:`joblib.effective_n_jobs` (``-1``: all CPUs, ``-2``: all but one)
+        and capped to ``os.cpu_count()`` (extra threads only wait for a CPU). The
+        count depends only on these settings and the machine's cores, never on
+        its load. torch's count is process-wide: concurrent fits in several
+        Python threads share the last one requested.
     random_state : int, RandomState instance or None, default=None
         Seeds a ``torch.Generator`` owned by the fit, the only source of the RBM
         initialisation and CD sampling, the validation split, the output-layer
@@ -238,9 +244,10 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         is neither used nor changed. On CPU, equal seeds give identical fits, also
         when several fits run at once in different threads.
     verbose : int, default=0
-        Log the pre-training reconstruction errors, the per-epoch losses and the
-        timings at level INFO on the ``"sklearn_predmodels"`` logger (a temporary
-        stdout handler is attached when logging is not configured). Silent at 0.
+        Report the pre-training reconstruction errors, the per-epoch losses and
+        the timings at level INFO on the ``"sklearn_predmodels"`` logger, printed
+        to standard output when logging is not configured
+        (:mod:`sklearn_predmodels.utils._progress`). Silent at 0.
 
     Attributes
     ----------
@@ -269,8 +276,8 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         Fine-tuning epochs run so far, over all calls.
     n_iter_ : int
         The same count, under ``MLPRegressor``'s name.
-    n_threads_ : int or None
-        torch threads used by the last fit.
+    n_jobs_ : int
+        torch threads used by the last fit (and by :meth:`predict`).
     n_outputs_ : int
     n_features_in_ : int
     feature_names_in_ : ndarray of str
@@ -284,20 +291,20 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     Notes
     -----
-    The RBM energies are seed eq. (5.14) with unit visible variance on standardised
-    inputs (learning sigma is unstable, as the seed notes after [47]); note that
+    The RBM energies are [1]_ eq. (5.14) with unit visible variance on standardised
+    inputs (learning sigma is unstable, as [1]_ notes); note that
     (5.14)'s quadratic term must enter the energy with a plus sign,
     ``E = ||v - b||^2 / 2 - c^T h - v^T W h``. The CD-1 updates are (5.18): positive
     statistics from sampled hidden states, negative statistics from
     ``P(h | v~)`` at the sampled reconstruction. The visible-bias rule is applied with
     the sign of gradient ascent, ``b += eps (mean(v) - mean(v~))``, consistent with the
     weight and hidden-bias rules (the printed (5.18) flips it). Pre-training runs
-    in float32 torch, whole mini-batches at a time (``_rbm_torch``), checked
-    against the numpy reference functions of ``_rbm``; it uses every row of
+    in float32 torch, whole mini-batches at a time (``_rbm_torch``; the tests
+    check it against a numpy reference implementation); it uses every row of
     ``X``, validation rows included (it never sees ``y``).
 
     Targets are scaled per output to [0, 1] (the output layer is a logistic
-    function, seed section 5.2) and predictions mapped back. The fine-tuning loss is
+    function, [1]_ section 5.2) and predictions mapped back. The fine-tuning loss is
     the mean squared error. Mini-batches are slices of whole tensors (no
     ``DataLoader``), which removes most of the per-batch cost of small networks.
 
@@ -311,15 +318,16 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     loss is possible with skorch, but CD-k pre-training has no weighted counterpart
     here; not implemented.
 
-    **Limits.** Measured on 2 cores (``benchmarks/bench_dbn.py``): 663 -> 400 -> 100
-    -> 221 on 10,000 windows 39 s with early stopping; pre-training on 51,200 x 663
-    windows 24 s. Memory is the windows as float32 tensors plus the network.
+    **Limits.** Memory is the windows as float32 tensors plus the network; time
+    grows with rows times weights times epochs (``benchmarks/bench_dbn.py``
+    measures it).
 
     References
     ----------
-    Seed dissertation, chapter 5: section 5.2 (prediction set-up), section 5.4 and
-    eqs. (5.13)-(5.18) (RBMs and contrastive divergence), section 5.5.1 (layers,
-    nodes, epochs, dropout; Tables 5.2-5.3, Fig. 5.5).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation. Chapter 5: section 5.2 (prediction set-up), section 5.4 and
+       eqs. (5.13)-(5.18) (RBMs and contrastive divergence), section 5.5.1
+       (layers, nodes, epochs, dropout; Tables 5.2-5.3, Fig. 5.5).
 
     Examples
     --------
@@ -328,7 +336,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
     >>> rng = np.random.default_rng(0)
     >>> X = rng.uniform(-1, 1, size=(80, 3))
     >>> y = np.column_stack([np.sin(X[:, 0]), X[:, 1] * X[:, 2]])
-    >>> dbn = DBNRegressor((16,), max_epochs=60, random_state=0).fit(X, y)
+    >>> dbn = DBNRegressor((16,), max_iter=60, random_state=0).fit(X, y)
     >>> dbn.predict(X[:2]).shape
     (2, 2)
     """
@@ -343,8 +351,8 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         "pretrain_learning_rate": [Interval(Real, 0, None, closed="neither")],
         "pretrain_batch_size": [Interval(Integral, 1, None, closed="left")],
         "cd_k": [Interval(Integral, 1, None, closed="left")],
-        "max_epochs": [Interval(Integral, 1, None, closed="left")],
-        "learning_rate": [
+        "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "learning_rate_init": [
             Interval(Real, 0, None, closed="neither"),
             StrOptions({"auto"}),
         ],
@@ -360,11 +368,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         "tol": [Interval(Real, 0, None, closed="left")],
         "warm_start": ["boolean"],
         "device": [str],
-        "n_threads": [
-            Interval(Integral, 1, None, closed="left"),
-            StrOptions({"auto"}),
-            None,
-        ],
+        "n_jobs": N_JOBS_CONSTRAINT,
         "random_state": ["random_state"],
         "verbose": ["verbose"],
     }
@@ -378,8 +382,8 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         pretrain_learning_rate=0.001,
         pretrain_batch_size=100,
         cd_k=1,
-        max_epochs=500,
-        learning_rate="auto",
+        max_iter=500,
+        learning_rate_init="auto",
         batch_size="auto",
         solver="adam",
         dropout=0.0,
@@ -389,7 +393,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         tol=1e-4,
         warm_start=False,
         device="cpu",
-        n_threads="auto",
+        n_jobs=None,
         random_state=None,
         verbose=0,
     ):
@@ -399,8 +403,8 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.pretrain_learning_rate = pretrain_learning_rate
         self.pretrain_batch_size = pretrain_batch_size
         self.cd_k = cd_k
-        self.max_epochs = max_epochs
-        self.learning_rate = learning_rate
+        self.max_iter = max_iter
+        self.learning_rate_init = learning_rate_init
         self.batch_size = batch_size
         self.solver = solver
         self.dropout = dropout
@@ -410,7 +414,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         self.tol = tol
         self.warm_start = warm_start
         self.device = device
-        self.n_threads = n_threads
+        self.n_jobs = n_jobs
         self.random_state = random_state
         self.verbose = verbose
 
@@ -462,7 +466,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         widest = max(a * b for a, b in zip(fan[:-1], fan[1:]))
         if self.pretrain:
             batch_size = max(batch_size, self.pretrain_batch_size)
-        return _dt.resolve_threads(self.n_threads, widest, batch_size)
+        return _dt.resolve_n_jobs(self.n_jobs, widest, batch_size)
 
     def _check_network_memory(self, n_samples, n_features, n_outputs, fine_tune=True):
         """Refuse a network (or its activations) above the memory budget.
@@ -498,7 +502,12 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 )
         return n_valid if use else 0
 
+    def _reporter(self):
+        """The progress reporter of this estimator (silent at ``verbose=0``)."""
+        return VerboseReporter(type(self).__name__, self.verbose)
+
     def _pretrain_layers(self, torch, Xs, generator, device):
+        report = self._reporter()
         start = time.perf_counter()
         layers, errors = pretrain_stack(
             torch,
@@ -509,13 +518,9 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             learning_rate=self.pretrain_learning_rate,
             batch_size=self.pretrain_batch_size,
             k=self.cd_k,
-            verbose=self.verbose,
+            report=report,
         )
-        log_progress(
-            self.verbose,
-            "[DBNRegressor] pre-training took %.2f s",
-            time.perf_counter() - start,
-        )
+        report(f"pre-training took {time.perf_counter() - start:.2f} s")
         return layers, errors
 
     def _generators(self, torch, seed, device):
@@ -551,12 +556,12 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         self._check_network_memory(X.shape[0], X.shape[1], 0, fine_tune=False)
         self._set_input_scaling(X)
         threads = self._threads(X.shape[1], self.pretrain_batch_size)
-        with verbose_logging(self.verbose), _dt.torch_threads(torch, threads):
+        with _dt.torch_threads(torch, threads):
             _, generator = self._generators(torch, self._seed(), device)
             self.rbm_layers_, self.pretrain_errors_ = self._pretrain_layers(
                 torch, self._standardise(X), generator, device
             )
-        self.n_threads_ = threads
+        self.n_jobs_ = threads
         for attr in (
             "net_",
             "loss_curve_",
@@ -582,7 +587,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         -------
         self : DBNRegressor
         """
-        return self._fit(X, y, epochs=self.max_epochs, warm=self.warm_start)
+        return self._fit(X, y, epochs=self.max_iter, warm=self.warm_start)
 
     @fit_context(prefer_skip_nested_validation=True, deep=True)
     def partial_fit(self, X, y):
@@ -608,7 +613,10 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         device = _check_device(torch, self.device)
         reuse_net = warm and hasattr(self, "net_")
         reuse_rbms = (
-            warm and not reuse_net and getattr(self, "rbm_layers_", None) is not None
+            warm
+            and not reuse_net
+            and hasattr(self, "rbm_layers_")
+            and self.rbm_layers_ is not None
         )
         X, y = validate_data(
             self,
@@ -634,7 +642,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         n_valid = self._validation_rows(X.shape[0]) if allow_validation else 0
         batch_size = self._fit_batch_size(X.shape[0] - n_valid)
         threads = self._threads(X.shape[1], batch_size)
-        with verbose_logging(self.verbose), _dt.torch_threads(torch, threads):
+        with _dt.torch_threads(torch, threads):
             cpu_gen, dev_gen = self._generators(torch, self._seed(), device)
             order = torch.randperm(X.shape[0], generator=cpu_gen).numpy()
             valid, train = np.sort(order[:n_valid]), np.sort(order[n_valid:])
@@ -654,7 +662,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
                 batch_size,
                 gens=(cpu_gen, dev_gen),
             )
-        self.n_threads_ = threads
+        self.n_jobs_ = threads
         return self
 
     def _check_warm_network(self, torch, Y):
@@ -704,8 +712,8 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             criterion=torch.nn.MSELoss,
             optimizer=optimizer,
             **_dt.optimizer_options(torch, self.solver, self.device),
-            lr=0.001 if self.learning_rate == "auto" else self.learning_rate,
-            max_epochs=self.max_epochs,
+            lr=self._learning_rate(early_stopping=False),
+            max_epochs=self.max_iter,
             batch_size=16,
             train_split=None,
             iterator_train=_dt.BatchIterator,
@@ -716,42 +724,52 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             verbose=0,
         )
 
+    def _learning_rate(self, early_stopping):
+        """``learning_rate_init``, with "auto" resolved for a fit with(out) stopping."""
+        if self.learning_rate_init == "auto":
+            return 0.01 if early_stopping else 0.001
+        return self.learning_rate_init
+
+    def _early_stopping(self, torch, skorch, Xs, Ys, valid, report):
+        """skorch's ``EarlyStopping`` on the rows ``valid`` (None when there are none).
+
+        Points the net's ``train_split`` at those rows (or at nothing).
+        """
+        net = self.net_
+        if not len(valid):
+            net.train_split = None
+            return None
+        Y_valid = Ys[valid]
+        threshold = self.tol * float(np.mean(Y_valid.var(axis=0)))
+        early = skorch.callbacks.EarlyStopping(
+            monitor="valid_loss",
+            patience=self.n_iter_no_change,
+            threshold=threshold,
+            threshold_mode="abs",
+            load_best=True,
+            sink=report,
+        )
+        valid_ds = skorch.dataset.Dataset(
+            torch.from_numpy(Xs[valid]).to(net.device),
+            torch.from_numpy(Y_valid).to(net.device),
+        )
+        net.train_split = _dt.predefined_split(skorch, valid_ds)
+        net.iterator_valid__batch_size = len(valid)
+        return early
+
     def _fine_tune(self, torch, skorch, data, rows, epochs, batch_size, gens):
         """Run up to ``epochs`` epochs on the rows ``train``, stopping on ``valid``."""
         (Xs, Ys), (train, valid) = data, rows
         net, (cpu_gen, dev_gen) = self.net_, gens
-        device = net.device
-        X_t = torch.from_numpy(Xs[train]).to(device)
-        Y_t = torch.from_numpy(Ys[train]).to(device)
-        callbacks = [("epoch_log", _dt.epoch_log_callback(skorch, self.verbose))]
-        early = None
-        if len(valid):
-            Y_valid = Ys[valid]
-            threshold = self.tol * float(np.mean(Y_valid.var(axis=0)))
-            early = skorch.callbacks.EarlyStopping(
-                monitor="valid_loss",
-                patience=self.n_iter_no_change,
-                threshold=threshold,
-                threshold_mode="abs",
-                load_best=True,
-                sink=lambda message: log_progress(
-                    self.verbose, "[DBNRegressor] %s", message
-                ),
-            )
-            callbacks.append(("early_stopping", early))
-            valid_ds = skorch.dataset.Dataset(
-                torch.from_numpy(Xs[valid]).to(device),
-                torch.from_numpy(Y_valid).to(device),
-            )
-            net.train_split = _dt.predefined_split(skorch, valid_ds)
-            net.iterator_valid__batch_size = len(valid)
-        else:
-            net.train_split = None
-        net.callbacks = callbacks
+        report = self._reporter()
+        X_t = torch.from_numpy(Xs[train]).to(net.device)
+        Y_t = torch.from_numpy(Ys[train]).to(net.device)
+        early = self._early_stopping(torch, skorch, Xs, Ys, valid, report)
+        net.callbacks = [("epoch_log", _dt.epoch_log_callback(skorch, report))]
+        if early is not None:
+            net.callbacks.append(("early_stopping", early))
         net.initialize_callbacks()
-        lr = self.learning_rate
-        if lr == "auto":
-            lr = 0.01 if len(valid) else 0.001
+        lr = self._learning_rate(early_stopping=early is not None)
         if lr != net.lr:
             net.set_params(lr=lr)
         net.batch_size = batch_size
@@ -765,27 +783,27 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
             _dt.set_dropout_generator(net.module_, None)
             net.iterator_train__generator = None
             net.train_split = None
-            net.callbacks = [("epoch_log", _dt.epoch_log_callback(skorch, 0))]
+            net.callbacks = [("epoch_log", _dt.epoch_log_callback(skorch, None))]
             net.initialize_callbacks()
-        ran = len(net.history) - first
         if _interrupted(net.history, first, epochs, early):
             # skorch's partial_fit swallows KeyboardInterrupt (its way of
             # stopping early); a user's interrupt must abort the whole fit
             raise KeyboardInterrupt("DBNRegressor fine-tuning was interrupted")
-        log_progress(
-            self.verbose,
-            "[DBNRegressor] fine-tuned %d epochs in %.2f s",
-            ran,
-            time.perf_counter() - start,
-        )
+        ran = len(net.history) - first
+        report(f"fine-tuned {ran} epochs in {time.perf_counter() - start:.2f} s")
+        self._record_history(first, ran, early is not None)
+
+    def _record_history(self, first, ran, early_stopping):
+        """Epoch counts and loss curves from the net's history after a fine-tuning."""
+        history = self.net_.history
         self.n_epochs_ += ran
         self.n_iter_ = self.n_epochs_
-        self.loss_curve_ = [float(row["train_loss"]) for row in net.history]
+        self.loss_curve_ = [float(row["train_loss"]) for row in history]
         self.validation_loss_curve_ = [
-            float(row.get("valid_loss", np.nan)) for row in net.history
+            float(row.get("valid_loss", np.nan)) for row in history
         ]
         self.best_validation_loss_ = (
-            None if early is None else float(min(self.validation_loss_curve_[first:]))
+            float(min(self.validation_loss_curve_[first:])) if early_stopping else None
         )
 
     def predict(self, X):
@@ -812,8 +830,7 @@ class DBNRegressor(DocLinkMixin, RegressorMixin, BaseEstimator):
         )
         module.eval()
         # the threads of the last fit (set_params changes nothing until a refit)
-        threads = getattr(self, "n_threads_", None)
-        with torch.no_grad(), _dt.torch_threads(torch, threads):
+        with torch.no_grad(), _dt.torch_threads(torch, self.n_jobs_):
             inputs = torch.from_numpy(self._standardise(X)).to(self.net_.device)
             out = module(inputs).cpu().numpy().astype(np.float64)
         y = out * self.target_range_ + self.target_min_

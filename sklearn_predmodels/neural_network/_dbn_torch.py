@@ -6,22 +6,22 @@ from torch's process-global generator, so concurrent fits with the same
 torch and skorch are passed in (imported lazily by the estimator).
 """
 
-import math
 import os
 import threading
 from contextlib import contextmanager
 
 import numpy as np
 
-from ._progress import log_progress
-
 _THREADS_LOCK = threading.Lock()
 _THREADS_STATE = {"depth": 0, "saved": None}
 
-# Multiply-adds of the widest layer for one mini-batch below which a fit runs in
-# one thread: the 40-64-32-40 network of the benchmark (batch 54: 0.14e6) and the
-# seed's 663-400 first layer at batch 16 (4.2e6 is above) are on either side.
+# Multiply-adds of the widest layer for one mini-batch below which a fit with
+# ``n_jobs=None`` runs in one thread: the operations of smaller networks are too
+# short to share between threads.
 _SMALL_WORK = 4_000_000
+
+# The most threads ``n_jobs=None`` gives a large network.
+_MAX_AUTO_THREADS = 4
 
 
 def physical_cores():
@@ -31,59 +31,49 @@ def physical_cores():
     return max(1, int(cpu_count(only_physical_cores=True)))
 
 
-def _busy_cores():
-    """Cores the 1-minute load average shows busy (0 where it is unavailable)."""
-    try:
-        return os.getloadavg()[0]
-    except (AttributeError, OSError):  # pragma: no cover - non-Unix
-        return 0.0
-
-
 def max_threads():
     """The most intra-op threads a fit uses: the CPUs of the machine."""
     return max(1, os.cpu_count() or 1)
 
 
-def resolve_threads(n_threads, widest_layer, batch_size):
-    """Intra-op torch threads for a fit: ``n_threads`` or the "auto" rule.
+def resolve_n_jobs(n_jobs, widest_layer, batch_size):
+    """Intra-op torch threads of a fit, from its ``n_jobs`` parameter.
 
-    "auto": one thread when the widest layer's multiply-adds per mini-batch
-    (``widest_layer * batch_size``) are below ``4e6``; else
-    ``min(physical cores, 4)`` less the cores the 1-minute load average shows
-    busy, at least one. A thread that has to wait for a busy core stalls every
-    operation of the others: measured on 2 cores at load 10, pre-training
-    5,120 x 663 took 0.7 s in one thread and 20 s in two. None keeps torch's
-    current setting; an int is used up to :func:`max_threads` (more threads
-    than CPUs only wait on each other, and an OpenMP runtime asked for
-    millions of threads aborts the process).
+    ``None``: one thread when the widest layer's multiply-adds per mini-batch
+    (``widest_layer * batch_size``) are below ``4e6``, else
+    ``min(physical cores, 4)``. An int is resolved by
+    :func:`joblib.effective_n_jobs` (a negative count is counted back from the
+    CPUs, ``-1`` is all of them) and used up to :func:`max_threads` (more
+    threads than CPUs only wait on each other, and an OpenMP runtime asked for
+    millions of threads aborts the process). The count depends only on these
+    arguments and the machine's cores, never on its load.
     """
-    if n_threads is None:
-        return None
-    if not isinstance(n_threads, str):
-        return int(min(n_threads, max_threads()))
-    if widest_layer * batch_size < _SMALL_WORK:
-        return 1
-    cores = min(physical_cores(), 4)
-    return int(max(1, min(cores, math.floor(cores - _busy_cores() + 0.5))))
+    if n_jobs is None:
+        if widest_layer * batch_size < _SMALL_WORK:
+            return 1
+        return min(physical_cores(), _MAX_AUTO_THREADS)
+    from joblib import effective_n_jobs
+
+    return int(max(1, min(effective_n_jobs(int(n_jobs)), max_threads())))
 
 
 @contextmanager
-def torch_threads(torch, n_threads):
-    """Use ``n_threads`` intra-op torch threads inside the block, then restore.
+def torch_threads(torch, threads):
+    """Use ``threads`` intra-op torch threads inside the block, then restore.
 
     torch's thread count is process-wide: nested or concurrent blocks share one
     saved value, restored when the last block leaves (the count inside is the
-    last one requested).
+    last one requested). ``threads=None`` leaves torch's count alone.
     """
-    if n_threads is None:
+    if threads is None:
         yield
         return
     with _THREADS_LOCK:
         if _THREADS_STATE["depth"] == 0:
             _THREADS_STATE["saved"] = torch.get_num_threads()
         _THREADS_STATE["depth"] += 1
-        if torch.get_num_threads() != n_threads:
-            torch.set_num_threads(n_threads)
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
     try:
         yield
     finally:
@@ -122,8 +112,8 @@ def seeded_dropout_class(torch):
     class SeededDropout(torch.nn.Dropout):
         """Inverted dropout (scale ``1 / (1 - p)`` in training, identity in eval).
 
-        Equivalent to the seed's rule of multiplying the weights by the keep
-        probability at test time (section 5.5.1); masks are drawn from
+        Equivalent to the dissertation's rule of multiplying the weights by the
+        keep probability at test time (section 5.5.1); masks are drawn from
         ``self.generator``, which the fit sets and clears.
         """
 
@@ -151,9 +141,9 @@ def build_module(torch, layers, dropout):
     """Unfold ``layers`` [(W (in, out), bias (out,)), ...] into a sigmoid MLP.
 
     Dropout (if any) is applied to the input of every linear layer, i.e. to the
-    visible and the hidden units (seed section 5.5.1, "neural network with
-    dropouts"). The last layer is the sigmoid regression output layer (seed Fig.
-    5.4). The linear layers skip torch's default initialisation (which would draw
+    visible and the hidden units (dissertation section 5.5.1, "neural network
+    with dropouts"). The last layer is the sigmoid regression output layer
+    (dissertation Fig. 5.4). The linear layers skip torch's default initialisation (which would draw
     from the global RNG) and take the given weights.
     """
     nn = torch.nn
@@ -223,21 +213,27 @@ class BatchIterator:
             yield X[first : first + self.batch_size], y[first : first + self.batch_size]
 
 
-def epoch_log_callback(skorch, verbose):
-    """A skorch callback that logs each epoch's losses through ``logging``."""
+def epoch_line(row):
+    """The progress line of one epoch's row of a skorch history."""
+    valid = row.get("valid_loss")
+    return (
+        f"epoch {row['epoch']:d}: train loss {row['train_loss']:.6g}"
+        + ("" if valid is None else f", validation loss {valid:.6g}")
+        + f" ({row.get('dur', float('nan')):.3f} s)"
+    )
+
+
+def epoch_log_callback(skorch, report):
+    """A skorch callback that sends each epoch's losses to ``report`` (or nothing).
+
+    ``report`` is a :class:`~sklearn_predmodels.utils._progress.VerboseReporter`
+    or None.
+    """
 
     class EpochLog(skorch.callbacks.Callback):
         def on_epoch_end(self, net, **kwargs):
-            row = net.history[-1]
-            valid = row.get("valid_loss")
-            log_progress(
-                verbose,
-                "[DBNRegressor] epoch %d: train loss %.6g%s (%.3f s)",
-                row["epoch"],
-                row["train_loss"],
-                "" if valid is None else f", validation loss {valid:.6g}",
-                row.get("dur", float("nan")),
-            )
+            if report is not None:
+                report(epoch_line(net.history[-1]))
 
     return EpochLog()
 
@@ -405,9 +401,9 @@ def state_to_net(torch, skorch, state, device):
 
 
 def optimizer_options(torch, solver, device):
-    """skorch ``optimizer__*`` options: torch's fused Adam kernel (about a third
-    less time per step than the per-tensor loop for small networks), else the
-    multi-tensor ("foreach") implementation."""
+    """skorch ``optimizer__*`` options: torch's fused Adam kernel (one kernel for
+    all parameters, cheaper per step than the per-tensor loop for small
+    networks), else the multi-tensor ("foreach") implementation."""
     if solver == "adam" and torch.device(device).type in ("cpu", "cuda"):
         return {"optimizer__fused": True}
     return {"optimizer__foreach": True}

@@ -1,4 +1,9 @@
-"""Forecasting the next maximum diameter curve: scale and shape models (seed Fig. 5.2)."""
+"""Forecasting the next maximum diameter curve: scale and shape models.
+
+The method of Fig. 5.2 of the dissertation "Predictive Models for Robotics and
+Biomedical Applications" (section 5.2), with a time-aware scale model, a
+ridge-network shape blend and warm fits that cannot move far from the first fit.
+"""
 
 import inspect
 import time
@@ -24,8 +29,12 @@ _Z90 = 1.6448536269514722  # standard normal 95% quantile: 90% central interval
 # shape_blend="ridge": ridge penalties and shape-model weights searched on held-out rows
 BLEND_ALPHAS = np.logspace(-1, 3, 9)
 BLEND_WEIGHTS = np.linspace(0.0, 1.0, 11)
-# fewest windows of a warm fit that re-select the blend and re-scale the SD
+# fewest windows of a warm fit that may re-select the blend
 _MIN_VALIDATION = 2
+# most held-out windows kept to re-calibrate the interval after a warm fit
+_MAX_STORED_CALIBRATION = 1_000
+# credibility of a warm fit's windows in the interval's calibration: n / (n + k)
+_CREDIBILITY_WINDOWS = 24
 
 
 def ridge_path_factors(Z, Y):
@@ -89,6 +98,35 @@ def select_blend(errors):
     return int(a), w_simple
 
 
+def nested_selection_errors(errors):
+    """Leave-one-window-out errors of selecting a blend by ``select_blend``.
+
+    For each window ``i``, the pair is selected on the other windows and
+    scored on ``i``: the scores estimate the error of the selection procedure
+    itself on new windows, which the in-sample minimum
+    ``errors.mean(axis=2).min()`` underestimates. Returns an array of shape
+    ``(n_windows,)``.
+    """
+    n = errors.shape[2]
+    scores = np.empty(n)
+    for i in range(n):
+        a, w = select_blend(np.delete(errors, i, axis=2))
+        scores[i] = errors[a, w, i]
+    return scores
+
+
+def wins_held_out(candidate, current):
+    """Whether ``candidate`` errors beat ``current`` by more than one standard error.
+
+    Paired per-window squared errors: the mean difference plus its standard
+    error must be negative, so a few windows switch only on a clear win.
+    """
+    diff = np.asarray(candidate) - np.asarray(current)
+    if diff.size < 2:
+        return False
+    return bool(diff.mean() + diff.std(ddof=1) / np.sqrt(diff.size) < 0)
+
+
 def conformal_factor(z, level=0.9):
     """Factor ``c`` with ``|error| <= c z90 sd`` on a ``level`` fraction of ``z``.
 
@@ -102,11 +140,31 @@ def conformal_factor(z, level=0.9):
     return float(max(z[rank - 1] / _Z90, 1e-3))
 
 
+def weighted_conformal_factor(z_sets, weights, level=0.9):
+    """:func:`conformal_factor` over several sources of ``|error| / sd``.
+
+    Each source ``z_sets[k]`` carries the total weight ``weights[k]``, spread
+    evenly over its points; the factor is the weighted ``level`` quantile of
+    the pooled points, floored at 1e-3, divided by ``z90``.
+    """
+    z = np.concatenate([np.ravel(v) for v in z_sets])
+    w = np.concatenate(
+        [np.full(np.size(v), wk / max(np.size(v), 1)) for v, wk in zip(z_sets, weights)]
+    )
+    if not z.size:
+        return 1.0
+    order = np.argsort(z)
+    cumulative = np.cumsum(w[order]) / np.sum(w)
+    rank = min(int(np.searchsorted(cumulative, level)), z.size - 1)
+    return float(max(z[order][rank] / _Z90, 1e-3))
+
+
 def curve_scale(curves):
     """Normalisation scale of each curve: ``max_s |f(s)|`` over the last axis.
 
-    For diameters (positive) this is the seed's ``max(f)`` (section 5.2); the
-    absolute value keeps signed data well defined. A zero curve gets scale 1.
+    For diameters (positive) this is the dissertation's ``max(f)`` (its section
+    5.2); the absolute value keeps signed data well defined. A zero curve gets
+    scale 1.
     """
     scale = np.max(np.abs(curves), axis=-1)
     return np.where(scale > 0, scale, 1.0)
@@ -152,13 +210,31 @@ def infer_n_intervals(n_features, n_sites, n_intervals="auto"):
     return n_lags
 
 
-def seed_scale_estimator():
-    """The seed's scale model: a GP on the recent scales (section 5.2).
+def gp_scale_estimator():
+    """The dissertation's scale model: a GP on the recent scales.
 
     ``GaussianProcessRegressor(ConstantKernel() * RBF() + WhiteKernel(),
-    normalize_y=True)``, eqs. (4.3)-(4.4). O(n^3) time and O(n^2) memory in
-    the windows (28 s at 1,000 windows, 7.2 GB at 10,000, see
-    ``benchmarks/bench_mdc_scale.py``).
+    normalize_y=True)`` on ``u = [max f_{t-2}, max f_{t-1}, max f_t]`` ([1]_
+    section 5.2, eqs. (4.3)-(4.4)), for
+    ``MDCForecaster(scale_estimator=gp_scale_estimator())``. It ignores the
+    scan intervals, and costs O(n^3) time and O(n^2) memory in the windows
+    (``benchmarks/bench_mdc_scale.py`` measures both).
+
+    Returns
+    -------
+    estimator : GaussianProcessRegressor
+        Unfitted.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation.
+
+    Examples
+    --------
+    >>> from sklearn_predmodels.neural_network import gp_scale_estimator
+    >>> gp_scale_estimator().normalize_y
+    True
     """
     kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(1.0, (1e-2, 1e3)) + WhiteKernel(
         1e-2, (1e-6, 1e1)
@@ -209,17 +285,17 @@ def _check_finite_forecast(mean):
 
 
 class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstimator):
-    """Forecast the next maximum diameter curve from the previous ones (seed Fig. 5.2).
+    """Forecast the next maximum diameter curve from the previous ones.
 
     Each row of ``X`` holds ``n_lags`` consecutive curves ``[f_{t-2}, f_{t-1}, f_t]``
     (each of ``n_sites`` points, the number of columns of ``y``), optionally
     followed by the ``n_lags`` scan intervals (input gaps, then the gap to the
-    forecast scan), and ``y`` is the next curve ``f_{t+1}`` (section 5.2; see
-    :func:`~sklearn_predmodels.datasets.make_mdc_windows`). Every curve is divided
-    by its scale ``max f``; a *scale estimator* predicts the next scale from
-    ``u = [max f_{t-2}, max f_{t-1}, max f_t]`` and the intervals, a *shape
+    forecast scan), and ``y`` is the next curve ``f_{t+1}`` ([1]_ section 5.2;
+    see :func:`~sklearn_predmodels.datasets.make_mdc_windows`). Every curve is
+    divided by its scale ``max f``; a *scale estimator* predicts the next scale
+    from ``u = [max f_{t-2}, max f_{t-1}, max f_t]`` and the intervals, a *shape
     estimator* the normalised next curve from the normalised inputs and the
-    intervals, and the forecast is their product.
+    intervals, and the forecast is their product ([1]_ Fig. 5.2).
 
     Parameters
     ----------
@@ -235,7 +311,8 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
         regression of the log growth ``log(v / u_t)`` on growth rates and the
         intervals, its penalty chosen by leave-one-out cross-validation (linear
         time and memory in the windows, with a predictive standard deviation).
-        The seed's GP is ``seed_scale_estimator()`` (``sklearn_predmodels.neural_network._mdc_scale``). Cloned in :meth:`fit`.
+        The dissertation's GP is :func:`gp_scale_estimator`. Cloned in
+        :meth:`fit`.
     n_intervals : "auto" or int, default="auto"
         Interval columns at the end of ``X``. "auto": none when the width of
         ``X`` is a multiple of ``n_sites``, else ``n_lags`` (the layout of
@@ -243,53 +320,56 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
         (``n_sites = 1``) need it explicitly.
     shape_target : {"curve", "residual"}, default="curve"
         "curve": the shape estimator predicts the normalised next curve
-        ``f_{t+1} / max f_{t+1}`` (the seed's design). "residual": it predicts
-        the change ``f_{t+1} / max f_{t+1} - f_t / max f_t`` from the last
-        normalised curve, so that a shape model that learns nothing reproduces
-        the last curve's shape (persistence is the starting point). On the
-        chapter's simulated cohort "residual" was worse (DBN 0.093 against 0.083
-        cm, ridge 0.077 against 0.073 cm mean RMSE): the last curve carries its
-        measurement noise into the forecast, while the seed's target lets the
-        model average the input curves.
+        ``f_{t+1} / max f_{t+1}`` (the dissertation's design). "residual": it
+        predicts the change ``f_{t+1} / max f_{t+1} - f_t / max f_t`` from the
+        last normalised curve, so that a shape model that learns nothing
+        reproduces the last curve's shape; the last curve then carries its
+        measurement noise into the forecast, while "curve" lets the model
+        average the input curves (the user guide compares both).
     shape_blend : {"ridge", None}, default="ridge"
-        None: the shape estimator alone predicts the shape (the seed's design),
-        and a warm fit fine-tunes it. "ridge" (the default, chosen by
-        measurement: on the chapter's simulated cohort it beats persistence and
-        both mixed-effects baselines where the seed's design loses to mixed
-        effects with a random intercept, see Notes): the shape is the blend
-        ``(1 - w) R_alpha + w S`` of a linear ridge shape model ``R_alpha`` and
-        the shape estimator ``S``, fitted on the same windows. The penalty
-        ``alpha`` (of ``BLEND_ALPHAS``) and the weight ``w`` (of
-        ``BLEND_WEIGHTS``) are chosen on held-out windows by the
-        one-standard-error rule (``select_blend``): in the first fit on the
-        calibration windows, and in every warm fit on the new windows, which are
-        then held out of both shape models (neither is refitted: the new windows
-        select the blend and re-scale the predictive SD, and the scale model is
-        corrected on them). See Notes.
+        "ridge" (the default: it wins in the user guide's comparison): the shape
+        is the blend ``(1 - w) R_alpha + w S`` of a linear ridge shape model
+        ``R_alpha`` and the shape estimator ``S``, fitted on the same windows;
+        the penalty ``alpha`` (of ``BLEND_ALPHAS``) and the weight ``w`` (of
+        ``BLEND_WEIGHTS``) are chosen on the held-out calibration windows by the
+        one-standard-error rule (``select_blend``). None: the shape
+        estimator alone predicts the shape (the dissertation's design), and a
+        warm fit fine-tunes it.
     calibration_fraction : float in [0, 0.5), default=0.1
         Fraction of the windows (the last rows: whole series when ``X`` comes
         from ``make_mdc_windows``, which orders rows by series) held out of the
-        shape model's training to estimate its per-site error, used by
-        ``predict(X, return_std=True)``. Used only when it holds out at least 10
-        windows and leaves at least 10; otherwise the shape model trains on every
-        window and its error comes from the training residuals (optimistic),
-        or, in a warm fit, stays that of the previous fit.
+        shape model's training to select the blend and calibrate the
+        predictive SD of ``predict(X, return_std=True)``. Used only when it
+        holds out at least 10 windows and leaves at least 10; otherwise the
+        shape model trains on every window and its error comes from the
+        training residuals (optimistic).
     verbose : int, default=0
         ``1``: one line per stage of :meth:`fit` (scale model, shape model,
-        calibration) with its time, through the ``"sklearn_predmodels"`` logger
-        (printed when logging is not configured). The shape model reports on its own
-        ``verbose`` (e.g. ``DBNRegressor(verbose=1)``: pre-training and epochs).
+        calibration) with its time, through the ``"sklearn_predmodels"``
+        logger. The shape model reports on its own ``verbose`` (e.g.
+        ``DBNRegressor(verbose=1)``: pre-training and epochs).
     warm_start : bool, default=False
-        If True and already fitted, :meth:`fit` keeps the fitted models: with
-        ``shape_blend="ridge"`` the new windows re-select the blend and re-scale
-        the interval (no shape model is refitted); with ``shape_blend=None`` it
-        fits the existing ``shape_estimator_`` again instead of a fresh clone (a
-        ``DBNRegressor(warm_start=True)`` then continues fine-tuning: the seed's
-        artificial-then-real training). In both cases the
-        default scale model is refitted as a correction of the previous one
-        (shrunk toward it, so a few patient windows adjust a model fitted on
-        thousands of simulated ones). A user scale estimator is refitted from a
-        clone.
+        If True and already fitted, :meth:`fit` treats its windows as a second
+        stage (e.g. a few patient windows after thousands of simulated ones)
+        that may correct the first fit only where it is evidence against it:
+
+        - the default scale model keeps its coefficients and gains a growth-rate
+          correction, shrunk toward zero by an empirical-Bayes prior
+          (:func:`shrunk_rate_bias`); a user
+          scale estimator is refitted from a clone;
+        - with ``shape_blend="ridge"`` no shape model is refitted; the blend is
+          re-selected on the new windows only when the re-selection, validated
+          leave-one-window-out, beats the current blend by more than one
+          standard error (``wins_held_out``). The interval's factor is the
+          split-conformal quantile over the first fit's held-out windows and
+          the new windows together, the new windows weighted by their
+          credibility ``n / (n + 24)`` (``weighted_conformal_factor``): a few
+          new windows adjust an interval calibrated on hundreds, and many
+          new windows take it over;
+        - with ``shape_blend=None`` the existing ``shape_estimator_`` is fitted
+          again instead of a fresh clone (a ``DBNRegressor(warm_start=True)``
+          then continues fine-tuning: the dissertation's artificial-then-real
+          training).
 
     Attributes
     ----------
@@ -305,15 +385,19 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
         Estimated error SD of the normalised shape at each site.
     std_factor_ : float
         Factor on the combined SD that makes its 90% interval
-        (``mean +- 1.645 sd``) cover 90% of the held-out sites (with
-        ``shape_blend``: of the latest fit's held-out windows).
+        (``mean +- 1.645 sd``) cover 90% of the held-out calibration sites
+        (``conformal_factor``; after a warm fit, of those and the new
+        windows' sites, weighted).
     blend_alpha_ : float
         ``shape_blend`` only: the ridge penalty of the blend.
     blend_weight_ : float
         ``shape_blend`` only: the shape estimator's weight ``w`` in the blend.
     blend_errors_ : ndarray of shape (len(BLEND_ALPHAS), len(BLEND_WEIGHTS))
         ``shape_blend`` only: mean squared forecast error (curve units) of each
-        penalty and weight on the held-out windows that selected the blend.
+        penalty and weight on the latest fit's held-out or new windows.
+    blend_reselected_ : bool
+        ``shape_blend`` only, after a warm fit: whether its windows re-selected
+        the blend.
     ridge_coef_ : ndarray of shape (n_shape_inputs, n_sites)
         ``shape_blend`` only: coefficients of the linear shape model
         (``ridge_intercept_``: its intercept).
@@ -321,9 +405,9 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
         Relative SD of the next scale for scale models without ``return_std``
         (training residuals).
     n_lags_ : int
-        Curves per input row (3 in the seed).
+        Curves per input row (3 in the dissertation).
     n_sites_ : int
-        Points per curve (221 in the seed).
+        Points per curve (221 in the dissertation).
     n_intervals_ : int
         Interval columns of ``X``.
     n_features_in_ : int
@@ -332,44 +416,34 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
 
     See Also
     --------
-    DBNRegressor : The seed's shape model.
+    DBNRegressor : The dissertation's shape model.
     sklearn_predmodels.datasets.make_mdc_windows : Windows with intervals.
 
     Notes
     -----
-    The scale of a curve is ``max_s |f(s)|``, the seed's ``max f`` for positive
-    diameters (well defined for signed data too). Normalised curves lie in
-    ``[-1, 1]`` (``(0, 1]`` for diameters), which suits the shape model's sigmoid
-    output. The scale model's bias passes straight into the forecast, as the seed
-    observes for its patient P5 (section 5.5.2); a scale model that knows the
-    interval to the forecast scan does not overshoot short gaps.
+    The scale of a curve is ``max_s |f(s)|``, the dissertation's ``max f`` for
+    positive diameters (well defined for signed data too). Normalised curves lie
+    in ``[-1, 1]`` (``(0, 1]`` for diameters), which suits the shape model's
+    sigmoid output. The scale model's bias passes straight into the forecast,
+    as [1]_ observes for its patient P5 (section 5.5.2); a scale model that
+    knows the interval to the forecast scan does not overshoot short gaps.
 
     The predictive SD (``return_std=True``) treats the shape and scale errors as
     independent: ``sd^2 = c^2 [(shape sd_v)^2 + (v shape_std_)^2]`` per site, with
     ``sd_v`` the scale model's predictive SD (its ``predict(return_std=True)``
-    when it has one, for the default model from its leave-one-out residuals;
-    otherwise ``scale_std_`` times the predicted scale) and ``c = std_factor_``,
-    which scales the 90% interval to cover 90% of the held-out sites (errors
-    are heavier-tailed than normal: curves differ in where they grow). The seed names this
-    combination as future work (chapter 6).
+    when it has one; for the default model from its leave-one-out residuals and
+    the posterior variance of its rate correction; otherwise ``scale_std_`` times
+    the predicted scale) and ``c = std_factor_``, the split-conformal factor that
+    makes the 90% interval cover 90% of the held-out sites (errors are
+    heavier-tailed than normal: curves differ in where they grow). [1]_ names
+    this combination as future work (chapter 6).
 
     **Blend** (``shape_blend="ridge"``). A network fitted on simulated windows
     can be better than a linear map on simulated data and worse on patients
-    (the simulator's surrogate differs from the patients' growth): on the
-    chapter's cohort a 256-128 DBN had 0.109 cm RMSE on held-out simulated
-    windows against 0.114 for a ridge (penalty 3.16), and 0.081 against 0.070
-    cm on the patients. The blend lets the patients' own windows decide between them
-    without fitting either to so few windows: each candidate ``(alpha, w)`` is
-    scored by its forecast error on windows held out of both models, and the
-    one-standard-error rule prefers the smaller network weight when the
-    difference is within the noise of so few windows. Fine-tuning the network
-    on the 8 patient windows of the chapter's cohort raised its
-    leave-one-patient-out error on those windows (0.065 cm without, 0.081,
-    0.089 and 0.092 cm after 5, 20 and 50 epochs), so a warm fit leaves it
-    as it is. The 90% interval is re-scaled by the split-conformal quantile
-    of ``|error| / sd`` over the new windows' sites (``conformal_factor``),
-    keeping the per-site profile ``shape_std_`` of the first fit; the new
-    windows also selected the blend, so that quantile is slightly optimistic.
+    (the simulator's surrogate differs from the patients' growth). The blend
+    scores each candidate ``(alpha, w)`` by its forecast error on windows held
+    out of both models, and the one-standard-error rule prefers the smaller
+    network weight when the difference is within the noise.
 
     **Fitted state.** The forecasts use the ``shape_blend`` and ``shape_target``
     of the last ``fit``: ``set_params`` changes nothing until the next one (a
@@ -382,19 +456,19 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
     models would both need them, and the calibration of the predictive SD;
     not implemented.
 
-    **Limits.** The default scale model (a ridge on a few columns per window) fits
-    10,000 windows in about 6 s with 27 MB and 100,000 in 39 s with 272 MB
-    (``benchmarks/bench_mdc_scale.py``); the seed's GP scale model is cubic in the
-    windows (about 35 s at 500). The shape model's cost is its own (``DBNRegressor``).
-    ``shape_blend="ridge"`` adds one SVD of the training windows' shape inputs
-    (``n x p``, ``p = n_lags n_sites + n_intervals``) and keeps its factors for
-    warm re-selection: ``p^2 + p n_sites`` floats (4.7 MB at the chapter's
-    ``p = 666`` and 221 sites) besides ``ridge_coef_``.
+    **Limits.** The default scale model is linear in time and memory in the
+    windows; the dissertation's GP scale model is cubic. The shape model's cost
+    is its own (``DBNRegressor``). ``shape_blend="ridge"`` adds one SVD of the
+    training windows' shape inputs (``n x p``, ``p = n_lags n_sites +
+    n_intervals``) and keeps its factors for warm re-selection, ``p^2 + p
+    n_sites`` floats, and up to 1,000 held-out windows for re-calibration.
+    ``benchmarks/bench_mdc_scale.py`` measures the costs.
 
     References
     ----------
-    Seed dissertation, section 5.2 (regression set-up, normalisation, GP scale
-    model), Fig. 5.2 (overall method), section 5.5 (Table 5.4).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation: section 5.2 (regression set-up, normalisation, GP
+       scale model), Fig. 5.2 (overall method), section 5.5 (Table 5.4).
 
     Examples
     --------
@@ -532,6 +606,18 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
             if not split:  # no held-out rows: the penalty by GCV, w in-sample
                 gcv = ridge_path_gcv(self._ridge_factors, target[train], BLEND_ALPHAS)
             self._select_blend([a[held] for a in inputs], Y[held], gcv)
+            self._stored_calibration = None
+            if split:  # kept to re-calibrate after a warm fit re-selects the blend
+                keep = np.unique(
+                    np.linspace(0, n_cal - 1, min(n_cal, _MAX_STORED_CALIBRATION))
+                    .round()
+                    .astype(int)
+                ) + (n - n_cal)
+                self._stored_calibration = (
+                    tuple(a[keep] for a in inputs),
+                    target[keep],
+                    Y[keep],
+                )
         if split or not (warm and hasattr(self, "shape_std_")):
             self._calibrate([a[held] for a in inputs], target[held], Y[held])
 
@@ -551,16 +637,14 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
         elif z.size:
             self.std_factor_ = float(max(np.quantile(z, 0.9) / _Z90, 1e-3))
 
-    def _select_blend(self, inputs, Y, gcv=None):
-        """Choose the blend's penalty and weight on the windows ``Y`` (held out).
+    def _blend_errors(self, inputs, Y):
+        """Squared errors ``(len(BLEND_ALPHAS), len(BLEND_WEIGHTS), len(Y))``.
 
-        ``gcv``: penalties' GCV errors, which then fix the penalty (``Y`` are
-        training windows, the weight is chosen in-sample).
+        In units of the windows' typical scale (returned as ``unit``): their
+        squares stay representable for curves of any magnitude (one common
+        factor, so every choice is that of the errors in curve units).
         """
         scale_in, shape_in, last_shape = inputs
-        # errors in units of the windows' typical scale: their squares stay
-        # representable for curves of any magnitude (one common factor, so the
-        # choice is that of the errors in curve units)
         unit = float(np.median(curve_scale(Y)))
         v, _ = self._predict_scale(scale_in, False)
         v, Y = v / unit, Y / unit
@@ -574,27 +658,80 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
                 if self._shape_target == "residual":
                     shape = shape + last_shape
                 errors[i, j] = np.mean((shape * v[:, None] - Y) ** 2, axis=1)
-        with np.errstate(over="ignore", under="ignore"):
-            self.blend_errors_ = errors.mean(axis=2) * unit * unit
-        if gcv is not None:
-            errors[np.arange(BLEND_ALPHAS.size) != np.argmin(gcv)] = np.inf
-        a, w = select_blend(errors)
+        return errors, unit
+
+    def _set_blend(self, a, w):
         self.blend_alpha_ = float(BLEND_ALPHAS[a])
         self.blend_weight_ = float(BLEND_WEIGHTS[w])
         self.ridge_coef_, self.ridge_intercept_ = ridge_path_coef(
             self._ridge_factors, self.blend_alpha_
         )
 
+    def _select_blend(self, inputs, Y, gcv=None):
+        """Choose the blend's penalty and weight on the windows ``Y`` (held out).
+
+        ``gcv``: penalties' GCV errors, which then fix the penalty (``Y`` are
+        training windows, the weight is chosen in-sample).
+        """
+        errors, unit = self._blend_errors(inputs, Y)
+        with np.errstate(over="ignore", under="ignore"):
+            self.blend_errors_ = errors.mean(axis=2) * unit * unit
+        if gcv is not None:
+            errors[np.arange(BLEND_ALPHAS.size) != np.argmin(gcv)] = np.inf
+        self._set_blend(*select_blend(errors))
+
+    def _reselect_blend(self, inputs, Y):
+        """Warm fit: re-select the blend only where re-selecting wins held out.
+
+        The current blend is kept unless selecting on the new windows, validated
+        by leave-one-window-out (``nested_selection_errors``), beats the
+        current blend on them by more than one standard error
+        (``wins_held_out``).
+        """
+        errors, unit = self._blend_errors(inputs, Y)
+        with np.errstate(over="ignore", under="ignore"):
+            self.blend_errors_ = errors.mean(axis=2) * unit * unit
+        current = (
+            int(np.argmin(np.abs(BLEND_ALPHAS - self.blend_alpha_))),
+            int(np.argmin(np.abs(BLEND_WEIGHTS - self.blend_weight_))),
+        )
+        self.blend_reselected_ = wins_held_out(
+            nested_selection_errors(errors), errors[current]
+        )
+        if self.blend_reselected_:
+            self._set_blend(*select_blend(errors))
+
     def _validate_blend(self, inputs, Y):
-        """Warm fit with a blend: the new windows select it and re-scale the SD."""
+        """Warm fit with a blend: the new windows may re-select it (held out)."""
         if not hasattr(self, "_ridge_factors"):
             raise ValueError(
                 "warm_start with shape_blend needs a previous fit with the same "
                 "shape_blend; fit once with warm_start=False first."
             )
-        if len(Y) >= _MIN_VALIDATION:
-            self._select_blend(inputs, Y)
+        if len(Y) < _MIN_VALIDATION:
+            return
+        self._reselect_blend(inputs, Y)
+        stored = self._stored_calibration
+        if stored is None:  # the first fit held nothing out: the new windows
             self._rescale_std(inputs, Y)
+            return
+        if self.blend_reselected_:  # the profile of the new blend
+            self._calibrate(*stored)
+        # both sources, the new windows with the credibility n / (n + k)
+        share = len(Y) / (len(Y) + _CREDIBILITY_WINDOWS)
+        self.std_factor_ = weighted_conformal_factor(
+            [
+                self._standardised_errors(stored[0], stored[2]),
+                self._standardised_errors(inputs, Y),
+            ],
+            [1.0 - share, share],
+        )
+
+    def _standardised_errors(self, inputs, Y):
+        """``|error| / sd`` at every site of ``Y`` with the unscaled SD."""
+        mean, sd = self._forecast(*inputs, return_std=True)
+        sd = sd / self.std_factor_
+        return np.abs(Y - mean)[sd > 0] / sd[sd > 0]
 
     def _network_output(self, shape_in):
         out = np.asarray(self.shape_estimator_.predict(shape_in), dtype=float)
@@ -688,7 +825,7 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
         return v * self.scale_unit_, sd * self.scale_unit_
 
     def predict_scale(self, X, return_std=False):
-        """Predicted scale ``max f_{t+1}`` of the next curve (seed section 5.2).
+        """Predicted scale ``max f_{t+1}`` of the next curve.
 
         Parameters
         ----------
@@ -710,8 +847,9 @@ class MDCForecaster(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEstim
     def predict_exceedance(self, X, threshold):
         """Probability that the next curve's maximum exceeds ``threshold``.
 
-        The clinical output of seed chapter 5 (repair is considered when the
-        maximum diameter reaches 5.5 cm): ``P(max f_{t+1} > threshold)`` under a
+        The clinical question of the dissertation's chapter 5 (repair is
+        considered when the maximum diameter reaches 5.5 cm):
+        ``P(max f_{t+1} > threshold)`` under a
         normal predictive distribution of the next scale with the scale model's
         mean and SD (:meth:`predict_scale` with ``return_std=True``).
 

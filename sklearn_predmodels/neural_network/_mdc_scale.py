@@ -1,6 +1,6 @@
-"""Scale model of the next maximum diameter curve: log growth in time (seed section 5.2).
+"""Scale model of the next maximum diameter curve: log growth in time.
 
-The seed predicts the next curve's scale ``v = max f_{t+1}`` from the recent
+The dissertation (section 5.2) predicts the next curve's scale ``v = max f_{t+1}`` from the recent
 scales ``u = [max f_{t-2}, max f_{t-1}, max f_t]`` by a Gaussian process. That
 model ignores the time between scans (a GP fitted on yearly windows overshoots a
 short gap) and costs O(n^3) time and O(n^2) memory in the number of windows.
@@ -107,10 +107,27 @@ class _LogGrowthRidge(RegressorMixin, BaseEstimator):
     n_scales : int, default=3
         Scales per row.
     warm_start : bool, default=False
-        Refit as a correction of the fitted coefficients: the new fit regresses
-        the residual of the previous model, with the same standardisation, so a
-        few new windows (e.g. 8 patient windows after thousands of simulated
-        ones) shrink toward the previous model instead of replacing it.
+        Keep the fitted coefficients and estimate from the new windows only a
+        growth-rate correction ``delta`` (``log v`` gains ``delta d_f``), shrunk
+        toward zero by an empirical-Bayes prior (:func:`shrunk_rate_bias`): a few
+        new windows (e.g. 8 patient windows after thousands of simulated ones)
+        move the model only as far as they are evidence of a bias, and not at all
+        when their errors are within the model's predictive noise. Each warm fit
+        re-estimates ``delta`` from its windows against the cold fit's model.
+
+    Attributes
+    ----------
+    coef_, intercept_ : ndarray, float
+        Ridge coefficients on the standardised quadratic growth features.
+    alpha_ : float
+        Penalty chosen by leave-one-out cross-validation in the cold fit.
+    noise_coef_ : ndarray of shape (2,)
+        ``(a, b)`` of the log-growth variance ``a + b d_f^2``.
+    rate_bias_ : float
+        Growth-rate correction ``delta`` of the last warm fit (0 before one).
+    rate_bias_var_ : float
+        Its posterior variance, added to the log-growth variance as
+        ``rate_bias_var_ d_f^2``.
     """
 
     _parameter_constraints: dict = {
@@ -156,21 +173,24 @@ class _LogGrowthRidge(RegressorMixin, BaseEstimator):
         if np.any(y <= 0):
             raise ValueError("the next scales y must be positive.")
         r = np.log(y / X[:, self.n_scales - 1])
-        if not warm:
-            Fs, self.mean_, self.std_ = _standardise(self._features(X))
-            Fs, self.mean2_, self.std2_ = _standardise(quadratic_expansion(Fs))
-            self.coef_, self.intercept_ = np.zeros(Fs.shape[1]), 0.0
-        else:
-            Fs = self._design(X)
-        base = Fs @ self.coef_ + self.intercept_
-        ridge = RidgeCV(alphas=_ALPHAS, store_cv_results=True).fit(Fs, r - base)
-        self.coef_ = self.coef_ + ridge.coef_
-        self.intercept_ = self.intercept_ + float(ridge.intercept_)
+        if warm:
+            errors = r - (self._design(X) @ self.coef_ + self.intercept_)
+            d_f = self._forecast_gap(X)
+            var = self.noise_coef_[0] + self.noise_coef_[1] * d_f**2
+            self.rate_bias_, self.rate_bias_var_ = shrunk_rate_bias(errors, d_f, var)
+            return self
+        Fs, self.mean_, self.std_ = _standardise(self._features(X))
+        Fs, self.mean2_, self.std2_ = _standardise(quadratic_expansion(Fs))
+        ridge = RidgeCV(alphas=_ALPHAS, store_cv_results=True).fit(Fs, r)
+        self.coef_, self.intercept_ = ridge.coef_, float(ridge.intercept_)
         self.alpha_ = float(ridge.alpha_)
         best = int(np.flatnonzero(_ALPHAS == ridge.alpha_)[0])
-        loo_sq = ridge.cv_results_[:, best]
-        self.noise_coef_ = _noise_model(loo_sq, X, self.n_scales)
+        self.noise_coef_ = _noise_model(ridge.cv_results_[:, best], X, self.n_scales)
+        self.rate_bias_, self.rate_bias_var_ = 0.0, 0.0
         return self
+
+    def _forecast_gap(self, X):
+        return X[:, -1] if X.shape[1] == 2 * self.n_scales else np.ones(len(X))
 
     def _design(self, X):
         Fs, _, _ = _standardise(self._features(X), self.mean_, self.std_)
@@ -180,13 +200,75 @@ class _LogGrowthRidge(RegressorMixin, BaseEstimator):
     def predict(self, X, return_std=False):
         check_is_fitted(self)
         X = validate_data(self, X, reset=False, dtype=np.float64)
-        Fs = self._design(X)
-        v = X[:, self.n_scales - 1] * np.exp(Fs @ self.coef_ + self.intercept_)
+        d_f = self._forecast_gap(X)
+        log_growth = self._design(X) @ self.coef_ + self.intercept_
+        log_growth = log_growth + self.rate_bias_ * d_f
+        v = X[:, self.n_scales - 1] * np.exp(log_growth)
         if not return_std:
             return v
-        d_f = X[:, -1] if X.shape[1] == 2 * self.n_scales else np.ones(len(X))
-        var_log = self.noise_coef_[0] + self.noise_coef_[1] * d_f**2
+        var_log = (
+            self.noise_coef_[0] + (self.noise_coef_[1] + self.rate_bias_var_) * d_f**2
+        )
         return v, v * np.sqrt(np.maximum(var_log, 0.0))
+
+
+def shrunk_rate_bias(errors, gaps, variances):
+    """Growth-rate bias of a model from its log-growth errors, shrunk by a prior.
+
+    The errors are modelled as ``e_i = delta d_i + eps_i`` with
+    ``eps_i ~ N(0, s_i^2)`` (the model's own predictive variances) and the
+    prior ``delta ~ N(0, tau^2)``. The marginal likelihood of ``tau^2`` is
+    maximal at ``tau^2 = max(0, (z^2 - 1) / S)`` with ``S = sum d_i^2 / s_i^2``,
+    ``q = sum d_i e_i / s_i^2`` and ``z^2 = q^2 / S`` (the squared z-score of
+    the generalised least-squares estimate ``q / S``). The posterior mean is the
+    positive-part shrinkage ``max(0, 1 - 1 / z^2) q / S``: zero unless the
+    errors are more than one standard error from no bias, and never beyond
+    the least-squares estimate.
+
+    Parameters
+    ----------
+    errors : ndarray of shape (n,)
+        Log-growth errors ``log(v / u_t) - predicted``.
+    gaps : ndarray of shape (n,)
+        Forecast gaps ``d_i``.
+    variances : ndarray of shape (n,)
+        Predictive variances ``s_i^2`` of the log growth, positive.
+
+    Returns
+    -------
+    delta : float
+        Posterior mean of the rate bias (log growth per unit of time).
+    delta_var : float
+        Its posterior variance ``tau^2 / (1 + tau^2 S)``.
+
+    Notes
+    -----
+    The closed form is the empirical-Bayes (type-II maximum likelihood) estimate
+    of a normal prior's variance for one coefficient: with ``x = tau^2 S`` the
+    marginal log-likelihood is ``-(log(1 + x) - z^2 x / (1 + x)) / 2`` up to a
+    constant, maximal at ``1 + x = z^2``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn_predmodels.neural_network import shrunk_rate_bias
+    >>> gaps, var = np.ones(8), np.full(8, 0.01)
+    >>> shrunk_rate_bias(np.full(8, 0.01), gaps, var)  # within the noise
+    (0.0, 0.0)
+    >>> delta, _ = shrunk_rate_bias(np.full(8, 0.1), gaps, var)
+    >>> round(delta, 4)  # a clear bias (z^2 = 8), shrunk by 1 - 1/8
+    0.0875
+    """
+    w = 1.0 / np.maximum(variances, np.finfo(float).tiny)
+    S = float(np.sum(w * gaps**2))
+    q = float(np.sum(w * gaps * errors))
+    if not S > 0:
+        return 0.0, 0.0
+    z2 = q * q / S
+    if z2 <= 1.0:
+        return 0.0, 0.0
+    tau2 = (z2 - 1.0) / S
+    return float(tau2 * q / (1.0 + tau2 * S)), float(tau2 / (1.0 + tau2 * S))
 
 
 def _noise_model(loo_sq, X, n_scales):

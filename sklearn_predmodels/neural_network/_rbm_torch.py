@@ -1,13 +1,13 @@
-"""Vectorised CD-k pre-training of RBM stacks in torch (seed section 5.4).
+"""Vectorised CD-k pre-training of RBM stacks in torch (dissertation section 5.4).
 
-The same equations as the numpy reference functions in :mod:`._rbm` (seed eqs.
-(5.14)-(5.18) with unit visible variance), written as in-place torch updates of
-whole mini-batches so that pre-training at the seed's size (51,200 x 663) takes a
-few seconds. Every random draw comes from a ``torch.Generator`` owned by the
-caller (never torch's process-global generator), in the documented order of
-:func:`._rbm.cd_gradients`: ``rand(N, H)`` for the sampled hidden states, then per
-Gibbs step one visible draw (``randn`` or ``rand`` of ``(N, V)``) and, except after
-the last step, one ``rand(N, H)``.
+The dissertation's eqs. (5.14)-(5.18) with unit visible variance, written as
+in-place torch updates of whole mini-batches. Every random draw comes from a
+``torch.Generator`` owned by the caller (never torch's process-global
+generator), in this order per mini-batch: ``rand(N, H)`` for the sampled hidden
+states, then per Gibbs step one visible draw (``randn`` or ``rand`` of
+``(N, V)``) and, except after the last step, one ``rand(N, H)``. The numpy
+reference implementation in ``tests/_reference_rbm.py`` follows the same order,
+and the tests check these updates against it.
 
 Shapes: ``v`` is ``(n_samples, n_visible)``, ``W`` is ``(n_visible, n_hidden)``,
 ``b`` is ``(n_visible,)`` and ``c`` is ``(n_hidden,)``.
@@ -16,8 +16,6 @@ Shapes: ``v`` is ``(n_samples, n_visible)``, ``W`` is ``(n_visible, n_hidden)``,
 import time
 
 import numpy as np
-
-from ._progress import log_progress
 
 
 def _bernoulli(torch, p, generator):
@@ -29,9 +27,9 @@ def cd_step(torch, v, W, b, c, generator, *, learning_rate, visible="gaussian", 
     """One CD-k update of ``(W, b, c)`` in place on the mini-batch ``v``.
 
     ``W += eps (v^T h~ - v~_k^T P(h | v~_k)) / N``, ``c += eps (mean(h~) -
-    mean(P(h | v~_k)))`` and ``b += eps (mean(v) - mean(v~_k))``: seed eq. (5.18)
-    with unit visible variance, the visible-bias rule with the gradient-ascent
-    sign (see :func:`._rbm.cd_gradients`).
+    mean(P(h | v~_k)))`` and ``b += eps (mean(v) - mean(v~_k))``: the
+    dissertation's eq. (5.18) with unit visible variance, the visible-bias rule
+    with the sign of gradient ascent (the printed equation flips it).
 
     Parameters
     ----------
@@ -73,7 +71,7 @@ def cd_step(torch, v, W, b, c, generator, *, learning_rate, visible="gaussian", 
 
 
 def _reconstruction_error(torch, X, W, b, c, visible, chunk=8192):
-    """Mean squared error of the mean-field reconstruction (see ``_rbm``), in chunks."""
+    """Mean squared error of the mean-field reconstruction, in chunks."""
     total = 0.0
     for first in range(0, X.shape[0], chunk):
         v = X[first : first + chunk]
@@ -85,7 +83,7 @@ def _reconstruction_error(torch, X, W, b, c, visible, chunk=8192):
 
 
 def hidden_probabilities(torch, X, W, c, chunk=8192):
-    """``P(h = 1 | v) = sigm(X W + c)`` of every row (seed eq. (5.15)), in chunks."""
+    """``P(h = 1 | v) = sigm(X W + c)`` of every row, in chunks (dissertation eq. (5.15))."""
     return torch.cat(
         [
             torch.sigmoid(torch.addmm(c, X[first : first + chunk], W))
@@ -119,13 +117,15 @@ def fit_rbm(
     learning_rate=0.001,
     batch_size=100,
     k=1,
-    verbose=0,
+    report=None,
     name="RBM",
 ):
-    """Train one RBM by mini-batch CD-k (seed eq. (5.18)) on a torch tensor.
+    """Train one RBM by mini-batch CD-k (dissertation eq. (5.18)) on a torch tensor.
 
     Each epoch visits the rows in an order drawn by ``torch.randperm`` from
-    ``generator``.
+    ``generator``. ``report`` (a
+    :class:`~sklearn_predmodels.utils._progress.VerboseReporter` or None)
+    receives one line per epoch, labelled ``name``.
 
     Returns
     -------
@@ -158,15 +158,11 @@ def fit_rbm(
                 f"{name} pre-training diverged; lower pretrain_learning_rate."
             )
         errors.append(_reconstruction_error(torch, X, W, b, c, visible))
-        log_progress(
-            verbose,
-            "[%s] epoch %d/%d: reconstruction error %.5f (%.2f s)",
-            name,
-            epoch + 1,
-            n_epochs,
-            errors[-1],
-            time.perf_counter() - start,
-        )
+        if report is not None:
+            report(
+                f"{name} epoch {epoch + 1}/{n_epochs}: reconstruction error "
+                f"{errors[-1]:.5f} ({time.perf_counter() - start:.2f} s)"
+            )
     return (W, b, c), errors
 
 
@@ -180,9 +176,9 @@ def pretrain_stack(
     learning_rate=0.001,
     batch_size=100,
     k=1,
-    verbose=0,
+    report=None,
 ):
-    """Greedy layer-wise pre-training of a DBN in torch (seed section 5.4, Fig. 5.4).
+    """Greedy layer-wise pre-training of a DBN in torch (dissertation Fig. 5.4).
 
     The first RBM is Gaussian-Bernoulli on ``X`` (standardised); each next one is
     Bernoulli-Bernoulli on the hidden probabilities ``P(h | v)`` of the one below.
@@ -193,6 +189,10 @@ def pretrain_stack(
     X : torch.Tensor of shape (n_samples, n_features)
     hidden_layer_sizes : list of int
     generator : torch.Generator
+    n_epochs, learning_rate, batch_size, k
+        CD epochs, step ``eps``, mini-batch size and Gibbs steps of every RBM.
+    report : VerboseReporter or None
+        Receives each RBM's per-epoch reconstruction error.
 
     Returns
     -------
@@ -214,7 +214,7 @@ def pretrain_stack(
             learning_rate=learning_rate,
             batch_size=batch_size,
             k=k,
-            verbose=verbose,
+            report=report,
             name=f"RBM-{depth + 1} ({visible}, {data.shape[1]}x{n_hidden})",
         )
         layers.append(tuple(np.ascontiguousarray(p.cpu().numpy()) for p in params))

@@ -56,11 +56,15 @@ def style(defaults, given):
 
 
 def get_axes(ax):
-    """``(ax, figure)``: the given axes, or a new figure with one axes."""
+    """``(ax, figure)``: the given axes, or a new figure with one axes.
+
+    A new figure uses the constrained layout, which makes room for colour bars
+    and for a legend placed outside the axes.
+    """
     if ax is None:
         import matplotlib.pyplot as plt
 
-        _, ax = plt.subplots()
+        _, ax = plt.subplots(layout="constrained")
     return ax, ax.figure
 
 

@@ -1,4 +1,4 @@
-"""EliminationPathDisplay: validation RMSE along backward elimination (seed section 2.3)."""
+"""EliminationPathDisplay: validation RMSE along backward elimination (dissertation 2.3)."""
 
 from numbers import Integral
 
@@ -15,7 +15,15 @@ class EliminationPathDisplay:
 
     ``rmse_path[k]`` is the RMSE of the path's subset of ``k`` features; entry
     0 is the error of the median position (no features), drawn as the trivial
-    baseline; the selected size (2.14) is marked.
+    baseline; the selected size ([1]_ eq. (2.14)) is marked.
+
+    Build it with :meth:`from_estimator` (a fitted
+    :class:`~sklearn_predmodels.feature_selection.BackwardElimination`) or with
+    the constructor and :meth:`plot`. There is no ``from_predictions``: each
+    point of the path is the validation error of a localizer refitted on a
+    different feature subset chosen by the elimination itself, not a function
+    of one set of predictions; a path computed elsewhere goes to the
+    constructor as ``rmse_path``.
 
     Parameters
     ----------
@@ -43,7 +51,8 @@ class EliminationPathDisplay:
 
     References
     ----------
-    Seed dissertation, chapter 2, eqs. (2.12)-(2.14).
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 2, eqs. (2.12)-(2.14).
 
     Examples
     --------
@@ -75,6 +84,7 @@ class EliminationPathDisplay:
         Parameters
         ----------
         ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
         name : str or None, default=None
             Label of the path (default: ``estimator_name``).
         selected_kwargs, baseline_kwargs : dict or None, default=None
@@ -154,6 +164,7 @@ class EliminationPathDisplay:
         estimator : BackwardElimination
             Fitted.
         ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
         name : str or None, default=None
             Label; None names the wrapped localizer.
         **kwargs : dict

@@ -1,4 +1,4 @@
-"""SobolDisplay: first-order and total Sobol indices of a PCMSurrogate (seed ch. 5)."""
+"""SobolDisplay: first-order and total Sobol indices of a PCMSurrogate (dissertation ch. 5)."""
 
 from numbers import Integral
 
@@ -74,15 +74,26 @@ class SobolDisplay:
     The first-order index ``S_i`` is the share of the output variance due to
     input ``i`` alone, the total index ``S_Ti`` adds every interaction with
     ``i``; ``S_Ti - S_i`` is the interaction part. For a polynomial-chaos
-    surrogate they are sums of squared orthonormal coefficients (Sudret, 2008).
+    surrogate they are sums of squared orthonormal coefficients ([2]_), the
+    indices of [1]_ section 5.3.
+
+    Build it with :meth:`from_estimator` (a fitted
+    :class:`~sklearn_predmodels.surrogate.PCMSurrogate`) or with the
+    constructor and :meth:`plot`. There is no ``from_predictions``: Sobol
+    indices are not a function of a set of predictions but of the surrogate's
+    expansion coefficients (or of a dedicated sampling design); indices
+    computed elsewhere go to the constructor.
 
     Parameters
     ----------
     first_order : array-like of shape (n_inputs,)
+        First-order index of each input, in [0, 1] (NaN: zero variance).
     total : array-like of shape (n_inputs,)
+        Total index of each input, at least its first-order index.
     feature_names : list of str or None, default=None
         Input names (default ``x0, x1, ...``).
     title : str or None, default=None
+        Title of the axes.
 
     Attributes
     ----------
@@ -99,11 +110,12 @@ class SobolDisplay:
 
     References
     ----------
-    Seed dissertation, chapter 5, section 5.3 (eq. (5.12)). B. Sudret, "Global
-    sensitivity analysis using polynomial chaos expansions", Reliab. Eng. Syst.
-    Saf. 93, 2008. F. Gamboa, A. Janon, T. Klein, A. Lagnoux, "Sensitivity
-    analysis for multidimensional and functional outputs", Electron. J. Stat.
-    8, 2014.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 5, section 5.3 (eq. (5.12)).
+    .. [2] B. Sudret, "Global sensitivity analysis using polynomial chaos
+       expansions", Reliab. Eng. Syst. Saf. 93, 2008.
+    .. [3] F. Gamboa, A. Janon, T. Klein, A. Lagnoux, "Sensitivity analysis for
+       multidimensional and functional outputs", Electron. J. Stat. 8, 2014.
 
     Examples
     --------
@@ -127,16 +139,31 @@ class SobolDisplay:
         self.feature_names = feature_names
         self.title = title
 
-    def plot(self, ax=None, *, first_kwargs=None, total_kwargs=None, width=0.38):
+    def plot(
+        self,
+        ax=None,
+        *,
+        name=None,
+        first_kwargs=None,
+        total_kwargs=None,
+        width=0.38,
+        **kwargs,
+    ):
         """Draw the two bars per input.
 
         Parameters
         ----------
         ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
+        name : str or None, default=None
+            Title of the axes, e.g. the model's name (default: ``title``).
         first_kwargs, total_kwargs : dict or None, default=None
-            Keywords of the first-order and total ``bar`` calls.
+            Keywords of the first-order and total ``bar`` calls; they override
+            ``kwargs``.
         width : float, default=0.38
             Width of each bar.
+        **kwargs : dict
+            Keywords of both ``bar`` calls (e.g. ``edgecolor``, ``alpha``).
 
         Returns
         -------
@@ -165,23 +192,28 @@ class SobolDisplay:
             pos - width / 2,
             first,
             width,
-            **style({"label": "first order"}, first_kwargs),
+            **style(style({"label": "first order"}, kwargs), first_kwargs),
         )
         self.bars_total_ = ax.bar(
-            pos + width / 2, total, width, **style({"label": "total"}, total_kwargs)
+            pos + width / 2,
+            total,
+            width,
+            **style(style({"label": "total"}, kwargs), total_kwargs),
         )
         ax.set_xticks(pos, names)
         ax.set_ylim(0.0, 1.05)
+        ax.set_xlabel("input")
         ax.set_ylabel("Sobol index")
-        if self.title:
-            ax.set_title(self.title)
+        title = self.title if name is None else name
+        if title:
+            ax.set_title(title)
         ax.legend(loc="best")
         self.ax_, self.figure_ = ax, fig
         return self
 
     @classmethod
     def from_estimator(
-        cls, estimator, *, output=None, feature_names=None, ax=None, **kwargs
+        cls, estimator, *, output=None, feature_names=None, ax=None, name=None, **kwargs
     ):
         """Indices of a fitted PCMSurrogate (``sobol_indices()``).
 
@@ -196,6 +228,10 @@ class SobolDisplay:
         feature_names : list of str or None, default=None
             None uses the estimator's ``feature_names_in_`` when it has them.
         ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
+        name : str or None, default=None
+            Title of the axes; None describes the output drawn (for several
+            outputs) or draws no title.
         **kwargs : dict
             Passed to :meth:`plot`.
 
@@ -231,4 +267,4 @@ class SobolDisplay:
         display = cls(
             first_order=first, total=total, feature_names=feature_names, title=title
         )
-        return display.plot(ax=ax, **kwargs)
+        return display.plot(ax=ax, name=name, **kwargs)

@@ -1,4 +1,4 @@
-"""SurfaceSectionDisplay: a cross-section of a predicted implicit-surface field (seed ch. 4)."""
+"""SurfaceSectionDisplay: a cross-section of a predicted implicit-surface field (dissertation chapter 4)."""
 
 from numbers import Integral, Real
 
@@ -10,7 +10,7 @@ from ._base import as_float, check_matplotlib_support, check_positive, get_axes,
 __all__ = ["SurfaceSectionDisplay"]
 
 
-def _section(mean, var, grid, slice_axis, slice_value):
+def _section(mean, std, grid, slice_axis, slice_value):
     """The 2-D slice ``(grid_u, grid_v, mean (n_v, n_u), std, slice_value)``."""
     d = len(grid)
     if d == 2:
@@ -18,7 +18,7 @@ def _section(mean, var, grid, slice_axis, slice_value):
             raise ValueError(
                 "slice_axis and slice_value apply to 3-D fields; this field is 2-D."
             )
-        return grid[0], grid[1], mean.T, np.sqrt(var).T, None, None
+        return grid[0], grid[1], mean.T, std.T, None, None
     if d != 3:
         raise ValueError(f"SurfaceSectionDisplay draws 2-D or 3-D fields; got d={d}.")
     if slice_axis is None:
@@ -46,14 +46,32 @@ def _section(mean, var, grid, slice_axis, slice_value):
         index = int(np.argmin(np.abs(axis_grid - slice_value)))
     u_axis, v_axis = (a for a in range(3) if a != slice_axis)
     m = np.take(mean, index, axis=slice_axis)  # (n_u, n_v)
-    s = np.sqrt(np.take(var, index, axis=slice_axis))
+    s = np.take(std, index, axis=slice_axis)
     return grid[u_axis], grid[v_axis], m.T, s.T, slice_axis, float(axis_grid[index])
+
+
+def _band_coordinate(mean, std, level, n_std):
+    """``(mean - level) / (n_std std)``: the band is where it lies in [-1, 1].
+
+    A smooth field (unlike ``|mean - level| - n_std std``, whose kink on the
+    surface falls between grid nodes), so that the band's contours interpolate
+    between nodes on either side of the surface and a band narrower than a
+    grid step still fills the strip between its edges ``mean -+ n_std std =
+    level``. Nodes of zero standard deviation lie outside the band (or on the
+    surface itself, at 0).
+    """
+    offset = mean - level
+    scale = n_std * std
+    outside = np.where(offset == 0, 0.0, np.sign(offset) * 1e6)
+    with np.errstate(over="ignore"):
+        z = np.divide(offset, scale, out=outside, where=scale > 0)
+    return np.clip(z, -1e6, 1e6)
 
 
 class SurfaceSectionDisplay:
     """A slice of an implicit-surface field with its level contour and uncertainty band.
 
-    The seed's Figure 4.2: a cross-section of the field ``f(x, t)``, negative
+    Figure 4.2 of [1]_: a cross-section of the field ``f(x, t)``, negative
     inside the aorta, with the surface as the contour ``f = level``. The
     ``+-n_std`` standard-deviation band is drawn as the two contours
     ``f - n_std sd = level`` and ``f + n_std sd = level`` and the shaded
@@ -63,10 +81,17 @@ class SurfaceSectionDisplay:
     holds the sites whose side is uncertain. Points of a scan near the slice
     can be overlaid.
 
+    Build it with :meth:`from_estimator` (a fitted
+    :class:`~sklearn_predmodels.gaussian_process.DGPISRegressor`), with
+    :meth:`from_predictions` (a 2-D or 3-D field predicted on a grid by any
+    model) or with the constructor and :meth:`plot`. By default the surface
+    is a black contour, the band an orange shade with dashed orange edges
+    (so that a thin band still shows beside the surface), and the legend sits
+    below the axes.
+
     Parameters
     ----------
-    grid_u : array-like of shape (n_u,)
-    grid_v : array-like of shape (n_v,)
+    grid_u, grid_v : array-like of shape (n_u,) and (n_v,)
         Coordinates of the slice's horizontal and vertical axes.
     mean : array-like of shape (n_v, n_u)
         Field mean at ``(grid_u[j], grid_v[i])``.
@@ -74,12 +99,13 @@ class SurfaceSectionDisplay:
         Field standard deviation.
     level : float, default=0.0
         Surface level (DGPISRegressor's threshold ``threshold_``; 0 is the
-        seed's zero level set).
+        zero level set of [1]_).
     points : array-like of shape (n_points, 2) or None, default=None
         Surface points in the slice's coordinates ``(u, v)``.
     labels : (str, str), default=("x", "y")
         Axis labels.
     title : str or None, default=None
+        Title of the axes.
 
     Attributes
     ----------
@@ -92,6 +118,9 @@ class SurfaceSectionDisplay:
         it) and ``mean + n_std std = level`` (inner edge).
     band_fill_ : matplotlib ContourSet
         The shaded band ``|mean - level| <= n_std std``.
+    legend_ : matplotlib Legend
+        Entries for the surface, the band and the points (proxy artists: a
+        contour set has no legend handle of its own).
     points_ : matplotlib PathCollection or None
     colorbar_ : matplotlib Colorbar
     ax_ : matplotlib Axes
@@ -103,7 +132,9 @@ class SurfaceSectionDisplay:
 
     References
     ----------
-    Seed dissertation, chapter 4, eqs. (4.5), (4.10), Figure 4.2, Appendix B.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications",
+       doctoral dissertation; chapter 4, eqs. (4.5), (4.10), Figure 4.2,
+       Appendix B.
 
     Examples
     --------
@@ -147,9 +178,12 @@ class SurfaceSectionDisplay:
         *,
         n_std=2.0,
         cmap="viridis",
+        name=None,
         contour_kwargs=None,
         band_kwargs=None,
+        band_fill_kwargs=None,
         point_kwargs=None,
+        legend_kwargs=None,
         **kwargs,
     ):
         """Draw the field, its level contour and the uncertainty band.
@@ -157,12 +191,20 @@ class SurfaceSectionDisplay:
         Parameters
         ----------
         ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
         n_std : float, default=2.0
             Half-width of the band in standard deviations.
         cmap : str or Colormap, default="viridis"
-        contour_kwargs, band_kwargs, point_kwargs : dict or None, default=None
-            Keywords of the level contour, of the two band contours and of the
-            points' ``scatter``.
+            Colour map of the mean.
+        name : str or None, default=None
+            Title of the axes, e.g. the model's name; None uses ``title``.
+        contour_kwargs, band_kwargs, band_fill_kwargs, point_kwargs : dict or \
+                None, default=None
+            Keywords of the level contour, of the two band contours, of the
+            band's ``contourf`` and of the points' ``scatter``.
+        legend_kwargs : dict or None, default=None
+            Keywords of ``ax.legend`` (default: below the axes, where it hides
+            no part of the field).
         **kwargs : dict
             Keywords of ``pcolormesh``.
 
@@ -176,10 +218,10 @@ class SurfaceSectionDisplay:
         gv = as_float(self.grid_v, "grid_v", ndim=1)
         mean = as_float(self.mean, "mean", ndim=2)
         std = as_float(self.std, "std", ndim=2)
-        for name, arr in (("mean", mean), ("std", std)):
+        for what, arr in (("mean", mean), ("std", std)):
             if arr.shape != (len(gv), len(gu)):
                 raise ValueError(
-                    f"{name} must have shape (len(grid_v), len(grid_u)) = "
+                    f"{what} must have shape (len(grid_v), len(grid_u)) = "
                     f"({len(gv)}, {len(gu)}); got {arr.shape}."
                 )
         if np.any(std < 0):
@@ -194,24 +236,29 @@ class SurfaceSectionDisplay:
             gu, gv, mean, cmap=cmap, **style({"shading": "auto"}, kwargs)
         )
         self.colorbar_ = fig.colorbar(self.mesh_, ax=ax, label="field mean")
-        band = np.abs(mean - level) - n_std * std
+        kw = style(
+            {"colors": ["tab:orange"], "alpha": 0.45, "zorder": 1.5}, band_fill_kwargs
+        )
         self.band_fill_ = ax.contourf(
-            gu,
-            gv,
-            band,
-            levels=[min(band.min(), -1e-12) - 1.0, 0.0],
-            colors=["white"],
-            alpha=0.3,
+            gu, gv, _band_coordinate(mean, std, level, n_std), levels=[-1.0, 1.0], **kw
         )
         kw = style(
-            {"colors": "white", "linewidths": 1.0, "linestyles": "dashed"}, band_kwargs
+            {
+                "colors": "tab:orange",
+                "linewidths": 1.0,
+                "linestyles": "dashed",
+                "zorder": 2,
+            },
+            band_kwargs,
         )
         self.band_contours_ = (
             ax.contour(gu, gv, mean - n_std * std, levels=[level], **kw),
             ax.contour(gu, gv, mean + n_std * std, levels=[level], **kw),
         )
-        kw = style({"colors": "white", "linewidths": 2.0}, contour_kwargs)
-        self.contour_ = ax.contour(gu, gv, mean, levels=[level], **kw)
+        ckw = style(
+            {"colors": "black", "linewidths": 1.5, "zorder": 2.5}, contour_kwargs
+        )
+        self.contour_ = ax.contour(gu, gv, mean, levels=[level], **ckw)
         self.points_ = None
         if self.points is not None:
             pts = as_float(self.points, "points", ndim=2)
@@ -220,20 +267,74 @@ class SurfaceSectionDisplay:
                     f"points must have shape (n_points, 2) in the slice's coordinates; "
                     f"got {pts.shape}."
                 )
-            kw = style(
-                {"color": "tab:red", "s": 6, "label": "true points"}, point_kwargs
+            pkw = style(
+                {
+                    "color": "white",
+                    "edgecolor": "black",
+                    "linewidths": 0.5,
+                    "s": 12,
+                    "zorder": 3,
+                    "label": "scan points",
+                },
+                point_kwargs,
             )
-            self.points_ = ax.scatter(*pts.T, **kw)
+            self.points_ = ax.scatter(*pts.T, **pkw)
+        self.legend_ = self._legend(ax, level, n_std, kw, legend_kwargs)
         labels = tuple(self.labels)
         if len(labels) != 2:
             raise ValueError(f"labels must be two strings; got {self.labels!r}.")
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
         ax.set_aspect("equal", adjustable="box")
-        if self.title:
-            ax.set_title(self.title)
+        title = self.title if name is None else name
+        if title:
+            ax.set_title(title)
         self.ax_, self.figure_ = ax, fig
         return self
+
+    def _legend(self, ax, level, n_std, band_kw, legend_kwargs):
+        """Legend of proxies in the drawn styles: surface, band, points."""
+        from matplotlib.colors import to_rgba
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Patch
+
+        def color(artist):
+            rgba = np.atleast_2d(artist.get_edgecolor())
+            return to_rgba(rgba[0]) if len(rgba) else "none"
+
+        fill = self.band_fill_
+        face = fill.get_facecolor()
+        contour = self.contour_
+        handles = [
+            Line2D(
+                [],
+                [],
+                color=color(contour),
+                linewidth=float(np.ravel(contour.get_linewidth())[0]),
+            ),
+            Patch(
+                facecolor=face[0] if len(face) else "none",
+                edgecolor=color(self.band_contours_[0]),
+                linestyle=band_kw.get("linestyles", "dashed"),
+            ),
+        ]
+        labels = [f"surface (f = {level:g})", f"+-{n_std:g} sd band"]
+        if not np.any(np.asarray(self.std, dtype=float) > 0):
+            # a field without uncertainty has no band to list
+            handles, labels = handles[:1], labels[:1]
+        if self.points_ is not None:
+            handles.append(self.points_)
+            labels.append(self.points_.get_label())
+        kw = style(
+            {
+                "loc": "upper center",
+                "bbox_to_anchor": (0.5, -0.12),
+                "ncols": len(handles),
+                "frameon": False,
+            },
+            legend_kwargs,
+        )
+        return ax.legend(handles, labels, **kw)
 
     @classmethod
     def from_estimator(
@@ -248,6 +349,7 @@ class SurfaceSectionDisplay:
         slab=None,
         field="dynamic",
         ax=None,
+        name=None,
         **kwargs,
     ):
         """Section at time ``t`` of a fitted DGPISRegressor's field.
@@ -258,9 +360,9 @@ class SurfaceSectionDisplay:
             Fitted.
         t : float
             Time of the field (``predict_field(t)``; after the last scan the
-            forecast (4.10), whose variance grows with the horizon).
+            forecast (4.10), whose standard deviation grows with the horizon).
         slice_axis : int or None, default=None
-            For 3-D fields, the axis held fixed (None: the last, the seed's
+            For 3-D fields, the axis held fixed (None: the last, giving
             constant-``z`` sections). Unused for 2-D fields.
         slice_value : float or None, default=None
             Where along ``slice_axis``; the nearest grid plane is drawn (None:
@@ -277,8 +379,11 @@ class SurfaceSectionDisplay:
         field : {"dynamic", "gp"}, default="dynamic"
             ``"dynamic"``: the growth model's field (``predict_field``);
             ``"gp"``: the spatio-temporal GP alone (``predict_gp_field``), the
-            seed's baseline without dynamics.
+            baseline without dynamics of [1]_ section 4.2.5.
         ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
+        name : str or None, default=None
+            Title of the axes; None gives the time and the slice.
         **kwargs : dict
             Passed to :meth:`plot`.
 
@@ -286,6 +391,11 @@ class SurfaceSectionDisplay:
         -------
         display : SurfaceSectionDisplay
             With ``slice_axis_`` and ``slice_value_`` (None for 2-D fields).
+
+        References
+        ----------
+        .. [1] "Predictive Models for Robotics and Biomedical Applications",
+           doctoral dissertation.
         """
         check_matplotlib_support(f"{cls.__name__}.from_estimator")
         if not hasattr(estimator, "predict_field"):
@@ -301,9 +411,101 @@ class SurfaceSectionDisplay:
             if field == "dynamic"
             else estimator.predict_gp_field
         )
-        mean, var = predict(t)
-        grid = tuple(np.asarray(g, dtype=float) for g in estimator.grid_)
-        gu, gv, m, s, axis, value = _section(mean, var, grid, slice_axis, slice_value)
+        mean, std = predict(t, return_std=True)
+        display = cls._from_field(
+            estimator.grid_,
+            mean,
+            std,
+            slice_axis=slice_axis,
+            slice_value=slice_value,
+            level=float(estimator.threshold_) if level is None else level,
+            points=points,
+            slab=slab,
+            title=f"t = {float(t):g}",
+        )
+        return display.plot(ax=ax, name=name, **kwargs)
+
+    @classmethod
+    def from_predictions(
+        cls,
+        grid,
+        mean,
+        std,
+        *,
+        slice_axis=None,
+        slice_value=None,
+        level=0.0,
+        points=None,
+        slab=None,
+        ax=None,
+        name=None,
+        **kwargs,
+    ):
+        """Section of a field predicted on a grid by any model.
+
+        Parameters
+        ----------
+        grid : sequence of 2 or 3 array-like
+            The grid's axes (``grid[k]`` of shape ``(n_k,)``), as
+            DGPISRegressor's ``grid_``.
+        mean : array-like of shape (n_0, n_1) or (n_0, n_1, n_2)
+            Field mean, indexed like ``np.meshgrid(*grid, indexing="ij")``.
+        std : array-like of the shape of mean
+            Field standard deviation.
+        slice_axis : int or None, default=None
+            For 3-D fields, the axis held fixed (None: the last).
+        slice_value : float or None, default=None
+            Where along ``slice_axis``; the nearest grid plane is drawn (None:
+            the middle plane).
+        level : float, default=0.0
+            Surface level.
+        points : array-like of shape (n_points, d) or (n_points, d + 1) or None
+            Surface points (a last time column is ignored); for 3-D fields
+            only those within ``slab`` of the plane are drawn.
+        slab : float or None, default=None
+            Half-thickness of the slab of points drawn; None is one grid step.
+        ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
+        name : str or None, default=None
+            Title of the axes; None describes the slice.
+        **kwargs : dict
+            Passed to :meth:`plot`.
+
+        Returns
+        -------
+        display : SurfaceSectionDisplay
+            With ``slice_axis_`` and ``slice_value_`` (None for 2-D fields).
+        """
+        check_matplotlib_support(f"{cls.__name__}.from_predictions")
+        grid = list(grid)
+        shape = tuple(len(g) for g in grid)
+        checked = []
+        for what, arr in (("mean", mean), ("std", std)):
+            arr = as_float(arr, what, ndim=(2, 3))
+            if arr.shape != shape:
+                raise ValueError(
+                    f"{what} must have the grid's shape {shape}; got {arr.shape}."
+                )
+            checked.append(arr)
+        display = cls._from_field(
+            grid,
+            *checked,
+            slice_axis=slice_axis,
+            slice_value=slice_value,
+            level=level,
+            points=points,
+            slab=slab,
+            title=None,
+        )
+        return display.plot(ax=ax, name=name, **kwargs)
+
+    @classmethod
+    def _from_field(
+        cls, grid, mean, std, *, slice_axis, slice_value, level, points, slab, title
+    ):
+        """The display of the section of a 2-D or 3-D field on ``grid``."""
+        grid = tuple(np.asarray(g, dtype=float) for g in grid)
+        gu, gv, m, s, axis, value = _section(mean, std, grid, slice_axis, slice_value)
         d = len(grid)
         names = ("x", "y", "z")
         kept = [a for a in range(d) if a != axis]
@@ -320,18 +522,18 @@ class SurfaceSectionDisplay:
                 slab = step if slab is None else check_positive(slab, "slab")
                 pts = pts[np.abs(pts[:, axis] - value) <= slab]
             pts = pts[:, kept]
-        title = f"t = {float(t):g}"
         if axis is not None:
-            title += f", {names[axis]} = {value:.3g}"
+            where = f"{names[axis]} = {value:.3g}"
+            title = where if title is None else f"{title}, {where}"
         display = cls(
             grid_u=gu,
             grid_v=gv,
             mean=m,
             std=s,
-            level=float(estimator.threshold_) if level is None else level,
+            level=level,
             points=pts,
             labels=(names[kept[0]], names[kept[1]]),
             title=title,
         )
         display.slice_axis_, display.slice_value_ = axis, value
-        return display.plot(ax=ax, **kwargs)
+        return display

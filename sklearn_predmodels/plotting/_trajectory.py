@@ -1,4 +1,4 @@
-"""TrajectoryDisplay: estimated trajectories with covariance ellipses (seed ch. 3)."""
+"""TrajectoryDisplay: estimated trajectories with covariance ellipses (dissertation ch. 3)."""
 
 import math
 
@@ -110,14 +110,15 @@ def _observed_positions(estimator, X):
 class TrajectoryDisplay:
     """Estimated 2-D trajectory against ground truth, with covariance ellipses.
 
-    The picture of the seed's Figure 3.5 (true track, localizer observations,
+    The picture of [1]_ Figure 3.5 (true track, localizer observations,
     filtered/smoothed track) with the position uncertainty of Figure 3.3 drawn
     as ``n_std``-sigma ellipses of the state covariances ``P_i`` of (3.11)-(3.15)
     (their position block), by ``ellipse_geometry``.
 
     Build it with :meth:`from_estimator` (a fitted
-    :class:`~sklearn_predmodels.filtering.KalmanSmoother`) or from arrays with
-    the constructor and :meth:`plot`.
+    :class:`~sklearn_predmodels.filtering.KalmanSmoother`), with
+    :meth:`from_predictions` (arrays from any tracker) or with the constructor
+    and :meth:`plot`.
 
     Parameters
     ----------
@@ -132,7 +133,7 @@ class TrajectoryDisplay:
     observations : array-like of shape (n_steps, 2) or None, default=None
         Observed positions (NaN rows are missing observations, not drawn).
     open_loop : array-like of shape (n_steps, 2) or None, default=None
-        The dead-reckoning track (the seed's open-loop baseline).
+        The dead-reckoning track (the open-loop baseline of [1]_).
     beacons : array-like of shape (n_beacons, 2) or None, default=None
         Beacon positions, for range observations.
     estimator_name : str or None, default=None
@@ -159,7 +160,9 @@ class TrajectoryDisplay:
 
     References
     ----------
-    Seed dissertation, chapter 3, eqs. (3.11)-(3.15), Figures 3.3 and 3.5.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 3, eqs. (3.11)-(3.15), Figures 3.3 and
+       3.5.
 
     Examples
     --------
@@ -244,6 +247,7 @@ class TrajectoryDisplay:
         observation_kwargs=None,
         open_loop_kwargs=None,
         ellipse_kwargs=None,
+        legend_kwargs=None,
         **kwargs,
     ):
         """Draw the tracks and the ellipses.
@@ -264,7 +268,12 @@ class TrajectoryDisplay:
                 dict or None, default=None
             Keywords for the true track (``plot``), the observations
             (``scatter``), the open-loop track (``plot``) and the ellipses
-            (``Ellipse``).
+            (``Ellipse``; by default an outline of width 1.5 in the track's
+            colour over a light fill of it, drawn above the tracks).
+        legend_kwargs : dict or None, default=None
+            Keywords of ``ax.legend``. By default the legend is outside the
+            axes, to their right, so that it hides no part of the tracks; pass
+            ``{"loc": "best"}`` to draw it inside.
         **kwargs : dict
             Keywords of the estimated track's ``plot``.
 
@@ -273,8 +282,6 @@ class TrajectoryDisplay:
         display : TrajectoryDisplay
         """
         check_matplotlib_support(f"{type(self).__name__}.plot")
-        from matplotlib.patches import Ellipse
-
         arrays = self._checked()
         n_std = check_positive(n_std, "n_std")
         n = len(arrays["estimate"])
@@ -287,6 +294,35 @@ class TrajectoryDisplay:
         ax, fig = get_axes(ax)
         name = self.estimator_name if name is None else name
 
+        self._draw_references(
+            ax, arrays, truth_kwargs, observation_kwargs, open_loop_kwargs
+        )
+        kw = style(
+            {"color": "tab:red", "linestyle": "-.", "label": name or "estimate"}, kwargs
+        )
+        (self.line_,) = ax.plot(*arrays["estimate"].T, **kw)
+
+        self._draw_ellipses(ax, arrays, n_std, ellipse_every, ellipse_kwargs)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x")
+        ax.set_ylabel("y")
+        ax.legend(
+            **style(
+                {
+                    "loc": "upper left",
+                    "bbox_to_anchor": (1.02, 1.0),
+                    "borderaxespad": 0,
+                },
+                legend_kwargs,
+            )
+        )
+        self.ax_, self.figure_ = ax, fig
+        return self
+
+    def _draw_references(
+        self, ax, arrays, truth_kwargs, observation_kwargs, open_loop_kwargs
+    ):
+        """Draw the truth, the observations, the open-loop track and the beacons."""
         self.truth_line_ = self.observations_ = self.open_loop_line_ = None
         self.beacons_ = None
         if arrays["truth"] is not None:
@@ -318,11 +354,13 @@ class TrajectoryDisplay:
             self.beacons_ = ax.scatter(
                 *arrays["beacons"].T, marker="^", color="tab:purple", label="beacons"
             )
-        kw = style(
-            {"color": "tab:red", "linestyle": "-.", "label": name or "estimate"}, kwargs
-        )
-        (self.line_,) = ax.plot(*arrays["estimate"].T, **kw)
 
+    def _draw_ellipses(self, ax, arrays, n_std, ellipse_every, ellipse_kwargs):
+        """Draw the ellipses of every ``ellipse_every``-th row, in the track's colour."""
+        from matplotlib.colors import to_rgba
+        from matplotlib.patches import Ellipse
+
+        n = len(arrays["estimate"])
         self.ellipses_ = []
         self.ellipse_rows_ = np.arange(0, n, ellipse_every)
         if arrays["covariances"] is None:
@@ -330,12 +368,13 @@ class TrajectoryDisplay:
         else:
             cov = arrays["covariances"][self.ellipse_rows_]
             angle, width, height = ellipse_geometry(cov, n_std)
+            color = self.line_.get_color()
             kw = style(
                 {
-                    "facecolor": "none",
-                    "edgecolor": self.line_.get_color(),
-                    "alpha": 0.7,
-                    "linewidth": 0.8,
+                    "facecolor": to_rgba(color, 0.15),
+                    "edgecolor": to_rgba(color, 1.0),
+                    "linewidth": 1.5,
+                    "zorder": 2.5,
                 },
                 ellipse_kwargs,
             )
@@ -351,12 +390,6 @@ class TrajectoryDisplay:
                 self.ellipses_.append(e)
             if self.ellipses_:
                 self.ellipses_[0].set_label(f"{n_std:g}-sigma ellipses")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("x")
-        ax.set_ylabel("y")
-        ax.legend(loc="best")
-        self.ax_, self.figure_ = ax, fig
-        return self
 
     @classmethod
     def from_estimator(
@@ -384,6 +417,7 @@ class TrajectoryDisplay:
             it predicts with ``method="open_loop"``, the start fitted to the
             observations).
         ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
         name : str or None, default=None
             Label of the estimate; None uses the class name and ``method``.
         **kwargs : dict
@@ -416,6 +450,60 @@ class TrajectoryDisplay:
             observations=observations,
             open_loop=track,
             beacons=_fitted_setting(estimator, "beacons"),
+            estimator_name=name,
+        )
+        return display.plot(ax=ax, **kwargs)
+
+    @classmethod
+    def from_predictions(
+        cls,
+        estimate,
+        *,
+        covariances=None,
+        truth=None,
+        observations=None,
+        open_loop=None,
+        beacons=None,
+        ax=None,
+        name=None,
+        **kwargs,
+    ):
+        """Trajectory given as arrays, from any tracker or filter.
+
+        Parameters
+        ----------
+        estimate : array-like of shape (n_steps, 2)
+            Estimated positions.
+        covariances : array-like of shape (n_steps, 2, 2) or None, default=None
+            Their position covariances (symmetric positive semi-definite); None
+            draws no ellipses.
+        truth : array-like of shape (n_steps, 2) or None, default=None
+            True positions.
+        observations : array-like of shape (n_steps, 2) or None, default=None
+            Observed positions (NaN rows are not drawn).
+        open_loop : array-like of shape (n_steps, 2) or None, default=None
+            A dead-reckoning track.
+        beacons : array-like of shape (n_beacons, 2) or None, default=None
+            Beacon positions.
+        ax : matplotlib Axes or None, default=None
+            Axes to draw on; None makes a new figure.
+        name : str or None, default=None
+            Label of the estimated track (None: ``"estimate"``).
+        **kwargs : dict
+            Passed to :meth:`plot` (``n_std``, ``ellipse_every``, style keywords).
+
+        Returns
+        -------
+        display : TrajectoryDisplay
+        """
+        check_matplotlib_support(f"{cls.__name__}.from_predictions")
+        display = cls(
+            estimate=estimate,
+            covariances=covariances,
+            truth=truth,
+            observations=observations,
+            open_loop=open_loop,
+            beacons=beacons,
             estimator_name=name,
         )
         return display.plot(ax=ax, **kwargs)

@@ -1,4 +1,4 @@
-"""Probabilistic collocation (polynomial chaos) surrogates (seed section 5.3)."""
+"""Probabilistic collocation (polynomial chaos) surrogates (dissertation section 5.3)."""
 
 from .._lazy import attach
 

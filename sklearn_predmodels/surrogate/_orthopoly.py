@@ -1,4 +1,4 @@
-"""Orthonormal polynomials of an arbitrary input PDF (seed Algorithm 3, Part 1).
+"""Orthonormal polynomials of an arbitrary input PDF (dissertation Algorithm 3, Part 1).
 
 Pure functions on arrays behind :class:`~sklearn_predmodels.PCMSurrogate`:
 
@@ -6,11 +6,11 @@ Pure functions on arrays behind :class:`~sklearn_predmodels.PCMSurrogate`:
   ``pi(x) dx`` of a frozen :mod:`scipy.stats` distribution (double-exponential
   substitution, so endpoint singularities and infinite tails are integrated to
   near machine precision);
-* :func:`stieltjes` -- the recursion of seed Algorithm 3 (steps 1-5) run on that
+* :func:`stieltjes` -- the recursion of the dissertation's Algorithm 3 (steps 1-5) run on that
   discrete measure, returning the recurrence coefficients of the orthonormal
   polynomials ``g_0 = 1, g_1, ...``;
-* :func:`golub_welsch` -- the zeros of ``g_N`` (the collocation points, seed
-  Theorem 1 / Corollary 2) and the Gauss weights, as the eigenvalues and the first
+* :func:`golub_welsch` -- the zeros of ``g_N`` (the collocation points, the
+  dissertation's Theorem 1 / Corollary 2) and the Gauss weights, as the eigenvalues and the first
   eigenvector components of the Jacobi matrix;
 * :func:`eval_orthonormal` -- ``g_0 .. g_{N-1}`` at any points by the three-term
   recurrence (5.10);
@@ -26,7 +26,7 @@ from scipy.linalg import eigh_tridiagonal
 from scipy.special import betaln
 
 # double-exponential quadrature: step h and half-range of the substitution
-# variable. 1/256 keeps Gauss nodes exact to ~1e-14 up to order 60 even on
+# variable. 1/256 keeps Gauss nodes exact to rounding up to order 60 even on
 # the real line (sinh-sinh spreads the nodes thinly in the tails).
 _DE_STEP = 1.0 / 256.0
 _DE_HALF_RANGE = 6.0
@@ -142,7 +142,7 @@ def pdf_quadrature(dist):
 def stieltjes(z, w, n):
     """Recurrence coefficients of the orthonormal polynomials of a discrete measure.
 
-    Seed Algorithm 3, steps 1-5: with ``g_{-1} = 0`` and ``g_0 = 1``,
+    [1]_ Algorithm 3, steps 1-5: with ``g_{-1} = 0`` and ``g_0 = 1``,
     ``G_i = z g_{i-1} - <z g_{i-1}, g_{i-1}> g_{i-1} - ||G_{i-1}|| g_{i-2}`` and
     ``g_i = G_i / ||G_i||``, inner products taken with the quadrature ``(z, w)``.
 
@@ -160,6 +160,11 @@ def stieltjes(z, w, n):
     beta : ndarray of shape (n,)
         ``beta[k] = ||G_k||``, with ``beta[0] = 1`` (the mass of the measure);
         so ``beta[k+1] g_{k+1} = (z - alpha[k]) g_k - beta[k] g_{k-1}``.
+
+    References
+    ----------
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, section 5.3.
     """
     alpha = np.empty(n)
     beta = np.empty(n)

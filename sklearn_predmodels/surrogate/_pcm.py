@@ -1,4 +1,4 @@
-"""Probabilistic collocation method (seed section 5.3, Algorithm 3, eqs. (5.2)-(5.12))."""
+"""Probabilistic collocation method (dissertation 5.3, Algorithm 3, eqs. (5.2)-(5.12))."""
 
 import warnings
 from numbers import Integral
@@ -37,7 +37,7 @@ _BLOCK_BYTES = 32 * 1024**2
 # a Jacobi-scaled Gram matrix with a reciprocal condition number below this
 # (cond(K) above ~1e6) is not solved by the normal equations but by an SVD of K
 _MIN_RCOND = 1e-12
-# rows per Gram update at least (dsyrk runs at ~5 GFLOP/s on 300 rows, ~35 on 2,000)
+# rows per Gram update at least: dsyrk is much faster on tall blocks than on short ones
 _GRAM_ROWS = 2048
 # y must lie within this magnitude (per output): the variance, the square of
 # its scale, must be a normal float64
@@ -398,15 +398,15 @@ def _check_y_scale(Y):
 class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     """Probabilistic collocation (polynomial chaos) surrogate of a simulator.
 
-    Approximates a costly model ``y = eta(gamma)`` (seed eq. (5.2)) by a
+    Approximates a costly model ``y = eta(gamma)`` ([1]_ eq. (5.2)) by a
     tensor-product expansion in polynomials orthonormal with respect to the input
-    PDFs (seed eq. (5.12)),
+    PDFs ([1]_ eq. (5.12)),
 
     ``eta*(gamma) = sum_{i_1..i_d < N} beta_{i_1..i_d} g_{i_1}^{[1]}(gamma_1) ...
     g_{i_d}^{[d]}(gamma_d)``,
 
-    with the basis built by the Stieltjes recursion of seed Algorithm 3 and the
-    collocation points (the zeros of ``g_N``, seed Theorem 1 and Corollary 2) by
+    with the basis built by the Stieltjes recursion of [1]_ Algorithm 3 and the
+    collocation points (the zeros of ``g_N``, [1]_ Theorem 1 and Corollary 2) by
     the Golub-Welsch eigenvalue method. Fitted at the collocation design it
     interpolates, ``beta = K^{-1} y`` (5.11); fitted elsewhere it is the least-
     squares projection (5.5). ``y`` may have many outputs (a 221-site maximum-
@@ -456,7 +456,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     sklearn.preprocessing.PolynomialFeatures : monomial features for a
         least-squares polynomial fit (not orthogonal for the input PDF).
     sklearn_predmodels.datasets.simulate_mdc_growth : the growth-and-remodeling
-        simulator the seed approximates with this surrogate.
+        simulator that [1]_ approximates with this surrogate.
 
     Notes
     -----
@@ -468,7 +468,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     every polynomial degree used, whatever the distribution (bounded, half-line or
     real line; endpoint singularities of the beta family included). The Gauss
     nodes it gives agree with Gauss-Legendre, Gauss-Hermite, Gauss-Jacobi and
-    Gauss-Laguerre nodes to ~1e-14. (Algorithm 3, step 6, writes the zeros of
+    Gauss-Laguerre nodes to rounding. (Algorithm 3, step 6, writes the zeros of
     ``g_{N+1}`` as the N points; N points are the zeros of ``g_N``, which is what
     its step 7 and Part 4 use.)
 
@@ -479,9 +479,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     the least-squares problem (5.5): with more samples than terms by the
     Jacobi-scaled normal equations, ``K^T K`` and ``K^T y`` accumulated over
     blocks of rows of ``K`` (never formed whole), Cholesky and one step of
-    refinement with the residual (agreeing with an SVD solution to ~1e-10; 8
-    inputs at order 3, 6,561 terms and 13,122 samples, in ~15 s on 2 cores,
-    against minutes for an SVD of ``K``); with fewer samples than terms, or a
+    refinement with the residual; with fewer samples than terms, or a
     Gram matrix with a reciprocal condition number below 1e-12, by an SVD of
     ``K`` (LAPACK ``gelsd``), and with fewer independent samples than terms an
     ``UnderdeterminedFitWarning`` (a ``UserWarning``) is raised and the minimum-norm solution
@@ -494,9 +492,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
     samples than terms, the ``(n_terms, n_terms)`` Gram matrix. Both are
     estimated first and refused above the memory budget
     (:func:`sklearn_predmodels.utils.memory_budget`, 4 GiB by default) with a
-    :class:`~sklearn_predmodels.utils.MemoryBudgetError`; e.g. 781,250 terms x
-    221 outputs fits at the collocation design in ~3.1 GB peak resident memory,
-    the 1.4 GB of ``y`` included. The fit is scale-free in ``X`` (every input is
+    :class:`~sklearn_predmodels.utils.MemoryBudgetError`. The fit is scale-free in ``X`` (every input is
     standardised; columns at 1e-300 or 1e300 give the same expansion) and in
     ``y`` within ``1e-150 <= max |y| <= 1e150`` per output, outside which the
     variance (the square of that scale) is not a normal float64 and a
@@ -509,15 +505,18 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
 
     Sample weights: ``fit`` takes no ``sample_weight``. A collocation fit is
     exact at the quadrature nodes, whose weights are set by the input
-    distributions (seed 5.3); least-squares designs could weight the normal
+    distributions ([1]_ section 5.3); least-squares designs could weight the normal
     equations; not implemented.
 
     References
     ----------
-    Seed dissertation, chapter 5, section 5.3 (eqs. (5.2)-(5.12), Theorem 1,
-    Corollary 2, Favard's theorem (5.10)) and Algorithm 3. Golub, G. H. and
-    Welsch, J. H. (1969), Calculation of Gauss quadrature rules. Sudret, B. (2008),
-    Global sensitivity analysis using polynomial chaos expansions.
+    .. [1] "Predictive Models for Robotics and Biomedical Applications", doctoral
+       dissertation, chapter 5, section 5.3 (eqs. (5.2)-(5.12), Theorem 1,
+       Corollary 2, Favard's theorem (5.10)) and Algorithm 3.
+    .. [2] G. H. Golub and J. H. Welsch (1969), Calculation of Gauss quadrature
+       rules.
+    .. [3] B. Sudret (2008), Global sensitivity analysis using polynomial chaos
+       expansions.
 
     Examples
     --------
@@ -705,7 +704,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
             "lower the order or the number of outputs (e.g. fit the outputs in groups)",
         )
         bases = self._bases(dists, orders)
-        report = VerboseReporter("PCMSurrogate", self.verbose)
+        report = VerboseReporter(type(self).__name__, self.verbose)
         report(
             f"{n_samples} samples x {Y.shape[1]} outputs, {n_features} inputs, "
             f"{n_terms} polynomial terms (orders {orders.tolist()})"
@@ -745,7 +744,7 @@ class PCMSurrogate(DocLinkMixin, RegressorMixin, BaseEstimator):
         return self
 
     def predict(self, X):
-        """Evaluate the surrogate (seed eq. (5.12)).
+        """Evaluate the surrogate (eq. (5.12) of the dissertation).
 
         Parameters
         ----------

@@ -57,7 +57,7 @@ def all_estimators(type_filter=None):
             try:
                 obj = getattr(subpackage, name)
             except ModuleNotFoundError as exc:
-                # a mapped module that is not there (yet): tests/test_common.py's
+                # a mapped module that is not there (yet): tests/common/test_common.py's
                 # test_public_names_resolve fails on it, discovery goes on
                 if not (exc.name or "").startswith("sklearn_predmodels."):
                     raise

@@ -1,4 +1,4 @@
-"""Common-test settings for DGPISRegressor (seed chapter 4)."""
+"""Common-test settings for DGPISRegressor (dissertation chapter 4)."""
 
 import numpy as np
 
@@ -30,11 +30,11 @@ SPECS = {
         init_params={
             "grid_shape": 3,
             "n_time_bins": 3,
-            "n_subsample": 40,
+            "subsample": 40,
             "max_points": 60,
             "max_iter": 3,
             "n_thresholds": 5,
-            # maximum likelihood is tested in tests/test_dgpis*.py; here it
+            # maximum likelihood is tested in tests/gaussian_process/test_dgpis*.py; here it
             # would be 40x the cost of the rest of a fit
             "optimizer": None,
             "random_state": 0,

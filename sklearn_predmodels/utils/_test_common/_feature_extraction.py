@@ -1,4 +1,4 @@
-"""Common-test settings for the panoramic feature extractor (seed secs. 2.1, 3.1)."""
+"""Common-test settings for the panoramic feature extractor (dissertation secs. 2.1, 3.1)."""
 
 import numpy as np
 

@@ -1,4 +1,4 @@
-"""Common-test settings for GroupLassoLocalizer and KalmanSmoother (seed ch. 3)."""
+"""Common-test settings for GroupLassoLocalizer and KalmanSmoother (dissertation chapter 3)."""
 
 import numpy as np
 from sklearn.model_selection import TimeSeriesSplit

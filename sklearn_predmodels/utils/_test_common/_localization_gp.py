@@ -1,6 +1,6 @@
-"""Common-test settings for GPFieldLocalizer and BackwardElimination (seed ch. 2).
+"""Common-test settings for GPFieldLocalizer and BackwardElimination (dissertation ch. 2).
 
-``smooth_fields`` and ``sklearn_gp_loop`` are shared by ``tests/test_gp_field.py``
+``smooth_fields`` and ``sklearn_gp_loop`` are shared by ``tests/gaussian_process/test_gp_field.py``
 and ``benchmarks/bench_gp_field.py``, so that the tests check the family of fields
 the benchmark times.
 """

@@ -1,4 +1,8 @@
-"""Common-test settings for :class:`~sklearn_predmodels.MixedEffectsGrowth`."""
+"""Common-test settings for the mixed-effects estimators.
+
+:class:`~sklearn_predmodels.MixedEffectsGrowth` and
+:class:`~sklearn_predmodels.NextScanMixedEffects`.
+"""
 
 import numpy as np
 
@@ -17,6 +21,43 @@ def make_growth_data(random_state=0, n_groups=12, n_obs=5):
     return np.column_stack([groups, t]), y
 
 
+# NextScanMixedEffects learns from consecutive scans of a group; the checks' X has
+# a distinct float in X[:, 0] on every row, so each row is its own group
+_ONE_SCAN_PER_GROUP = (
+    "the check fits generic data; NextScanMixedEffects reads X[:, 0] as the group "
+    "and learns from consecutive scans of a group, and the check's X[:, 0] gives "
+    "every row its own group, so there is no pair of scans and fit rightly raises "
+    "a ValueError"
+)
+_ONE_SCAN_PER_GROUP_CHECKS = (
+    "check_dataframe_column_names_consistency",
+    "check_dict_unchanged",
+    "check_dont_overwrite_parameters",
+    "check_dtype_object",
+    "check_estimators_dtypes",
+    "check_estimators_fit_returns_self",
+    "check_estimators_nan_inf",
+    "check_estimators_overwrite_params",
+    "check_estimators_pickle",
+    "check_f_contiguous_array_estimator",
+    "check_fit2d_1sample",
+    "check_fit2d_predict1d",
+    "check_fit_check_is_fitted",
+    "check_fit_idempotent",
+    "check_fit_score_takes_y",
+    "check_methods_sample_order_invariance",
+    "check_methods_subset_invariance",
+    "check_n_features_in",
+    "check_n_features_in_after_fitting",
+    "check_pipeline_consistency",
+    "check_readonly_memmap_input",
+    "check_regressor_data_not_an_array",
+    "check_regressors_int",
+    "check_regressors_no_decision_function",
+    "check_regressors_train",
+    "check_supervised_y_2d",
+)
+
 SPECS = {
     "MixedEffectsGrowth": EstimatorSpec(
         expected_failed_checks={
@@ -26,10 +67,14 @@ SPECS = {
                 "degree of freedom is left and the fit raises a ValueError"
             ),
         },
-        grid={
-            "random_effects": ["intercept", "intercept+slope"],
-            "design": ["curve", "conditional"],
-        },
+        grid={"random_effects": ["intercept", "intercept+slope"], "degree": [1, 2]},
+        make_data=make_growth_data,
+    ),
+    "NextScanMixedEffects": EstimatorSpec(
+        expected_failed_checks=dict.fromkeys(
+            _ONE_SCAN_PER_GROUP_CHECKS, _ONE_SCAN_PER_GROUP
+        ),
+        grid={"random_effects": ["rate", "offset+rate"], "degree": [1, 2]},
         make_data=make_growth_data,
     ),
 }

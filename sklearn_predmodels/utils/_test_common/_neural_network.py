@@ -1,4 +1,4 @@
-"""Common-test settings for DBNRegressor and MDCForecaster (seed sections 5.2, 5.4)."""
+"""Common-test settings for DBNRegressor and MDCForecaster (dissertation sections 5.2, 5.4)."""
 
 import numpy as np
 from sklearn.linear_model import Ridge
@@ -24,11 +24,11 @@ def make_curve_windows(random_state=0, n_samples=60, n_sites=5):
 
 _FAST_DBN = {
     "hidden_layer_sizes": (8,),
-    "max_epochs": 40,
-    "learning_rate": 0.02,
+    "max_iter": 40,
+    "learning_rate_init": 0.02,
     "pretrain_batch_size": 32,
     "random_state": 0,
-    "n_threads": 1,
+    "n_jobs": 1,
 }
 
 SPECS = {
