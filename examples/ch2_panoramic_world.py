@@ -1,5 +1,5 @@
 """Omnidirectional images and their global features (dissertation secs. 2.1, 2.4.1, 3.1).
-==============================================================================
+======================================================================================
 
 The dissertation unwraps donut-shaped omnidirectional images into panoramas (its Fig.
 2.1 (a) -> (b)) and describes each by FFT magnitudes (128), a grey-level

@@ -1,5 +1,5 @@
 """Chapter 4: forecasting the 3-D shape of a growing AAA with DGPIS (dissertation Table 4.2).
-===========================================================================================
+==========================================================================================
 
 A simulated 7-patient cohort with the dissertation's scan times (Table 4.1): a
 parametric infrarenal aorta (trunk, fusiform bulge, iliac bifurcation, capped)

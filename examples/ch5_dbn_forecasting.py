@@ -1,5 +1,5 @@
 """Forecasting maximum diameter curves with a deep belief network (chapter 5).
-==========================================================================
+===========================================================================
 
 Reproduces, on a simulated six-patient cohort, the experiment of section 5.5 of
 the dissertation:

@@ -1,5 +1,5 @@
 """PCM surrogate of the growth-and-remodeling simulator (dissertation 5.1.2, 5.3, Figs. 5.1, 5.3).
-=======================================================================================
+===============================================================================================
 
 The dissertation trains a probabilistic-collocation (PCM) surrogate on 512 runs of a
 growth-and-remodeling (G&R) code over the damage parameters (k_d, sigma_d, mu_d)

@@ -102,9 +102,8 @@ def fine_tune_cv(stage1, X, y, groups, epochs=(0, 5, 20, 50), *, batch_size=8):
                     )
                 model.fit(X[train], y[train])
             else:
-                # the first-stage network unchanged, without the ridge blend:
-                # set_params alone changes nothing until a refit
-                model._shape_blend = None
+                # the first-stage network unchanged, alone: the blend's weight on it 1
+                model.blend_weight_ = 1.0
             errors[design].append((model.predict(X[test]) - y[test]) ** 2)
     return {d: float(np.sqrt(np.mean(np.vstack(e)))) for d, e in errors.items()}
 

@@ -818,6 +818,28 @@ def _cells(ctx, piece, tag, n_cells, n_points):
     return [conn[a:b] for a, b in zip(starts, offsets)]
 
 
+def _check_vtk_root(file, root):
+    """The root of a VTK PolyData file we read: ``(header_type, compressor)``."""
+    if root.tag != "VTKFile" or root.get("type") != "PolyData":
+        raise ValueError(
+            f"{file} is not VTK PolyData (root {root.tag!r}, type="
+            f"{root.get('type')!r})."
+        )
+    if root.get("byte_order", "LittleEndian") != "LittleEndian":
+        raise ValueError(f"{file}: big-endian .vtp files are not supported.")
+    header_type = root.get("header_type", "UInt32")
+    if header_type not in _VTK_HEADER_TYPES:
+        raise ValueError(
+            f"{file}: header_type={header_type!r} (UInt32 or UInt64 expected)."
+        )
+    compressor = root.get("compressor")
+    if compressor not in (None, _VTK_ZLIB):
+        raise ValueError(
+            f"{file}: compressor={compressor!r} is not supported (only {_VTK_ZLIB})."
+        )
+    return header_type, compressor
+
+
 def _read_vtp(file, n_points=None):
     """``read_vtp``, refusing early a file whose NumberOfPoints is not ``n_points``."""
     file = Path(path_text(file, "file"))
@@ -836,23 +858,7 @@ def _read_vtp(file, n_points=None):
         root = ET.fromstring(content)
     except ET.ParseError as exc:
         raise ValueError(f"{file} is not a VTK XML file: {exc}.") from exc
-    if root.tag != "VTKFile" or root.get("type") != "PolyData":
-        raise ValueError(
-            f"{file} is not VTK PolyData (root {root.tag!r}, type="
-            f"{root.get('type')!r})."
-        )
-    if root.get("byte_order", "LittleEndian") != "LittleEndian":
-        raise ValueError(f"{file}: big-endian .vtp files are not supported.")
-    header_type = root.get("header_type", "UInt32")
-    if header_type not in _VTK_HEADER_TYPES:
-        raise ValueError(
-            f"{file}: header_type={header_type!r} (UInt32 or UInt64 expected)."
-        )
-    compressor = root.get("compressor")
-    if compressor not in (None, _VTK_ZLIB):
-        raise ValueError(
-            f"{file}: compressor={compressor!r} is not supported (only {_VTK_ZLIB})."
-        )
+    header_type, compressor = _check_vtk_root(file, root)
     pieces = root.findall("PolyData/Piece")
     if len(pieces) != 1:
         raise ValueError(f"{file} has {len(pieces)} PolyData Pieces; one expected.")

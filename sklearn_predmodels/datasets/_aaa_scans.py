@@ -6,6 +6,7 @@ patient random effects; the surface is either a parametric infrarenal aorta
 (the vmtk test surface, path passed in) deformed by a growing bulge.
 """
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -341,6 +342,83 @@ def _scans_bytes(n_points, diameters, resolution):
     )
 
 
+def _bulge_factor(s, *, gain, s_c, width):
+    """Radial scale ``1 + gain exp(-((s - s_c) / width)^2 / 2)`` along the axis."""
+    return 1.0 + gain * np.exp(-0.5 * ((s - s_c) / width) ** 2)
+
+
+def _scan_meshes(geometry, diameters, times, n_points, resolution):
+    """One surface mesh per scan and the description of the geometry."""
+    if isinstance(geometry, str) and geometry == "parametric":
+        largest = float(np.max(diameters))
+        check_memory(
+            _scans_bytes(n_points, diameters, resolution)[0],
+            f"the parametric surfaces of {len(times)} scans, the largest a "
+            f"{largest:.4g} mm aneurysm (scan time "
+            f"{times[int(np.argmax(diameters))]:.4g} y, resolution={resolution}), "
+            f"and their points",
+            "use scan times within a few decades, a coarser resolution, a "
+            "smaller growth_scale or fewer scans",
+        )
+        meshes = [_parametric_mesh(d, resolution) for d in diameters]
+        descr = "parametric infrarenal aorta with a fusiform bulge"
+    elif isinstance(geometry, (str, Path)):
+        if not Path(geometry).exists():
+            raise FileNotFoundError(f"surface mesh not found: {geometry}")
+        base, axis, centre, s_c, width, d_base = _real_geometry(geometry)
+        check_memory(
+            _points_bytes(n_points, len(times))
+            + _BYTES_PER_FACE_KEPT * len(base.faces) * len(times),
+            f"{len(times)} deformed copies of the {len(base.faces)}-face mesh "
+            f"{Path(geometry).name} and their points",
+            "use fewer scans or a coarser mesh",
+        )
+        meshes = [
+            _deform_mesh(
+                base,
+                functools.partial(
+                    _bulge_factor, gain=max(d / d_base - 1.0, 0.0), s_c=s_c, width=width
+                ),
+                axis,
+                centre,
+            )
+            for d in diameters
+        ]
+        descr = f"CT aorta {Path(geometry).name} with a growing bulge"
+    else:
+        raise ValueError(
+            f"geometry must be 'parametric' or a path to a mesh; got {geometry!r}."
+        )
+
+    return meshes, descr
+
+
+def _sample_scans(meshes, times, diameters, n_points, noise, rng):
+    """``n_points`` noisy surface points ``[x, y, z, t]`` per scan and their scan index."""
+    import trimesh
+
+    rows, index = [], []
+    for k, (mesh, t) in enumerate(zip(meshes, times)):
+        if not np.all(np.isfinite(mesh.vertices)):
+            raise ValueError(
+                f"the surface of scan {k} (t = {t:.4g} y, diameter "
+                f"{diameters[k]:.4g} mm) is beyond the float range; use scan times "
+                "within a few decades or a smaller growth_scale."
+            )
+        pts, _ = trimesh.sample.sample_surface(
+            mesh, n_points, seed=int(rng.randint(np.iinfo(np.int32).max))
+        )
+        with np.errstate(over="ignore", invalid="ignore"):
+            pts = pts + noise * rng.standard_normal(pts.shape)
+        if not np.all(np.isfinite(pts)):
+            raise ValueError(
+                f"noise={noise} mm takes the points beyond the float range."
+            )
+        rows.append(np.column_stack([pts, np.full(n_points, t)]))
+        index.append(np.full(n_points, k))
+    return rows, index
+
+
 def make_aaa_scans(
     scan_times=None,
     *,
@@ -449,68 +527,8 @@ def make_aaa_scans(
     diameters = _diameters(params, effects, times, growth_scale)
     _check_diameters(diameters, times, growth_scale)
 
-    if isinstance(geometry, str) and geometry == "parametric":
-        largest = float(np.max(diameters))
-        check_memory(
-            _scans_bytes(n_points, diameters, resolution)[0],
-            f"the parametric surfaces of {len(times)} scans, the largest a "
-            f"{largest:.4g} mm aneurysm (scan time "
-            f"{times[int(np.argmax(diameters))]:.4g} y, resolution={resolution}), "
-            f"and their points",
-            "use scan times within a few decades, a coarser resolution, a "
-            "smaller growth_scale or fewer scans",
-        )
-        meshes = [_parametric_mesh(d, resolution) for d in diameters]
-        descr = "parametric infrarenal aorta with a fusiform bulge"
-    elif isinstance(geometry, (str, Path)):
-        if not Path(geometry).exists():
-            raise FileNotFoundError(f"surface mesh not found: {geometry}")
-        base, axis, centre, s_c, width, d_base = _real_geometry(geometry)
-        check_memory(
-            _points_bytes(n_points, len(times))
-            + _BYTES_PER_FACE_KEPT * len(base.faces) * len(times),
-            f"{len(times)} deformed copies of the {len(base.faces)}-face mesh "
-            f"{Path(geometry).name} and their points",
-            "use fewer scans or a coarser mesh",
-        )
-        meshes = []
-        for d in diameters:
-            gain = max(d / d_base - 1.0, 0.0)
-            meshes.append(
-                _deform_mesh(
-                    base,
-                    lambda s, g=gain: 1.0 + g * np.exp(-0.5 * ((s - s_c) / width) ** 2),
-                    axis,
-                    centre,
-                )
-            )
-        descr = f"CT aorta {Path(geometry).name} with a growing bulge"
-    else:
-        raise ValueError(
-            f"geometry must be 'parametric' or a path to a mesh; got {geometry!r}."
-        )
-
-    import trimesh
-
-    rows, index = [], []
-    for k, (mesh, t) in enumerate(zip(meshes, times)):
-        if not np.all(np.isfinite(mesh.vertices)):
-            raise ValueError(
-                f"the surface of scan {k} (t = {t:.4g} y, diameter "
-                f"{diameters[k]:.4g} mm) is beyond the float range; use scan times "
-                "within a few decades or a smaller growth_scale."
-            )
-        pts, _ = trimesh.sample.sample_surface(
-            mesh, n_points, seed=int(rng.randint(np.iinfo(np.int32).max))
-        )
-        with np.errstate(over="ignore", invalid="ignore"):
-            pts = pts + noise * rng.standard_normal(pts.shape)
-        if not np.all(np.isfinite(pts)):
-            raise ValueError(
-                f"noise={noise} mm takes the points beyond the float range."
-            )
-        rows.append(np.column_stack([pts, np.full(n_points, t)]))
-        index.append(np.full(n_points, k))
+    meshes, descr = _scan_meshes(geometry, diameters, times, n_points, resolution)
+    rows, index = _sample_scans(meshes, times, diameters, n_points, noise, rng)
     return Bunch(
         points=np.vstack(rows),
         times=times,

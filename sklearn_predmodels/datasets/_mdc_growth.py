@@ -1,14 +1,16 @@
 """Maximum-diameter curves (MDCs) from a growth-and-remodeling simulator (dissertation sections 5.1.2, 5.3.4)."""
 
+import functools
 import math
 import warnings
 from numbers import Integral
+from typing import NamedTuple
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..utils._memory import check_memory
-from ..utils._progress import log_progress
+from ..utils._progress import VerboseReporter
 from ._gr_model import G_COLLAGEN, advance, coupled_equilibrium
 from ._validation import (
     _ArgumentTypeError,
@@ -363,26 +365,7 @@ def simulate_mdc_growth(
             f"integration); at most {_MAX_STEPS:.0e} steps are integrated (the model "
             "describes decades of growth: give times in years since the damage onset)."
         )
-    n_sets = P.shape[0]
-    if t_out.ndim == 2:
-        n_grid = max(math.ceil(t_max / dt), 1) + 1
-        # the simulation on the grid, then its result and the spline through it
-        n_bytes = max(
-            _simulation_bytes(n_sets, n_sites, n_grid, n_grid),
-            8.0 * n_sets * n_sites * n_grid
-            + _resample_bytes(n_sets, n_grid, n_sites, t_out.shape[1]),
-        )
-        n_stored = n_grid
-    else:
-        n_stored = float(np.unique(t_out).size)
-        n_bytes = _simulation_bytes(n_sets, n_sites, n_stored, t_out.size)
-    check_memory(
-        n_bytes,
-        f"the (n_times={n_stored:.0f}, n_sets={n_sets}, n_sites={n_sites}) "
-        "diameters of simulate_mdc_growth",
-        "lower n_sites, the number of parameter sets or of distinct times, or "
-        "simulate in batches of parameter sets",
-    )
+    n_grid = _check_simulation_memory(P.shape[0], n_sites, t_out, t_max, dt)
     if axial_coupling:
         _check_site_spacing(centerline_length, n_sites, healthy_diameter, axial_force)
     options = dict(
@@ -404,6 +387,30 @@ def simulate_mdc_growth(
         return resample_mdc_times(on_grid, grid, t_out)
     diameters = _simulate(P, t_out, h_max, options)
     return diameters[0] if single else diameters
+
+
+def _check_simulation_memory(n_sets, n_sites, t_out, t_max, dt):
+    """Refuse a simulation above the memory budget; the grid size of 2-D ``times``."""
+    n_grid = max(math.ceil(t_max / dt), 1) + 1
+    if t_out.ndim == 2:
+        # the simulation on the grid, then its result and the spline through it
+        n_bytes = max(
+            _simulation_bytes(n_sets, n_sites, n_grid, n_grid),
+            8.0 * n_sets * n_sites * n_grid
+            + _resample_bytes(n_sets, n_grid, n_sites, t_out.shape[1]),
+        )
+        n_stored = n_grid
+    else:
+        n_stored = float(np.unique(t_out).size)
+        n_bytes = _simulation_bytes(n_sets, n_sites, n_stored, t_out.size)
+    check_memory(
+        n_bytes,
+        f"the (n_times={n_stored:.0f}, n_sets={n_sets}, n_sites={n_sites}) "
+        "diameters of simulate_mdc_growth",
+        "lower n_sites, the number of parameter sets or of distinct times, or "
+        "simulate in batches of parameter sets",
+    )
+    return n_grid
 
 
 # float64 work arrays of the integration per integrated site (RK4 stages, Newton
@@ -454,52 +461,58 @@ def _runaway(set_index, t):
     )
 
 
-def _simulate(P, t_out, h_max, options):
-    """Integrate the parameter sets ``P`` to the 1-D ``t_out``: (n_sets, n_times, n_sites)."""
-    from numpy.linalg import LinAlgError
+class _DamagedSites(NamedTuple):
+    """The sites a simulation integrates, and how their equilibrium is solved."""
 
-    n_sites = options["n_sites"]
-    healthy_diameter = options["healthy_diameter"]
-    damage_time = options["damage_time"]
-    axial_force = options["axial_force"]
-    verbose = options["verbose"]
-    s = np.linspace(0.0, options["centerline_length"], n_sites)
+    active: np.ndarray  # (n_sets, n_sites) bool: the integrated sites
+    damage: np.ndarray  # damage of the integrated sites (flat, or one row per set)
+    set_of: np.ndarray  # parameter set of each integrated site
+    solve: object  # the coupled equilibrium solver, or None (sites independent)
+
+
+class _ElastinAt:
+    """Remaining elastin ``1 - d (1 - exp(-t / damage_time))`` at time ``t``."""
+
+    def __init__(self, damage, damage_time):
+        self.damage, self.damage_time = damage, damage_time
+
+    def __call__(self, time):
+        return 1.0 - self.damage * (1.0 - np.exp(-time / self.damage_time))
+
+
+def _damaged_sites(P, s, options):
+    """Sites to integrate: the damaged ones, or every site of a damaged set."""
     damage = elastin_damage(
         s[None, :], P[:, :1], P[:, 1:2], P[:, 2:3], options["alpha"]
     )
-    n_sets = P.shape[0]
     if options["axial_coupling"]:
         # every site of a damaged set takes part (the curvature couples them);
         # undamaged sets stay exactly homeostatic
         rows = np.flatnonzero(damage.max(axis=1) > _DAMAGE_FLOOR)
         active = np.zeros_like(damage, dtype=bool)
         active[rows] = True
-        d = damage[rows]
-        set_of = rows[:, None]
-        ds = (s[1] - s[0]) / (0.5 * healthy_diameter)
+        ds = (s[1] - s[0]) / (0.5 * options["healthy_diameter"])
+        solve = functools.partial(
+            coupled_equilibrium, ds=ds, axial_force=options["axial_force"]
+        )
+        return _DamagedSites(active, damage[rows], rows[:, None], solve)
+    active = damage > _DAMAGE_FLOOR
+    return _DamagedSites(active, damage[active], np.nonzero(active)[0], None)
 
-        def solve(x0, elastin, mu, rho_c):
-            return coupled_equilibrium(x0, elastin, mu, rho_c, ds, axial_force)
 
-    else:
-        active = damage > _DAMAGE_FLOOR
-        d = damage[active]
-        set_of = np.nonzero(active)[0]
-        solve = None
-    del damage
+def _integrate(sites, unique_t, n_sets, h_max, options):
+    """RK4 steps of the damaged sites' state; the dilation at each of ``unique_t``."""
+    from numpy.linalg import LinAlgError
 
-    unique_t, inverse = np.unique(t_out, return_inverse=True)
-    x_at = np.ones((unique_t.size, n_sets, n_sites))
+    d, set_of = sites.damage, sites.set_of
+    x_at = np.ones((unique_t.size, n_sets, options["n_sites"]))
     x = np.ones_like(d)
     log_mu = np.zeros_like(d)
     log_rho = np.full_like(d, -np.log(G_COLLAGEN))
-
-    def elastin_at(time):
-        return 1.0 - d * (1.0 - np.exp(-time / damage_time))
-
-    t = 0.0
-    n_total = max(math.ceil(unique_t[-1] / h_max), 1)
-    n_done = 0
+    elastin_at = _ElastinAt(d, options["damage_time"])
+    report = VerboseReporter("simulate_mdc_growth", options["verbose"])
+    every = max(max(math.ceil(unique_t[-1] / h_max), 1) // 10, 1)
+    t, n_done = 0.0, 0
     for k, t_next in enumerate(unique_t):
         while t < t_next - 1e-12 and d.size:
             h = min(h_max, t_next - t)
@@ -514,7 +527,7 @@ def _simulate(P, t_out, h_max, options):
                         elastin_at,
                         turnover_time=options["turnover_time"],
                         k_sigma=options["k_sigma"],
-                        solve=solve,
+                        solve=sites.solve,
                     )
             except LinAlgError:
                 raise _runaway(set_of, t + h) from None
@@ -527,18 +540,28 @@ def _simulate(P, t_out, h_max, options):
                 raise _runaway(np.broadcast_to(set_of, x.shape)[~sane], t + h)
             t = t_next if h == t_next - t else t + h
             n_done += 1
-            if verbose and n_done % max(n_total // 10, 1) == 0:
-                log_progress(
-                    f"[simulate_mdc_growth] t = {t:.2f} / {unique_t[-1]:.2f} years, "
-                    f"max diameter {healthy_diameter * x.max():.3f} cm"
+            if n_done % every == 0:
+                report(
+                    f"t = {t:.2f} / {unique_t[-1]:.2f} years, max diameter "
+                    f"{options['healthy_diameter'] * x.max():.3f} cm"
                 )
-        x_at[k][active] = x.ravel()
+        x_at[k][sites.active] = x.ravel()
+    return x_at
+
+
+def _simulate(P, t_out, h_max, options):
+    """Integrate the parameter sets ``P`` to the 1-D ``t_out``: (n_sets, n_times, n_sites)."""
+    healthy_diameter = options["healthy_diameter"]
+    s = np.linspace(0.0, options["centerline_length"], options["n_sites"])
+    sites = _damaged_sites(P, s, options)
+    unique_t, inverse = np.unique(t_out, return_inverse=True)
+    x_at = _integrate(sites, unique_t, P.shape[0], h_max, options)
     n_huge = int(np.sum(x_at.max(axis=(0, 2)) > _RUPTURE_RATIO))
     if n_huge:
         warnings.warn(
-            f"simulate_mdc_growth: {n_huge} of {n_sets} parameter sets dilate beyond "
-            f"{_RUPTURE_RATIO:g}x the healthy diameter, far past rupture sizes; the "
-            "membrane model is outside its range there (lower k_d or the time span).",
+            f"simulate_mdc_growth: {n_huge} of {P.shape[0]} parameter sets dilate "
+            f"beyond {_RUPTURE_RATIO:g}x the healthy diameter, far past rupture sizes; "
+            "the membrane model is outside its range there (lower k_d or the time span).",
             RuntimeWarning,
             stacklevel=3,
         )

@@ -814,19 +814,6 @@ class DGPISRegressor(FittedSettingsMixin, DocLinkMixin, RegressorMixin, BaseEsti
             ]
         )
 
-    # kept for tests/common/test_faults_aaa.py, which reads them
-    @property
-    def _shape(self):
-        return self._grid.shape
-
-    @property
-    def _sm(self):
-        return self._state.means
-
-    @property
-    def _scan_points(self):
-        return self._surfaces.points
-
     # ------------------------------------------------------------------ #
     # field at arbitrary times                                             #
     # ------------------------------------------------------------------ #

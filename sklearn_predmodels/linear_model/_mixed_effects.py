@@ -193,7 +193,7 @@ class MixedEffectsGrowth(_GroupedMixedModel):
     Sigma_b``) plus that of the fixed effects (their correlation with the random
     effects is neglected). ``predict(..., return_std=True)`` is the same with the
     groups' observations in ``fit`` as their history.
-    :meth:`forecast_exceedance` and :meth:`predict_exceedance` turn them into the
+    ``forecast_exceedance`` and ``predict_exceedance`` turn them into the
     normal probability of exceeding a threshold.
 
     Sample weights: ``fit`` takes no ``sample_weight``. Weights would scale the
@@ -261,6 +261,11 @@ class MixedEffectsGrowth(_GroupedMixedModel):
         return float(self.degree) + 1 + n_covariates
 
     # --------------------------------------------------------------------- fit
+
+    # the shared methods, listed here so that the API page documents them
+    forecast_exceedance = _GroupedMixedModel.forecast_exceedance
+    predict_exceedance = _GroupedMixedModel.predict_exceedance
+
     @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y, groups=None):
         """Fit the fixed effects, ``Sigma_b`` and ``sigma_w^2`` by (RE)ML.

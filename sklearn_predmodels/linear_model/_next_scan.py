@@ -159,7 +159,7 @@ class NextScanMixedEffects(_GroupedMixedModel):
     **Uncertainty.** ``return_std=True`` gives the predictive SD of a new scan:
     ``sigma^2`` plus the variance of the group's random effects given its history
     plus that of the fixed effects (their correlation with the random effects is
-    neglected). :meth:`forecast_exceedance` and :meth:`predict_exceedance` turn
+    neglected). ``forecast_exceedance`` and ``predict_exceedance`` turn
     it into the normal probability of exceeding a threshold. Measured forecasts
     on the Chichester screening trial are in the user guide's mixed-effects page.
 
@@ -220,6 +220,11 @@ class NextScanMixedEffects(_GroupedMixedModel):
         return float(self.degree) + 4 + n_covariates
 
     # --------------------------------------------------------------------- fit
+
+    # the shared methods, listed here so that the API page documents them
+    forecast_exceedance = _GroupedMixedModel.forecast_exceedance
+    predict_exceedance = _GroupedMixedModel.predict_exceedance
+
     @fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y, groups=None):
         """Fit the fixed effects, random-effects covariance and ``sigma^2`` by (RE)ML.

@@ -1013,8 +1013,8 @@ def test_threshold_search_evaluates_each_site_pattern_once():
     )
 
     model = _fit_dgpis(field="unsigned")
-    field, shape, sites = model._sm[-1], model._shape, model._sites()
-    points = model._scan_points[-1]
+    field, shape, sites = model._state.means[-1], model._grid.shape, model._sites()
+    points = model._surfaces.points[-1]
     thresholds = np.linspace(field.min(), model._prior, 2000)
     lam, dists = training_threshold(field, sites, shape, points, thresholds)
     tree = cKDTree(points)
