@@ -94,9 +94,9 @@ class _LogGrowthRidge(RegressorMixin, BaseEstimator):
 
     The standardised growth features and their pairwise products (a quadratic
     response surface: growth depends nonlinearly on size, rate and gap) enter a
-    ``RidgeCV`` whose penalty is chosen by leave-one-out cross-validation. In
-    ``benchmarks/bench_mdc_scale.py`` the quadratic terms cut the grouped CV
-    error of the next maximum from 2.09 to 1.58 mm on 1,000 simulated windows.
+    ``RidgeCV`` whose penalty is chosen by leave-one-out cross-validation
+    (``benchmarks/bench_mdc_scale.py`` compares it with the linear terms alone
+    and with GPs).
 
     Private: the default scale model of ``MDCForecaster``. Columns of ``X`` are
     ``n_scales`` positive scales (oldest first), then either nothing or
